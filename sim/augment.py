@@ -1,0 +1,112 @@
+"""Augmentations: nonlinear terms of the dynamics and of control laws, declared once.
+
+Each augmentation is a sympy expression of the system's observed (noisy, unscaled) state and a
+scale. Every consumer renders from that one declaration: numpy for the batched environment,
+torch for the deployable policy, C99 for the generated firmware code. sympy is used rather than a
+hand-written expression tree because it already prints C99 with float intrinsics, eliminates
+common subexpressions (cos θ is computed once for cos θ and cos² θ) and lambdifies to array code.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+import sympy
+from sympy.codegen.ast import float32, real
+from sympy.codegen.rewriting import create_expand_pow_optimization, optimize
+from sympy.printing.c import C99CodePrinter
+
+
+@dataclass(frozen=True)
+class Augmentation:
+    """One appended observation term."""
+
+    name: str
+    """identifier, also used as the C variable name"""
+    expr: sympy.Expr
+    """the term as a function of the system's state symbols (physical units)"""
+    scale: float
+    """multiplier applied after evaluation, as the thesis's Table 3.1"""
+
+
+def select(augmentations: Mapping[str, Augmentation], groups: Mapping[str, Sequence[str]],
+           group: str) -> tuple[Augmentation, ...]:
+    """The augmentations of one group, in declaration order; unknown groups are refused."""
+    if group not in groups:
+        raise ValueError(f"unknown augmentation group {group!r}; choose one of {sorted(groups)}")
+    return tuple(augmentations[name] for name in groups[group])
+
+
+def numpy_function(symbols: Sequence[sympy.Symbol],
+                   augs: Sequence[Augmentation]) -> Callable[[np.ndarray], np.ndarray]:
+    """Vectorised evaluator: state array (..., n_state) -> scaled augmentations (..., n_aug)."""
+    if not augs:
+        return lambda state: np.zeros(state.shape[:-1] + (0,), dtype=state.dtype)
+    exprs = [a.scale * a.expr for a in augs]
+    fn = sympy.lambdify(list(symbols), exprs, modules="numpy", cse=True)
+
+    def evaluate(state: np.ndarray) -> np.ndarray:
+        columns = fn(*np.moveaxis(state, -1, 0))
+        return np.stack([np.broadcast_to(c, state.shape[:-1]) for c in columns], axis=-1).astype(
+            state.dtype, copy=False)
+
+    return evaluate
+
+
+def torch_function(symbols: Sequence[sympy.Symbol], augs: Sequence[Augmentation]) -> Callable:
+    """Differentiable evaluator on torch tensors: (..., n_state) -> (..., n_aug)."""
+    import torch
+
+    modules = [{"cos": torch.cos, "sin": torch.sin, "exp": torch.exp, "sqrt": torch.sqrt}]
+    fns = [sympy.lambdify(list(symbols), a.scale * a.expr, modules=modules) for a in augs]
+
+    def evaluate(state: "torch.Tensor") -> "torch.Tensor":
+        cols = state.unbind(-1)
+        if not fns:
+            return state.new_zeros(state.shape[:-1] + (0,))
+        return torch.stack([torch.as_tensor(f(*cols), dtype=state.dtype).expand(state.shape[:-1])
+                            for f in fns], dim=-1)
+
+    return evaluate
+
+
+@dataclass(frozen=True)
+class CRendering:
+    """C99 statements computing the scaled augmentations in single precision."""
+
+    temporaries: tuple[tuple[str, str], ...]
+    """(name, expression) pairs of shared subexpressions, in evaluation order"""
+    outputs: tuple[tuple[str, str], ...]
+    """(augmentation name, expression) pairs, already scaled"""
+    function_calls: Mapping[str, int]
+    """how many times each math function (cosf, sinf, ...) is called per evaluation"""
+
+
+def render_c(symbols: Sequence[sympy.Symbol], c_names: Sequence[str],
+             augs: Sequence[Augmentation]) -> CRendering:
+    """Render the augmentations as float C99 expressions of variables named ``c_names``.
+
+    Integer powers are expanded to multiplications and common subexpressions are shared, so
+    cos θ is evaluated once for both cos θ and cos² θ.
+    """
+    rename = {s: sympy.Symbol(n, real=True) for s, n in zip(symbols, c_names)}
+    exprs = [sympy.Float(a.scale, 9) * a.expr.xreplace(rename) if a.scale != 1.0
+             else a.expr.xreplace(rename) for a in augs]
+    expand_pow = create_expand_pow_optimization(4)
+    tmp_names = sympy.numbered_symbols("aug_t", real=True)
+    replacements, reduced = sympy.cse(exprs, symbols=tmp_names, optimizations="basic")
+    printer = C99CodePrinter(
+        settings={"type_aliases": {real: float32}, "math_macros": {}})
+
+    def to_c(e: sympy.Expr) -> str:
+        return printer.doprint(optimize(e, [expand_pow]))
+
+    temporaries = tuple((str(sym), to_c(e)) for sym, e in replacements)
+    outputs = tuple((a.name, to_c(e)) for a, e in zip(augs, reduced))
+    calls: dict[str, int] = {}
+    for e in [e for _, e in replacements] + list(reduced):
+        for fn in e.atoms(sympy.Function):
+            name = printer.doprint(fn).split("(")[0]
+            calls[name] = calls.get(name, 0) + 1
+    return CRendering(temporaries, outputs, calls)

@@ -1,0 +1,94 @@
+"""What a plant is, as data plus a few vectorised functions.
+
+The batched environment, the trainer, the exporter and the SIL harness read only this, so a
+second plant (the quadruped) is one new module under ``sim/systems/`` and its MJCF model.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Mapping
+
+import numpy as np
+import sympy
+
+from sim.augment import Augmentation
+
+# (state (n, n_state), action (n, n_act), params) -> reward (n,)
+RewardFn = Callable[[np.ndarray, np.ndarray, "TaskParams"], np.ndarray]
+# state (n, n_state) -> {metric name: bool (n,)}
+SuccessFn = Callable[[np.ndarray], dict[str, np.ndarray]]
+
+
+@dataclass(frozen=True)
+class TaskParams:
+    """Task options that a run may change without touching the plant."""
+
+    coupled_reward: bool = False
+    """use the coupled reward of the thesis's Table 4.1"""
+    sigma_switch: float = 4 * np.pi
+    """width of the coupling term exp(-theta^2 / sigma_switch), rad^2"""
+
+
+@dataclass(frozen=True)
+class System:
+    """One plant and its task, exactly as SPEC.md gives them."""
+
+    name: str
+    mjcf_path: Path
+    """MuJoCo model; its timestep is the physics step"""
+    state_names: tuple[str, ...]
+    """the measured state, the quantities the firmware receives (physical units)"""
+    state_symbols: tuple[sympy.Symbol, ...]
+    """sympy symbols of the state, for the augmentation expressions"""
+    qpos_index: tuple[int, ...]
+    """for each position-like state entry, its qpos column (velocities follow in qvel order)"""
+    angle_state: tuple[bool, ...]
+    """which state entries are angles, wrapped to [-pi, pi) in observations"""
+    obs_scales: np.ndarray
+    """per observation entry: state entries then the previous actions"""
+    obs_noise: np.ndarray
+    """uniform noise amplitude per observation entry, in physical units, added before scaling"""
+    init_low: np.ndarray
+    init_high: np.ndarray
+    """uniform initial state ranges"""
+    action_scale: np.ndarray
+    """actuator command = clip(action, -1, 1) * action_scale"""
+    control_substeps: int
+    """physics steps per control step"""
+    reward: RewardFn
+    success: SuccessFn
+    success_metrics: tuple[str, ...]
+    """names returned by ``success``, the first one is the headline metric"""
+    terminated: Callable[[np.ndarray], np.ndarray]
+    """state -> bool (n,): episode ends as a failure"""
+    augmentations: Mapping[str, Augmentation]
+    augmentation_groups: Mapping[str, tuple[str, ...]]
+    default_episode_seconds: float
+    extras: Mapping[str, object] = field(default_factory=dict)
+    """plant constants that model-based controllers and tests need"""
+
+    @property
+    def n_state(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def n_action(self) -> int:
+        return len(self.action_scale)
+
+    @property
+    def n_obs(self) -> int:
+        return self.n_state + self.n_action
+
+    def physics_dt(self) -> float:
+        import mujoco
+
+        return float(mujoco.MjModel.from_xml_path(str(self.mjcf_path)).opt.timestep)
+
+    def control_dt(self) -> float:
+        return self.physics_dt() * self.control_substeps
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Wrap to [-pi, pi)."""
+    return (a + np.pi) % (2 * np.pi) - np.pi
