@@ -1,0 +1,164 @@
+"""The simulator's side of the CAN link, rendered from ``firmware/tinypolicy.dbc`` by cantools.
+
+The DBC is the one definition of the messages; the firmware's C codec is generated from the
+same file (``python -m firmware.gen_codec``). This module adds what a DBC cannot say: the
+CRC-8 that ends each protected frame, the "not available" raw value of the state signals, and
+the quantisation that the simulator applies before sending, so that every SIL tier can be fed
+exactly the values that the firmware decodes.
+"""
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import can
+import cantools
+import numpy as np
+
+DBC_PATH = Path(__file__).with_name("tinypolicy.dbc")
+
+STATE_SCALE = 2.0**-16
+"""resolution of the state signals (m, rad, m/s, rad/s); exact in float32 for |raw| < 2^24"""
+STATE_RAW_NA = -(1 << 23)
+"""raw value meaning not available / non-finite (the J1939 idea of an error indicator)"""
+STATE_RAW_MAX = (1 << 23) - 1
+STATE_SIGNALS = (("SIM_STATE_POS", "X"), ("SIM_STATE_POS", "THETA"),
+                 ("SIM_STATE_VEL", "X_DOT"), ("SIM_STATE_VEL", "THETA_DOT"))
+"""where each entry of the measured state [x, theta, x_dot, theta_dot] travels"""
+PROTECTED = ("SIM_COMMAND", "SIM_STATE_POS", "SIM_STATE_VEL", "SIM_STEP", "FW_ACTION")
+"""messages whose last byte is the CRC"""
+
+
+class Command(enum.IntEnum):
+    ENABLE = 1
+    DISABLE = 2
+
+
+class Mode(enum.IntEnum):
+    DISABLED = 0
+    RUNNING = 1
+    FAULT = 2
+
+
+class Fault(enum.IntFlag):
+    """FW_STATUS / FW_ACTION fault bits (the DBC's comment on FW_STATUS.FAULTS)."""
+
+    TIMEOUT = 1 << 0
+    NONFINITE = 1 << 1
+    RANGE = 1 << 2
+    MISSING = 1 << 3
+    POLICY = 1 << 4
+    SELFTEST = 1 << 5
+    BAD_FRAME = 1 << 6
+
+
+class LinkError(ValueError):
+    """A frame that the simulator cannot use; the message is one line naming frame and problem."""
+
+
+def crc8_j1850(data: bytes) -> int:
+    """CRC-8/SAE-J1850: poly 0x1D, init 0xFF, xorout 0xFF, not reflected.
+
+    >>> hex(crc8_j1850(b"123456789"))  # the catalogued check value of CRC-8/SAE-J1850
+    '0x4b'
+    """
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def crc8(can_id: int, payload: bytes) -> int:
+    """The link's frame CRC: CRC-8/SAE-J1850 over [id low byte, id high byte, payload]."""
+    return crc8_j1850(bytes((can_id & 0xFF, (can_id >> 8) & 0xFF)) + bytes(payload))
+
+
+def quantize_raw(state: np.ndarray) -> np.ndarray:
+    """Raw int24 values of the state signals: round half to even (as cantools), saturated,
+    ``STATE_RAW_NA`` for NaN and infinities."""
+    state = np.asarray(state, dtype=np.float64)
+    finite = np.isfinite(state)
+    raw = np.rint(np.where(finite, state, 0.0) / STATE_SCALE)
+    raw = np.clip(raw, -STATE_RAW_MAX, STATE_RAW_MAX).astype(np.int64)
+    return np.where(finite, raw, STATE_RAW_NA)
+
+
+def quantize_state(state: np.ndarray) -> np.ndarray:
+    """The float32 state that the firmware decodes from the frames of ``state`` (NaN where the
+    raw value is "not available"). Exact: raw * 2^-16 needs at most 24 significant bits."""
+    raw = quantize_raw(state)
+    return np.where(raw == STATE_RAW_NA, np.nan, raw * STATE_SCALE).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class Decoded:
+    name: str
+    signals: dict
+
+
+class Codec:
+    """Encode the simulator's frames and decode the firmware's, with CRC and length checks."""
+
+    def __init__(self, dbc_path: Path = DBC_PATH):
+        self.db = _load(str(dbc_path))
+        self.msg = {m.name: m for m in self.db.messages}
+        self.by_id = {m.frame_id: m for m in self.db.messages}
+        self.ids = {m.name: m.frame_id for m in self.db.messages}
+        for message, signal in STATE_SIGNALS:
+            if self.msg[message].get_signal_by_name(signal).scale != STATE_SCALE:
+                raise LinkError(f"{dbc_path}: {message}.{signal} scale is not 2^-16")
+
+    # -- encoding ----------------------------------------------------------------------------
+    def frame(self, name: str, signals: dict, *, crc_ok: bool = True) -> can.Message:
+        """One frame from raw signal values; the CRC is filled in (wrongly when not crc_ok)."""
+        message = self.msg[name]
+        if name in PROTECTED:
+            signals = {**signals, "CRC": 0}
+        data = bytearray(message.encode(signals, scaling=False, strict=False))
+        if name in PROTECTED:
+            data[-1] = crc8(message.frame_id, bytes(data[:-1])) ^ (0 if crc_ok else 0x5A)
+        return can.Message(arbitration_id=message.frame_id, data=bytes(data),
+                           is_extended_id=False)
+
+    def state_frames(self, seq: int, state: np.ndarray) -> list[can.Message]:
+        """SIM_STATE_POS and SIM_STATE_VEL of a measured state (physical units, float64)."""
+        raw = [int(r) for r in quantize_raw(state)]
+        seq8 = seq & 0xFF
+        return [self.frame("SIM_STATE_POS", {"X": raw[0], "THETA": raw[1], "SEQ8": seq8}),
+                self.frame("SIM_STATE_VEL", {"X_DOT": raw[2], "THETA_DOT": raw[3], "SEQ8": seq8})]
+
+    def step_frame(self, seq: int, sim_time_us: int) -> can.Message:
+        return self.frame("SIM_STEP", {"SEQ": seq & 0xFFFF, "SIM_TIME": sim_time_us & 0xFFFFFFFF,
+                                       "FLAGS": 0})
+
+    def command_frame(self, command: Command) -> can.Message:
+        return self.frame("SIM_COMMAND", {"COMMAND": int(command)})
+
+    # -- decoding ----------------------------------------------------------------------------
+    def decode(self, msg: can.Message) -> Decoded:
+        """Signals of a frame in physical units; LinkError (one line) on anything unusable."""
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            raise LinkError(f"frame 0x{msg.arbitration_id:X}: not a classic 11-bit data frame")
+        message = self.by_id.get(msg.arbitration_id)
+        if message is None:
+            raise LinkError(f"frame 0x{msg.arbitration_id:03X}: unknown id")
+        data = bytes(msg.data)
+        if len(data) != message.length:
+            raise LinkError(f"frame 0x{message.frame_id:03X} {message.name}: length {len(data)}, "
+                            f"expected {message.length}")
+        if message.name in PROTECTED:
+            want = crc8(message.frame_id, data[:-1])
+            if data[-1] != want:
+                raise LinkError(f"frame 0x{message.frame_id:03X} {message.name}: CRC 0x{data[-1]:02X}, "
+                                f"expected 0x{want:02X} (corrupted frame)")
+        signals = message.decode(data, decode_choices=False)
+        return Decoded(message.name, dict(signals))
+
+
+@lru_cache(maxsize=4)
+def _load(path: str) -> cantools.database.Database:
+    return cantools.database.load_file(path)

@@ -1,0 +1,116 @@
+/*
+ * fw_core.h - the portable policy firmware: CAN frames in, policy_step, CAN frames out.
+ *
+ * The messages are those of firmware/tinypolicy.dbc (codec generated into firmware/gen).
+ * One control step: SIM_STATE_POS and SIM_STATE_VEL (any order) carrying SEQ8, then SIM_STEP
+ * with SEQ; the core answers FW_ACTION and FW_STATUS with the same SEQ.
+ *
+ * Modes: DISABLED -> (COMMAND enable) -> RUNNING -> (timeout) -> FAULT, latched until the next
+ * COMMAND enable. A failed policy self-test at start is a permanent FAULT.
+ *
+ * Safety behaviour (each one is tested in tests/firmware):
+ *   - no valid state for timeout_us while RUNNING: safe action (0 N), FAULT with TIMEOUT;
+ *   - a step whose state is missing, not available (non-finite) or out of its DBC range:
+ *     safe action and the matching fault bit for that step;
+ *   - duplicate or stale SEQ: counted (rejected_seq) and ignored, no answer;
+ *   - unknown ids, extended or remote frames: counted (unknown_id) and ignored;
+ *   - wrong length or CRC: counted (bad_frame) and ignored, BAD_FRAME on the next step;
+ *   - the commanded force is clamped to +-FW_FORCE_LIMIT_N whatever the policy returns.
+ * No dynamic allocation, no recursion, every loop bounded.
+ */
+#ifndef FW_CORE_H
+#define FW_CORE_H
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "fw_hal.h"
+#include "policy.h"
+
+#define FW_FORCE_LIMIT_N 4.0f
+#define FW_SAFE_FORCE_N 0.0f
+#define FW_DEFAULT_TIMEOUT_US 50000u  /* three control periods at 60 Hz */
+#define FW_SELF_TEST_TOLERANCE 1e-4f  /* worst |C - torch| over the embedded vectors */
+#define FW_MAX_FRAMES_PER_POLL 32u    /* bound on the receive loop of fw_poll */
+
+/* Modes, as FW_STATUS.MODE. */
+typedef enum { FW_MODE_DISABLED = 0, FW_MODE_RUNNING = 1, FW_MODE_FAULT = 2 } fw_mode_t;
+
+/* Fault bits, as FW_STATUS.FAULTS and FW_ACTION.FAULTS. */
+#define FW_FAULT_TIMEOUT 0x01u    /* latched */
+#define FW_FAULT_NONFINITE 0x02u  /* this step */
+#define FW_FAULT_RANGE 0x04u      /* this step */
+#define FW_FAULT_MISSING 0x08u    /* this step */
+#define FW_FAULT_POLICY 0x10u     /* this step */
+#define FW_FAULT_SELFTEST 0x20u   /* permanent */
+#define FW_FAULT_BAD_FRAME 0x40u  /* since the previous step */
+#define FW_FAULT_LATCHED (FW_FAULT_TIMEOUT | FW_FAULT_SELFTEST)
+
+/* Commands, as SIM_COMMAND.COMMAND. */
+#define FW_COMMAND_ENABLE 1u
+#define FW_COMMAND_DISABLE 2u
+
+typedef struct {
+    uint32_t steps;          /* SIM_STEP frames accepted */
+    uint32_t rejected_seq;   /* duplicate or stale SIM_STEP */
+    uint32_t unknown_id;     /* ids not consumed, extended or remote frames */
+    uint32_t bad_frame;      /* wrong length or CRC */
+    uint32_t missing_state;  /* steps without a valid state of their SEQ */
+    uint32_t invalid_state;  /* steps with a non-finite or out-of-range state value */
+    uint32_t lost_seq;       /* SEQ values skipped between accepted steps */
+    uint32_t tx_error;       /* fw_hal_send failures */
+    uint32_t timeouts;       /* watchdog expiries */
+} fw_counters_t;
+
+typedef struct {
+    uint32_t timeout_us;  /* longest time without a valid state while RUNNING */
+} fw_config_t;
+
+/* Everything the firmware keeps; the caller owns the storage (static on a board). */
+typedef struct {
+    fw_config_t config;
+    fw_mode_t mode;
+    uint8_t latched;         /* FW_FAULT_LATCHED bits in force */
+    uint8_t pending;         /* FW_FAULT_BAD_FRAME seen since the last step */
+    bool have_seq;           /* last_seq is valid (cleared by enable) */
+    uint16_t last_seq;
+    bool have_pos, have_vel; /* state halves received since the last step */
+    uint8_t pos_seq8, vel_seq8;
+    int32_t raw[POLICY_STATE_DIM];  /* raw signal values: x, theta, x_dot, theta_dot */
+    uint32_t last_valid_us;  /* time of the last valid state (or of enable) */
+    float last_force;        /* the last force sent */
+    float self_test_error;   /* policy_self_test() at init */
+    policy_ctx_t policy;
+    fw_counters_t counters;
+} fw_t;
+
+/* Start DISABLED after running the policy self-test (a failure is a permanent FAULT). */
+void fw_init(fw_t *fw, const fw_config_t *config, uint32_t now_us);
+
+/* Consume one received frame; may send FW_ACTION / FW_STATUS through fw_hal_send. */
+void fw_handle_frame(fw_t *fw, const fw_frame_t *frame, uint32_t now_us);
+
+/* Watchdog: call at least every few milliseconds. On expiry sends a safe FW_ACTION and a
+ * FW_STATUS with the last SEQ. */
+void fw_tick(fw_t *fw, uint32_t now_us);
+
+/* One pass of the main loop: at most FW_MAX_FRAMES_PER_POLL frames from fw_hal_recv, then
+ * fw_tick. Returns the number of frames handled. */
+uint32_t fw_poll(fw_t *fw);
+
+/* Microseconds until fw_tick next has something to do (for a port that sleeps), at most
+ * ``cap_us``. */
+uint32_t fw_next_deadline_us(const fw_t *fw, uint32_t now_us, uint32_t cap_us);
+
+/* CRC-8/SAE-J1850 over [id low, id high, data[0..len-1]], as the DBC's comment defines. */
+uint8_t fw_crc8(uint32_t id, const uint8_t *data, uint8_t len);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* FW_CORE_H */

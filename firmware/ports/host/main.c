@@ -1,0 +1,373 @@
+/*
+ * main.c - the host port of the policy firmware.
+ *
+ *   firmware --listen 127.0.0.1:PORT [--timeout-ms N] [--once]
+ *       accept one TCP client at a time and speak slcan with it, as a USB-CAN adapter with the
+ *       board behind it would (python-can: interface="slcan", channel="socket://HOST:PORT");
+ *       PORT 0 picks a free port. The first line on stdout names the port.
+ *   firmware --socketcan IFACE [--timeout-ms N]
+ *       a node on a Linux SocketCAN interface (can0, vcan0).
+ *
+ * This file and the three fw_hal_* functions are all that differ from the Cortex-M4F port.
+ */
+#define _POSIX_C_SOURCE 200809L
+
+#include <errno.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <arpa/inet.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#ifdef __linux__
+#include <linux/can.h>
+#include <linux/can/raw.h>
+#include <net/if.h>
+#endif
+
+#include "fw_core.h"
+#include "slcan.h"
+
+#define RX_QUEUE 256u
+#define TX_BUFFER 4096u
+#define IDLE_WAKE_US 100000u
+
+typedef enum { LINK_SLCAN_TCP, LINK_SOCKETCAN } link_kind_t;
+
+static struct {
+    link_kind_t kind;
+    int fd;                        /* connected client or CAN socket */
+    fw_frame_t rx[RX_QUEUE];       /* frames parsed, not yet given to the core */
+    uint32_t rx_head, rx_count;
+    uint32_t rx_overflow;
+    char tx[TX_BUFFER];            /* bytes to write to the client */
+    size_t tx_len;
+    slcan_reader_t reader;
+    int verbose;
+} g_link;
+
+static fw_t g_fw;
+
+/* ---------------------------------------------------------------------------------------- */
+/* HAL                                                                                       */
+
+uint32_t fw_hal_time_us(void)
+{
+    struct timespec ts;
+
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint32_t)((uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u);
+}
+
+int fw_hal_recv(fw_frame_t *frame)
+{
+    if (g_link.rx_count == 0u) {
+        return 0;
+    }
+    *frame = g_link.rx[g_link.rx_head];
+    g_link.rx_head = (g_link.rx_head + 1u) % RX_QUEUE;
+    g_link.rx_count--;
+    return 1;
+}
+
+static void tx_append(const char *bytes, size_t n)
+{
+    if (g_link.tx_len + n > TX_BUFFER) {
+        return;  /* the client stopped reading; drop rather than block the control loop */
+    }
+    memcpy(g_link.tx + g_link.tx_len, bytes, n);
+    g_link.tx_len += n;
+}
+
+int fw_hal_send(const fw_frame_t *frame)
+{
+#ifdef __linux__
+    if (g_link.kind == LINK_SOCKETCAN) {
+        struct can_frame cf;
+        memset(&cf, 0, sizeof(cf));
+        cf.can_id = frame->id | (((frame->flags & FW_FRAME_EXTENDED) != 0u) ? CAN_EFF_FLAG : 0u);
+        cf.can_dlc = frame->len;
+        memcpy(cf.data, frame->data, frame->len);
+        return (write(g_link.fd, &cf, sizeof(cf)) == (ssize_t)sizeof(cf)) ? 0 : -1;
+    }
+#endif
+    {
+        char line[SLCAN_MAX_LINE];
+        size_t n = slcan_format(frame, line);
+        if (g_link.tx_len + n > TX_BUFFER) {
+            return -1;
+        }
+        tx_append(line, n);
+        return 0;
+    }
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* Transport                                                                                 */
+
+static void rx_push(const fw_frame_t *frame)
+{
+    if (g_link.rx_count >= RX_QUEUE) {
+        g_link.rx_overflow++;
+        return;
+    }
+    g_link.rx[(g_link.rx_head + g_link.rx_count) % RX_QUEUE] = *frame;
+    g_link.rx_count++;
+}
+
+static int tx_flush(void)
+{
+    size_t done = 0u;
+
+    while (done < g_link.tx_len) {
+        ssize_t n = write(g_link.fd, g_link.tx + done, g_link.tx_len - done);
+        if (n < 0 && errno == EINTR) {
+            continue;
+        }
+        if (n <= 0) {
+            g_link.tx_len = 0u;
+            return -1;
+        }
+        done += (size_t)n;
+    }
+    g_link.tx_len = 0u;
+    return 0;
+}
+
+/* Read what is waiting; returns 0, or -1 when the peer closed the link. */
+static int link_read(void)
+{
+#ifdef __linux__
+    if (g_link.kind == LINK_SOCKETCAN) {
+        struct can_frame cf;
+        fw_frame_t frame;
+        ssize_t n = read(g_link.fd, &cf, sizeof(cf));
+        if (n != (ssize_t)sizeof(cf)) {
+            return (n < 0 && (errno == EAGAIN || errno == EINTR)) ? 0 : -1;
+        }
+        memset(&frame, 0, sizeof(frame));
+        frame.id = cf.can_id & (((cf.can_id & CAN_EFF_FLAG) != 0u) ? CAN_EFF_MASK : CAN_SFF_MASK);
+        frame.flags = (uint8_t)((((cf.can_id & CAN_EFF_FLAG) != 0u) ? FW_FRAME_EXTENDED : 0u) |
+                                (((cf.can_id & CAN_RTR_FLAG) != 0u) ? FW_FRAME_REMOTE : 0u));
+        frame.len = (cf.can_dlc > FW_FRAME_MAX_LEN) ? (uint8_t)FW_FRAME_MAX_LEN : cf.can_dlc;
+        memcpy(frame.data, cf.data, frame.len);
+        rx_push(&frame);
+        return 0;
+    }
+#endif
+    {
+        char buf[2048];
+        ssize_t n = read(g_link.fd, buf, sizeof(buf));
+        ssize_t i;
+        if (n < 0 && (errno == EAGAIN || errno == EINTR)) {
+            return 0;
+        }
+        if (n <= 0) {
+            return -1;
+        }
+        for (i = 0; i < n; i++) {
+            int line = slcan_reader_push(&g_link.reader, buf[i]);
+            if (line != 0) {
+                fw_frame_t frame;
+                char reply[8];
+                slcan_result_t r = (line < 0) ? SLCAN_ERROR
+                    : slcan_parse(g_link.reader.buf, g_link.reader.len, &frame, reply);
+                if (r == SLCAN_FRAME) {
+                    rx_push(&frame);
+                } else if (r == SLCAN_COMMAND) {
+                    tx_append(reply, strlen(reply));
+                } else {
+                    tx_append("\a", 1u);
+                }
+                slcan_reader_reset(&g_link.reader);
+            }
+        }
+        return 0;
+    }
+}
+
+static int listen_tcp(const char *spec)
+{
+    char host[64];
+    const char *colon = strrchr(spec, ':');
+    struct sockaddr_in addr;
+    socklen_t alen = sizeof(addr);
+    int fd;
+    int one = 1;
+    long port;
+
+    if (colon == NULL || (size_t)(colon - spec) >= sizeof(host)) {
+        fprintf(stderr, "firmware: --listen wants HOST:PORT, got '%s'\n", spec);
+        return -1;
+    }
+    memcpy(host, spec, (size_t)(colon - spec));
+    host[colon - spec] = '\0';
+    port = strtol(colon + 1, NULL, 10);
+    memset(&addr, 0, sizeof(addr));
+    addr.sin_family = AF_INET;
+    addr.sin_port = htons((uint16_t)port);
+    if (port < 0 || port > 65535 || inet_pton(AF_INET, host, &addr.sin_addr) != 1) {
+        fprintf(stderr, "firmware: bad address '%s'\n", spec);
+        return -1;
+    }
+    fd = socket(AF_INET, SOCK_STREAM, 0);
+    if (fd < 0 || setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one)) != 0 ||
+        bind(fd, (struct sockaddr *)&addr, sizeof(addr)) != 0 || listen(fd, 1) != 0 ||
+        getsockname(fd, (struct sockaddr *)&addr, &alen) != 0) {
+        fprintf(stderr, "firmware: cannot listen on %s: %s\n", spec, strerror(errno));
+        return -1;
+    }
+    printf("firmware: listening on %s:%u (slcan over TCP), self-test error %g\n", host,
+           (unsigned)ntohs(addr.sin_port), (double)g_fw.self_test_error);
+    fflush(stdout);
+    return fd;
+}
+
+#ifdef __linux__
+static int open_socketcan(const char *iface)
+{
+    struct sockaddr_can addr;
+    unsigned index;
+    int fd = socket(PF_CAN, SOCK_RAW, CAN_RAW);
+
+    if (fd < 0) {
+        fprintf(stderr, "firmware: no SocketCAN here (%s)\n", strerror(errno));
+        return -1;
+    }
+    index = if_nametoindex(iface);
+    if (index == 0u) {
+        fprintf(stderr, "firmware: no CAN interface '%s': %s\n", iface, strerror(errno));
+        return -1;
+    }
+    memset(&addr, 0, sizeof(addr));
+    addr.can_family = AF_CAN;
+    addr.can_ifindex = (int)index;
+    if (bind(fd, (struct sockaddr *)&addr, sizeof(addr)) != 0) {
+        fprintf(stderr, "firmware: cannot bind '%s': %s\n", iface, strerror(errno));
+        return -1;
+    }
+    printf("firmware: on SocketCAN %s, self-test error %g\n", iface, (double)g_fw.self_test_error);
+    fflush(stdout);
+    return fd;
+}
+#endif
+
+/* Serve the connected link until it closes. */
+static void serve(void)
+{
+    struct pollfd pfd;
+
+    pfd.fd = g_link.fd;
+    pfd.events = POLLIN;
+    for (;;) {
+        uint32_t wait_us = fw_next_deadline_us(&g_fw, fw_hal_time_us(), IDLE_WAKE_US);
+        int ready = poll(&pfd, 1, (int)((wait_us + 999u) / 1000u));
+        if (ready < 0 && errno != EINTR) {
+            return;
+        }
+        if (ready > 0 && link_read() != 0) {
+            return;
+        }
+        while (g_link.rx_count > 0u) {
+            (void)fw_poll(&g_fw);
+        }
+        (void)fw_poll(&g_fw);  /* watchdog */
+        if (g_link.kind == LINK_SLCAN_TCP && tx_flush() != 0) {
+            return;
+        }
+    }
+}
+
+static void usage(void)
+{
+    fprintf(stderr, "usage: firmware --listen HOST:PORT | --socketcan IFACE "
+                    "[--timeout-ms N] [--once] [--verbose]\n");
+}
+
+int main(int argc, char **argv)
+{
+    const char *listen_spec = NULL;
+    const char *iface = NULL;
+    fw_config_t config;
+    int once = 0;
+    int i;
+
+    config.timeout_us = FW_DEFAULT_TIMEOUT_US;
+    for (i = 1; i < argc; i++) {
+        if (strcmp(argv[i], "--listen") == 0 && i + 1 < argc) {
+            listen_spec = argv[++i];
+        } else if (strcmp(argv[i], "--socketcan") == 0 && i + 1 < argc) {
+            iface = argv[++i];
+        } else if (strcmp(argv[i], "--timeout-ms") == 0 && i + 1 < argc) {
+            long ms = strtol(argv[++i], NULL, 10);
+            if (ms <= 0 || ms > 60000) {
+                fprintf(stderr, "firmware: --timeout-ms must be 1..60000\n");
+                return 2;
+            }
+            config.timeout_us = (uint32_t)ms * 1000u;
+        } else if (strcmp(argv[i], "--once") == 0) {
+            once = 1;
+        } else if (strcmp(argv[i], "--verbose") == 0) {
+            g_link.verbose = 1;
+        } else {
+            usage();
+            return 2;
+        }
+    }
+    if ((listen_spec == NULL) == (iface == NULL)) {
+        usage();
+        return 2;
+    }
+    signal(SIGPIPE, SIG_IGN);
+    fw_init(&g_fw, &config, fw_hal_time_us());
+    if (g_fw.mode == FW_MODE_FAULT) {
+        fprintf(stderr, "firmware: policy self-test FAILED (error %g): staying in FAULT\n",
+                (double)g_fw.self_test_error);
+    }
+    if (iface != NULL) {
+#ifdef __linux__
+        g_link.kind = LINK_SOCKETCAN;
+        g_link.fd = open_socketcan(iface);
+        if (g_link.fd < 0) {
+            return 1;
+        }
+        serve();
+        return 0;
+#else
+        fprintf(stderr, "firmware: SocketCAN needs Linux\n");
+        return 1;
+#endif
+    } else {
+        int server = listen_tcp(listen_spec);
+        if (server < 0) {
+            return 1;
+        }
+        g_link.kind = LINK_SLCAN_TCP;
+        for (;;) {
+            int one = 1;
+            g_link.fd = accept(server, NULL, NULL);
+            if (g_link.fd < 0) {
+                continue;
+            }
+            (void)setsockopt(g_link.fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
+            slcan_reader_reset(&g_link.reader);
+            g_link.rx_count = 0u;
+            g_link.tx_len = 0u;
+            serve();
+            close(g_link.fd);
+            if (g_link.verbose) {
+                fprintf(stderr, "firmware: client left; steps %lu, rx overflow %lu\n",
+                        (unsigned long)g_fw.counters.steps, (unsigned long)g_link.rx_overflow);
+            }
+            if (once) {
+                return 0;
+            }
+        }
+    }
+}
