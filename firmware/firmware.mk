@@ -1,0 +1,81 @@
+# firmware.mk - the policy firmware (host and Cortex-M4F ports), its fuzzer and the SIL harness.
+# Included by the top-level Makefile, which defines PY, RUN and CC.
+#
+# The policy comes from build/export/<run name>/ (python -m export RUN --out DIR), or from
+# POLICY_DIR=... ; every build lands in $(FW_BUILD)/<policy name>/ so that two policies never
+# share objects.
+
+FW_BUILD ?= build/firmware
+POLICY_DIR ?= $(if $(RUN),build/export/$(notdir $(RUN)),)
+FW_STUB_POLICY := tests/firmware/c/stub_policy
+FW_OUT = $(FW_BUILD)/$(notdir $(POLICY_DIR))
+
+FW_WARN := -std=c99 -Wall -Wextra -Wpedantic -Werror
+# -ffp-contract=off: no fused multiply-adds, so the host firmware and the in-process C tier
+# (export.cpolicy) round alike and agree bit for bit.
+FW_CFLAGS := $(FW_WARN) -O2 -ffp-contract=off
+FW_CORE_SRC := firmware/core/fw_core.c firmware/gen/tpcan.c
+FW_INC = -Ifirmware/core -Ifirmware/gen -I$(POLICY_DIR)
+FW_HOST_SRC := firmware/ports/host/main.c firmware/ports/host/slcan.c
+
+ARM_PREFIX ?= arm-none-eabi-
+M4_ARCH := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
+M4_CFLAGS := $(FW_WARN) $(M4_ARCH) -O2 -ffp-contract=off -ffunction-sections -fdata-sections \
+	-fstack-usage -fcallgraph-info=su
+M4_LDFLAGS := $(M4_ARCH) -nostartfiles --specs=nano.specs -Wl,--gc-sections \
+	-T firmware/ports/m4/stm32f405.ld -Wl,-Map=$(FW_OUT)/m4/firmware.map
+M4_SRC = $(FW_CORE_SRC) firmware/ports/m4/startup.c firmware/ports/m4/hal_m4.c \
+	firmware/ports/m4/main.c $(POLICY_DIR)/policy.c
+M4_STACK_LIMIT := 4096
+
+FUZZ_CC ?= clang
+FUZZ_SECONDS ?= 60
+FUZZ_FLAGS := $(FW_WARN) -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined
+FUZZ_OUT := $(FW_BUILD)/fuzz
+
+SIL_EPISODES ?= 20
+SIL_ARGS ?=
+
+##@ Firmware and SIL
+firmware: fw-policy ## build the host firmware (slcan over TCP / SocketCAN) for RUN's exported policy
+	@mkdir -p $(FW_OUT)/host
+	$(CC) $(FW_CFLAGS) $(FW_INC) -Ifirmware/ports/host $(FW_CORE_SRC) $(FW_HOST_SRC) \
+		$(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/host/firmware
+	@echo "built $(FW_OUT)/host/firmware: run it with --listen 127.0.0.1:PORT"
+
+firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405) and report flash, RAM and worst-case stack
+	@rm -rf $(FW_OUT)/m4 && mkdir -p $(FW_OUT)/m4
+	cd $(FW_OUT)/m4 && for src in $(abspath $(M4_SRC)); do \
+		$(ARM_PREFIX)gcc $(M4_CFLAGS) $(addprefix -I,$(abspath firmware/core firmware/gen \
+		firmware/ports/m4 $(POLICY_DIR))) -c $$src -o $$(basename $$src .c).o || exit 1; done
+	$(ARM_PREFIX)gcc $(M4_LDFLAGS) $(FW_OUT)/m4/*.o -lm -o $(FW_OUT)/m4/firmware.elf
+	$(PY) -m firmware.m4_report $(FW_OUT)/m4 --stack-limit $(M4_STACK_LIMIT) \
+		--json $(FW_OUT)/m4/report.json
+
+fuzz: ## fuzz the frame decoder, slcan parser and state machine (libFuzzer, ASan, UBSan): FUZZ_SECONDS=60
+	@mkdir -p $(FUZZ_OUT)/corpus
+	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/gen -Ifirmware/ports/host \
+		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c $(FW_CORE_SRC) firmware/ports/host/slcan.c \
+		$(FW_STUB_POLICY)/policy.c -lm -o $(FUZZ_OUT)/fuzz_core
+	$(FUZZ_OUT)/fuzz_core -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
+		-artifact_prefix=$(FUZZ_OUT)/ $(FUZZ_OUT)/corpus firmware/fuzz/seeds
+
+sil: firmware ## fly RUN's policy in MuJoCo: torch, in-process C and firmware over CAN (SIL_EPISODES=20)
+	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --firmware $(FW_OUT)/host/firmware \
+		--episodes $(SIL_EPISODES) --out build/sil/$(notdir $(RUN)) $(SIL_ARGS)
+
+bench-sil: firmware ## SIL targets over 100 episodes (parity, 1 pp success, loop rates), then a 5-minute fuzz
+	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --firmware $(FW_OUT)/host/firmware \
+		--episodes 100 --bench --out build/sil/$(notdir $(RUN))-bench $(SIL_ARGS)
+	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=300
+
+fw-shim: fw-policy
+	@mkdir -p $(FW_OUT)/shim
+	$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_INC) $(FW_CORE_SRC) tests/firmware/c/fw_shim.c \
+		$(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/shim/libfwshim.so
+
+fw-policy:
+	@test -n "$(POLICY_DIR)" || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }
+	@test -f $(POLICY_DIR)/policy.c || $(PY) -m export $(RUN) --out $(POLICY_DIR)
+
+.PHONY: firmware firmware-m4 fuzz sil bench-sil fw-shim fw-policy

@@ -1,0 +1,215 @@
+/*
+ * fuzz_core.c - libFuzzer target over the frame decoder, the slcan parser and the state
+ * machine of the firmware core (built with -fsanitize=fuzzer,address,undefined).
+ *
+ * The input is a program of operations, each one opcode byte and its operands:
+ *   0 raw frame      id(2) flags(1) len(1) data(8)       anything, CRC as given
+ *   1 sealed frame   which(1) len(1) data(8)             a known id, CRC made right
+ *   2 time           delta(2), in units of 256 us        then fw_tick
+ *   3 slcan line     n(1) text(n <= 40)                  parsed as the host port does
+ *   4 enable / 5 disable                                  sealed SIM_COMMAND
+ *   6 step           seq(2) x(3) theta(3) x_dot(3) theta_dot(3)  a whole sealed step
+ *   7 policy knobs   clip(1) gain(4)                     make the stand-in policy misbehave
+ * After every operation the invariants below are checked; a violation aborts (a finding).
+ *   - every FW_ACTION has a right CRC, a finite force within +-4 N, and 0 N unless RUNNING;
+ *   - MODE is 0, 1 or 2, and FAULT is left only through an intact enable command;
+ *   - the counters never decrease.
+ */
+#include <stddef.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#include <math.h>
+
+#include "fw_core.h"
+#include "policy.h"
+#include "slcan.h"
+#include "tpcan.h"
+
+#define MAX_OUT 64u
+
+static fw_frame_t g_out[MAX_OUT];
+static uint32_t g_n_out;
+static uint32_t g_now;
+
+int fw_hal_send(const fw_frame_t *frame)
+{
+    if (g_n_out >= MAX_OUT) {
+        return -1;
+    }
+    g_out[g_n_out++] = *frame;
+    return 0;
+}
+
+int fw_hal_recv(fw_frame_t *frame)
+{
+    (void)frame;
+    return 0;
+}
+
+uint32_t fw_hal_time_us(void)
+{
+    return g_now;
+}
+
+static void check(int ok)
+{
+    if (!ok) {
+        abort();
+    }
+}
+
+static void check_outputs(fw_mode_t mode_after)
+{
+    uint32_t i;
+
+    for (i = 0u; i < g_n_out; i++) {
+        const fw_frame_t *f = &g_out[i];
+        if (f->id == TPCAN_FW_ACTION_FRAME_ID) {
+            struct tpcan_fw_action_t a;
+            check(f->len == TPCAN_FW_ACTION_LENGTH);
+            check(fw_crc8(f->id, f->data, 7u) == f->data[7]);
+            check(tpcan_fw_action_unpack(&a, f->data, f->len) == 0);
+            check(isfinite(a.force) && a.force <= 4.0f && a.force >= -4.0f);
+            if (mode_after != FW_MODE_RUNNING) {
+                check(a.force == 0.0f);
+            }
+        } else {
+            check(f->id == TPCAN_FW_STATUS_FRAME_ID && f->len == TPCAN_FW_STATUS_LENGTH);
+            check(f->data[2] <= 2u);
+        }
+    }
+    g_n_out = 0u;
+}
+
+static void seal(fw_frame_t *f)
+{
+    if (f->len > 0u && f->len <= FW_FRAME_MAX_LEN) {
+        f->data[f->len - 1u] = fw_crc8(f->id, f->data, (uint8_t)(f->len - 1u));
+    }
+}
+
+static void put24(uint8_t *dst, const uint8_t *src)
+{
+    dst[0] = src[0];
+    dst[1] = src[1];
+    dst[2] = src[2];
+}
+
+static int counters_grew(const fw_counters_t *a, const fw_counters_t *b)
+{
+    return b->steps >= a->steps && b->rejected_seq >= a->rejected_seq &&
+           b->unknown_id >= a->unknown_id && b->bad_frame >= a->bad_frame &&
+           b->missing_state >= a->missing_state && b->invalid_state >= a->invalid_state &&
+           b->timeouts >= a->timeouts;
+}
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    static const uint32_t known[] = {TPCAN_SIM_COMMAND_FRAME_ID, TPCAN_SIM_STATE_POS_FRAME_ID,
+                                     TPCAN_SIM_STATE_VEL_FRAME_ID, TPCAN_SIM_STEP_FRAME_ID};
+    static fw_t fw;
+    fw_config_t config;
+    size_t pos = 0u;
+    uint32_t ops;
+
+    config.timeout_us = FW_DEFAULT_TIMEOUT_US;
+    g_now = 1000u;
+    g_n_out = 0u;
+    stub_policy_clip = 1;
+    stub_policy_gain = 1.0f;
+    fw_init(&fw, &config, g_now);
+    for (ops = 0u; ops < 4096u && pos < size; ops++) {
+        uint8_t op = data[pos++] & 7u;
+        fw_mode_t before = fw.mode;
+        fw_counters_t counters = fw.counters;
+        int enabled = 0;
+        fw_frame_t f;
+
+        memset(&f, 0, sizeof(f));
+        if (op == 0u && pos + 12u <= size) {
+            f.id = ((uint32_t)data[pos] | ((uint32_t)data[pos + 1u] << 8)) & 0x7FFu;
+            f.flags = data[pos + 2u] & 3u;
+            f.len = data[pos + 3u] & 0xFu;  /* lengths above 8 reach the core too */
+            memcpy(f.data, data + pos + 4u, 8u);
+            pos += 12u;
+            if (f.len > FW_FRAME_MAX_LEN) {
+                f.len = FW_FRAME_MAX_LEN + 1u;
+            }
+            enabled = (f.id == TPCAN_SIM_COMMAND_FRAME_ID);
+            fw_handle_frame(&fw, &f, g_now);
+        } else if (op == 1u && pos + 10u <= size) {
+            f.id = known[data[pos] & 3u];
+            f.len = data[pos + 1u] & 0xFu;
+            if (f.len > FW_FRAME_MAX_LEN) {
+                f.len = FW_FRAME_MAX_LEN;
+            }
+            memcpy(f.data, data + pos + 2u, 8u);
+            pos += 10u;
+            seal(&f);
+            enabled = (f.id == TPCAN_SIM_COMMAND_FRAME_ID);
+            fw_handle_frame(&fw, &f, g_now);
+        } else if (op == 2u && pos + 2u <= size) {
+            g_now += ((uint32_t)data[pos] | ((uint32_t)data[pos + 1u] << 8)) * 256u;
+            pos += 2u;
+            fw_tick(&fw, g_now);
+        } else if (op == 3u && pos + 1u <= size) {
+            size_t n = data[pos++] % 41u;
+            char reply[8];
+            if (pos + n > size) {
+                n = size - pos;
+            }
+            if (slcan_parse((const char *)data + pos, n, &f, reply) == SLCAN_FRAME) {
+                char line[SLCAN_MAX_LINE];
+                size_t len = slcan_format(&f, line);
+                check(len < SLCAN_MAX_LINE && line[len - 1u] == '\r');
+                enabled = (f.id == TPCAN_SIM_COMMAND_FRAME_ID);
+                fw_handle_frame(&fw, &f, g_now);
+            }
+            pos += n;
+        } else if (op == 4u || op == 5u) {
+            f.id = TPCAN_SIM_COMMAND_FRAME_ID;
+            f.len = TPCAN_SIM_COMMAND_LENGTH;
+            f.data[0] = (op == 4u) ? FW_COMMAND_ENABLE : FW_COMMAND_DISABLE;
+            seal(&f);
+            enabled = (op == 4u);
+            fw_handle_frame(&fw, &f, g_now);
+        } else if (op == 6u && pos + 14u <= size) {
+            const uint8_t *p = data + pos;
+            pos += 14u;
+            f.len = 8u;
+            f.id = TPCAN_SIM_STATE_POS_FRAME_ID;
+            put24(f.data, p + 2u);
+            put24(f.data + 3u, p + 5u);
+            f.data[6] = p[0];
+            seal(&f);
+            fw_handle_frame(&fw, &f, g_now);
+            f.id = TPCAN_SIM_STATE_VEL_FRAME_ID;
+            put24(f.data, p + 8u);
+            put24(f.data + 3u, p + 11u);
+            seal(&f);
+            fw_handle_frame(&fw, &f, g_now);
+            f.id = TPCAN_SIM_STEP_FRAME_ID;
+            memset(f.data, 0, sizeof(f.data));
+            f.data[0] = p[0];
+            f.data[1] = p[1];
+            seal(&f);
+            fw_handle_frame(&fw, &f, g_now);
+        } else if (op == 7u && pos + 5u <= size) {
+            float gain;
+            stub_policy_clip = data[pos] & 1u;
+            memcpy(&gain, data + pos + 1u, sizeof(gain));
+            stub_policy_gain = gain;
+            pos += 5u;
+        } else {
+            break;
+        }
+        check(fw.mode <= FW_MODE_FAULT);
+        if (before == FW_MODE_FAULT && !enabled) {
+            check(fw.mode == FW_MODE_FAULT);
+        }
+        check(counters_grew(&counters, &fw.counters));
+        check_outputs(fw.mode);
+    }
+    return 0;
+}

@@ -1,0 +1,21 @@
+/* main.c - the Cortex-M4F port: bring the board up, then poll the firmware core forever. */
+#include "fw_core.h"
+#include "hal_m4.h"
+
+static fw_t g_fw;  /* all firmware state is static: no heap, known RAM */
+
+int main(void)
+{
+    fw_config_t config;
+
+    config.timeout_us = FW_DEFAULT_TIMEOUT_US;
+    if (hal_m4_init() != 0) {
+        for (;;) {
+            /* no CAN: nothing to command; the actuator driver's own watchdog holds 0 N */
+        }
+    }
+    fw_init(&g_fw, &config, fw_hal_time_us());
+    for (;;) {
+        (void)fw_poll(&g_fw);
+    }
+}
