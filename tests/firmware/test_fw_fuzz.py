@@ -1,0 +1,30 @@
+"""A bounded coverage-guided fuzz run (libFuzzer with ASan and UBSan) of the frame decoder, the
+slcan parser and the state machine, whose invariants are in firmware/fuzz/fuzz_core.c."""
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from tests.firmware.conftest import ROOT
+
+FUZZ_SECONDS = 20
+
+
+def test_fuzz_finds_nothing(fw_build):
+    """libFuzzer runs FUZZ_SECONDS from the committed seeds without a crash, sanitizer report or
+    invariant violation, and executes a meaningful number of inputs."""
+    if shutil.which("clang") is None:
+        pytest.skip("clang not installed")
+    proc = subprocess.run(
+        ["make", "--no-print-directory", "fuzz", f"FUZZ_SECONDS={FUZZ_SECONDS}",
+         f"FW_BUILD={fw_build / 'fuzz'}"], cwd=ROOT, capture_output=True, text=True)
+    log = proc.stdout + proc.stderr
+    if "cannot find" in log and "libclang_rt.fuzzer" in log:
+        pytest.skip("libFuzzer runtime missing (Debian: libclang-rt-14-dev)")
+    assert proc.returncode == 0, log[-3000:]
+    runs = int(re.search(r"stat::number_of_executed_units: (\d+)", log).group(1))
+    assert runs > 1000, log[-2000:]
+    assert not list((fw_build / "fuzz/fuzz").glob("crash-*"))
