@@ -1,0 +1,91 @@
+"""Run the real ARM ELF under unicorn and count executed instructions per call.
+
+The image is loaded segment by segment at its run addresses (so ``.data`` is already in RAM),
+the function is called with LR pointing at a stop address, and a code hook counts every
+executed instruction; the stack area is painted so the high-water mark can be read afterwards.
+unicorn has no Cortex-M0+ model: the M0+ build (ARMv6-M, the same instruction set) runs on its
+Cortex-M0 model.
+"""
+from __future__ import annotations
+
+import struct
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from export.target import FLASH_BASE, RAM_BASE, RAM_SIZE, Target
+
+STOP = FLASH_BASE + 0x7FF00  # inside the mapped flash, past any image this project makes
+SCRATCH = RAM_BASE + 0x10000  # arguments live here, well away from .data/.bss
+STACK_TOP = RAM_BASE + RAM_SIZE
+STACK_PAINT = 0x4000
+PAINT = 0xA5
+
+
+@dataclass
+class Call:
+    instructions: int
+    by_address: Counter
+    stack_bytes: int
+    r0: int
+    s0: float
+
+
+class Machine:
+    def __init__(self, elf: Path, target: Target):
+        import unicorn
+        from elftools.elf.elffile import ELFFile
+        from unicorn import arm_const
+
+        self.uc = unicorn.Uc(unicorn.UC_ARCH_ARM, unicorn.UC_MODE_THUMB | unicorn.UC_MODE_MCLASS)
+        self.uc.ctl_set_cpu_model(getattr(arm_const, target.unicorn_cpu))
+        self.arm = arm_const
+        self.uc.mem_map(FLASH_BASE, 0x80000)
+        self.uc.mem_map(RAM_BASE, RAM_SIZE)
+        self.symbols: dict[str, int] = {}
+        with open(elf, "rb") as f:
+            ef = ELFFile(f)
+            for seg in ef.iter_segments():
+                if seg["p_type"] == "PT_LOAD" and seg["p_filesz"]:
+                    self.uc.mem_write(seg["p_vaddr"], seg.data())
+            symtab = ef.get_section_by_name(".symtab")
+            for sym in symtab.iter_symbols():
+                if sym.name and sym["st_info"]["type"] in ("STT_FUNC", "STT_OBJECT"):
+                    self.symbols[sym.name] = sym["st_value"]
+        self._count = 0
+        self._addresses: Counter = Counter()
+        self.uc.hook_add(unicorn.UC_HOOK_CODE, self._hook)
+
+    def _hook(self, uc, address, size, user_data):
+        self._count += 1
+        self._addresses[address] += 1
+
+    def write_floats(self, addr: int, values) -> None:
+        self.uc.mem_write(addr, np.asarray(values, dtype="<f4").tobytes())
+
+    def read_floats(self, addr: int, n: int) -> np.ndarray:
+        return np.frombuffer(bytes(self.uc.mem_read(addr, 4 * n)), dtype="<f4").copy()
+
+    def call(self, name: str, *args: int) -> Call:
+        """Call function ``name`` with integer/pointer arguments; count what it executes."""
+        a = self.arm
+        self.uc.mem_write(STACK_TOP - STACK_PAINT, bytes([PAINT]) * STACK_PAINT)
+        for reg, value in zip((a.UC_ARM_REG_R0, a.UC_ARM_REG_R1, a.UC_ARM_REG_R2,
+                               a.UC_ARM_REG_R3), args):
+            self.uc.reg_write(reg, value)
+        self.uc.reg_write(a.UC_ARM_REG_SP, STACK_TOP)
+        self.uc.reg_write(a.UC_ARM_REG_LR, STOP | 1)
+        self._count, self._addresses = 0, Counter()
+        self.uc.emu_start(self.symbols[name] | 1, STOP, count=10_000_000)
+        painted = bytes(self.uc.mem_read(STACK_TOP - STACK_PAINT, STACK_PAINT))
+        used = next((STACK_PAINT - i for i, b in enumerate(painted) if b != PAINT), 0)
+        r0 = self.uc.reg_read(a.UC_ARM_REG_R0)
+        s0 = struct.unpack("<f", struct.pack("<I", self.uc.reg_read(a.UC_ARM_REG_S0)))[0] \
+            if hasattr(a, "UC_ARM_REG_S0") else float("nan")
+        return Call(self._count, self._addresses, used, r0, s0)
+
+    @staticmethod
+    def signed(r0: int) -> int:
+        return r0 - (1 << 32) if r0 & 0x80000000 else r0

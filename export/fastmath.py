@@ -1,0 +1,241 @@
+"""Single-precision approximations of the math the policy needs, as C99 source text.
+
+They replace newlib's ``sinf``/``cosf``/``expm1f``/``tanhf`` (1351 instructions per cartpole
+step with those, see NOTES.md) so that a step fits the Cortex-M4F budget and the generated code
+needs no libm. Each is range reduction plus a short polynomial; the measured maximum errors
+against double precision are checked by ``tests/export/test_fastmath.py`` over the stated ranges:
+
+========================  ================================  ===============================
+function                  range tested                      max error (tested bound)
+========================  ================================  ===============================
+``sinf``, ``cosf``        \\|x\\| <= 8192 (wrapped angles:     2e-7 absolute (|x| <= pi),
+                          \\|x\\| <= pi)                       6e-7 absolute (|x| <= 8192)
+``expm1f``                x <= 0 (ELU, tanh only call it    2e-7 relative, 6e-8 absolute
+                          with x <= 0)
+``tanhf``                 all finite x                      3e-7 relative, 1.2e-7 absolute
+========================  ================================  ===============================
+
+* sin/cos: x = j pi/2 + r with a three-part Cody-Waite pi/2 (exact products for |j| < 2^12),
+  then Cephes' minimax polynomials for sin and cos on [-pi/4, pi/4], chosen by j mod 4. Beyond
+  |x| = 8192 the reduction loses bits; the policy only feeds it wrapped angles.
+* expm1: x = k ln 2 + r, |r| <= ln2/2, expm1(r) = r + r^2 q(r) with q of degree 4 fitted for
+  relative error (1.6e-8 in exact arithmetic), 2^k built from the bits of the rounding sum, and
+  expm1(x) = 2^k p + (2^k - 1): for k = 0 that is p exactly, so tiny |x| keeps its relative
+  accuracy.
+* tanh(x) = -e / (e + 2) with e = expm1(-2|x|), sign restored; |x| > 9.1 gives +-1.
+
+``PFX_`` in the text is replaced by the module prefix (``policy_``).
+"""
+from __future__ import annotations
+
+PROVIDES = ("sinf", "cosf", "expm1f", "tanhf")
+"""libm names that the approximations replace"""
+
+COMMON = r"""
+/* Bit access to a float; union punning is defined behaviour in C99 (6.5.2.3, footnote 82). */
+typedef union {
+    float f;
+    uint32_t u;
+} PFX_bits_t;
+
+/* a * b + c, fused where the FPU has it (one instruction, one rounding). GCC needs the builtin
+ * (ISO C modes turn contraction off); clang contracts under the pragma (its builtin would call
+ * libm's fmaf on bare metal). Without an FMA unit it is a plain multiply-add. */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT ON
+#define PFX_MADD(a, b, c) ((a) * (b) + (c))
+#elif defined(__GNUC__) && defined(__ARM_FEATURE_FMA)
+#define PFX_MADD(a, b, c) __builtin_fmaf((a), (b), (c))
+#else
+#define PFX_MADD(a, b, c) ((a) * (b) + (c))
+#endif
+
+#define PFX_PI 0x1.921fb6p+1f     /* pi rounded to float */
+#define PFX_TWO_PI 0x1.921fb6p+2f /* 2 pi rounded to float, bits 0x40c90fdb */
+"""
+
+WRAP = r"""
+/* Exact fmod(x, PFX_TWO_PI) for finite |x| > PFX_TWO_PI (bit-serial long division, as musl's
+ * fmodf: at most 126 + 23 iterations, no libm). The sign is that of x. */
+static float PFX_fmod_two_pi(float x)
+{
+    PFX_bits_t v;
+    const uint32_t my = 0x00c90fdbu; /* mantissa of PFX_TWO_PI with the implicit bit */
+    const int32_t ey = 0x81;         /* its biased exponent */
+    uint32_t sign;
+    uint32_t m;
+    int32_t ex;
+
+    v.f = x;
+    sign = v.u & 0x80000000u;
+    ex = (int32_t)((v.u >> 23) & 0xffu);
+    m = (v.u & 0x007fffffu) | 0x00800000u;
+    for (; ex > ey; --ex) {
+        if (m >= my) {
+            m -= my;
+        }
+        m <<= 1;
+    }
+    if (m >= my) {
+        m -= my;
+    }
+    if (m == 0u) {
+        v.u = sign;
+        return v.f;
+    }
+    while (m < 0x00800000u) { /* the result is normal: ex stays >= 0x81 - 23 */
+        m <<= 1;
+        --ex;
+    }
+    v.u = sign | ((uint32_t)ex << 23) | (m & 0x007fffffu);
+    return v.f;
+}
+
+/* Angle wrapped to [-pi, pi): r = fmod(a + pi, 2 pi), plus 2 pi if r < 0, minus pi, all in
+ * float. fmod is exact, so this is bit for bit the torch reference (export/deployable.py).
+ * The common cases (|a| < 3 pi) cost two comparisons and at most two additions. */
+static float PFX_wrap_angle(float a)
+{
+    float t = a + PFX_PI;
+    float r;
+
+    if (t >= 0.0f && t < PFX_TWO_PI) {
+        r = t;
+    } else if (t < 0.0f && t > -PFX_TWO_PI) {
+        r = t + PFX_TWO_PI;
+    } else if (t >= PFX_TWO_PI && t < 2.0f * PFX_TWO_PI) {
+        r = t - PFX_TWO_PI; /* exact (Sterbenz), equal to fmod */
+    } else {
+        r = PFX_fmod_two_pi(t);
+        if (r < 0.0f) {
+            r += PFX_TWO_PI;
+        }
+    }
+    return r - PFX_PI;
+}
+"""
+
+COMMON += r"""
+/* Round to the nearest integer (ties to even) for |v| < 2^22, as a float. */
+#define PFX_ROUND_MAGIC 0x1.8p+23f
+"""
+
+SINCOS = r"""
+/* sin(x) and cos(x) for |x| <= 8192, one shared reduction; see export/fastmath.py. */
+static void PFX_sincosf(float x, float *sin_x, float *cos_x)
+{
+    const float j = (x * 0x1.45f306p-1f + PFX_ROUND_MAGIC) - PFX_ROUND_MAGIC; /* x 2/pi */
+    float r = PFX_MADD(j, -0x1.92p+0f, x);      /* pi/2 = 1.5703125 */
+    float z;
+    float s;
+    float c;
+    float t;
+    uint32_t q;
+
+    r = PFX_MADD(j, -0x1.fb4p-12f, r);          /*      + 4.8375129699707031e-4 */
+    r = PFX_MADD(j, -0x1.4442d2p-24f, r);       /*      + 7.5497899548918822e-8 */
+    q = (uint32_t)(int32_t)j;
+    z = r * r;
+    s = PFX_MADD(z, -0x1.9943f2p-13f, 0x1.11073cp-7f); /* Cephes sinf */
+    s = PFX_MADD(z, s, -0x1.555546p-3f);
+    s = PFX_MADD(r * z, s, r);
+    c = PFX_MADD(z, 0x1.99eb9cp-16f, -0x1.6c0c34p-10f); /* Cephes cosf */
+    c = PFX_MADD(z, c, 0x1.55554ap-5f);
+    c = PFX_MADD(z * z, c, PFX_MADD(z, -0.5f, 1.0f));
+    if ((q & 1u) != 0u) { /* odd quadrant: sin(x) = +-cos(r), cos(x) = -+sin(r) */
+        t = s;
+        s = c;
+        c = -t;
+    }
+    if ((q & 2u) != 0u) {
+        s = -s;
+        c = -c;
+    }
+    *sin_x = s;
+    *cos_x = c;
+}
+"""
+
+SINF = r"""
+static float PFX_sinf(float x)
+{
+    float s;
+    float c;
+
+    PFX_sincosf(x, &s, &c);
+    return s;
+}
+
+"""
+
+COSF = r"""
+static float PFX_cosf(float x)
+{
+    float s;
+    float c;
+
+    PFX_sincosf(x, &s, &c);
+    return c;
+}
+
+"""
+
+EXPM1F = r"""
+/* exp(x) - 1 for x <= 0 (its callers: ELU, tanh); see export/fastmath.py. */
+static float PFX_expm1f(float x)
+{
+    PFX_bits_t t;
+    PFX_bits_t scale;
+    float k;
+    float r;
+    float p;
+
+    if (x < -17.5f) {
+        return -1.0f; /* exp(x) < 2.6e-8 < half an ulp of 1 */
+    }
+    t.f = x * 0x1.715476p+0f + PFX_ROUND_MAGIC; /* k = round(x / ln 2) in the low bits */
+    k = t.f - PFX_ROUND_MAGIC;
+    scale.u = (t.u << 23) + 0x3f800000u;        /* 2^k: k + 127 in the exponent field */
+    r = PFX_MADD(k, -0x1.62e4p-1f, x);          /* ln 2 = 0.693145751953125 */
+    r = PFX_MADD(k, -0x1.7f7d1cp-20f, r);       /*      + 1.4286068203094173e-6 */
+    p = PFX_MADD(r, 0x1.6d7536p-10f, 0x1.12297ap-7f);
+    p = PFX_MADD(r, p, 0x1.5554acp-5f);
+    p = PFX_MADD(r, p, 0x1.5554acp-3f);
+    p = PFX_MADD(r, p, 0.5f);
+    p = PFX_MADD(r * r, p, r);                  /* expm1(r) */
+    return PFX_MADD(scale.f, p, scale.f - 1.0f); /* 2^k (1 + p) - 1, exact p when k = 0 */
+}
+"""
+
+TANHF = r"""
+/* tanh(x) for all x; NaN stays NaN; see export/fastmath.py. */
+static float PFX_tanhf(float x)
+{
+    const float a = x < 0.0f ? -x : x;
+    float t;
+
+    if (a > 9.1f) {
+        t = 1.0f;
+    } else if (a <= 9.1f) {
+        const float e = PFX_expm1f(-2.0f * a);
+        t = -e / (e + 2.0f);
+    } else {
+        return x; /* NaN */
+    }
+    return x < 0.0f ? -t : t;
+}
+"""
+
+
+PIECES = {"wrap_angle": (WRAP, ()), "sincosf": (SINCOS, ()), "sinf": (SINF, ("sincosf",)),
+          "cosf": (COSF, ("sincosf",)), "expm1f": (EXPM1F, ()), "tanhf": (TANHF, ("expm1f",))}
+"""piece -> (C text, pieces it needs); only what is used is emitted (-Wunused-function)"""
+
+
+def c_source(prefix: str, needed: set[str]) -> str:
+    """The helper functions named in ``needed`` (and their dependencies), for one prefix."""
+    want = set(needed)
+    for name in list(want):
+        want.update(PIECES[name][1])
+    text = COMMON + "".join(PIECES[n][0] for n in PIECES if n in want)
+    return text.replace("PFX_", prefix + "_")

@@ -1,0 +1,183 @@
+"""Read what users export: a training run, or a foreign actor (plain torch module, SB3 ``.zip``,
+rsl_rl state dict). Each reader returns a ``Source``: the checked ``Network`` plus what the
+report and the banner need (file sizes, SHA-256, system and augmentation group when known).
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import re
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from export.network import ExportError, Network, from_sequential, make_network
+
+
+@dataclass(frozen=True)
+class Source:
+    name: str
+    """export name, the run directory's or the file's stem"""
+    network: Network
+    checkpoint: Path
+    """the file the weights came from (for a run: its training checkpoint)"""
+    checkpoint_sha256: str
+    checkpoint_bytes: int
+    actor_bytes: int
+    """the actor alone: its state dict as torch.save writes it"""
+    system: str | None = None
+    augmentation_group: str | None = None
+    kind: str = "run"
+    """run | torch-module | sb3-zip | rsl-rl"""
+    extra_files: dict[str, str] = field(default_factory=dict)
+    """other files that fed the export, name -> sha256 (for the banner)"""
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def actor_bytes(network: Network) -> int:
+    buf = io.BytesIO()
+    torch.save(network.to_torch().state_dict(), buf)
+    return len(buf.getvalue())
+
+
+def _source(name, network, checkpoint: Path, **kw) -> Source:
+    return Source(name=name, network=network, checkpoint=checkpoint,
+                  checkpoint_sha256=sha256(checkpoint), checkpoint_bytes=checkpoint.stat().st_size,
+                  actor_bytes=actor_bytes(network), **kw)
+
+
+def _need_file(path: Path, what: str) -> Path:
+    path = Path(path)
+    if not path.is_file():
+        raise ExportError(f"{path}: no such {what}")
+    return path
+
+
+# -- a training run ---------------------------------------------------------------------------
+def load_run(run_dir: Path) -> Source:
+    """``runs/<name>/``: ``config.json`` plus ``actor.pt`` (or, lacking it, ``model.zip``)."""
+    from training.actor import ActorFileError, load_actor
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ExportError(f"{run_dir}: no such run directory")
+    config_path = run_dir / "config.json"
+    try:
+        config = json.loads(config_path.read_text())
+    except FileNotFoundError:
+        raise ExportError(f"{run_dir}: no config.json (is this a run directory?)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ExportError(f"{config_path}: not valid JSON ({exc.__class__.__name__})") from None
+    actor_path, model_path = run_dir / "actor.pt", run_dir / "model.zip"
+    if actor_path.is_file():
+        try:
+            mlp, meta = load_actor(actor_path)
+        except ActorFileError as exc:
+            raise ExportError(str(exc)) from None
+        network = from_sequential(mlp, str(actor_path))
+        system, group = meta["system"], meta["augmentation_group"]
+    elif model_path.is_file():
+        network = load_sb3_zip(model_path).network
+        system, group = config.get("system"), config.get("augmentation_group")
+    else:
+        raise ExportError(f"{run_dir}: no checkpoint (neither actor.pt nor model.zip)")
+    for key, value in (("system", system), ("augmentation_group", group)):
+        if config.get(key) not in (None, value):
+            raise ExportError(f"{run_dir}: config.json says {key}={config.get(key)!r} but the "
+                              f"actor says {value!r}")
+    checkpoint = model_path if model_path.is_file() else actor_path
+    extra = {p.name: sha256(p) for p in (actor_path, config_path) if p.is_file()}
+    return _source(run_dir.name, network, checkpoint, system=system, augmentation_group=group,
+                   kind="run", extra_files=extra)
+
+
+# -- a plain torch.nn.Sequential --------------------------------------------------------------
+_SAFE_MODULES = [nn.Sequential, nn.Linear, nn.ELU, nn.ReLU, nn.Tanh, nn.Identity]
+
+
+def load_torch_module(path: Path, name: str | None = None) -> Source:
+    """``torch.save(module)`` of a Sequential; unpickled with only the supported classes allowed,
+    so a file holding any other class is refused without running its code."""
+    path = _need_file(path, "torch module file")
+    try:
+        with torch.serialization.safe_globals(_SAFE_MODULES + [set]):
+            module = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for corrupt or foreign pickles
+        msg = str(exc)
+        found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", msg)
+        if found:
+            raise ExportError(f"{path}: unsupported layer or object {found.group(1)} "
+                              f"(supported: Linear, ELU, ReLU, Tanh in a Sequential)") from None
+        raise ExportError(f"{path}: not a readable torch file ({type(exc).__name__})") from None
+    if isinstance(module, dict):
+        raise ExportError(f"{path}: holds a state dict, not a module; use --rsl-rl for "
+                          f"actor state dicts or save the module itself")
+    network = from_sequential(module, str(path))
+    return _source(name or path.stem, network, path, kind="torch-module")
+
+
+# -- stable-baselines3 ------------------------------------------------------------------------
+_SB3_ACTIVATION = re.compile(r"torch\.nn\.modules\.activation\.(\w+)")
+
+
+def load_sb3_zip(path: Path, name: str | None = None, activation: str | None = None) -> Source:
+    """The actor of an SB3 on-policy ``ActorCriticPolicy`` (PPO/A2C ``MlpPolicy``) from its zip:
+    ``mlp_extractor.policy_net`` then ``action_net``, read without importing SB3."""
+    path = _need_file(path, "SB3 zip file")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            data = json.loads(zf.read("data"))
+            with zf.open("policy.pth") as f:
+                state = torch.load(io.BytesIO(f.read()), map_location="cpu", weights_only=True)
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, OSError, RuntimeError) as exc:
+        raise ExportError(f"{path}: not a readable SB3 zip ({type(exc).__name__}: "
+                          f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+    if "action_net.weight" not in state:
+        raise ExportError(f"{path}: no action_net in policy.pth: only on-policy "
+                          f"ActorCriticPolicy actors (PPO, A2C MlpPolicy) are supported")
+    if activation is None:
+        kwargs = data.get("policy_kwargs") or {}
+        found = _SB3_ACTIVATION.search(str(kwargs.get("activation_fn", "")))
+        activation = found.group(1).lower() if found else "tanh"  # SB3's default is Tanh
+    prefix = "mlp_extractor.policy_net."
+    indices = sorted({int(k[len(prefix):].split(".")[0]) for k in state
+                      if k.startswith(prefix) and k.endswith(".weight")})
+    layers = [(state[f"{prefix}{i}.weight"], state.get(f"{prefix}{i}.bias"), activation)
+              for i in indices]
+    layers.append((state["action_net.weight"], state.get("action_net.bias"), "none"))
+    network = make_network(layers, str(path))
+    return _source(name or path.stem, network, path, kind="sb3-zip")
+
+
+# -- rsl_rl -----------------------------------------------------------------------------------
+def load_rsl_rl(path: Path, name: str | None = None, activation: str = "elu") -> Source:
+    """An rsl_rl ``ActorCritic``: a checkpoint ``{"model_state_dict": ...}`` as its runner saves
+    it, or the bare state dict; the actor is ``actor.<i>.weight/bias`` (Linear layers at the
+    indices of an nn.Sequential, the activation, rsl_rl's default ELU, between them). The
+    checkpoint does not record the activation: pass ``activation`` when it was not ELU."""
+    path = _need_file(path, "rsl_rl checkpoint")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for corrupt files
+        raise ExportError(f"{path}: not a readable torch file ({type(exc).__name__})") from None
+    state = payload.get("model_state_dict", payload) if isinstance(payload, dict) else None
+    if not isinstance(state, dict):
+        raise ExportError(f"{path}: not an rsl_rl checkpoint or state dict")
+    if any("normalizer" in k for k in state) or "obs_norm_state_dict" in payload:
+        raise ExportError(f"{path}: has an observation normalizer, which this exporter does not "
+                          f"fold in yet; export a checkpoint trained without it")
+    indices = sorted({int(k.split(".")[1]) for k in state
+                      if re.fullmatch(r"actor\.\d+\.weight", k)})
+    if not indices:
+        raise ExportError(f"{path}: no actor.<i>.weight entries (not an rsl_rl ActorCritic)")
+    layers = [(state[f"actor.{i}.weight"], state.get(f"actor.{i}.bias"),
+               activation if n < len(indices) - 1 else "none") for n, i in enumerate(indices)]
+    network = make_network(layers, str(path))
+    return _source(name or path.stem, network, path, kind="rsl-rl")
