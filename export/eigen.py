@@ -126,9 +126,13 @@ inline int act(const StateVec &state, const OutVec &prev_action, OutVec &action)
     {{
 {aug_cpp.rstrip()}
     }}
-    const int rc = infer(nn_in, action);
+    action = network(nn_in);
+    if (!action.allFinite()) {{
+        action.setZero();
+        return kErrRange;
+    }}
     action = action.cwiseMax(-1.0f).cwiseMin(1.0f);
-    return rc;
+    return kOk;
 }}
 
 /* Same as policy_step(): raw state -> clipped command; updates ctx.prev_action. */

@@ -9,7 +9,6 @@ Cortex-M0 model.
 from __future__ import annotations
 
 import struct
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +26,7 @@ PAINT = 0xA5
 @dataclass
 class Call:
     instructions: int
-    by_address: Counter
+    trace: list
     stack_bytes: int
     r0: int
     s0: float
@@ -54,13 +53,11 @@ class Machine:
             for sym in symtab.iter_symbols():
                 if sym.name and sym["st_info"]["type"] in ("STT_FUNC", "STT_OBJECT"):
                     self.symbols[sym.name] = sym["st_value"]
-        self._count = 0
-        self._addresses: Counter = Counter()
+        self._trace: list[int] = []
         self.uc.hook_add(unicorn.UC_HOOK_CODE, self._hook)
 
     def _hook(self, uc, address, size, user_data):
-        self._count += 1
-        self._addresses[address] += 1
+        self._trace.append(address)
 
     def write_floats(self, addr: int, values) -> None:
         self.uc.mem_write(addr, np.asarray(values, dtype="<f4").tobytes())
@@ -77,14 +74,18 @@ class Machine:
             self.uc.reg_write(reg, value)
         self.uc.reg_write(a.UC_ARM_REG_SP, STACK_TOP)
         self.uc.reg_write(a.UC_ARM_REG_LR, STOP | 1)
-        self._count, self._addresses = 0, Counter()
+        self._trace = []
         self.uc.emu_start(self.symbols[name] | 1, STOP, count=10_000_000)
         painted = bytes(self.uc.mem_read(STACK_TOP - STACK_PAINT, STACK_PAINT))
         used = next((STACK_PAINT - i for i, b in enumerate(painted) if b != PAINT), 0)
         r0 = self.uc.reg_read(a.UC_ARM_REG_R0)
         s0 = struct.unpack("<f", struct.pack("<I", self.uc.reg_read(a.UC_ARM_REG_S0)))[0] \
             if hasattr(a, "UC_ARM_REG_S0") else float("nan")
-        return Call(self._count, self._addresses, used, r0, s0)
+        return Call(len(self._trace), self._trace, used, r0, s0)
+
+    def float_result(self, call: Call, hard_float: bool) -> float:
+        """A float return value: s0 under the hard-float ABI, r0 under soft float."""
+        return call.s0 if hard_float else struct.unpack("<f", struct.pack("<I", call.r0))[0]
 
     @staticmethod
     def signed(r0: int) -> int:

@@ -65,8 +65,10 @@ def harness_source(prefix: str, full: bool) -> str:
     call = (f"    {p}_init(&harness_ctx);\n"
             f"    harness_rc = {p}_step(&harness_ctx, harness_input, out);\n") if full else (
             f"    harness_rc = {p}_infer(harness_input, out);\n")
+    call = ("#ifdef HARNESS_SELF_TEST\n"
+            f"    harness_self_test = {p}_self_test();\n#endif\n") + call
     n_in = f"{P}_STATE_DIM" if full else f"{P}_IN_DIM"
-    ctx = f"static {p}_ctx_t harness_ctx;\n" if full else ""
+    ctx = f"{p}_ctx_t harness_ctx;\n" if full else ""
     return f"""/* Minimal bare-metal image around the policy (export/target.py). */
 #include <stdint.h>
 #include "{p}.h"
@@ -77,11 +79,11 @@ void harness_reset(void);
 __attribute__((section(".isr_vector"), used))
 void (*const harness_vectors[2])(void) = {{(void (*)(void))&_estack, harness_reset}};
 
-#ifndef HARNESS_EMPTY
+/* The same variables in every image, so that image differences are the policy's alone. */
 {ctx}float harness_input[{n_in}] = {{0.1f}};
 volatile float harness_out[{P}_OUT_DIM];
 volatile int harness_rc;
-#endif
+volatile float harness_self_test;
 
 void harness_reset(void)
 {{
@@ -105,7 +107,11 @@ void harness_reset(void)
 class Build:
     target: Target
     elf: Path
+    """one control step after init (the policy module's step path)"""
+    boot_elf: Path
+    """the same plus the boot-time self-test (what a firmware would flash)"""
     empty_elf: Path
+    """the harness alone"""
     obj: Path
     workdir: Path
 
@@ -122,7 +128,7 @@ def _run(cmd: list[str], cwd: Path) -> str:
 
 
 def build(export_dir: Path, workdir: Path, target: Target, prefix: str, full: bool) -> Build:
-    """Compile the policy and link both images for ``target`` in ``workdir``."""
+    """Compile the policy and link the three images for ``target`` in ``workdir``."""
     workdir.mkdir(parents=True, exist_ok=True)
     for f in (f"{prefix}.c", f"{prefix}.h", f"{prefix}_vectors.h"):
         shutil.copy(export_dir / f, workdir / f)
@@ -131,14 +137,75 @@ def build(export_dir: Path, workdir: Path, target: Target, prefix: str, full: bo
     common = [ARM_GCC, *target.flags, OPT, "-ffunction-sections", "-fdata-sections"]
     _run(common + WARNINGS + ["-fstack-usage", "-fcallgraph-info=su", "-c", f"{prefix}.c",
                               "-o", f"{prefix}.o"], workdir)
-    _run(common + ["-std=c99", "-Wall", "-c", "harness.c", "-o", "harness.o"], workdir)
-    _run(common + ["-DHARNESS_EMPTY", "-std=c99", "-c", "harness.c", "-o", "empty.o"], workdir)
     link = [ARM_GCC, *target.flags, "-nostartfiles", "--specs=nano.specs", "--specs=nosys.specs",
             "-Wl,--gc-sections", "-T", "link.ld"]
-    _run(link + ["harness.o", f"{prefix}.o", "-lm", "-o", "policy.elf"], workdir)
-    _run(link + ["empty.o", "-o", "empty.elf"], workdir)
-    return Build(target, workdir / "policy.elf", workdir / "empty.elf", workdir / f"{prefix}.o",
-                 workdir)
+    for name, defs, with_policy in (("policy", [], True), ("boot", ["-DHARNESS_SELF_TEST"], True),
+                                    ("empty", ["-DHARNESS_EMPTY"], False)):
+        _run(common + defs + ["-std=c99", "-Wall", "-c", "harness.c", "-o", f"{name}_h.o"],
+             workdir)
+        objs = [f"{name}_h.o"] + ([f"{prefix}.o", "-lm"] if with_policy else [])
+        _run(link + objs + ["-o", f"{name}.elf"], workdir)
+    return Build(target, workdir / "policy.elf", workdir / "boot.elf", workdir / "empty.elf",
+                 workdir / f"{prefix}.o", workdir)
+
+
+def disassembly(elf: Path) -> dict[int, tuple[str, str]]:
+    """address -> (mnemonic, operands) from objdump."""
+    out = _run(["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(elf)], elf.parent)
+    table = {}
+    for line in out.splitlines():
+        m = re.match(r"^\s+([0-9a-f]+):\s+(\S+)\s*(.*)$", line)
+        if m:
+            table[int(m.group(1), 16)] = (m.group(2), m.group(3))
+    return table
+
+
+def _nregs(ops: str) -> int:
+    """Registers in a {r4, r5, lr} / {s16-s21} list."""
+    m = re.search(r"\{([^}]*)\}", ops)
+    if not m:
+        return 1
+    n = 0
+    for part in m.group(1).split(","):
+        part = part.strip()
+        r = re.match(r"[a-z]+(\d+)-[a-z]+(\d+)", part)
+        n += int(r.group(2)) - int(r.group(1)) + 1 if r else 1
+    return n
+
+
+def cycle_estimate(trace: list[int], dis: dict[int, tuple[str, str]], target: Target
+                   ) -> tuple[int, int]:
+    """(low, high) cycle ESTIMATE of an executed address trace, from the per-instruction timings
+    of the Cortex-M4 / M0+ technical reference manuals, zero wait-state memory assumed.
+    M4: loads/stores 1-2 (pipelined or not), VFMA/VMLA 3, VDIV/VSQRT 14, taken branches 2-4.
+    M0+: loads/stores 2, taken branches 2-3, MULS 1 or 32 (fast or small multiplier)."""
+    low = high = 0
+    m4 = target.hard_float
+    for i, addr in enumerate(trace):
+        mnem, ops = dis.get(addr, ("?", ""))
+        base = mnem.split(".")[0]
+        nxt = trace[i + 1] if i + 1 < len(trace) else None
+        size = 2 if (nxt is not None and nxt == addr + 2) else 4
+        taken = nxt is not None and nxt not in (addr + 2, addr + 4)
+        lo = hi = 1
+        if base in ("vfma", "vfms", "vfnma", "vfnms", "vmla", "vmls", "vnmla", "vnmls"):
+            lo = hi = 3
+        elif base in ("vdiv", "vsqrt"):
+            lo = hi = 14
+        elif base in ("ldm", "ldmia", "stm", "stmia", "stmdb", "push", "pop", "vldmia", "vstmia",
+                      "vpush", "vpop", "vldmdb", "vstmdb"):
+            lo = hi = 1 + _nregs(ops)
+        elif base.startswith(("ldr", "str", "vldr", "vstr")):
+            lo, hi = (1, 2) if m4 else (2, 2)
+        elif base in ("muls", "mul") and not m4:
+            lo, hi = 1, 32
+        elif base in ("udiv", "sdiv"):
+            lo, hi = 2, 12
+        if taken and (base.startswith("b") or "pc" in ops.split(",")[0] or base == "pop"):
+            lo, hi = lo + (1 if m4 else 1), hi + (3 if m4 else 2)
+        del size
+        low, high = low + lo, high + hi
+    return low, high
 
 
 def section_sizes(path: Path) -> dict[str, int]:

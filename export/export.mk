@@ -1,0 +1,15 @@
+# export/: C99 + Eigen export of a run, its cost report, and the parity/latency bench.
+# Included by the top-level Makefile, which defines PY, RUN and VENV_STAMP.
+EXPORT_OUT ?= build/export
+
+##@ Export
+export-c: $(VENV_STAMP) ## C99 + Eigen export of the latest train-min run (RUN=runs/<name> picks another) into build/export/<name>/, prints its cost table
+	@test -n "$(RUN)" || { echo "export-c: no run found: run 'make train-min' first or pass RUN=runs/<name>" >&2; exit 2; }
+	$(PY) -m export $(RUN) --out $(EXPORT_OUT)/$(notdir $(RUN))
+
+bench-export: $(VENV_STAMP) ## export parity (C, Eigen, emulated ARM vs torch, >=1e4 inputs), cost and host latency (RUN=... or a fixture actor)
+	$(PY) -m export.bench $(if $(RUN),--run $(RUN))
+
+BENCH_EXTRA += $(PY) -m export.bench $(if $(RUN),--run $(RUN)) || exit 1;
+
+.PHONY: export-c bench-export

@@ -1,0 +1,208 @@
+"""The cost report of one export: ``report.json`` and ``report.md``.
+
+Counts (parameters, the thesis's eq. 3.5 ``network_computations``, MACs, FLOPs with activations
+and the augmentation math, sin/cos/exp calls), bytes (training checkpoint, actor alone, C
+weights) and, per microcontroller target, the flash/RAM of the policy module and of a minimal
+firmware image, the stack bound, and the instructions executed per control step on the real
+ELF under unicorn, with a cycle range that is an estimate.
+"""
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import sympy
+
+from export.emulate import SCRATCH, Machine
+from export.network import Network
+from export.target import TARGETS, build, cycle_estimate, disassembly, section_sizes, stack_bound
+
+N_STATES = 32
+"""representative inputs per target for the instruction count (seeded)"""
+
+
+def network_counts(net: Network) -> dict:
+    from training.actor import network_computations
+
+    hidden = net.hidden
+    try:
+        nc = network_computations(net.n_in, hidden, net.n_out)
+    except ValueError:
+        nc = None  # eq. 3.5 assumes hidden layers of one width
+    macs = sum(layer.n_in * layer.n_out for layer in net.layers)
+    units = {a: sum(layer.n_out for layer in net.layers if layer.activation == a)
+             for a in ("elu", "relu", "tanh")}
+    # ELU: exp and one subtraction per unit (worst case: every unit negative); ReLU one compare;
+    # tanh: exp plus three operations.
+    act_flops = 2 * units["elu"] + units["relu"] + 4 * units["tanh"]
+    return {"params": net.n_params, "network_computations": nc, "macs": macs,
+            "network_flops": 2 * macs, "activation_flops": act_flops,
+            "exp_calls": units["elu"] + units["tanh"], "units": units}
+
+
+def augmentation_counts(full) -> dict:
+    """Operations of the pre- and post-processing around the network, from the sympy
+    definitions (common subexpressions shared, integer powers as multiplications)."""
+    if full is None:
+        return {"flops": 0, "sin": 0, "cos": 0, "exp": 0, "detail": {}}
+    s = full.system
+    exprs = [a.scale * a.expr if a.scale != 1.0 else a.expr for a in full.augmentations]
+    reps, reduced = sympy.cse(exprs) if exprs else ([], [])
+    ops = {"MUL": 0, "ADD": 0, "SIN": 0, "COS": 0, "EXP": 0}
+    for e in [e for _, e in reps] + list(reduced):
+        for node in sympy.preorder_traversal(e):
+            if isinstance(node, sympy.Mul):
+                ops["MUL"] += len(node.args) - 1
+            elif isinstance(node, sympy.Add):
+                ops["ADD"] += len(node.args) - 1
+            elif isinstance(node, sympy.Pow) and node.exp.is_Integer and node.exp > 0:
+                ops["MUL"] += int(node.exp) - 1
+            elif isinstance(node, sympy.sin):
+                ops["SIN"] += 1
+            elif isinstance(node, sympy.cos):
+                ops["COS"] += 1
+            elif isinstance(node, sympy.exp):
+                ops["EXP"] += 1
+    n_angles = sum(s.angle_state)
+    pre_post = {"obs_scaling_mul": s.n_obs, "angle_wrap_add": 3 * n_angles,
+                "clip_compare": 2 * s.n_action, "command_scale_mul": s.n_action}
+    flops = ops["MUL"] + ops["ADD"] + sum(pre_post.values())
+    return {"flops": flops, "sin": ops["SIN"], "cos": ops["COS"], "exp": ops["EXP"],
+            "detail": {"augmentation_mul": ops["MUL"], "augmentation_add": ops["ADD"],
+                       **pre_post}}
+
+
+def representative_inputs(result, n: int = N_STATES, seed: int = 1) -> np.ndarray:
+    """Seeded states from the system's initial-state ranges (what a step sees at the start of
+    an episode, Table 2.7 for the cartpole), or network inputs in [-2, 2] for a bare net."""
+    rng = np.random.default_rng(seed)
+    if result.full is None:
+        return rng.uniform(-2, 2, (n, result.source.network.n_in)).astype(np.float32)
+    s = result.full.system
+    states = rng.uniform(s.init_low, s.init_high, (n, s.n_state)).astype(np.float32)
+    states[0] = 0.0
+    return states
+
+
+def target_costs(result, workdir: Path) -> dict:
+    """Build, size and run the export for every target."""
+    p = result.options.prefix
+    full = result.full is not None
+    inputs = representative_inputs(result)
+    out = {}
+    for name, target in TARGETS.items():
+        b = build(result.out_dir, workdir / name, target, p, full)
+        img, boot, empty = (section_sizes(e) for e in (b.elf, b.boot_elf, b.empty_elf))
+        module = {k: img[k] - empty[k] for k in img}
+        with_test = {k: boot[k] - empty[k] for k in boot}
+        entry = f"{p}_step" if full else f"{p}_infer"
+        m = Machine(b.boot_elf, target)
+        dis = disassembly(b.boot_elf)
+        ctx, arg, res = SCRATCH, SCRATCH + 0x100, SCRATCH + 0x200
+        counts, cycles, stack, outputs = [], [], [], []
+        if full:
+            m.call(f"{p}_init", ctx)
+        for x in inputs:
+            m.write_floats(arg, x)
+            call = m.call(entry, ctx, arg, res) if full else m.call(entry, arg, res)
+            counts.append(call.instructions)
+            cycles.append(cycle_estimate(call.trace, dis, target))
+            stack.append(call.stack_bytes)
+            outputs.append(m.read_floats(res, result.source.network.n_out))
+        st = m.call(f"{p}_self_test")
+        out[name] = {
+            "flags": " ".join(target.flags) + " -O2",
+            "emulator": f"unicorn {target.unicorn_cpu}",
+            "policy_module": {**module, "flash": module["text"] + module["data"],
+                              "ram": module["data"] + module["bss"]},
+            "policy_module_with_self_test": {**with_test,
+                                             "flash": with_test["text"] + with_test["data"]},
+            "policy_object": section_sizes(b.obj),
+            "minimal_image": {**boot, "flash": boot["text"] + boot["data"]},
+            "empty_image": empty,
+            "stack_bound_bytes": stack_bound(b, entry),
+            "stack_measured_bytes": int(max(stack)),
+            "instructions_per_step": {"entry": entry, "inputs": len(inputs),
+                                      "first_input": counts[0], "min": int(min(counts)),
+                                      "mean": float(np.mean(counts)), "max": int(max(counts))},
+            "cycles_per_step_estimate": {
+                "low": int(min(c[0] for c in cycles)), "high": int(max(c[1] for c in cycles)),
+                "note": "ESTIMATE from TRM instruction timings over the executed trace, "
+                        "zero wait-state memory; not measured on hardware"},
+            "self_test_on_target": m.float_result(st, target.hard_float),
+            "outputs": np.asarray(outputs).tolist(),
+        }
+    return out
+
+
+def build_report(result, workdir: Path) -> dict:
+    src, net = result.source, result.source.network
+    counts = network_counts(net)
+    aug = augmentation_counts(result.full)
+    report = {
+        "name": src.name, "kind": src.kind, "generator": result.options.prefix and
+        json.loads((result.out_dir / "export.json").read_text())["generator"],
+        "math": result.options.math,
+        "system": result.full.system.name if result.full else None,
+        "augmentation_group": result.full.augmentation_group if result.full else None,
+        "sizes": net.sizes, "activations": [layer.activation for layer in net.layers],
+        **{k: counts[k] for k in ("params", "network_computations", "macs")},
+        "flops": {"network": counts["network_flops"], "activations": counts["activation_flops"],
+                  "augmentation_and_io": aug["flops"],
+                  "total": counts["network_flops"] + counts["activation_flops"] + aug["flops"]},
+        "math_calls_per_step": {"sin": aug["sin"], "cos": aug["cos"],
+                                "exp": counts["exp_calls"] + aug["exp"]},
+        "flops_detail": aug["detail"],
+        "bytes": {"checkpoint": src.checkpoint_bytes, "checkpoint_file": src.checkpoint.name,
+                  "actor": src.actor_bytes, "c_weights": 4 * net.n_params},
+        "checkpoint_sha256": src.checkpoint_sha256,
+        "targets": target_costs(result, workdir),
+    }
+    report["input_vector"] = [n for n, _ in result.full.input_names()] if result.full else None
+    return report
+
+
+def markdown(r: dict) -> str:
+    lines = [f"# Cost report: {r['name']}", "",
+             f"{r['generator']}, math `{r['math']}`, network {' -> '.join(map(str, r['sizes']))} "
+             f"({', '.join(r['activations'])})" + (f", {r['system']} / {r['augmentation_group']}"
+                                                  if r["system"] else ", bare network"), "",
+             "| quantity | value |", "|---|---|",
+             f"| parameters | {r['params']} |",
+             f"| network computations (thesis eq. 3.5) | {r['network_computations']} |",
+             f"| MACs | {r['macs']} |",
+             f"| FLOPs (network + activations + augmentation/io) | {r['flops']['network']} + "
+             f"{r['flops']['activations']} + {r['flops']['augmentation_and_io']} = "
+             f"{r['flops']['total']} |",
+             f"| sin / cos / exp per step | {r['math_calls_per_step']['sin']} / "
+             f"{r['math_calls_per_step']['cos']} / {r['math_calls_per_step']['exp']} "
+             f"(exp: worst case, every ELU unit negative) |",
+             f"| checkpoint file ({r['bytes']['checkpoint_file']}) | {r['bytes']['checkpoint']} B |",
+             f"| actor alone (state dict) | {r['bytes']['actor']} B |",
+             f"| C weights | {r['bytes']['c_weights']} B |"]
+    for name, t in r["targets"].items():
+        ips, cyc = t["instructions_per_step"], t["cycles_per_step_estimate"]
+        pm, pt, im = t["policy_module"], t["policy_module_with_self_test"], t["minimal_image"]
+        lines += [
+            f"| **{name}** (`{t['flags']}`) | |",
+            f"| policy module text / data / bss (flash) | {pm['text']} / {pm['data']} / "
+            f"{pm['bss']} B ({pm['flash']} B flash) |",
+            f"| ... with the boot self-test and its vectors | {pt['flash']} B flash |",
+            f"| minimal firmware image text / data / bss | {im['text']} / {im['data']} / {im['bss']} B |",
+            f"| stack bound (-fstack-usage call graph) / measured | "
+            f"{t['stack_bound_bytes']['bytes']} B / {t['stack_measured_bytes']} B |",
+            f"| executed instructions per step ({ips['entry']}, {ips['inputs']} inputs) | "
+            f"min {ips['min']}, mean {ips['mean']:.0f}, max {ips['max']} |",
+            f"| cycles per step, ESTIMATE (not measured) | {cyc['low']} to {cyc['high']} |",
+            f"| self-test on the emulated target | {t['self_test_on_target']:.3g} |"]
+    return "\n".join(lines) + "\n"
+
+
+def write(result) -> dict:
+    with tempfile.TemporaryDirectory(prefix="export-cost-") as work:
+        r = build_report(result, Path(work))
+    (result.out_dir / "report.json").write_text(json.dumps(r, indent=2) + "\n")
+    (result.out_dir / "report.md").write_text(markdown(r))
+    return r
