@@ -1,0 +1,233 @@
+"""Fault injection through the harness: what the link can do wrong, and what the firmware must do.
+
+Each scenario enables the firmware, runs a good step, injects one fault on the CAN link, and
+checks the firmware's observable answer (FW_ACTION force and fault bits, FW_STATUS counters).
+``run_scenarios`` returns one row per scenario; tests/sil asserts every row, and
+``python -m sim.sil ... --faults`` prints them.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import can
+import numpy as np
+
+from firmware.codec import Command, Fault, Mode
+from sim.sil.link import SilTimeout
+from sim.sil.tiers import FirmwareTier
+
+STATE = np.array([0.2, 0.1, -0.3, 0.4])
+"""a plausible sensor state near upright"""
+QUIET_FRACTION = 0.3
+"""how long "no answer" is waited for, as a fraction of the firmware's timeout"""
+
+
+@dataclass
+class Outcome:
+    name: str
+    expected: str
+    observed: str
+    ok: bool
+
+
+class Injector:
+    """Sends one step's frames through a tier's link with a fault applied."""
+
+    def __init__(self, tier: FirmwareTier, timeout_s: float):
+        self.tier, self.link, self.codec = tier, tier.link, tier.link.codec
+        self.timeout_s = timeout_s
+        self.quiet_s = timeout_s * QUIET_FRACTION
+
+    def frames(self, state=STATE) -> list[can.Message]:
+        self.tier.seq = (self.tier.seq + 1) & 0xFFFF
+        return self.codec.state_frames(self.tier.seq, state) + [
+            self.codec.step_frame(self.tier.seq, 0)]
+
+    def send(self, frames: list[can.Message]) -> None:
+        for f in frames:
+            self.link.send(f)
+
+    def answer(self, seq: int | None = None, timeout_s: float = 1.0):
+        """(action signals, status signals) for seq, or (None, None) when none came in time."""
+        seq = self.tier.seq if seq is None else seq
+        try:
+            action = self.link.wait_for("FW_ACTION", seq, timeout_s=timeout_s)
+            status = self.link.wait_for("FW_STATUS", seq, timeout_s=timeout_s)
+        except SilTimeout:
+            return None, None
+        return action.signals, status.signals
+
+    def good_step(self):
+        self.send(self.frames())
+        return self.answer()
+
+    def restart(self) -> dict:
+        self.link.drain(0.01)
+        self.tier.reset()
+        action, status = self.good_step()
+        assert action is not None and action["FAULTS"] == 0, f"firmware not healthy: {action}"
+        return status
+
+
+def fault_names(bits: int) -> str:
+    return "|".join(f.name for f in Fault if bits & f) or "none"
+
+
+def _fmt(action, status) -> str:
+    if action is None:
+        return "no answer"
+    mode = "" if status is None else f", mode {Mode(status['MODE']).name}"
+    return f"{action['FORCE']:+.4g} N, faults {fault_names(action['FAULTS'])}{mode}"
+
+
+def _flip(msg: can.Message, byte: int) -> can.Message:
+    data = bytearray(msg.data)
+    data[byte] ^= 0x21
+    return can.Message(arbitration_id=msg.arbitration_id, data=bytes(data), is_extended_id=False)
+
+
+def scenarios(inj: Injector) -> list[tuple[str, str, Callable[[], tuple[str, bool]]]]:
+    """(name, expected behaviour, run) triples; run returns (observed, ok)."""
+    codec = inj.codec
+
+    def drop_one():
+        pos, _vel, step = inj.frames()
+        inj.send([pos, step])
+        a, s = inj.answer()
+        after = inj.good_step()[0]
+        return _fmt(a, s), (a is not None and a["FORCE"] == 0 and a["FAULTS"] == Fault.MISSING
+                            and after["FAULTS"] == 0)
+
+    def drop_step_frame():
+        frames = inj.frames()
+        inj.send(frames[:2])
+        a, _ = inj.answer(timeout_s=inj.quiet_s)
+        b, s = inj.good_step()
+        return f"dropped step: {_fmt(a, None)}; next: {_fmt(b, s)}", a is None and b["FAULTS"] == 0
+
+    def drop_k(k=3):
+        for _ in range(k):
+            inj.frames()  # the steps are lost entirely, within the timeout
+        b, s = inj.good_step()
+        return _fmt(b, s), b["FAULTS"] == 0 and s["MODE"] == Mode.RUNNING
+
+    def drop_all():
+        time.sleep(inj.timeout_s * 2)
+        watchdog = inj.link.wait_for("FW_ACTION", timeout_s=1.0).signals
+        b, s = inj.good_step()
+        latched = b["FORCE"] == 0 and b["FAULTS"] & Fault.TIMEOUT and s["MODE"] == Mode.FAULT
+        inj.link.send(codec.command_frame(Command.DISABLE))
+        still = inj.link.wait_for("FW_STATUS").signals["MODE"] == Mode.FAULT
+        inj.tier.reset()
+        c, _ = inj.good_step()
+        return (f"watchdog: {watchdog['FORCE']:+.4g} N {fault_names(watchdog['FAULTS'])}; next: "
+                f"{_fmt(b, s)}; after enable: {_fmt(c, None)}",
+                bool(watchdog["FAULTS"] & Fault.TIMEOUT and watchdog["FORCE"] == 0 and latched
+                     and still and c["FAULTS"] == 0))
+
+    def delay_short():
+        frames = inj.frames()
+        time.sleep(inj.timeout_s / 4)
+        inj.send(frames)
+        a, s = inj.answer()
+        return _fmt(a, s), a is not None and a["FAULTS"] == 0
+
+    def delay_long():
+        frames = inj.frames()
+        time.sleep(inj.timeout_s * 1.5)
+        inj.send(frames)
+        a, s = inj.answer()
+        inj.tier.reset()
+        return _fmt(a, s), a is not None and a["FORCE"] == 0 and bool(a["FAULTS"] & Fault.TIMEOUT)
+
+    def duplicate():
+        before = inj.link.last_status["REJECTED_SEQ"]
+        frames = inj.frames()
+        inj.send(frames + frames)
+        a, s = inj.answer()
+        extra, _ = inj.answer(timeout_s=inj.quiet_s)
+        nxt, s2 = inj.good_step()
+        return (f"{_fmt(a, s)}; second copy: {_fmt(extra, None)}; REJECTED_SEQ +"
+                f"{s2['REJECTED_SEQ'] - before}",
+                a["FAULTS"] == 0 and extra is None and s2["REJECTED_SEQ"] - before == 1)
+
+    def reorder():
+        pos, vel, step = inj.frames()
+        inj.send([step, vel, pos])  # the step overtakes its state
+        a, s = inj.answer()
+        old_seq = inj.tier.seq
+        pos2, vel2, step2 = inj.frames()
+        inj.send([vel2, pos2, step2])  # state frames swapped: fine
+        b, s2 = inj.answer()
+        inj.send([step])  # the old step again: stale
+        stale, _ = inj.answer(old_seq, timeout_s=inj.quiet_s)
+        c, s3 = inj.good_step()
+        return (f"step first: {_fmt(a, s)}; vel before pos: {_fmt(b, s2)}; stale resend: "
+                f"{_fmt(stale, None)}",
+                a["FAULTS"] == Fault.MISSING and b["FAULTS"] == 0 and stale is None
+                and s3["REJECTED_SEQ"] - s2["REJECTED_SEQ"] == 1)
+
+    def corrupt():
+        before = inj.link.last_status["BAD_FRAME"]
+        pos, vel, step = inj.frames()
+        inj.send([_flip(pos, 2), vel, step])
+        a, s = inj.answer()
+        return (f"{_fmt(a, s)}, BAD_FRAME +{s['BAD_FRAME'] - before}",
+                a["FORCE"] == 0 and a["FAULTS"] == Fault.MISSING | Fault.BAD_FRAME
+                and s["BAD_FRAME"] - before == 1)
+
+    def nan_state():
+        bad = STATE.copy()
+        bad[1] = np.nan
+        inj.send(inj.frames(bad))
+        a, s = inj.answer()
+        return _fmt(a, s), a["FORCE"] == 0 and a["FAULTS"] == Fault.NONFINITE
+
+    def out_of_range():
+        bad = STATE.copy()
+        bad[2] = 25.0
+        inj.send(inj.frames(bad))
+        a, s = inj.answer()
+        return _fmt(a, s), a["FORCE"] == 0 and a["FAULTS"] == Fault.RANGE
+
+    def unknown_ids():
+        before = inj.link.last_status["UNKNOWN_ID"]
+        pos, vel, step = inj.frames()
+        noise = [can.Message(arbitration_id=0x7FF, data=b"\xff" * 8, is_extended_id=False),
+                 can.Message(arbitration_id=0x123, data=b"", is_extended_id=False)]
+        inj.send([pos, noise[0], vel, noise[1], step])
+        a, s = inj.answer()
+        return (f"{_fmt(a, s)}, UNKNOWN_ID +{s['UNKNOWN_ID'] - before}",
+                a["FAULTS"] == 0 and s["UNKNOWN_ID"] - before == 2)
+
+    return [
+        ("drop one frame", "safe action (0 N) + MISSING for that step, then normal", drop_one),
+        ("drop the step frame", "no answer for that SEQ, next step normal", drop_step_frame),
+        ("drop k=3 steps", "within the timeout: next step normal, no fault", drop_k),
+        ("drop all", "after the timeout: 0 N + TIMEOUT, FAULT latched through disable, "
+                     "cleared by enable", drop_all),
+        ("delay < timeout", "normal answer", delay_short),
+        ("delay > timeout", "0 N + TIMEOUT (latched)", delay_long),
+        ("duplicate", "one answer, the copy counted in REJECTED_SEQ", duplicate),
+        ("reorder", "step before its state: 0 N + MISSING; swapped state frames fine; stale "
+                    "step ignored and counted", reorder),
+        ("corrupt byte", "frame rejected by CRC: 0 N + MISSING + BAD_FRAME", corrupt),
+        ("NaN state", "0 N + NONFINITE", nan_state),
+        ("out-of-range state", "0 N + RANGE", out_of_range),
+        ("unknown ids", "ignored, counted in UNKNOWN_ID, step normal", unknown_ids),
+    ]
+
+
+def run_scenarios(tier: FirmwareTier, timeout_s: float) -> list[Outcome]:
+    inj = Injector(tier, timeout_s)
+    out = []
+    for name, expected, run in scenarios(inj):
+        inj.restart()
+        try:
+            observed, ok = run()
+        except (SilTimeout, AssertionError, TypeError, KeyError) as exc:
+            observed, ok = f"{type(exc).__name__}: {exc}", False
+        out.append(Outcome(name, expected, observed, bool(ok)))
+    return out

@@ -1,0 +1,134 @@
+"""The three controllers under test, behind one small interface.
+
+Each tier receives, every control step, the *sensor* state (true MuJoCo state with the angle
+wrapped to [-pi, pi), float64) and its quantised float32 value, which is exactly what the
+firmware decodes from the CAN frames (firmware/codec.py). The in-process tiers are fed the
+quantised value, so all three see the same observation.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from firmware.codec import Command, Mode
+from sim.sil.link import Link, SilTimeout
+
+
+@dataclass
+class Answer:
+    command: np.float32
+    """force in N"""
+    faults: int = 0
+    """firmware fault bits (0 for the in-process tiers) or the policy's error code"""
+
+
+class TorchTier:
+    """export.deployable.DeployablePolicy in eager torch, batch 1."""
+
+    name = "torch"
+
+    def __init__(self, policy):
+        self.policy = policy
+        self.prev = np.zeros((1, policy.system.n_action), dtype=np.float32)
+
+    def reset(self) -> None:
+        self.prev[:] = 0.0
+
+    def act(self, sensor: np.ndarray, state_q: np.ndarray) -> Answer:
+        action, command, status = self.policy.rollout_step(state_q[None], self.prev)
+        self.prev = action
+        return Answer(np.float32(command[0, 0]), int(status[0]))
+
+    def close(self) -> None:
+        pass
+
+
+class CTier:
+    """The generated C, in process through ctypes (export.cpolicy.CPolicy)."""
+
+    name = "c"
+
+    def __init__(self, cpolicy):
+        self.cpolicy = cpolicy
+
+    def reset(self) -> None:
+        self.cpolicy.reset()
+
+    def act(self, sensor: np.ndarray, state_q: np.ndarray) -> Answer:
+        rc, command = self.cpolicy.step(state_q)
+        return Answer(np.float32(np.asarray(command, dtype=np.float32).reshape(-1)[0]), int(rc))
+
+    def close(self) -> None:
+        pass
+
+
+class FirmwareTier:
+    """The firmware over CAN: state frames and a step frame out, the action with that SEQ back."""
+
+    name = "firmware"
+
+    def __init__(self, link: Link, *, process=None):
+        self.link, self.process = link, process
+        self.seq = 0
+
+    def _mode_command(self, command: Command, want: set[int]) -> dict:
+        self.link.send(self.link.codec.command_frame(command))
+        deadline = time.monotonic() + self.link.answer_timeout_s
+        while True:
+            status = self.link.wait_for("FW_STATUS", timeout_s=max(deadline - time.monotonic(), 1e-3),
+                                        what=f" after {command.name}")
+            if status.signals["MODE"] in want:
+                return status.signals
+
+    def reset(self) -> None:
+        status = self._mode_command(Command.ENABLE, {Mode.RUNNING, Mode.FAULT})
+        if status["MODE"] != Mode.RUNNING:
+            raise RuntimeError(f"firmware refuses to run: mode FAULT, faults 0x{status['FAULTS']:02X} "
+                               "(0x20: the policy self-test failed)")
+
+    def end_episode(self) -> None:
+        """Disable between episodes, so that the watchdog does not count the simulator's pause."""
+        self._mode_command(Command.DISABLE, {Mode.DISABLED, Mode.FAULT})
+
+    def send_step(self, sensor: np.ndarray) -> int:
+        self.seq = (self.seq + 1) & 0xFFFF
+        codec = self.link.codec
+        for msg in codec.state_frames(self.seq, sensor):
+            self.link.send(msg)
+        self.link.send(codec.step_frame(self.seq, 0))
+        return self.seq
+
+    def act(self, sensor: np.ndarray, state_q: np.ndarray) -> Answer:
+        seq = self.send_step(sensor)
+        action = self.link.wait_for("FW_ACTION", seq, what=" (is the firmware running?)")
+        self.link.wait_for("FW_STATUS", seq)
+        return Answer(np.float32(action.signals["FORCE"]), int(action.signals["FAULTS"]))
+
+    def close(self) -> None:
+        self.link.close()
+        if self.process is not None:
+            self.process.close()
+
+
+def load_torch_policy(run_dir: Path):
+    """The deployable torch policy of a run (actor.pt)."""
+    from export.deployable import DeployablePolicy
+    from sim.systems import get_system
+    from training.actor import load_actor
+
+    mlp, meta = load_actor(Path(run_dir) / "actor.pt")
+    return DeployablePolicy(get_system(meta["system"]), meta["augmentation_group"], mlp)
+
+
+def load_c_policy(policy_dir: Path):
+    """The generated C of a run, compiled and loaded in process."""
+    from export.cpolicy import CPolicy
+
+    return CPolicy.build(Path(policy_dir))
+
+
+__all__ = ["Answer", "TorchTier", "CTier", "FirmwareTier", "SilTimeout", "load_torch_policy",
+           "load_c_policy"]
