@@ -261,6 +261,23 @@ def _augment_code(p: str, full: FullPolicy, math: str) -> tuple[str, dict[str, i
     return "\n".join(lines) + "\n", dict(rendering.function_calls)
 
 
+def activations(net: Network) -> list[str]:
+    return sorted({layer.activation for layer in net.layers} - {"none"})
+
+
+def needed_helpers(full: FullPolicy | None, acts: list[str], calls: dict[str, int],
+                   math: str) -> set[str]:
+    """The fastmath pieces a module uses (unused static functions would not compile clean)."""
+    needed = {"wrap_angle"} if full is not None and any(full.system.angle_state) else set()
+    if math == "fast":
+        needed |= {n for n in calls if n in fastmath.PROVIDES}
+        if {"sinf", "cosf"} <= needed:  # one shared reduction, see _augment_code
+            needed = (needed - {"sinf", "cosf"}) | {"sincosf"}
+        for a in acts:
+            needed |= {"elu": {"expm1f"}, "tanh": {"tanhf"}}.get(a, set())
+    return needed
+
+
 def _uses_libm(c_text: str, math: str) -> bool:
     if math == "libm":
         return True
@@ -363,16 +380,8 @@ def source(net: Network, full: FullPolicy | None, vec: Vectors, banner: Banner,
     aug = ""
     if full is not None:
         aug, calls = _augment_code(p, full, opt.math)
-    acts = sorted({layer.activation for layer in net.layers} - {"none"})
-    needed = {"wrap_angle"} if full is not None and any(full.system.angle_state) else set()
-    if opt.math == "fast":
-        needed |= {n for n in calls if n in fastmath.PROVIDES}
-        if "sinf" in needed and "cosf" in needed:
-            needed -= {"sinf", "cosf"}
-            needed.add("sincosf")
-        for a in acts:
-            needed |= {"elu": {"expm1f"}, "tanh": {"tanhf"}}.get(a, set())
-    body = [fastmath.c_source(p, needed)]
+    acts = activations(net)
+    body = [fastmath.c_source(p, needed_helpers(full, acts, calls, opt.math))]
     if opt.math == "libm":
         body.append(f"\n#define {p}_sinf sinf\n#define {p}_cosf cosf\n"
                     f"#define {p}_expm1f expm1f\n#define {p}_tanhf tanhf\n")

@@ -22,16 +22,13 @@ def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner
     p = opt.prefix
     ns = f"{p}_eigen"
     guard = f"{p.upper()}_EIGEN_HPP"
-    acts = sorted({layer.activation for layer in net.layers} - {"none"})
+    acts = cgen.activations(net)
     aug, calls = ("", {})
     if full is not None:
         aug, calls = cgen._augment_code(p, full, opt.math)
-    needed = {"wrap_angle"} if full is not None and any(full.system.angle_state) else set()
-    if opt.math == "fast":
-        needed |= {n for n in calls if n in fastmath.PROVIDES}
-        for a in acts:
-            needed |= {"elu": {"expm1f"}, "tanh": {"tanhf"}}.get(a, set())
+    needed = cgen.needed_helpers(full, acts, calls, opt.math)
     helpers = fastmath.c_source(p, needed).replace("static float", "static inline float")
+    helpers = helpers.replace("static void", "static inline void")
     if opt.math == "libm":
         helpers += (f"\n#define {p}_sinf std::sin\n#define {p}_cosf std::cos\n"
                     f"#define {p}_expm1f std::expm1\n#define {p}_tanhf std::tanh\n")
@@ -95,7 +92,7 @@ inline int infer(const InVec &in, OutVec &out)
     if full is not None:
         scale = ", ".join(cgen.c_float(v) for v in full.system.action_scale)
         aug_cpp = aug.replace(f"{p}_wrap_angle(", f"detail::{p}_wrap_angle(")
-        for n in fastmath.PROVIDES:
+        for n in fastmath.PROVIDES + ("sincosf",):
             aug_cpp = aug_cpp.replace(f"{p}_{n}(", f"detail::{p}_{n}(")
         out.append(f"""
 /* Caller-owned controller state: the last action applied (0 after an error). */
@@ -179,3 +176,136 @@ inline float self_test()
 #endif  // {guard}
 """)
     return "".join(out)
+
+
+EIGEN_INCLUDE = "/usr/include/eigen3"
+CXX_FLAGS = ["-std=c++17", "-O2", "-DEIGEN_NO_MALLOC", "-isystem", EIGEN_INCLUDE, "-Wall",
+             "-Wextra", "-Wpedantic", "-Werror"]
+
+DRIVER = r"""// Parity driver for PFX_eigen.hpp (export/eigen.py): rows of floats in, rows out.
+#include <cstdio>
+#include <vector>
+#include "PFX_eigen.hpp"
+
+int main(int argc, char **argv)
+{
+    using namespace PFX_eigen;
+    if (argc != 3) {
+        return 2;
+    }
+    std::FILE *in = std::fopen(argv[1], "rb");
+    std::FILE *out = std::fopen(argv[2], "wb");
+    if (in == nullptr || out == nullptr) {
+        return 2;
+    }
+    float row[ROW_IN];
+    float res[ROW_OUT];
+    float worst = self_test();
+    std::fwrite(&worst, sizeof worst, 1, out);
+    while (std::fread(row, sizeof(float), ROW_IN, in) == ROW_IN) {
+        OutVec y;
+        int rc;
+#if FULL
+        rc = act(Eigen::Map<const StateVec>(row), Eigen::Map<const OutVec>(row + kStateDim), y);
+#else
+        rc = infer(Eigen::Map<const InVec>(row), y);
+#endif
+        for (int k = 0; k < kOutDim; ++k) {
+            res[k] = y[k];
+        }
+        res[kOutDim] = static_cast<float>(rc);
+        std::fwrite(res, sizeof(float), ROW_OUT, out);
+    }
+    std::fclose(in);
+    std::fclose(out);
+    return 0;
+}
+"""
+
+
+def build_driver(export_dir, workdir, cxx: str = "g++"):
+    """Compile the host parity driver (assertions on, so EIGEN_NO_MALLOC would abort)."""
+    import json
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    from export.network import ExportError
+
+    export_dir, workdir = Path(export_dir), Path(workdir)
+    m = json.loads((export_dir / "export.json").read_text())
+    p, full = m["prefix"], m["full_policy"]
+    workdir.mkdir(parents=True, exist_ok=True)
+    shutil.copy(export_dir / f"{p}_eigen.hpp", workdir)
+    n_in, n_out = m["sizes"][0], m["sizes"][-1]
+    row_in = "kStateDim + kOutDim" if full else "kInDim"
+    src = DRIVER.replace("PFX", p).replace("ROW_IN", f"({row_in})").replace(
+        "ROW_OUT", "(kOutDim + 1)").replace("#if FULL", f"#if {int(full)}")
+    (workdir / "driver.cpp").write_text(src)
+    exe = workdir / "driver"
+    res = subprocess.run([cxx, *CXX_FLAGS, "driver.cpp", "-o", "driver"], cwd=workdir,
+                         capture_output=True, text=True)
+    if res.returncode != 0:
+        raise ExportError(f"Eigen driver build failed: {(res.stderr or res.stdout).splitlines()[0]}")
+    del n_in, n_out
+    return exe
+
+
+def run_driver(exe, rows):
+    """(self-test worst difference, outputs (N, n_out), rc (N,))."""
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    import numpy as np
+
+    rows = np.ascontiguousarray(rows, dtype=np.float32)
+    with tempfile.TemporaryDirectory() as d:
+        src, dst = Path(d) / "in.bin", Path(d) / "out.bin"
+        rows.tofile(src)
+        subprocess.run([str(exe), str(src), str(dst)], check=True)
+        raw = np.fromfile(dst, dtype=np.float32)
+    worst, body = float(raw[0]), raw[1:].reshape(len(rows), -1)
+    return worst, body[:, :-1], body[:, -1].astype(int)
+
+
+ARM_CXX_FLAGS = ["-std=c++17", "-O2", "-DEIGEN_NO_MALLOC", "-isystem", EIGEN_INCLUDE,
+                 "-fno-exceptions", "-fno-rtti", "-Wall", "-Wextra", "-Werror",
+                 "-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
+
+
+def arm_compile(export_dir, workdir) -> dict:
+    """Compile a translation unit that uses the header with arm-none-eabi-g++; returns the
+    undefined symbols of the object (proof that nothing allocates: no malloc/new)."""
+    import json
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    from export.network import ExportError
+
+    export_dir, workdir = Path(export_dir), Path(workdir)
+    m = json.loads((export_dir / "export.json").read_text())
+    p = m["prefix"]
+    workdir.mkdir(parents=True, exist_ok=True)
+    shutil.copy(export_dir / f"{p}_eigen.hpp", workdir)
+    call = (f"{p}_eigen::Ctx ctx;\n    {p}_eigen::StateVec s = {p}_eigen::StateVec::Map(in);\n"
+            f"    {p}_eigen::OutVec c;\n    int rc = {p}_eigen::step(ctx, s, c);\n"
+            f"    out[0] = c[0];\n    return rc + ({p}_eigen::self_test() > 1e-5f);")
+    if not m["full_policy"]:
+        call = (f"{p}_eigen::OutVec y;\n    int rc = {p}_eigen::infer("
+                f"{p}_eigen::InVec::Map(in), y);\n    out[0] = y[0];\n"
+                f"    return rc + ({p}_eigen::self_test() > 1e-5f);")
+    (workdir / "use.cpp").write_text(f'#include "{p}_eigen.hpp"\n'
+                                     f'extern "C" int eigen_step(const float *in, float *out);\n'
+                                     f'int eigen_step(const float *in, float *out)\n{{\n    {call}\n}}\n')
+    res = subprocess.run(["arm-none-eabi-g++", *ARM_CXX_FLAGS, "-c", "use.cpp", "-o", "use.o"],
+                         cwd=workdir, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise ExportError(f"arm-none-eabi-g++ build of the Eigen header failed: "
+                          f"{(res.stderr or res.stdout).splitlines()[0]}")
+    nm = subprocess.run(["arm-none-eabi-nm", "-u", "use.o"], cwd=workdir, capture_output=True,
+                        text=True, check=True).stdout.split()
+    size = subprocess.run(["arm-none-eabi-size", "-B", "use.o"], cwd=workdir,
+                          capture_output=True, text=True, check=True).stdout.splitlines()[1].split()
+    return {"undefined": [s for s in nm if s != "U"], "text": int(size[0])}
