@@ -12,7 +12,7 @@ function                  range tested                      max error (tested bo
                           \\|x\\| <= pi)                       6e-7 absolute (|x| <= 8192)
 ``expm1f``                x <= 0 (ELU, tanh only call it    2e-7 relative, 6e-8 absolute
                           with x <= 0)
-``tanhf``                 all finite x                      3e-7 relative, 1.2e-7 absolute
+``tanhf``                 all finite x                      3e-7 relative, 2e-7 absolute
 ========================  ================================  ===============================
 
 * sin/cos: x = j pi/2 + r with a three-part Cody-Waite pi/2 (exact products for |j| < 2^12),

@@ -1,0 +1,89 @@
+"""Fixtures for the export tests: a run directory made on the spot (no trained run needed).
+
+The actor is an untrained SB3 PPO MlpPolicy (actor [14], critic [64, 64], ELU) on the batched
+cartpole, with its weights redrawn larger (seeded) so that hidden units take both ELU branches
+and the output reaches the clip limits: parity must not depend on training quality, but it
+should exercise every branch.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+
+def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) -> Path:
+    from stable_baselines3 import PPO
+
+    from sim.batch_env import BatchedTask
+    from sim.systems import get_system
+    from sim.vec_env import BatchedVecEnv
+    from training.actor import actor_from_sb3, save_actor
+
+    torch.manual_seed(seed)
+    env = BatchedVecEnv(BatchedTask(get_system("cartpole"), 8, augmentation_group=group))
+    model = PPO("MlpPolicy", env, seed=seed, device="cpu", n_steps=16,
+                policy_kwargs=dict(net_arch=dict(pi=list(hidden), vf=[64, 64]),
+                                   activation_fn=torch.nn.ELU))
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for m in list(model.policy.mlp_extractor.policy_net) + [model.policy.action_net]:
+            if isinstance(m, torch.nn.Linear):
+                m.weight.copy_(torch.randn(m.weight.shape, generator=gen) * 0.5)
+                m.bias.copy_(torch.randn(m.bias.shape, generator=gen) * 0.3)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    model.save(run_dir / "model.zip")
+    save_actor(run_dir / "actor.pt", actor_from_sb3(model.policy), system="cartpole",
+               augmentation_group=group, activation="elu", log_std=model.policy.log_std)
+    (run_dir / "config.json").write_text(json.dumps(
+        {"system": "cartpole", "augmentation_group": group, "actor_hidden": list(hidden),
+         "activation": "elu", "fixture": True}, indent=2))
+    return run_dir
+
+
+@pytest.fixture(scope="session")
+def run_dir(tmp_path_factory) -> Path:
+    return make_run(tmp_path_factory.mktemp("runs") / "fixture-1x14")
+
+
+@pytest.fixture(scope="session")
+def exported(run_dir, tmp_path_factory):
+    """The fixture run exported with the cost report (ARM builds + emulation): ~10 s, once."""
+    from export.pipeline import export
+    from export.sources import load_run
+
+    return export(load_run(run_dir), tmp_path_factory.mktemp("export") / "fixture-1x14")
+
+
+@pytest.fixture(scope="session")
+def deployable(run_dir):
+    from export.deployable import DeployablePolicy
+    from sim.systems import get_system
+    from training.actor import load_actor
+
+    mlp, meta = load_actor(run_dir / "actor.pt")
+    return DeployablePolicy(get_system("cartpole"), meta["augmentation_group"], mlp)
+
+
+@pytest.fixture(scope="session")
+def cpolicy(exported):
+    from export.cpolicy import CPolicy
+
+    return CPolicy.build(exported.out_dir)
+
+
+def edge_states(system) -> np.ndarray:
+    """Zeros, range limits, angles on the wrap boundaries, huge and non-finite values."""
+    from export.pipeline import input_ranges
+
+    lo, hi = input_ranges(system)
+    pi = np.float32(np.pi)
+    rows = [np.zeros(4), lo, hi, [0, pi, 0, 0], [0, -pi, 0, 0], [0, 2 * pi, 0, 0],
+            [0, 3 * pi, 0, 0], [0, -3 * pi, 0, 0], [0, 1e4, 0, 0], [0, -1e30, 0, 0],
+            [1e30, 0, 0, 0], [0, 0, 1e30, 0], [0, 0, 0, 1e6], [0, 0, 0, -1e6], [0, 0, 0, 1e13],
+            [3.4e38, 3.4e38, 3.4e38, 3.4e38], [np.nan, 0, 0, 0], [0, np.inf, 0, 0],
+            [0, 0, -np.inf, 0], [0, 0, 0, np.nan], [1e-40, -1e-40, 1e-45, 0]]
+    return np.array(rows, dtype=np.float32)
