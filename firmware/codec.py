@@ -9,6 +9,7 @@ exactly the values that the firmware decodes.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -90,8 +91,18 @@ def quantize_raw(state: np.ndarray) -> np.ndarray:
 def quantize_state(state: np.ndarray) -> np.ndarray:
     """The float32 state that the firmware decodes from the frames of ``state`` (NaN where the
     raw value is "not available"). Exact: raw * 2^-16 needs at most 24 significant bits."""
+    state = np.asarray(state, dtype=np.float64)
+    if state.ndim == 1:  # the SIL loop's per-step call: scalar Python is 5x faster here
+        return np.array([_quantize_one(v) for v in state.tolist()], dtype=np.float32)
     raw = quantize_raw(state)
     return np.where(raw == STATE_RAW_NA, np.nan, raw * STATE_SCALE).astype(np.float32)
+
+
+def _quantize_one(v: float) -> float:
+    if not math.isfinite(v):
+        return math.nan
+    raw = round(v / STATE_SCALE)  # Python rounds half to even, as np.rint and cantools
+    return max(-STATE_RAW_MAX, min(STATE_RAW_MAX, raw)) * STATE_SCALE
 
 
 @dataclass(frozen=True)

@@ -144,3 +144,15 @@ def test_generated_codec_is_up_to_date(tmp_path):
     for path in generate(tmp_path):
         assert path.read_text() == (GEN_DIR / path.name).read_text(), \
             f"{path.name} is stale: run python -m firmware.gen_codec"
+
+
+def test_quantize_vector_path_equals_array_path():
+    """quantize_state of one state vector (the SIL loop's fast path) equals the batched path,
+    NaN, infinities, saturation and half-way values included."""
+    rng = np.random.default_rng(4)
+    rows = np.concatenate([rng.uniform(-200, 200, (300, 4)),
+                           (rng.integers(-9000, 9000, (100, 4)) + 0.5) * STATE_SCALE,
+                           [[np.nan, np.inf, -np.inf, 1e9]]])
+    batched = quantize_state(rows)
+    for row, want in zip(rows, batched):
+        np.testing.assert_array_equal(quantize_state(row), want)
