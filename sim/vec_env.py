@@ -14,8 +14,11 @@ from sim.batch_env import BatchedTask
 
 
 class BatchedVecEnv(VecEnv):
-    def __init__(self, task: BatchedTask):
+    def __init__(self, task: BatchedTask, reward_scale: float = 1.0):
+        """``reward_scale`` multiplies the rewards the learner sees (not the episode returns
+        reported in infos): with the clipped value loss the values must be O(1)."""
         self.task = task
+        self.reward_scale = reward_scale
         n_obs = task.observer.dim
         obs_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
         act_space = gym.spaces.Box(-1.0, 1.0, (task.system.n_action,), np.float32)
@@ -52,7 +55,7 @@ class BatchedVecEnv(VecEnv):
                 }
             task.reset(ids)
             obs[ids] = task.observe(ids)
-        return obs, reward.astype(np.float32), done, infos
+        return obs, (reward * self.reward_scale).astype(np.float32), done, infos
 
     def close(self) -> None:
         pass

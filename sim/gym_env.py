@@ -1,0 +1,46 @@
+"""A single-simulation ``gymnasium`` environment over the same task, for users who want the
+plain API: ``gymnasium.make("tinypolicy/CartpoleSwingup-v0")`` (registered by ``import sim``)."""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from sim.batch_env import BatchedTask
+from sim.system import TaskParams
+from sim.systems import get_system
+
+ENV_ID = "tinypolicy/CartpoleSwingup-v0"
+
+
+class SystemEnv(gym.Env):
+    metadata = {"render_modes": []}
+
+    def __init__(self, system: str = "cartpole", augmentation_group: str = "both",
+                 episode_seconds: float | None = None, coupled_reward: bool = False,
+                 sigma_switch: float = 4 * np.pi, noise: bool = True):
+        sysdef = get_system(system)
+        steps = None if episode_seconds is None else int(round(episode_seconds / sysdef.control_dt()))
+        self.task = BatchedTask(sysdef, 1, augmentation_group, steps,
+                                TaskParams(coupled_reward, sigma_switch), nthread=1, noise=noise)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.task.observer.dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (sysdef.n_action,), np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.task.rng = np.random.default_rng(seed)
+        initial = None if not options or "state" not in options else np.asarray(options["state"])[None]
+        self.task.reset(initial_state=initial)
+        return self.task.observe()[0], {"state": self.task.state()[0]}
+
+    def step(self, action):
+        reward, terminated, truncated, state = self.task.step(np.asarray(action)[None])
+        info = {"state": state[0]}
+        if truncated[0]:
+            info["success"] = {k: bool(v[0]) for k, v in self.task.system.success(state).items()}
+        return self.task.observe()[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+
+
+def register() -> None:
+    if ENV_ID not in gym.registry:
+        gym.register(ENV_ID, entry_point="sim.gym_env:SystemEnv")

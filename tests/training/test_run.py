@@ -1,0 +1,75 @@
+"""A run writes its artefacts, resumes from its checkpoint, and refuses corrupt ones clearly."""
+import json
+
+import pandas as pd
+import pytest
+
+from training.__main__ import main
+from training.actor import load_actor
+from training.config import TrainConfig
+from training.run import RunError, Trainer
+
+TINY = dict(n_envs=16, n_steps=8, n_minibatches=2, eval_every=2, eval_episodes=16,
+            checkpoint_every=1, target_success=None, progress=False, sim_threads=1,
+            tensorboard=False, episode_seconds=0.5)
+
+
+def tiny(tmp_path, **kw):
+    return TrainConfig(runs_dir=tmp_path, name="tiny", **{**TINY, **kw})
+
+
+def test_run_writes_config_checkpoints_metrics_and_plot(tmp_path):
+    """3 iterations of 128 steps: config.json, model.zip, actor.pt, metrics.csv (one row per
+    iteration, eval every 2), curve.png."""
+    res = Trainer(tiny(tmp_path, max_env_steps=3 * 128)).run()
+    d = tmp_path / "tiny"
+    assert {"config.json", "model.zip", "actor.pt", "metrics.csv", "curve.png",
+            "checkpoint.json"} <= {p.name for p in d.iterdir()}
+    assert TrainConfig.from_json((d / "config.json").read_text()).n_envs == 16
+    df = pd.read_csv(d / "metrics.csv")
+    assert df["iteration"].tolist() == [1, 2, 3]
+    assert df["eval_pole_stable"].notna().tolist() == [False, True, False]
+    mlp, meta = load_actor(d / "actor.pt")
+    assert meta["sizes"] == [10, 14, 1] and meta["augmentation_group"] == "both"
+    assert res.env_steps == 384
+
+
+def test_resume_continues_from_the_checkpoint(tmp_path):
+    """A resumed run starts at the saved step count and appends to metrics.csv."""
+    Trainer(tiny(tmp_path, max_env_steps=2 * 128)).run()
+    res = Trainer(tiny(tmp_path, max_env_steps=4 * 128, resume=True)).run()
+    assert res.env_steps == 4 * 128
+    df = pd.read_csv(tmp_path / "tiny" / "metrics.csv")
+    assert df["iteration"].tolist() == [1, 2, 3, 4]
+    assert json.loads((tmp_path / "tiny" / "checkpoint.json").read_text())["env_steps"] == 512
+
+
+def test_existing_run_is_not_overwritten(tmp_path):
+    Trainer(tiny(tmp_path, max_env_steps=128)).run()
+    with pytest.raises(RunError, match="already exists: pass --resume"):
+        Trainer(tiny(tmp_path, max_env_steps=128)).run()
+
+
+def test_corrupt_checkpoint_gets_a_clear_error(tmp_path, capsys):
+    """A truncated model.zip: one 'error: ... corrupt checkpoint' line and exit code 2."""
+    Trainer(tiny(tmp_path, max_env_steps=128)).run()
+    zpath = tmp_path / "tiny" / "model.zip"
+    zpath.write_bytes(zpath.read_bytes()[:200])
+    args = ["--runs-dir", str(tmp_path), "--name", "tiny", "--resume"]
+    for k, v in TINY.items():
+        flag = "--" + k.replace("_", "-")
+        if isinstance(v, bool):
+            args.append(flag if v else flag.replace("--", "--no-", 1))
+        elif v is None:
+            args += [flag, "None"]
+        else:
+            args += [flag, str(v)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "corrupt checkpoint" in err and err.count("\n") == 1
+
+
+def test_resume_refuses_a_different_architecture(tmp_path):
+    Trainer(tiny(tmp_path, max_env_steps=128)).run()
+    with pytest.raises(RunError, match="actor_hidden"):
+        Trainer(tiny(tmp_path, max_env_steps=256, resume=True, actor_hidden=(32,))).run()

@@ -1,0 +1,58 @@
+"""python -m training [--preset train-min] [--field value ...]: train one run (see --help)."""
+from __future__ import annotations
+
+import dataclasses
+import sys
+
+import tyro
+
+from training.config import ConfigError, TrainConfig
+from training.presets import PRESETS
+
+
+def parse(argv: list[str]) -> TrainConfig:
+    """Presets are applied first, explicit command-line values win over them."""
+    preset = None
+    if "--preset" in argv:
+        i = argv.index("--preset")
+        if i + 1 >= len(argv) or argv[i + 1] not in PRESETS:
+            raise ConfigError(f"--preset: choose one of {sorted(PRESETS)}")
+        preset = argv[i + 1]
+    default = TrainConfig(**PRESETS[preset], preset=preset) if preset else TrainConfig()
+    return tyro.cli(TrainConfig, args=argv, default=default,
+                    description="Train a policy with PPO on a batched MuJoCo task.")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from training.run import RunError, Trainer
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        cfg = parse(argv).validate()
+        trainer = Trainer(cfg)
+        print(f"run folder: {cfg.run_dir}  ({cfg.n_envs} envs x {cfg.n_steps} steps per iteration,"
+              f" actor {list(cfg.actor_hidden)}, augmentations {cfg.augmentation_group!r})", flush=True)
+        result = trainer.run()
+    except (ConfigError, RunError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: checkpoint saved in {cfg.run_dir}; continue with "
+              f"`python -m training --name {cfg.run_name} --resume` (plus the same options)",
+              file=sys.stderr)
+        return 130
+    if result.reached_target:
+        print(f"reached {cfg.target_success * 100:.0f}% pole-stable success (deterministic, "
+              f"{cfg.eval_episodes} fresh episodes) after {result.steps_to_target:,} env steps "
+              f"and {result.wall_to_target:.1f} s wall-clock")
+    else:
+        print(f"did not reach the target within {result.env_steps:,} env steps "
+              f"({result.wall_s:.1f} s)")
+    if result.final_eval is not None:
+        print(result.final_eval.table())
+    print(f"artefacts: {result.run_dir}/ (model.zip, actor.pt, config.json, metrics.csv, curve.png, tb/)")
+    return 0 if result.reached_target or cfg.target_success is None else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

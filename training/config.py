@@ -1,0 +1,165 @@
+"""The training configuration: every knob documented where it is declared, validated before any
+work starts, settable from the command line (tyro), saved beside the checkpoint it produced."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from sim.systems import SYSTEM_NAMES, get_system
+from training.actor import ACTIVATIONS
+
+
+class ConfigError(ValueError):
+    """A config value that cannot be used; the message names the field and the problem."""
+
+
+@dataclass
+class TrainConfig:
+    """PPO on a system's batched MuJoCo task. Defaults are SPEC.md's Table 2.2, except where a
+    field's docstring says otherwise; presets (``--preset train-min``) hold our tuned recipes."""
+
+    name: str | None = None
+    """run name, the folder under ``runs_dir``; default: <preset or 'run'>-<seed>"""
+    runs_dir: Path = Path("runs")
+    """where run folders are written"""
+    system: str = "cartpole"
+    """plant and task (sim/systems)"""
+    augmentation_group: str = "both"
+    """observation augmentations: none, dynamics, controls or both"""
+    actor_hidden: tuple[int, ...] = (14,)
+    """hidden layer widths of the actor"""
+    critic_hidden: tuple[int, ...] = (64, 64)
+    """hidden layer widths of the critic"""
+    activation: str = "elu"
+    """hidden activation of actor and critic: elu, relu or tanh"""
+    init_std: float = 1.0
+    """initial standard deviation of the Gaussian action noise"""
+    n_envs: int = 1024
+    """parallel simulations"""
+    n_steps: int = 12
+    """control steps per simulation per iteration"""
+    n_epochs: int = 5
+    """passes over each rollout"""
+    n_minibatches: int = 4
+    """minibatches per epoch"""
+    learning_rate: float = 5e-4
+    """initial learning rate"""
+    schedule: Literal["adaptive", "fixed"] = "adaptive"
+    """adaptive: rsl_rl's KL rule after every minibatch; fixed: constant rate"""
+    desired_kl: float = 0.01
+    """KL target of the adaptive schedule"""
+    clip_range: float = 0.2
+    """PPO ratio clip, also the value clip"""
+    ent_coef: float = 0.01
+    """entropy bonus coefficient"""
+    vf_coef: float = 1.0
+    """value loss coefficient"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    max_grad_norm: float = 1.0
+    """gradient norm clip"""
+    reward_scale: float = 0.01
+    """factor on the rewards the learner sees (reported returns stay unscaled). Not in the
+    thesis: our rewards are ~10 per step, so unscaled values are ~1000 and the value clip of
+    0.2 and the gradient-norm clip of 1.0 all but stop the critic from learning"""
+    episode_seconds: float = 10.0
+    """episode length (SPEC leaves it open); success is judged at this time-out"""
+    coupled_reward: bool = False
+    """use the coupled reward of Table 4.1"""
+    sigma_switch: float = 4 * math.pi
+    """coupling width of the coupled reward, rad^2"""
+    seed: int = 0
+    """seed of torch, numpy and the simulations"""
+    max_env_steps: int = 60_000_000
+    """stop after this many environment steps even if the target is not reached"""
+    target_success: float | None = 0.95
+    """stop when the deterministic evaluation reaches this pole-stable rate; none: run the budget"""
+    eval_every: int = 20
+    """iterations between deterministic evaluations"""
+    eval_episodes: int = 1000
+    """fresh episodes per deterministic evaluation"""
+    eval_seed: int = 12345
+    """seed of the evaluation's initial states (distinct from training)"""
+    checkpoint_every: int = 50
+    """iterations between checkpoints (a checkpoint is also written on Ctrl-C and at the end)"""
+    sim_threads: int = 0
+    """MuJoCo batch threads (0: all cores)"""
+    torch_threads: int = 1
+    """torch intra-op threads; 1 avoids fighting MuJoCo's threads"""
+    resume: bool = False
+    """continue the run named ``name`` from its last checkpoint"""
+    progress: bool = True
+    """show a progress bar"""
+    preset: str | None = None
+    """a named recipe applied before the command-line values (see training/presets.py)"""
+    tensorboard: bool = True
+    """write TensorBoard logs under the run folder"""
+
+    def validate(self) -> "TrainConfig":
+        """Refuse unusable values with a message naming the field; returns self."""
+        def need(ok: bool, msg: str) -> None:
+            if not ok:
+                raise ConfigError(msg)
+
+        need(self.system in SYSTEM_NAMES, f"system: unknown {self.system!r}; choose from {list(SYSTEM_NAMES)}")
+        groups = get_system(self.system).augmentation_groups
+        need(self.augmentation_group in groups,
+             f"augmentation_group: unknown {self.augmentation_group!r}; choose from {list(groups)}")
+        need(self.activation in ACTIVATIONS, f"activation: unknown {self.activation!r}; choose from {list(ACTIVATIONS)}")
+        for fld in ("actor_hidden", "critic_hidden"):
+            sizes = getattr(self, fld)
+            need(len(sizes) > 0 and all(int(s) == s and s > 0 for s in sizes),
+                 f"{fld}: layer sizes must be positive integers, got {list(sizes)}")
+        for fld in ("n_envs", "n_steps", "n_epochs", "n_minibatches", "eval_every", "eval_episodes",
+                    "checkpoint_every", "max_env_steps", "torch_threads"):
+            need(getattr(self, fld) >= 1, f"{fld}: must be >= 1, got {getattr(self, fld)}")
+        need(self.sim_threads >= 0, f"sim_threads: must be >= 0, got {self.sim_threads}")
+        need((self.n_envs * self.n_steps) % self.n_minibatches == 0,
+             f"n_minibatches: {self.n_minibatches} does not divide the rollout of "
+             f"{self.n_envs} x {self.n_steps} = {self.n_envs * self.n_steps} samples")
+        need(self.n_envs * self.n_steps // self.n_minibatches > 1, "minibatches must hold > 1 sample")
+        for fld in ("learning_rate", "init_std", "desired_kl", "clip_range", "episode_seconds",
+                    "sigma_switch", "max_grad_norm", "reward_scale"):
+            v = getattr(self, fld)
+            need(math.isfinite(v) and v > 0, f"{fld}: must be a positive number, got {v}")
+        for fld in ("ent_coef", "vf_coef"):
+            v = getattr(self, fld)
+            need(math.isfinite(v) and v >= 0, f"{fld}: must be >= 0, got {v}")
+        for fld in ("gamma", "gae_lambda"):
+            v = getattr(self, fld)
+            need(0 < v <= 1, f"{fld}: must be in (0, 1], got {v}")
+        if self.target_success is not None:
+            need(0 < self.target_success <= 1, f"target_success: must be in (0, 1], got {self.target_success}")
+        need(self.name is None or (self.name and "/" not in self.name and self.name not in (".", "..")),
+             f"name: {self.name!r} is not a folder name")
+        return self
+
+    @property
+    def run_name(self) -> str:
+        return self.name or f"{self.preset or 'run'}-{self.seed}"
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.runs_dir) / self.run_name
+
+    def to_json(self) -> str:
+        d = dataclasses.asdict(self)
+        d["runs_dir"] = str(self.runs_dir)
+        return json.dumps(d, indent=2, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "TrainConfig":
+        d = json.loads(text)
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"unknown config fields {unknown}")
+        d["runs_dir"] = Path(d["runs_dir"])
+        d["actor_hidden"], d["critic_hidden"] = tuple(d["actor_hidden"]), tuple(d["critic_hidden"])
+        return cls(**d).validate()

@@ -1,0 +1,101 @@
+"""Deterministic evaluation: fresh random initial states, the actor's mean action, success
+judged at time-out (terminated episodes fail), as SPEC.md's Table 2.3.
+
+    python -m training.evaluate runs/<name> [--episodes 1000] [--seed 12345]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from sim.batch_env import BatchedTask
+from sim.system import System, TaskParams
+
+# observation batch (n, n_obs) float32 -> action batch (n, n_act) in [-1, 1]
+PolicyFn = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class EvalResult:
+    episodes: int
+    terminated: int
+    rates: dict[str, float]
+    mean_return: float
+
+    @property
+    def success(self) -> float:
+        return next(iter(self.rates.values()))
+
+    def table(self) -> str:
+        rows = [f"| {name} | {rate * 100:.1f}% |" for name, rate in self.rates.items()]
+        rows.append(f"| terminated (rail) | {self.terminated / self.episodes * 100:.1f}% |")
+        return "\n".join(["| metric | rate |", "|---|---|", *rows])
+
+
+def evaluate_policy(policy: PolicyFn, system: System, augmentation_group: str, *,
+                    episodes: int = 1000, seed: int = 12345, episode_steps: int | None = None,
+                    task: TaskParams = TaskParams(), noise: bool = True,
+                    nthread: int = 0) -> EvalResult:
+    """Run ``episodes`` episodes at once, one each per simulation, for a full episode length."""
+    sim = BatchedTask(system, episodes, augmentation_group, episode_steps, task, seed=seed,
+                      nthread=nthread, noise=noise)
+    sim.reset()
+    failed = np.zeros(episodes, dtype=bool)
+    returns = np.zeros(episodes)
+    state = sim.state()
+    for _ in range(sim.episode_steps):
+        action = policy(sim.observe())
+        reward, terminated, _, state = sim.step(action)
+        returns += np.where(failed, 0.0, reward)
+        failed |= terminated
+    ok = {k: v & ~failed for k, v in system.success(np.nan_to_num(state)).items()}
+    return EvalResult(episodes, int(failed.sum()), {k: float(v.mean()) for k, v in ok.items()},
+                      float(returns.mean()))
+
+
+def mlp_policy(mlp: torch.nn.Module) -> PolicyFn:
+    """Deterministic policy of an actor MLP: its mean, clipped to [-1, 1]."""
+
+    @torch.no_grad()
+    def act(obs: np.ndarray) -> np.ndarray:
+        return np.clip(mlp(torch.as_tensor(obs)).numpy(), -1.0, 1.0)
+
+    return act
+
+
+def main(argv: list[str] | None = None) -> int:
+    from sim.systems import get_system
+    from training.actor import ActorFileError, load_actor
+
+    p = argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
+    p.add_argument("run", type=Path, nargs="?", help="run directory (holds actor.pt)")
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=12345)
+    args = p.parse_args(argv)
+    if args.run is None:
+        p.error("no run given and no runs/train-min-* found: train one with `make train-min`")
+    try:
+        mlp, meta = load_actor(args.run / "actor.pt")
+    except ActorFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    cfg = json.loads((args.run / "config.json").read_text())
+    system = get_system(meta["system"])
+    steps = int(round(cfg["episode_seconds"] / system.control_dt()))
+    res = evaluate_policy(mlp_policy(mlp), system, meta["augmentation_group"],
+                          episodes=args.episodes, seed=args.seed, episode_steps=steps,
+                          task=TaskParams(cfg["coupled_reward"], cfg["sigma_switch"]))
+    print(f"deterministic evaluation of {args.run} on {res.episodes} fresh episodes (seed {args.seed})")
+    print(res.table())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
