@@ -1,0 +1,123 @@
+"""Generated C: golden copy, determinism, bit-exact weights, clean builds on every compiler."""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from export import cgen
+from export.network import make_network
+from export.pipeline import full_policy, render
+from export.sources import Source
+from export.target import WARNINGS
+
+GOLDEN = Path(__file__).with_name("golden")
+M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
+M0P = ["-mcpu=cortex-m0plus", "-mthumb", "-mfloat-abi=soft"]
+
+
+def tiny_source(sizes=(10, 3, 1), act="elu", seed=0) -> Source:
+    rng = np.random.default_rng(seed)
+    layers = [(rng.normal(0, 0.7, (o, i)), rng.normal(0, 0.3, o),
+               act if k < len(sizes) - 2 else "none")
+              for k, (i, o) in enumerate(zip(sizes[:-1], sizes[1:]))]
+    net = make_network(layers, "tiny")
+    return Source("tiny", net, Path("tiny.pt"), "0" * 64, 1234, 567, kind="torch-module")
+
+
+def render_tiny(**kw):
+    src = tiny_source()
+    full = full_policy(src, "cartpole", "both")
+    return render(src, full, cgen.Options(**kw))[0]
+
+
+def test_golden_tiny_cartpole_policy():
+    """A 10-3-1 ELU cartpole policy renders byte for byte as the committed golden files
+    (regenerate with UPDATE_GOLDEN=1 after an intended change, and review the diff)."""
+    files = render_tiny()
+    if os.environ.get("UPDATE_GOLDEN"):
+        GOLDEN.mkdir(exist_ok=True)
+        for name, text in files.items():
+            (GOLDEN / name).write_text(text)
+    for name, text in files.items():
+        assert (GOLDEN / name).read_text() == text, f"{name} differs from tests/export/golden"
+
+
+def test_generation_is_deterministic():
+    """Two renders of the same input are identical (no dates, no dict-order effects)."""
+    assert render_tiny() == render_tiny()
+
+
+def test_weights_written_bit_exact():
+    """Every weight and bias parses back from the C hex floats to the same float32 bits."""
+    src = tiny_source(sizes=(10, 14, 1))
+    text = render(src, None, cgen.Options())[0]["policy.c"]
+    for i, layer in enumerate(src.network.layers):
+        for name, arr in ((f"policy_w{i}", layer.weight), (f"policy_b{i}", layer.bias)):
+            body = re.search(rf"{name}\[[^=]*= \{{(.*?)\n\}};", text, re.S).group(1)
+            vals = [float.fromhex(v.rstrip("f")) for v in re.findall(r"-?0x[0-9a-fp.+-]+f", body)]
+            assert np.array_equal(np.float32(vals).view(np.uint32), arr.ravel().view(np.uint32))
+
+
+def test_c_float_roundtrip_special_values():
+    """c_float writes subnormals, signed zeros, extremes exactly."""
+    for v in [1e-45, -1e-45, 3.4028235e38, -0.0, 0.0, 1 / 3, np.float32(np.pi)]:
+        lit = cgen.c_float(v)
+        back = np.float32(float.fromhex(lit.rstrip("f")))
+        assert back.view(np.uint32) == np.float32(v).view(np.uint32), lit
+
+
+def _variants():
+    yield "full-fast", render_tiny()
+    yield "full-libm", render_tiny(math="libm")
+    yield "full-prefix", render_tiny(prefix="cart")
+    for act in ("relu", "tanh"):
+        src = tiny_source(sizes=(6, 20, 8, 2), act=act)
+        yield f"bare-{act}", render(src, None, cgen.Options())[0]
+
+
+@pytest.mark.parametrize("name,files", list(_variants()), ids=lambda v: v if isinstance(v, str) else "")
+def test_compiles_clean_everywhere(tmp_path, name, files):
+    """gcc, clang and arm-none-eabi-gcc (M4F and M0+) compile every variant with
+    -std=c99 -Wall -Wextra -Wpedantic -Wdouble-promotion -Wconversion -Werror (and -Wvla);
+    the source has no malloc, no VLA, no recursion marker, no non-const file-scope data."""
+    for fname, text in files.items():
+        (tmp_path / fname).write_text(text)
+    c_file = next(f for f in files if f.endswith(".c"))
+    src = files[c_file]
+    assert not re.search(r"\b(malloc|calloc|realloc|alloca|free)\s*\(", src)
+    assert not re.search(r"^(static )?(?!const)[a-z_]+ [a-z_0-9]+(\[[^\]]*\])* =", src, re.M), \
+        "file-scope mutable data"
+    flags = WARNINGS + ["-Wvla", "-O2", "-c", c_file, "-o", "out.o"]
+    for cmd in (["gcc"], ["clang"], ["arm-none-eabi-gcc", *M4F], ["arm-none-eabi-gcc", *M0P]):
+        res = subprocess.run(cmd + flags, cwd=tmp_path, capture_output=True, text=True)
+        assert res.returncode == 0, f"{cmd[0]}: {res.stderr[:2000]}"
+    if "libm" not in name:
+        assert "#include <math.h>" not in src  # the fast variant needs no libm
+
+
+def test_header_contract():
+    """policy.h declares the contract API with its macros and types."""
+    h = render_tiny()["policy.h"]
+    for decl in ("#define POLICY_STATE_DIM 4u", "#define POLICY_IN_DIM 10u",
+                 "#define POLICY_OUT_DIM 1u", "#define POLICY_OK 0", "#define POLICY_ERR_NONFINITE (-1)",
+                 "} policy_ctx_t;", "void policy_init(policy_ctx_t *ctx);",
+                 "int policy_step(policy_ctx_t *ctx, const float state[POLICY_STATE_DIM], "
+                 "float command[POLICY_OUT_DIM]);",
+                 "int policy_infer(const float in[POLICY_IN_DIM], float out[POLICY_OUT_DIM]);",
+                 "float policy_self_test(void);", "extern \"C\""):
+        assert decl in h, decl
+    bare = render(tiny_source(), None, cgen.Options())[0]["policy.h"]
+    assert "policy_step" not in bare and "policy_infer" in bare
+
+
+def test_torch_reference_of_tiny_network():
+    """Network.to_torch reproduces the arrays exactly (the reference the vectors come from)."""
+    src = tiny_source()
+    mod = src.network.to_torch()
+    assert torch.equal(mod[0].weight, torch.from_numpy(src.network.layers[0].weight))
