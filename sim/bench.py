@@ -1,0 +1,80 @@
+"""Environment throughput with the policy in the loop, as a ratio against raw ``mujoco.batch``
+stepping of the same model (2 physics steps per control step), measured in the same run.
+
+    python -m sim.bench [--envs 1024] [--seconds 5]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import mujoco
+import mujoco.batch
+import numpy as np
+import torch
+
+from sim.batch_env import BatchedTask
+from sim.systems import get_system
+from sim.vec_env import BatchedVecEnv
+from training.actor import build_mlp
+
+
+def _rate(fn, seconds: float, per_call: int) -> float:
+    fn()  # warm-up
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        fn()
+        n += per_call
+    return n / (time.perf_counter() - t0)
+
+
+def measure(n_envs: int = 1024, seconds: float = 5.0, nthread: int = 0) -> dict[str, float]:
+    torch.set_num_threads(1)
+    system = get_system("cartpole")
+    model = mujoco.MjModel.from_xml_path(str(system.mjcf_path))
+    raw = mujoco.batch.Batch(model, n_envs, nthread)
+    ctrl = raw.bind("ctrl")
+    rng = np.random.default_rng(0)
+
+    def raw_step():
+        ctrl[:, 0] = rng.uniform(-4, 4, n_envs)
+        raw.step(nstep=system.control_substeps)
+
+    env = BatchedVecEnv(BatchedTask(system, n_envs, "both", nthread=nthread))
+    actor = build_mlp([env.observation_space.shape[0], 14, 1], "elu")
+    obs = [env.reset()]
+
+    @torch.no_grad()
+    def policy_step():
+        action = actor(torch.as_tensor(obs[0])).numpy()
+        obs[0] = env.step(action)[0]
+
+    # interleave the two measurements so both see the same machine load
+    raw_rates, env_rates = [], []
+    for _ in range(3):
+        raw_rates.append(_rate(raw_step, seconds / 3, n_envs))
+        env_rates.append(_rate(policy_step, seconds / 3, n_envs))
+    raw_rate, env_rate = float(np.median(raw_rates)), float(np.median(env_rates))
+    return {"n_envs": n_envs, "raw_control_steps_per_s": raw_rate,
+            "raw_physics_steps_per_s": raw_rate * system.control_substeps,
+            "env_with_policy_steps_per_s": env_rate, "ratio": env_rate / raw_rate}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n")[0])
+    p.add_argument("--envs", type=int, default=1024)
+    p.add_argument("--seconds", type=float, default=6.0)
+    args = p.parse_args(argv)
+    r = measure(args.envs, args.seconds)
+    print(f"## Environment throughput ({r['n_envs']} cartpoles, 1x14 actor in the loop)\n")
+    print("| measurement | rate |\n|---|---|")
+    print(f"| raw mujoco.batch, 2 physics steps per control step | {r['raw_control_steps_per_s']:,.0f} control steps/s "
+          f"({r['raw_physics_steps_per_s']:,.0f} physics steps/s) |")
+    print(f"| VecEnv + observation/reward/reset + torch actor | {r['env_with_policy_steps_per_s']:,.0f} control steps/s |")
+    print(f"| **ratio** (target >= 0.5) | **{r['ratio']:.2f}** |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
