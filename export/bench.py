@@ -1,0 +1,245 @@
+"""make bench-export: parity of the generated code with torch, its cost, and host latency.
+
+    python -m export.bench [--run runs/<name>]    (default: a fixture actor, no training needed)
+
+Parity: >= 1e4 inputs (seeded random within the declared ranges, states recorded from
+rollouts of the batched cartpole under the policy, edge cases) through the C (ctypes), the
+Eigen driver and, for a subset, the M4F ELF under unicorn; worst absolute error and ULPs.
+Latency: one control step, C (a compiled timing loop) vs torch eager vs onnxruntime, measured
+in one run on this machine. onnx/onnxruntime are benchmark-only peers, imported only here.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from export.cpolicy import CPolicy
+from export.deployable import DeployablePolicy
+from export.pipeline import export, input_ranges
+from export.sources import load_run
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def fixture_run(root: Path) -> Path:
+    spec = importlib.util.spec_from_file_location("export_conftest",
+                                                  REPO / "tests/export/conftest.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.make_run(root / "fixture-1x14")
+
+
+def ulps(a, b) -> np.ndarray:
+    def key(x):
+        i = np.asarray(x, np.float32).view(np.int32).astype(np.int64)
+        return np.where(i < 0, -(i & 0x7FFFFFFF), i)
+    return np.abs(key(a) - key(b))
+
+
+def rollout_states(policy: DeployablePolicy, n_envs=64, steps=80, seed=0):
+    from sim.batch_env import BatchedTask
+
+    task = BatchedTask(policy.system, n_envs, policy.augmentation_group, seed=seed, noise=False)
+    task.reset()
+    states, prevs = [], []
+    for _ in range(steps):
+        s = task.state().astype(np.float32)
+        p = task.prev_action.astype(np.float32)
+        a, _, _ = policy.rollout_step(s, p)
+        states.append(s), prevs.append(p)
+        _, term, trunc, _ = task.step(a)
+        done = np.flatnonzero(term | trunc)
+        if len(done):
+            task.reset(done)
+    return np.concatenate(states), np.concatenate(prevs)
+
+
+def parity_inputs(policy: DeployablePolicy, n_random=8000, seed=0):
+    spec = importlib.util.spec_from_file_location("export_conftest",
+                                                  REPO / "tests/export/conftest.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    lo, hi = input_ranges(policy.system)
+    rng = np.random.default_rng(seed)
+    rs, rp = rng.uniform(lo, hi, (n_random, 4)), rng.uniform(-1, 1, (n_random, 1))
+    ros, rop = rollout_states(policy)
+    edges = mod.edge_states(policy.system)
+    es = np.concatenate([edges] * 3)
+    ep = np.repeat([[0.0], [1.0], [-1.0]], len(edges), axis=0)
+    groups = {"random": (rs, rp), "rollout": (ros, rop), "edge": (es, ep)}
+    return {k: (s.astype(np.float32), p.astype(np.float32)) for k, (s, p) in groups.items()}
+
+
+def compare(got, want) -> dict:
+    err = np.abs(got - want)
+    return {"max_abs": float(err.max()), "max_ulps": int(ulps(got, want).max()),
+            "n": int(len(got))}
+
+
+def parity(exported, policy: DeployablePolicy) -> dict:
+    from export import eigen
+    from export.emulate import SCRATCH, Machine
+    from export.target import TARGETS, build
+
+    c = CPolicy.build(exported.out_dir)
+    groups = parity_inputs(policy)
+    out: dict = {"groups": {}}
+    all_c, all_t, all_e = [], [], []
+    with tempfile.TemporaryDirectory() as work:
+        exe = eigen.build_driver(exported.out_dir, Path(work) / "eigen")
+        for name, (s, p) in groups.items():
+            want, _, status = policy.rollout_step(s, p)
+            rc, got = c.act(s, p)
+            _, ey, erc = eigen.run_driver(exe, np.concatenate([s, p], axis=1))
+            out["groups"][name] = {"c": compare(got, want), "eigen": compare(ey, want),
+                                   "status_mismatch_c": int((rc != status).sum()),
+                                   "status_mismatch_eigen": int((erc != status).sum())}
+            all_c.append(got), all_t.append(want), all_e.append(ey)
+        got, want, ey = (np.concatenate(x) for x in (all_c, all_t, all_e))
+        out["all"] = {"c": compare(got, want), "eigen": compare(ey, want)}
+        # The M4F ELF itself on rollout states (policy_act, no context), under unicorn.
+        b = build(exported.out_dir, Path(work) / "m4f", TARGETS["cortex-m4f"], "policy", True)
+        m = Machine(b.boot_elf, TARGETS["cortex-m4f"])
+        s, p = groups["rollout"]
+        idx = np.random.default_rng(0).choice(len(s), 500, replace=False)
+        arm = []
+        for i in idx:
+            m.write_floats(SCRATCH + 0x100, s[i])
+            m.write_floats(SCRATCH + 0x180, p[i])
+            m.call("policy_act", SCRATCH + 0x100, SCRATCH + 0x180, SCRATCH + 0x200)
+            arm.append(m.read_floats(SCRATCH + 0x200, 1))
+        want, _, _ = policy.rollout_step(s[idx], p[idx])
+        out["cortex_m4f_emulated"] = compare(np.array(arm), want)
+    out["n_inputs"] = int(sum(len(g[0]) for g in groups.values()))
+    return out
+
+
+def latency(exported, policy: DeployablePolicy) -> dict:
+    """Seconds per single control step, all three measured here in one run."""
+    torch.set_num_threads(1)
+    c = CPolicy.build(exported.out_dir)
+    rng = np.random.default_rng(0)
+    s = rng.uniform([-2, -3, -1, -3], [2, 3, 1, 3], (256, 4)).astype(np.float32)
+    p = np.zeros((1, 1), np.float32)
+    c_s = c.seconds_per_step(s, 2_000_000)
+    xs = [torch.from_numpy(s[i:i + 1]) for i in range(len(s))]
+    pt = torch.from_numpy(p)
+    with torch.no_grad():
+        for x in xs[:50]:
+            policy(x, pt)
+        t0, n = time.perf_counter(), 3000
+        for i in range(n):
+            policy(xs[i % len(xs)], pt)
+        torch_s = (time.perf_counter() - t0) / n
+    ort_s, ort_note = onnxruntime_latency(policy, s)
+    res = {"c_seconds": c_s, "torch_eager_seconds": torch_s, "onnxruntime_seconds": ort_s,
+           "torch_over_c": torch_s / c_s, "onnxruntime_over_c": ort_s / c_s if ort_s else None,
+           "onnxruntime_model": ort_note, "threads": 1}
+    return res
+
+
+def onnxruntime_latency(policy: DeployablePolicy, s: np.ndarray):
+    """The whole deployable policy as ONNX (legacy exporter), one thread; falls back to the
+    bare MLP if the exporter refuses an op (and says so)."""
+    import io
+    import warnings
+
+    import onnxruntime as ort
+
+    buf = io.BytesIO()
+    args = (torch.from_numpy(s[:1]), torch.zeros(1, 1))
+
+    class Step(torch.nn.Module):
+        def __init__(self, p):
+            super().__init__()
+            self.p = p
+
+        def forward(self, state, prev):
+            return self.p(state, prev)[1]
+
+    note = "deployable policy (wrap, augmentation, MLP, clip, scale)"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            torch.onnx.export(Step(policy), args, buf, dynamo=False, opset_version=17,
+                              input_names=["state", "prev"])
+            feeds = lambda x: {"state": x, "prev": np.zeros((1, 1), np.float32)}  # noqa: E731
+        except Exception as exc:  # noqa: BLE001  (benchmark only)
+            buf = io.BytesIO()
+            torch.onnx.export(policy.mlp, (torch.zeros(1, policy.n_in),), buf, dynamo=False,
+                              input_names=["x"])
+            note = f"bare MLP only (deployable export failed: {type(exc).__name__})"
+            x0 = policy.observation(args[0], args[1]).detach().numpy()
+            feeds = lambda x: {"x": x0}  # noqa: E731
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = so.inter_op_num_threads = 1
+    sess = ort.InferenceSession(buf.getvalue(), so, providers=["CPUExecutionProvider"])
+    rows = [s[i:i + 1] for i in range(len(s))]
+    for r in rows[:50]:
+        sess.run(None, feeds(r))
+    t0, n = time.perf_counter(), 5000
+    for i in range(n):
+        sess.run(None, feeds(rows[i % len(rows)]))
+    return (time.perf_counter() - t0) / n, note
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m export.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--run", type=Path, help="run directory (default: a fixture actor)")
+    ap.add_argument("--out", type=Path, default=REPO / "build/export/bench.json")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        run = args.run or fixture_run(Path(tmp))
+        source = load_run(run)
+        exported = export(source, Path(tmp) / "export" / source.name)
+        report = json.loads((exported.out_dir / "report.json").read_text())
+        policy = DeployablePolicy(exported.full.system, exported.full.augmentation_group,
+                                  source.network.to_torch())
+        par = parity(exported, policy)
+        lat = latency(exported, policy)
+    result = {"run": str(run) if args.run else "fixture (untrained, enlarged weights)",
+              "parity": par, "latency": lat,
+              "cost": {k: report["targets"][k] for k in report["targets"]},
+              "network_computations": report["network_computations"]}
+    for t in result["cost"].values():
+        t.pop("outputs", None)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    m4, m0 = result["cost"]["cortex-m4f"], result["cost"]["cortex-m0plus"]
+    pa = par["all"]
+    print(f"export bench ({result['run']}), {par['n_inputs']} parity inputs")
+    print(f"  parity C vs torch:      max abs {pa['c']['max_abs']:.3g}, {pa['c']['max_ulps']} ulp "
+          f"(target <= 1e-5) {'OK' if pa['c']['max_abs'] <= 1e-5 else 'NOT OK'}")
+    print(f"  parity Eigen vs torch:  max abs {pa['eigen']['max_abs']:.3g}, "
+          f"{pa['eigen']['max_ulps']} ulp {'OK' if pa['eigen']['max_abs'] <= 1e-5 else 'NOT OK'}")
+    print(f"  parity M4F ELF (unicorn, 500 rollout states): max abs "
+          f"{par['cortex_m4f_emulated']['max_abs']:.3g}")
+    for name, t in (("cortex-m4f", m4), ("cortex-m0plus", m0)):
+        ips = t["instructions_per_step"]
+        print(f"  {name}: instructions/step min {ips['min']} mean {ips['mean']:.0f} max "
+              f"{ips['max']}; policy flash {t['policy_module']['flash']} B "
+              f"(+self-test {t['policy_module_with_self_test']['flash']} B); stack "
+              f"{t['stack_bound_bytes']['bytes']} B bound / {t['stack_measured_bytes']} B "
+              f"measured; cycles ESTIMATE {t['cycles_per_step_estimate']['low']}-"
+              f"{t['cycles_per_step_estimate']['high']}")
+    print(f"  targets (M4F): <= 600 instructions {'OK' if m4['instructions_per_step']['max'] <= 600 else 'NOT OK'}, "
+          f"<= 2048 B flash {'OK' if m4['policy_module']['flash'] <= 2048 else 'NOT OK'}, "
+          f"<= 256 B stack {'OK' if m4['stack_bound_bytes']['bytes'] <= 256 else 'NOT OK'}")
+    print(f"  host latency per step (1 thread): C {lat['c_seconds'] * 1e9:.0f} ns, torch eager "
+          f"{lat['torch_eager_seconds'] * 1e6:.1f} us ({lat['torch_over_c']:.0f}x C), "
+          f"onnxruntime {lat['onnxruntime_seconds'] * 1e6:.1f} us "
+          f"({lat['onnxruntime_over_c']:.0f}x C; {lat['onnxruntime_model']})")
+    print(f"  written to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
