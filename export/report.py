@@ -95,7 +95,7 @@ def target_costs(result, workdir: Path) -> dict:
     for name, target in TARGETS.items():
         b = build(result.out_dir, workdir / name, target, p, full)
         img, boot, empty = (section_sizes(e) for e in (b.elf, b.boot_elf, b.empty_elf))
-        module = {k: img[k] - empty[k] for k in img}
+        module = {k: max(0, img[k] - empty[k]) for k in img}  # alignment can make bss -4
         with_test = {k: boot[k] - empty[k] for k in boot}
         entry = f"{p}_step" if full else f"{p}_infer"
         m = Machine(b.boot_elf, target)

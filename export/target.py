@@ -69,6 +69,7 @@ def harness_source(prefix: str, full: bool) -> str:
             f"    harness_self_test = {p}_self_test();\n#endif\n") + call
     n_in = f"{P}_STATE_DIM" if full else f"{P}_IN_DIM"
     ctx = f"{p}_ctx_t harness_ctx;\n" if full else ""
+    touch = " + harness_ctx.prev_action[0]" if full else ""
     return f"""/* Minimal bare-metal image around the policy (export/target.py). */
 #include <stdint.h>
 #include "{p}.h"
@@ -96,6 +97,11 @@ void harness_reset(void)
 {call}    for (k = 0u; k < {P}_OUT_DIM; ++k) {{
         harness_out[k] = out[k];
     }}
+#else
+    /* touch the same variables, so that they are in the empty image too */
+    harness_out[0] = harness_input[0]{touch};
+    harness_rc = 0;
+    harness_self_test = 0.0f;
 #endif
     for (;;) {{
     }}
