@@ -45,9 +45,10 @@ evaluate: $(VENV_STAMP) ## deterministic evaluation of a run on 1000 fresh episo
 baseline: $(VENV_STAMP) ## the model-based reference controller (energy pumping + LQR), same success metrics
 	$(PY) -m sim.reference_controller
 
-bench: $(VENV_STAMP) ## benchmarks: env throughput ratio, train-min to 95%, export parity/cost, SIL
+bench: $(VENV_STAMP) ## all benchmarks: env throughput ratio, a fresh train-min to 95%, export parity/cost/latency, SIL
 	$(PY) -m sim.bench
-	$(BENCH_EXTRA)
+	$(PY) -m training --preset train-min --name train-min-bench-$$(date +%Y%m%d-%H%M%S)
+	$(MAKE) --no-print-directory bench-export bench-sil RUN=$$(ls -td runs/train-min* | head -1)
 
 clean: ## remove build/ (runs/ and .venv are kept)
 	rm -rf build

@@ -10,6 +10,4 @@ export-c: $(VENV_STAMP) ## C99 + Eigen export of the latest train-min run (RUN=r
 bench-export: $(VENV_STAMP) ## export parity (C, Eigen, emulated ARM vs torch, >=1e4 inputs), cost and host latency (RUN=... or a fixture actor)
 	$(PY) -m export.bench $(if $(RUN),--run $(RUN))
 
-BENCH_EXTRA += $(PY) -m export.bench $(if $(RUN),--run $(RUN)) || exit 1;
-
 .PHONY: export-c bench-export

@@ -53,6 +53,7 @@ class BatchedTask:
         self.returns = np.zeros(n_envs)
         self.stats = EpisodeStats(successes={m: 0 for m in system.success_metrics})
         self._npos = len(system.qpos_index)
+        self.render_mode = None  # SB3's VecEnv asks; nothing is rendered
 
     # -- state -----------------------------------------------------------------------------
     def state(self) -> np.ndarray:

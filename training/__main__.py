@@ -1,8 +1,8 @@
 """python -m training [--preset train-min] [--field value ...]: train one run (see --help)."""
 from __future__ import annotations
 
-import dataclasses
 import sys
+import time
 
 import tyro
 
@@ -29,6 +29,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         cfg = parse(argv).validate()
+        if cfg.name is None:  # a fresh folder per invocation; --name X --resume continues one
+            cfg.name = f"{cfg.preset or 'run'}-{time.strftime('%Y%m%d-%H%M%S')}-s{cfg.seed}"
         trainer = Trainer(cfg)
         print(f"run folder: {cfg.run_dir}  ({cfg.n_envs} envs x {cfg.n_steps} steps per iteration,"
               f" actor {list(cfg.actor_hidden)}, augmentations {cfg.augmentation_group!r})", flush=True)

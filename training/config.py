@@ -83,7 +83,10 @@ class TrainConfig:
     eval_every: int = 20
     """iterations between deterministic evaluations"""
     eval_episodes: int = 1000
-    """fresh episodes per deterministic evaluation"""
+    """fresh episodes of the deterministic evaluation that decides the target"""
+    screen_episodes: int = 200
+    """episodes of the cheaper evaluation run every ``eval_every`` iterations; only when it
+    reaches the target is the full ``eval_episodes`` evaluation run"""
     eval_seed: int = 12345
     """seed of the evaluation's initial states (distinct from training)"""
     checkpoint_every: int = 50
@@ -116,7 +119,7 @@ class TrainConfig:
             sizes = getattr(self, fld)
             need(len(sizes) > 0 and all(int(s) == s and s > 0 for s in sizes),
                  f"{fld}: layer sizes must be positive integers, got {list(sizes)}")
-        for fld in ("n_envs", "n_steps", "n_epochs", "n_minibatches", "eval_every", "eval_episodes",
+        for fld in ("n_envs", "n_steps", "n_epochs", "n_minibatches", "eval_every", "eval_episodes", "screen_episodes",
                     "checkpoint_every", "max_env_steps", "torch_threads"):
             need(getattr(self, fld) >= 1, f"{fld}: must be >= 1, got {getattr(self, fld)}")
         need(self.sim_threads >= 0, f"sim_threads: must be >= 0, got {self.sim_threads}")

@@ -7,5 +7,13 @@ PRESETS: dict[str, dict[str, object]] = {
     "train-min": dict(
         augmentation_group="both",
         actor_hidden=(14,),
+        # Fewer, longer rollouts than the thesis's 16,384 x 12 (we have 2 cores, not a GPU):
+        n_envs=512,
+        n_steps=32,
+        # More gradient steps per sample: with 5 epochs the 1x14 actor sat on the
+        # "spinning pole" plateau for 5M+ steps; with 10 (and the wider critic) it left it.
+        n_epochs=10,
+        critic_hidden=(128, 128),
+        eval_every=10,
     ),
 }

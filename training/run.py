@@ -29,7 +29,7 @@ from training.ppo import AdaptivePPO
 METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "ep_return", "ep_length", "terminated",
                  "train_pole_stable", "train_pole_vertical", "train_pole_slow",
                  "train_cart_centered", "eval_pole_stable", "eval_pole_vertical",
-                 "eval_pole_slow", "eval_cart_centered", "eval_terminated", "learning_rate",
+                 "eval_pole_slow", "eval_cart_centered", "eval_terminated", "eval_episodes", "learning_rate",
                  "kl", "action_std"]
 
 
@@ -146,6 +146,7 @@ class Trainer:
         }, indent=2))
 
     def evaluate(self, model: AdaptivePPO, episodes: int | None = None) -> EvalResult:
+        """Deterministic evaluation on fresh initial states (seeded apart from training)."""
         return evaluate_policy(mlp_policy(actor_from_sb3(model.policy)), self.system,
                                self.cfg.augmentation_group, episodes=episodes or self.cfg.eval_episodes,
                                seed=self.cfg.eval_seed, episode_steps=self.episode_steps,
@@ -230,12 +231,15 @@ class _MetricsCallback(BaseCallback):
         if stats.episodes:
             row.update({f"train_{k}": v for k, v in rates.items()})
         if self.iteration % self.cfg.eval_every == 0:
-            res = self.trainer.evaluate(self.model)
+            res = self.trainer.evaluate(self.model, self.cfg.screen_episodes)
+            target = self.cfg.target_success
+            if target is not None and res.success >= target:
+                res = self.trainer.evaluate(self.model)  # the full evaluation decides
             self.trainer.last_eval = res
             row.update({f"eval_{k}": v for k, v in res.rates.items()})
             row["eval_terminated"] = res.terminated / res.episodes
+            row["eval_episodes"] = res.episodes
             self.logger.record("eval/pole_stable", res.success)
-            target = self.cfg.target_success
             if target is not None and res.success >= target:
                 if self.trainer.steps_to_target is None:
                     self.trainer.steps_to_target = int(self.model.num_timesteps)

@@ -9,13 +9,13 @@ from training.actor import load_actor
 from training.config import TrainConfig
 from training.run import RunError, Trainer
 
-TINY = dict(n_envs=16, n_steps=8, n_minibatches=2, eval_every=2, eval_episodes=16,
+TINY = dict(n_envs=16, n_steps=8, n_minibatches=2, eval_every=2, eval_episodes=16, screen_episodes=16,
             checkpoint_every=1, target_success=None, progress=False, sim_threads=1,
             tensorboard=False, episode_seconds=0.5)
 
 
 def tiny(tmp_path, **kw):
-    return TrainConfig(runs_dir=tmp_path, name="tiny", **{**TINY, **kw})
+    return TrainConfig(runs_dir=tmp_path, **{"name": "tiny", **TINY, **kw})
 
 
 def test_run_writes_config_checkpoints_metrics_and_plot(tmp_path):
@@ -73,3 +73,18 @@ def test_resume_refuses_a_different_architecture(tmp_path):
     Trainer(tiny(tmp_path, max_env_steps=128)).run()
     with pytest.raises(RunError, match="actor_hidden"):
         Trainer(tiny(tmp_path, max_env_steps=256, resume=True, actor_hidden=(32,))).run()
+
+
+def test_same_seed_reproduces_the_run(tmp_path):
+    """Two runs with one seed give the same actor weights and the same metrics."""
+    import torch
+
+    a = Trainer(tiny(tmp_path, name="a", max_env_steps=2 * 128, seed=5)).run()
+    b = Trainer(tiny(tmp_path, name="b", max_env_steps=2 * 128, seed=5)).run()
+    wa, _ = load_actor(a.run_dir / "actor.pt")
+    wb, _ = load_actor(b.run_dir / "actor.pt")
+    for pa, pb in zip(wa.parameters(), wb.parameters()):
+        assert torch.equal(pa, pb)
+    ma = pd.read_csv(a.run_dir / "metrics.csv").drop(columns=["wall_s"])
+    mb = pd.read_csv(b.run_dir / "metrics.csv").drop(columns=["wall_s"])
+    pd.testing.assert_frame_equal(ma, mb)
