@@ -106,7 +106,8 @@ class Options:
 
 def _activation_fn(p: str, act: str, math: str) -> str:
     if act == "elu":  # written so that NaN passes through, as torch's ELU
-        body = f"return (v <= 0.0f) ? {p}_expm1f(v) : v;"
+        neg = f"{p}_elu_neg" if math == "fast" else f"{p}_expm1f"  # libm: a #define
+        body = f"return (v <= 0.0f) ? {neg}(v) : v;"
     elif act == "relu":
         body = "return (v < 0.0f) ? 0.0f : v;"
     elif act == "tanh":
@@ -122,63 +123,136 @@ def _math_names(p: str, math: str) -> dict[str, str]:
     return {n: n for n in fastmath.PROVIDES}
 
 
-def _dot(p: str, w: str, n_in: int, src: str, acc: str, indent: str) -> list[str]:
-    """acc += w[j][:] . src[:], written out (inputs x<k> already in locals) or as a loop."""
-    if n_in <= UNROLL_MAX:
-        return [f"{indent}{acc} = {p}_MADD({w}[j][{k}], x{k}, {acc});" for k in range(n_in)]
-    return [f"{indent}for (k = 0u; k < {n_in}u; ++k) {{",
-            f"{indent}    {acc} = {p}_MADD({w}[j][k], {src}[k], {acc});", f"{indent}}}"]
+VLDM_MAX = 16
+"""a weight row of at most this many floats is loaded with one VLDM (s16..s31) on an ARM FPU"""
+
+
+def _vldm_guard(p: str) -> str:
+    P = p.upper()
+    return f"""
+/* GCC and clang never merge float loads into one VLDM, so on an ARM FPU each weight row below
+ * is brought into s16.. by one VLDM instead of one VLDR per float (12 instructions become 1 for
+ * a 10-input unit). The values and the arithmetic are the same either way: only the load
+ * instructions differ, so both paths give bit-identical results. Define {P}_NO_VLDM to build
+ * the plain C loads everywhere. */
+#if defined(__GNUC__) && defined(__ARM_FP) && ((__ARM_FP & 4) != 0) && !defined({P}_NO_VLDM)
+#define {P}_VLDM 1
+#else
+#define {P}_VLDM 0
+#endif
+"""
+
+
+def _row_names(n_in: int, n_fused: int) -> list[str]:
+    """Local names of one packed row: bias, weights from each input, weights into the fused layer."""
+    return ["b"] + [f"w{k}" for k in range(n_in)] + [f"v{m}" for m in range(n_fused)]
+
+
+def _row_load(p: str, names: list[str], indent: str) -> list[str]:
+    """Statements that load the row at ``u`` into ``names`` and advance ``u`` past it."""
+    n = len(names)
+    plain = [f"{indent}const float {nm} = u[{k}];" for k, nm in enumerate(names)]
+    plain.append(f"{indent}u += {n};")
+    if n > VLDM_MAX:
+        return plain
+    regs = [f"{indent}register float {nm} __asm__(\"s{16 + k}\");" for k, nm in enumerate(names)]
+    outs = ", ".join(f'"=t"({nm})' for nm in names)
+    asm = [f"{indent}__asm__(\"vldmia %[u]!, {{s16-s{16 + n - 1}}}\"",
+           f"{indent}        : [u] \"+r\"(u), {outs}",
+           f"{indent}        : \"m\"(*(const float (*)[{n}])u));"]
+    return [f"#if {p.upper()}_VLDM", *regs, *asm, "#else", *plain, "#endif"]
 
 
 def _layer_code(p: str, i: int, layer, src: str, dst: str, fused=None) -> str:
-    """Layer ``i`` (+ activation) from array ``src`` into ``dst``; with ``fused`` (the next,
-    last layer) each unit is folded into the outputs as soon as it is computed, so the
-    hidden vector never goes through memory."""
-    w, b = f"{p}_w{i}", f"{p}_b{i}"
+    """Layer ``i`` (+ activation) from ``src`` into ``dst``; with ``fused`` (the next, last
+    layer) each unit is folded into the outputs as soon as it is computed, so the hidden vector
+    never goes through memory. ``src`` is None when the inputs are the locals/parameters x<k>.
+
+    The weights are packed one row per unit (bias, weights, weights into the fused layer) and
+    walked with one pointer, so that a row is one contiguous load (see _vldm_guard)."""
     act = f"{p}_act_{layer.activation}(acc)" if layer.activation != "none" else "acc"
     title = f"layer {i}: {layer.n_in} -> {layer.n_out}, {layer.activation}"
     if fused is not None:
         title += f"; fused with layer {i + 1}: -> {fused.n_out}, {fused.activation}"
-    lines = [f"    /* {title} */", "    {"]
-    if layer.n_in <= UNROLL_MAX:
+    unrolled = layer.n_in <= UNROLL_MAX
+    n_fused = fused.n_out if fused is not None else 0
+    lines = [f"    /* {title} */", "    {", f"        const float *u = {p}_l{i}[0];"]
+    if unrolled and src is not None:
         lines += [f"        const float x{k} = {src}[{k}];" for k in range(layer.n_in)]
     if fused is not None:
         lines += [f"        float y{m} = {p}_b{i + 1}[{m}];" for m in range(fused.n_out)]
-    lines += [f"        for (j = 0u; j < {layer.n_out}u; ++j) {{",
-              f"            float acc = {b}[j];",
-              *_dot(p, w, layer.n_in, src, "acc", "            ")]
+    lines.append(f"        for (j = 0u; j < {layer.n_out}u; ++j) {{")
+    if unrolled:
+        names = _row_names(layer.n_in, n_fused)
+        lines += _row_load(p, names, "            ")
+        lines.append("            float acc = b;")
+        lines += [f"            acc = {p}_MADD(w{k}, x{k}, acc);" for k in range(layer.n_in)]
+        vs = [f"v{m}" for m in range(n_fused)]
+    else:  # long rows: a loop over the inputs, plain loads
+        lines += ["            float acc = u[0];",
+                  f"            for (k = 0u; k < {layer.n_in}u; ++k) {{",
+                  f"                acc = {p}_MADD(u[1u + k], {src}[k], acc);", "            }"]
+        vs = [f"u[{1 + layer.n_in + m}]" for m in range(n_fused)]
     if fused is None:
+        if not unrolled:
+            lines.append(f"            u += {1 + layer.n_in};")
         lines.append(f"            {dst}[j] = {act};")
     else:
-        lines.append(f"            acc = {act};" if layer.activation != "none" else "")
-        lines += [f"            y{m} = {p}_MADD({p}_w{i + 1}[{m}][j], acc, y{m});"
-                  for m in range(fused.n_out)]
+        if layer.activation != "none":
+            lines.append(f"            acc = {act};")
+        lines += [f"            y{m} = {p}_MADD({v}, acc, y{m});" for m, v in enumerate(vs)]
+        if not unrolled:
+            lines.append(f"            u += {1 + layer.n_in + n_fused};")
     lines += ["        }"]
     if fused is not None:
         fin = (lambda m: f"{p}_act_{fused.activation}(y{m})") if fused.activation != "none" \
             else (lambda m: f"y{m}")
         lines += [f"        {dst}[{m}] = {fin(m)};" for m in range(fused.n_out)]
     lines += ["    }"]
-    return "\n".join(line for line in lines if line) + "\n"
+    return "\n".join(lines) + "\n"
 
 
 FUSE_MAX_OUT = 4
 """a last layer with at most this many outputs is fused into the layer before it"""
 
 
+def _fused(net: Network) -> bool:
+    layers = list(net.layers)
+    return len(layers) >= 2 and layers[-1].n_out <= FUSE_MAX_OUT
+
+
+def network_by_value(net: Network) -> bool:
+    """The network function takes its inputs as float parameters x0.. (under the hard-float
+    ABI they arrive in s0..s15: no array goes through the stack between the caller's
+    augmentation math and the first layer)."""
+    return net.n_in <= UNROLL_MAX
+
+
+def network_call(p: str, net: Network, src: str, dst: str) -> str:
+    if network_by_value(net):
+        args = ", ".join(f"{src}[{k}]" for k in range(net.n_in))
+        return f"{p}_network({args}, {dst})"
+    return f"{p}_network({src}, {dst})"
+
+
 def _network_code(p: str, net: Network) -> str:
     P = p.upper()
     layers = list(net.layers)
-    fuse = len(layers) >= 2 and layers[-1].n_out <= FUSE_MAX_OUT
+    fuse = _fused(net)
     n_buf = len(layers) - 1 - (1 if fuse else 0)
     bufs = [f"    float h{i}[{P}_H{i}_DIM];\n" for i in range(n_buf)]
     needs_k = any(layer.n_in > UNROLL_MAX for layer in layers)
-    body = [f"/* Forward pass, no checks: out = layer_{len(layers) - 1}(... layer_0(in)). */\n"
-            f"static void {p}_network(const float in[{P}_IN_DIM], float out[{P}_OUT_DIM])\n{{\n",
+    if network_by_value(net):
+        params = ", ".join(f"float x{k}" for k in range(net.n_in))
+    else:
+        params = f"const float in[{P}_IN_DIM]"
+    body = [_vldm_guard(p), "\n",
+            f"/* Forward pass, no checks: out = layer_{len(layers) - 1}(... layer_0(in)). */\n"
+            f"static void {p}_network({params}, float out[{P}_OUT_DIM])\n{{\n",
             *bufs, "    unsigned int j;\n", "    unsigned int k;\n" if needs_k else "", "\n"]
     last = len(layers) - 2 if fuse else len(layers) - 1
     for i in range(last + 1):
-        src = "in" if i == 0 else f"h{i - 1}"
+        src = ("in" if not network_by_value(net) else None) if i == 0 else f"h{i - 1}"
         dst = "out" if i == last else f"h{i}"
         body.append(_layer_code(p, i, layers[i], src, dst, layers[-1] if fuse and i == last
                                 else None))
@@ -203,22 +277,44 @@ static int {p}_all_finite(const float *v, unsigned int n)
 """
 
 
-def _finite_expr(*arrays: tuple[str, int]) -> str:
-    """The same test written out (no loop): true when all arr[0..n) are finite."""
-    terms = [f"({a}[{k}] - {a}[{k}])" for a, n in arrays for k in range(n)]
-    return "(" + " + ".join(terms) + ") == 0.0f"
+def _finite_expr(p: str, *arrays: tuple[str, int]) -> str:
+    """The same test written out (no loop): true when all arr[0..n) are finite. v * 0 is +-0
+    for finite v and NaN otherwise, like v - v, but chained in multiply-adds (one instruction
+    per value where the FPU fuses them; no compiler folds v * 0 without -ffast-math)."""
+    terms = [f"{a}[{k}]" for a, n in arrays for k in range(n)]
+    expr = f"({terms[0]} - {terms[0]})"
+    for t in terms[1:]:
+        expr = f"{p}_MADD({t}, 0.0f, {expr})"
+    return f"{expr} == 0.0f"
 
 
 def _weights_code(p: str, net: Network) -> str:
+    """Packed rows: l<i>[j] = bias of unit j of layer i, its weights from each input of layer
+    i (torch.nn.Linear.weight[j][:]), and, where layer i + 1 is fused into layer i, the weights
+    from unit j into each output (weight[:][j] of layer i + 1), whose biases stay in b<i + 1>."""
     P = p.upper()
-    out = ["/* Weights, bit-exact hex floats. Layout: w<i>[j][k] is the weight from input k to unit j\n"
-           " * of layer i, row-major [out][in] as torch.nn.Linear.weight; b<i>[j] its bias. */\n"]
-    for i, layer in enumerate(net.layers):
-        n_out_macro = f"{P}_OUT_DIM" if i == len(net.layers) - 1 else f"{P}_H{i}_DIM"
+    layers = list(net.layers)
+    fuse = _fused(net)
+    last = len(layers) - 2 if fuse else len(layers) - 1
+    out = ["/* Weights, bit-exact hex floats, one row per unit in the order the code reads them:\n"
+           " * l<i>[j] = {bias of unit j of layer i, weight[j][0..n_in) of layer i (torch.nn.Linear\n"
+           " * layout)" + (", weight[0..n_out)[j] of the fused last layer}; b<i> that layer's biases. */\n"
+                           if fuse else "}. */\n")]
+    for i in range(last + 1):
+        layer = layers[i]
+        n_out_macro = f"{P}_OUT_DIM" if i == len(layers) - 1 else f"{P}_H{i}_DIM"
         n_in_macro = f"{P}_IN_DIM" if i == 0 else f"{P}_H{i - 1}_DIM"
-        out.append(f"static const float {p}_w{i}[{n_out_macro}][{n_in_macro}] = {{\n"
-                   f"{c_array(layer.weight)}\n}};\n")
-        out.append(f"static const float {p}_b{i}[{n_out_macro}] = {{\n{c_array(layer.bias)}\n}};\n")
+        cols = [layer.bias[:, None], layer.weight]
+        width = f"1u + {n_in_macro}"
+        if fuse and i == last:
+            cols.append(layers[-1].weight.T)
+            width += f" + {P}_OUT_DIM"
+        rows = np.concatenate(cols, axis=1).astype(np.float32)
+        out.append(f"static const float {p}_l{i}[{n_out_macro}][{width}] = {{\n"
+                   f"{c_array(rows)}\n}};\n")
+    if fuse:
+        out.append(f"static const float {p}_b{len(layers) - 1}[{P}_OUT_DIM] = {{\n"
+                   f"{c_array(layers[-1].bias)}\n}};\n")
     return "".join(out)
 
 
@@ -274,7 +370,7 @@ def needed_helpers(full: FullPolicy | None, acts: list[str], calls: dict[str, in
         if {"sinf", "cosf"} <= needed:  # one shared reduction, see _augment_code
             needed = (needed - {"sinf", "cosf"}) | {"sincosf"}
         for a in acts:
-            needed |= {"elu": {"expm1f"}, "tanh": {"tanhf"}}.get(a, set())
+            needed |= {"elu": {"elu_neg"}, "tanh": {"tanhf"}}.get(a, set())
     return needed
 
 
@@ -398,7 +494,7 @@ int {p}_infer(const float in[{P}_IN_DIM], float out[{P}_OUT_DIM])
     if (!{p}_all_finite(in, {P}_IN_DIM)) {{
         rc = {P}_ERR_NONFINITE;
     }} else {{
-        {p}_network(in, out);
+        {network_call(p, net, "in", "out")};
         if (!{p}_all_finite(out, {P}_OUT_DIM)) {{
             rc = {P}_ERR_RANGE;
         }}
@@ -415,8 +511,8 @@ int {p}_infer(const float in[{P}_IN_DIM], float out[{P}_OUT_DIM])
     if full is not None:
         s = full.system
         scale = ", ".join(c_float(v) for v in s.action_scale)
-        finite_in = _finite_expr(("state", s.n_state), ("prev_action", s.n_action))
-        finite_out = _finite_expr(("action", s.n_action))
+        finite_in = _finite_expr(p, ("state", s.n_state), ("prev_action", s.n_action))
+        finite_out = _finite_expr(p, ("action", s.n_action))
         body.append(f"""
 static const float {p}_action_scale[{P}_OUT_DIM] = {{{scale}}};
 
@@ -435,7 +531,7 @@ int {p}_act(const float state[{P}_STATE_DIM], const float prev_action[{P}_OUT_DI
     {{
 {aug.rstrip()}
     }}
-    {p}_network(nn_in, action);
+    {network_call(p, net, "nn_in", "action")};
     if (!({finite_out})) {{
         for (k = 0u; k < {P}_OUT_DIM; ++k) {{
             action[k] = 0.0f;

@@ -10,8 +10,10 @@ function                  range tested                      max error (tested bo
 ========================  ================================  ===============================
 ``sinf``, ``cosf``        \\|x\\| <= 8192 (wrapped angles:     2e-7 absolute (|x| <= pi),
                           \\|x\\| <= pi)                       6e-7 absolute (|x| <= 8192)
-``expm1f``                x <= 0 (ELU, tanh only call it    2e-7 relative, 6e-8 absolute
+``expm1f``                x <= 0 (tanh only calls it        2e-7 relative, 6e-8 absolute
                           with x <= 0)
+``elu_neg`` (expm1 for    x <= 0                            2e-7 absolute
+ELU's negative branch)
 ``tanhf``                 all finite x                      3e-7 relative, 2e-7 absolute
 ========================  ================================  ===============================
 
@@ -22,6 +24,11 @@ function                  range tested                      max error (tested bo
   relative error (1.6e-8 in exact arithmetic), 2^k built from the bits of the rounding sum, and
   expm1(x) = 2^k p + (2^k - 1): for k = 0 that is p exactly, so tiny |x| keeps its relative
   accuracy.
+* elu_neg: the same reduction with a one-part ln 2 and degree 5 instead of 6, about 8 fewer
+  instructions per negative ELU unit. ELU's output only ever enters the next layer's sums,
+  where an absolute error is what counts (2e-7 per unit, against the 1e-5 parity target);
+  k + 127 is added in the rounding constant, so 2^k is one shift of its bits, and the result
+  is fma(2^k, p, 2^k) - 1 (near 0 that loses relative, not absolute, accuracy).
 * tanh(x) = -e / (e + 2) with e = expm1(-2|x|), sign restored; |x| > 9.1 gives +-1.
 
 ``PFX_`` in the text is replaced by the module prefix (``policy_``).
@@ -93,20 +100,23 @@ static float PFX_fmod_two_pi(float x)
 
 /* Angle wrapped to [-pi, pi): r = fmod(a + pi, 2 pi), plus 2 pi if r < 0, minus pi, all in
  * float. fmod is exact, so this is bit for bit the torch reference (export/deployable.py).
- * The common cases (|a| < 3 pi) cost two comparisons and at most two additions. */
+ * The common cases (|a| < 3 pi) cost at most two comparisons and two additions. */
 static float PFX_wrap_angle(float a)
 {
-    float t = a + PFX_PI;
+    PFX_bits_t t;
     float r;
 
-    if (t >= 0.0f && t < PFX_TWO_PI) {
-        r = t;
-    } else if (t < 0.0f && t > -PFX_TWO_PI) {
-        r = t + PFX_TWO_PI;
-    } else if (t >= PFX_TWO_PI && t < 2.0f * PFX_TWO_PI) {
-        r = t - PFX_TWO_PI; /* exact (Sterbenz), equal to fmod */
+    t.f = a + PFX_PI;
+    /* 0 <= t < 2 pi in one unsigned compare: for t >= +0 the bits grow with the value, a
+     * negative t (sign bit) or a NaN compares larger, and t is never -0 (a + pi = 0 is +0). */
+    if (t.u < 0x40c90fdbu) {
+        r = t.f;
+    } else if (t.f < 0.0f && t.f > -PFX_TWO_PI) {
+        r = t.f + PFX_TWO_PI;
+    } else if (t.f >= PFX_TWO_PI && t.f < 2.0f * PFX_TWO_PI) {
+        r = t.f - PFX_TWO_PI; /* exact (Sterbenz), equal to fmod */
     } else {
-        r = PFX_fmod_two_pi(t);
+        r = PFX_fmod_two_pi(t.f);
         if (r < 0.0f) {
             r += PFX_TWO_PI;
         }
@@ -207,6 +217,32 @@ static float PFX_expm1f(float x)
 }
 """
 
+ELU_NEG = r"""
+/* exp(x) - 1 for x <= 0, absolute error < 2e-7: ELU's negative branch, whose result only
+ * enters sums; shorter than PFX_expm1f (see export/fastmath.py). */
+static float PFX_elu_neg(float x)
+{
+    PFX_bits_t t;
+    float k;
+    float r;
+    float q;
+
+    if (x < -17.5f) {
+        return -1.0f; /* exp(x) < 2.6e-8 */
+    }
+    /* 1.5 * 2^23 + 127: the low bits of t become round(x / ln 2) + 127, the exponent of 2^k */
+    t.f = PFX_MADD(x, 0x1.715476p+0f, 0x1.8000fep+23f);
+    k = t.f - 0x1.8000fep+23f;
+    t.u <<= 23;                           /* 2^k (k >= -25: a normal float) */
+    r = PFX_MADD(k, -0x1.62e43p-1f, x);  /* x - k ln 2, |r| <= 0.347 */
+    q = PFX_MADD(r, 0x1.126036p-7f, 0x1.573d6ap-5f);
+    q = PFX_MADD(r, q, 0x1.55545p-3f);
+    q = PFX_MADD(r, q, 0x1.fffdbep-2f);
+    r = PFX_MADD(r * r, q, r);            /* expm1(r) */
+    return PFX_MADD(t.f, r, t.f) - 1.0f;  /* 2^k (1 + r) - 1: absolute error is enough */
+}
+"""
+
 TANHF = r"""
 /* tanh(x) for all x; NaN stays NaN; see export/fastmath.py. */
 static float PFX_tanhf(float x)
@@ -228,7 +264,7 @@ static float PFX_tanhf(float x)
 
 
 PIECES = {"wrap_angle": (WRAP, ()), "sincosf": (SINCOS, ()), "sinf": (SINF, ("sincosf",)),
-          "cosf": (COSF, ("sincosf",)), "expm1f": (EXPM1F, ()), "tanhf": (TANHF, ("expm1f",))}
+          "cosf": (COSF, ("sincosf",)), "expm1f": (EXPM1F, ()), "elu_neg": (ELU_NEG, ()), "tanhf": (TANHF, ("expm1f",))}
 """piece -> (C text, pieces it needs); only what is used is emitted (-Wunused-function)"""
 
 

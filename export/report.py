@@ -17,7 +17,7 @@ import sympy
 
 from export.emulate import SCRATCH, Machine
 from export.network import Network
-from export.target import TARGETS, build, cycle_estimate, disassembly, section_sizes, stack_bound
+from export.target import OPT, TARGETS, build, cycle_estimate, disassembly, section_sizes, stack_bound
 
 N_STATES = 32
 """representative inputs per target for the instruction count (seeded)"""
@@ -112,8 +112,25 @@ def target_costs(result, workdir: Path) -> dict:
             stack.append(call.stack_bytes)
             outputs.append(m.read_floats(res, result.source.network.n_out))
         st = m.call(f"{p}_self_test")
+        portable = None
+        if target.hard_float:  # the same code with plain C loads instead of VLDM (cgen.py)
+            pb = build(result.out_dir, workdir / f"{name}-no-vldm", target, p, full,
+                       (f"{p.upper()}_NO_VLDM",))
+            pm = Machine(pb.elf, target)
+            pcounts, same = [], True
+            if full:
+                pm.call(f"{p}_init", ctx)
+            for x, y in zip(inputs, outputs):
+                pm.write_floats(arg, x)
+                call = pm.call(entry, ctx, arg, res) if full else pm.call(entry, arg, res)
+                pcounts.append(call.instructions)
+                got = pm.read_floats(res, result.source.network.n_out)
+                same = same and bool(np.array_equal(got.view(np.uint32), y.view(np.uint32)))
+            portable = {"define": f"{p.upper()}_NO_VLDM", "min": int(min(pcounts)),
+                        "mean": float(np.mean(pcounts)), "max": int(max(pcounts)),
+                        "bit_identical_outputs": same}
         out[name] = {
-            "flags": " ".join(target.flags) + " -O2",
+            "flags": " ".join(target.flags) + " " + OPT,
             "emulator": f"unicorn {target.unicorn_cpu}",
             "policy_module": {**module, "flash": module["text"] + module["data"],
                               "ram": module["data"] + module["bss"]},
@@ -126,7 +143,8 @@ def target_costs(result, workdir: Path) -> dict:
             "stack_measured_bytes": int(max(stack)),
             "instructions_per_step": {"entry": entry, "inputs": len(inputs),
                                       "first_input": counts[0], "min": int(min(counts)),
-                                      "mean": float(np.mean(counts)), "max": int(max(counts))},
+                                      "mean": float(np.mean(counts)), "max": int(max(counts)),
+                                      "plain_c_loads": portable},
             "cycles_per_step_estimate": {
                 "low": int(min(c[0] for c in cycles)), "high": int(max(c[1] for c in cycles)),
                 "note": "ESTIMATE from TRM instruction timings over the executed trace, "
@@ -195,6 +213,10 @@ def markdown(r: dict) -> str:
             f"{t['stack_bound_bytes']['bytes']} B / {t['stack_measured_bytes']} B |",
             f"| executed instructions per step ({ips['entry']}, {ips['inputs']} inputs) | "
             f"min {ips['min']}, mean {ips['mean']:.0f}, max {ips['max']} |",
+            *([f"| ... built with -D{pc['define']} (plain C loads, no VLDM) | min {pc['min']}, "
+               f"mean {pc['mean']:.0f}, max {pc['max']} (outputs bit-identical: "
+               f"{'yes' if pc['bit_identical_outputs'] else 'NO'}) |"]
+              if (pc := ips.get("plain_c_loads")) else []),
             f"| cycles per step, ESTIMATE (not measured) | {cyc['low']} to {cyc['high']} |",
             f"| self-test on the emulated target | {t['self_test_on_target']:.3g} |"]
     return "\n".join(lines) + "\n"

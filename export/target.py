@@ -133,15 +133,18 @@ def _run(cmd: list[str], cwd: Path) -> str:
     return res.stdout
 
 
-def build(export_dir: Path, workdir: Path, target: Target, prefix: str, full: bool) -> Build:
-    """Compile the policy and link the three images for ``target`` in ``workdir``."""
+def build(export_dir: Path, workdir: Path, target: Target, prefix: str, full: bool,
+          defines: tuple[str, ...] = ()) -> Build:
+    """Compile the policy and link the three images for ``target`` in ``workdir``
+    (``defines``: extra -D flags for the policy object, e.g. POLICY_NO_VLDM)."""
     workdir.mkdir(parents=True, exist_ok=True)
     for f in (f"{prefix}.c", f"{prefix}.h", f"{prefix}_vectors.h"):
         shutil.copy(export_dir / f, workdir / f)
     (workdir / "link.ld").write_text(LINKER_SCRIPT)
     (workdir / "harness.c").write_text(harness_source(prefix, full))
     common = [ARM_GCC, *target.flags, OPT, "-ffunction-sections", "-fdata-sections"]
-    _run(common + WARNINGS + ["-fstack-usage", "-fcallgraph-info=su", "-c", f"{prefix}.c",
+    _run(common + WARNINGS + [f"-D{d}" for d in defines] +
+         ["-fstack-usage", "-fcallgraph-info=su", "-c", f"{prefix}.c",
                               "-o", f"{prefix}.o"], workdir)
     link = [ARM_GCC, *target.flags, "-nostartfiles", "--specs=nano.specs", "--specs=nosys.specs",
             "-Wl,--gc-sections", "-T", "link.ld"]

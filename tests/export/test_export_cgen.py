@@ -53,15 +53,34 @@ def test_generation_is_deterministic():
     assert render_tiny() == render_tiny()
 
 
-def test_weights_written_bit_exact():
-    """Every weight and bias parses back from the C hex floats to the same float32 bits."""
-    src = tiny_source(sizes=(10, 14, 1))
+def _c_array(text: str, name: str) -> np.ndarray:
+    body = re.search(rf"{name}\[[^=]*= \{{(.*?)\n\}};", text, re.S).group(1)
+    vals = [float.fromhex(v.rstrip("f")) for v in re.findall(r"-?0x[0-9a-fp.+-]+f", body)]
+    return np.float32(vals)
+
+
+def _bits(a) -> np.ndarray:
+    return np.asarray(a, np.float32).ravel().view(np.uint32)
+
+
+@pytest.mark.parametrize("sizes", [(10, 14, 1), (6, 20, 8, 2), (20, 5, 7)])
+def test_weights_written_bit_exact(sizes):
+    """Every weight and bias parses back from the C hex floats to the same float32 bits, in the
+    packed layout: row j of l<i> = bias, weight[j][:], then (fused last layer) weight[:][j]."""
+    src = tiny_source(sizes=sizes)
+    layers = src.network.layers
     text = render(src, None, cgen.Options())[0]["policy.c"]
-    for i, layer in enumerate(src.network.layers):
-        for name, arr in ((f"policy_w{i}", layer.weight), (f"policy_b{i}", layer.bias)):
-            body = re.search(rf"{name}\[[^=]*= \{{(.*?)\n\}};", text, re.S).group(1)
-            vals = [float.fromhex(v.rstrip("f")) for v in re.findall(r"-?0x[0-9a-fp.+-]+f", body)]
-            assert np.array_equal(np.float32(vals).view(np.uint32), arr.ravel().view(np.uint32))
+    fused = layers[-1].n_out <= cgen.FUSE_MAX_OUT
+    for i, layer in enumerate(layers[:-1] if fused else layers):
+        rows = _c_array(text, f"policy_l{i}").reshape(layer.n_out, -1)
+        assert np.array_equal(_bits(rows[:, 0]), _bits(layer.bias))
+        assert np.array_equal(_bits(rows[:, 1:1 + layer.n_in]), _bits(layer.weight))
+        if fused and i == len(layers) - 2:
+            assert np.array_equal(_bits(rows[:, 1 + layer.n_in:]), _bits(layers[-1].weight.T))
+            assert np.array_equal(_bits(_c_array(text, f"policy_b{i + 1}")),
+                                  _bits(layers[-1].bias))
+        else:
+            assert rows.shape[1] == 1 + layer.n_in
 
 
 def test_c_float_roundtrip_special_values():
@@ -79,11 +98,13 @@ def _variants():
     for act in ("relu", "tanh"):
         src = tiny_source(sizes=(6, 20, 8, 2), act=act)
         yield f"bare-{act}", render(src, None, cgen.Options())[0]
+    yield "bare-wide-unfused", render(tiny_source(sizes=(20, 5, 7)), None, cgen.Options())[0]
 
 
 @pytest.mark.parametrize("name,files", list(_variants()), ids=lambda v: v if isinstance(v, str) else "")
 def test_compiles_clean_everywhere(tmp_path, name, files):
-    """gcc, clang and arm-none-eabi-gcc (M4F and M0+) compile every variant with
+    """gcc, clang and arm-none-eabi-gcc (M4F with and without the VLDM loads, M0+), and clang
+    for the M4F, compile every variant with
     -std=c99 -Wall -Wextra -Wpedantic -Wdouble-promotion -Wconversion -Werror (and -Wvla);
     the source has no malloc, no VLA, no recursion marker, no non-const file-scope data."""
     for fname, text in files.items():
@@ -94,7 +115,10 @@ def test_compiles_clean_everywhere(tmp_path, name, files):
     assert not re.search(r"^(static )?(?!const)[a-z_]+ [a-z_0-9]+(\[[^\]]*\])* =", src, re.M), \
         "file-scope mutable data"
     flags = WARNINGS + ["-Wvla", "-O2", "-c", c_file, "-o", "out.o"]
-    for cmd in (["gcc"], ["clang"], ["arm-none-eabi-gcc", *M4F], ["arm-none-eabi-gcc", *M0P]):
+    clang_m4f = ["clang", "--target=thumbv7em-none-eabihf", *M4F, "-ffreestanding"]
+    for cmd in (["gcc"], ["clang"], ["arm-none-eabi-gcc", *M4F], ["arm-none-eabi-gcc", *M0P],
+                ["arm-none-eabi-gcc", *M4F, "-D" + c_file[:-2].upper() + "_NO_VLDM"],
+                *([] if "libm" in name else [clang_m4f])):  # freestanding clang has no math.h
         res = subprocess.run(cmd + flags, cwd=tmp_path, capture_output=True, text=True)
         assert res.returncode == 0, f"{cmd[0]}: {res.stderr[:2000]}"
     if "libm" not in name:

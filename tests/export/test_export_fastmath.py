@@ -17,14 +17,15 @@ int main(int argc, char **argv)
 {
     FILE *f = fopen(argv[1], "rb");
     FILE *g = fopen(argv[2], "wb");
-    float x, y[5];
+    float x, y[6];
     (void)argc;
     while (fread(&x, 4, 1, f) == 1) {
         t_sincosf(x, &y[0], &y[1]);
         y[2] = x <= 0.0f ? t_expm1f(x) : 0.0f;
         y[3] = t_tanhf(x);
         y[4] = t_wrap_angle(x);
-        fwrite(y, 4, 5, g);
+        y[5] = x <= 0.0f ? t_elu_neg(x) : 0.0f;
+        fwrite(y, 4, 6, g);
     }
     fclose(f);
     fclose(g);
@@ -36,14 +37,14 @@ int main(int argc, char **argv)
 @pytest.fixture(scope="module")
 def evaluate(tmp_path_factory):
     d = tmp_path_factory.mktemp("fastmath")
-    src = ("#include <stdint.h>\n" + c_source("t", {"wrap_angle", "sincosf", "tanhf"}) + DRIVER)
+    src = ("#include <stdint.h>\n" + c_source("t", {"wrap_angle", "sincosf", "tanhf", "elu_neg"}) + DRIVER)
     (d / "t.c").write_text(src)
     subprocess.run(["cc", "-O2", *WARNINGS, "t.c", "-o", "t"], cwd=d, check=True)
 
     def run(x: np.ndarray) -> np.ndarray:
         x.astype(np.float32).tofile(d / "in")
         subprocess.run([str(d / "t"), str(d / "in"), str(d / "out")], check=True)
-        return np.fromfile(d / "out", np.float32).reshape(-1, 5).astype(np.float64)
+        return np.fromfile(d / "out", np.float32).reshape(-1, 6).astype(np.float64)
 
     return run
 
@@ -70,6 +71,16 @@ def test_expm1_error(evaluate):
     assert np.abs(y[:, 2] - ref).max() < 6e-8
     nz = ref != 0
     assert (np.abs(y[nz, 2] - ref[nz]) / np.abs(ref[nz])).max() < 2e-7
+
+
+def test_elu_neg_error(evaluate):
+    """ELU's expm1 on [-20, 0], near 0 and past the -17.5 cut-off: absolute error < 2e-7;
+    exact 0 at 0 and -1 far out (NaN never reaches it: ELU tests v <= 0 first)."""
+    x = np.concatenate([_grid(-20, 0), _grid(-1, 0), -np.logspace(-30, 1.3, 20001),
+                        [-0.0, -17.49, -17.5, -17.51, -1e4, -np.inf]]).astype(np.float32)
+    y = evaluate(x)[:, 5]
+    assert np.abs(y - np.expm1(x.astype(np.float64))).max() < 2e-7
+    assert y[-6] == 0 and y[-2] == -1 and y[-1] == -1
 
 
 def test_tanh_error(evaluate):

@@ -37,5 +37,12 @@ def test_targets_run_and_agree(exported, cpolicy):
         assert 100 < ips["min"] <= ips["mean"] <= ips["max"]
         assert t["cycles_per_step_estimate"]["low"] <= t["cycles_per_step_estimate"]["high"]
     m4 = r["targets"]["cortex-m4f"]
+    # The M4F budget for the 1x14 cartpole step (with the augmentation math), and the
+    # plain-C-load build (no VLDM) computing bit for bit the same commands.
+    assert m4["instructions_per_step"]["max"] <= 600
+    assert m4["policy_module"]["flash"] <= 2048 and m4["stack_bound_bytes"]["bytes"] <= 256
+    plain = m4["instructions_per_step"]["plain_c_loads"]
+    assert plain["bit_identical_outputs"] and plain["min"] > m4["instructions_per_step"]["min"]
+    assert r["targets"]["cortex-m0plus"]["instructions_per_step"]["plain_c_loads"] is None
     assert m4["stack_bound_bytes"]["external_calls"] == []
     assert m4["stack_bound_bytes"]["bytes"] >= m4["stack_measured_bytes"]

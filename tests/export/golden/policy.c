@@ -70,20 +70,23 @@ static float policy_fmod_two_pi(float x)
 
 /* Angle wrapped to [-pi, pi): r = fmod(a + pi, 2 pi), plus 2 pi if r < 0, minus pi, all in
  * float. fmod is exact, so this is bit for bit the torch reference (export/deployable.py).
- * The common cases (|a| < 3 pi) cost two comparisons and at most two additions. */
+ * The common cases (|a| < 3 pi) cost at most two comparisons and two additions. */
 static float policy_wrap_angle(float a)
 {
-    float t = a + policy_PI;
+    policy_bits_t t;
     float r;
 
-    if (t >= 0.0f && t < policy_TWO_PI) {
-        r = t;
-    } else if (t < 0.0f && t > -policy_TWO_PI) {
-        r = t + policy_TWO_PI;
-    } else if (t >= policy_TWO_PI && t < 2.0f * policy_TWO_PI) {
-        r = t - policy_TWO_PI; /* exact (Sterbenz), equal to fmod */
+    t.f = a + policy_PI;
+    /* 0 <= t < 2 pi in one unsigned compare: for t >= +0 the bits grow with the value, a
+     * negative t (sign bit) or a NaN compares larger, and t is never -0 (a + pi = 0 is +0). */
+    if (t.u < 0x40c90fdbu) {
+        r = t.f;
+    } else if (t.f < 0.0f && t.f > -policy_TWO_PI) {
+        r = t.f + policy_TWO_PI;
+    } else if (t.f >= policy_TWO_PI && t.f < 2.0f * policy_TWO_PI) {
+        r = t.f - policy_TWO_PI; /* exact (Sterbenz), equal to fmod */
     } else {
-        r = policy_fmod_two_pi(t);
+        r = policy_fmod_two_pi(t.f);
         if (r < 0.0f) {
             r += policy_TWO_PI;
         }
@@ -125,34 +128,33 @@ static void policy_sincosf(float x, float *sin_x, float *cos_x)
     *cos_x = c;
 }
 
-/* exp(x) - 1 for x <= 0 (its callers: ELU, tanh); see export/fastmath.py. */
-static float policy_expm1f(float x)
+/* exp(x) - 1 for x <= 0, absolute error < 2e-7: ELU's negative branch, whose result only
+ * enters sums; shorter than policy_expm1f (see export/fastmath.py). */
+static float policy_elu_neg(float x)
 {
     policy_bits_t t;
-    policy_bits_t scale;
     float k;
     float r;
-    float p;
+    float q;
 
     if (x < -17.5f) {
-        return -1.0f; /* exp(x) < 2.6e-8 < half an ulp of 1 */
+        return -1.0f; /* exp(x) < 2.6e-8 */
     }
-    t.f = x * 0x1.715476p+0f + policy_ROUND_MAGIC; /* k = round(x / ln 2) in the low bits */
-    k = t.f - policy_ROUND_MAGIC;
-    scale.u = (t.u << 23) + 0x3f800000u;        /* 2^k: k + 127 in the exponent field */
-    r = policy_MADD(k, -0x1.62e4p-1f, x);          /* ln 2 = 0.693145751953125 */
-    r = policy_MADD(k, -0x1.7f7d1cp-20f, r);       /*      + 1.4286068203094173e-6 */
-    p = policy_MADD(r, 0x1.6d7536p-10f, 0x1.12297ap-7f);
-    p = policy_MADD(r, p, 0x1.5554acp-5f);
-    p = policy_MADD(r, p, 0x1.5554acp-3f);
-    p = policy_MADD(r, p, 0.5f);
-    p = policy_MADD(r * r, p, r);                  /* expm1(r) */
-    return policy_MADD(scale.f, p, scale.f - 1.0f); /* 2^k (1 + p) - 1, exact p when k = 0 */
+    /* 1.5 * 2^23 + 127: the low bits of t become round(x / ln 2) + 127, the exponent of 2^k */
+    t.f = policy_MADD(x, 0x1.715476p+0f, 0x1.8000fep+23f);
+    k = t.f - 0x1.8000fep+23f;
+    t.u <<= 23;                           /* 2^k (k >= -25: a normal float) */
+    r = policy_MADD(k, -0x1.62e43p-1f, x);  /* x - k ln 2, |r| <= 0.347 */
+    q = policy_MADD(r, 0x1.126036p-7f, 0x1.573d6ap-5f);
+    q = policy_MADD(r, q, 0x1.55545p-3f);
+    q = policy_MADD(r, q, 0x1.fffdbep-2f);
+    r = policy_MADD(r * r, q, r);            /* expm1(r) */
+    return policy_MADD(t.f, r, t.f) - 1.0f;  /* 2^k (1 + r) - 1: absolute error is enough */
 }
 
 static float policy_act_elu(float v)
 {
-    return (v <= 0.0f) ? policy_expm1f(v) : v;
+    return (v <= 0.0f) ? policy_elu_neg(v) : v;
 }
 
 /* 1 when all n values are finite: v - v is 0 for finite v and NaN for NaN and +-Inf, and a NaN
@@ -168,61 +170,90 @@ static int policy_all_finite(const float *v, unsigned int n)
     return z == 0.0f;
 }
 
-/* Weights, bit-exact hex floats. Layout: w<i>[j][k] is the weight from input k to unit j
- * of layer i, row-major [out][in] as torch.nn.Linear.weight; b<i>[j] its bias. */
-static const float policy_w0[POLICY_H0_DIM][POLICY_IN_DIM] = {
-    {0x1.687e62p-4f, -0x1.7ac564p-4f, 0x1.cb0e12p-2f, 0x1.2cc506p-4f,
-        -0x1.7ff7c2p-2f, 0x1.0330fcp-2f, 0x1.d35a86p-1f, 0x1.536f0ep-1f,
-        -0x1.f86ffap-2f, -0x1.c586eep-1f},
-    {-0x1.bec35cp-2f, 0x1.d9f59ap-6f, -0x1.a0a54p+0f, -0x1.39a8e4p-3f,
-        -0x1.be88d4p-1f, -0x1.0671d2p-1f, -0x1.861ff6p-2f, -0x1.c572aap-3f,
-        0x1.270e88p-2f, 0x1.75a304p-1f},
-    {-0x1.7088dap-4f, 0x1.e9bd92p-1f, -0x1.dccfc2p-2f, 0x1.f7ecc2p-3f,
-        0x1.43cdcp-1f, 0x1.0d8d54p-4f, -0x1.0a785ap-1f, -0x1.4a58acp-1f,
-        -0x1.48190ep-2f, 0x1.3babf6p-3f}
-};
-static const float policy_b0[POLICY_H0_DIM] = {
-    -0x1.36279ap-2f, -0x1.0108f2p-4f, -0x1.874fb6p-5f
-};
-static const float policy_w1[POLICY_OUT_DIM][POLICY_H0_DIM] = {
-    {0x1.83ad98p-2f, 0x1.33bc3ep-3f, 0x1.fd765ap-3f}
+/* Weights, bit-exact hex floats, one row per unit in the order the code reads them:
+ * l<i>[j] = {bias of unit j of layer i, weight[j][0..n_in) of layer i (torch.nn.Linear
+ * layout), weight[0..n_out)[j] of the fused last layer}; b<i> that layer's biases. */
+static const float policy_l0[POLICY_H0_DIM][1u + POLICY_IN_DIM + POLICY_OUT_DIM] = {
+    {-0x1.36279ap-2f, 0x1.687e62p-4f, -0x1.7ac564p-4f, 0x1.cb0e12p-2f,
+        0x1.2cc506p-4f, -0x1.7ff7c2p-2f, 0x1.0330fcp-2f, 0x1.d35a86p-1f,
+        0x1.536f0ep-1f, -0x1.f86ffap-2f, -0x1.c586eep-1f, 0x1.83ad98p-2f},
+    {-0x1.0108f2p-4f, -0x1.bec35cp-2f, 0x1.d9f59ap-6f, -0x1.a0a54p+0f,
+        -0x1.39a8e4p-3f, -0x1.be88d4p-1f, -0x1.0671d2p-1f, -0x1.861ff6p-2f,
+        -0x1.c572aap-3f, 0x1.270e88p-2f, 0x1.75a304p-1f, 0x1.33bc3ep-3f},
+    {-0x1.874fb6p-5f, -0x1.7088dap-4f, 0x1.e9bd92p-1f, -0x1.dccfc2p-2f,
+        0x1.f7ecc2p-3f, 0x1.43cdcp-1f, 0x1.0d8d54p-4f, -0x1.0a785ap-1f,
+        -0x1.4a58acp-1f, -0x1.48190ep-2f, 0x1.3babf6p-3f, 0x1.fd765ap-3f}
 };
 static const float policy_b1[POLICY_OUT_DIM] = {
     -0x1.91b65ap-3f
 };
 
+
+/* GCC and clang never merge float loads into one VLDM, so on an ARM FPU each weight row below
+ * is brought into s16.. by one VLDM instead of one VLDR per float (12 instructions become 1 for
+ * a 10-input unit). The values and the arithmetic are the same either way: only the load
+ * instructions differ, so both paths give bit-identical results. Define POLICY_NO_VLDM to build
+ * the plain C loads everywhere. */
+#if defined(__GNUC__) && defined(__ARM_FP) && ((__ARM_FP & 4) != 0) && !defined(POLICY_NO_VLDM)
+#define POLICY_VLDM 1
+#else
+#define POLICY_VLDM 0
+#endif
+
 /* Forward pass, no checks: out = layer_1(... layer_0(in)). */
-static void policy_network(const float in[POLICY_IN_DIM], float out[POLICY_OUT_DIM])
+static void policy_network(float x0, float x1, float x2, float x3, float x4, float x5, float x6, float x7, float x8, float x9, float out[POLICY_OUT_DIM])
 {
     unsigned int j;
 
     /* layer 0: 10 -> 3, elu; fused with layer 1: -> 1, none */
     {
-        const float x0 = in[0];
-        const float x1 = in[1];
-        const float x2 = in[2];
-        const float x3 = in[3];
-        const float x4 = in[4];
-        const float x5 = in[5];
-        const float x6 = in[6];
-        const float x7 = in[7];
-        const float x8 = in[8];
-        const float x9 = in[9];
+        const float *u = policy_l0[0];
         float y0 = policy_b1[0];
         for (j = 0u; j < 3u; ++j) {
-            float acc = policy_b0[j];
-            acc = policy_MADD(policy_w0[j][0], x0, acc);
-            acc = policy_MADD(policy_w0[j][1], x1, acc);
-            acc = policy_MADD(policy_w0[j][2], x2, acc);
-            acc = policy_MADD(policy_w0[j][3], x3, acc);
-            acc = policy_MADD(policy_w0[j][4], x4, acc);
-            acc = policy_MADD(policy_w0[j][5], x5, acc);
-            acc = policy_MADD(policy_w0[j][6], x6, acc);
-            acc = policy_MADD(policy_w0[j][7], x7, acc);
-            acc = policy_MADD(policy_w0[j][8], x8, acc);
-            acc = policy_MADD(policy_w0[j][9], x9, acc);
+#if POLICY_VLDM
+            register float b __asm__("s16");
+            register float w0 __asm__("s17");
+            register float w1 __asm__("s18");
+            register float w2 __asm__("s19");
+            register float w3 __asm__("s20");
+            register float w4 __asm__("s21");
+            register float w5 __asm__("s22");
+            register float w6 __asm__("s23");
+            register float w7 __asm__("s24");
+            register float w8 __asm__("s25");
+            register float w9 __asm__("s26");
+            register float v0 __asm__("s27");
+            __asm__("vldmia %[u]!, {s16-s27}"
+                    : [u] "+r"(u), "=t"(b), "=t"(w0), "=t"(w1), "=t"(w2), "=t"(w3), "=t"(w4), "=t"(w5), "=t"(w6), "=t"(w7), "=t"(w8), "=t"(w9), "=t"(v0)
+                    : "m"(*(const float (*)[12])u));
+#else
+            const float b = u[0];
+            const float w0 = u[1];
+            const float w1 = u[2];
+            const float w2 = u[3];
+            const float w3 = u[4];
+            const float w4 = u[5];
+            const float w5 = u[6];
+            const float w6 = u[7];
+            const float w7 = u[8];
+            const float w8 = u[9];
+            const float w9 = u[10];
+            const float v0 = u[11];
+            u += 12;
+#endif
+            float acc = b;
+            acc = policy_MADD(w0, x0, acc);
+            acc = policy_MADD(w1, x1, acc);
+            acc = policy_MADD(w2, x2, acc);
+            acc = policy_MADD(w3, x3, acc);
+            acc = policy_MADD(w4, x4, acc);
+            acc = policy_MADD(w5, x5, acc);
+            acc = policy_MADD(w6, x6, acc);
+            acc = policy_MADD(w7, x7, acc);
+            acc = policy_MADD(w8, x8, acc);
+            acc = policy_MADD(w9, x9, acc);
             acc = policy_act_elu(acc);
-            y0 = policy_MADD(policy_w1[0][j], acc, y0);
+            y0 = policy_MADD(v0, acc, y0);
         }
         out[0] = y0;
     }
@@ -236,7 +267,7 @@ int policy_infer(const float in[POLICY_IN_DIM], float out[POLICY_OUT_DIM])
     if (!policy_all_finite(in, POLICY_IN_DIM)) {
         rc = POLICY_ERR_NONFINITE;
     } else {
-        policy_network(in, out);
+        policy_network(in[0], in[1], in[2], in[3], in[4], in[5], in[6], in[7], in[8], in[9], out);
         if (!policy_all_finite(out, POLICY_OUT_DIM)) {
             rc = POLICY_ERR_RANGE;
         }
@@ -257,7 +288,7 @@ int policy_act(const float state[POLICY_STATE_DIM], const float prev_action[POLI
     float nn_in[POLICY_IN_DIM];
     unsigned int k;
 
-    if (!(((state[0] - state[0]) + (state[1] - state[1]) + (state[2] - state[2]) + (state[3] - state[3]) + (prev_action[0] - prev_action[0])) == 0.0f)) {
+    if (!(policy_MADD(prev_action[0], 0.0f, policy_MADD(state[3], 0.0f, policy_MADD(state[2], 0.0f, policy_MADD(state[1], 0.0f, (state[0] - state[0]))))) == 0.0f)) {
         for (k = 0u; k < POLICY_OUT_DIM; ++k) {
             action[k] = 0.0f;
         }
@@ -284,8 +315,8 @@ int policy_act(const float state[POLICY_STATE_DIM], const float prev_action[POLI
     nn_in[8] = aug_t0*aug_t0; /* cos_sq_theta, scaled */
     nn_in[9] = 0.0045F*(s_theta_dot*s_theta_dot*s_theta_dot); /* theta_dot_cubed, scaled */
     }
-    policy_network(nn_in, action);
-    if (!(((action[0] - action[0])) == 0.0f)) {
+    policy_network(nn_in[0], nn_in[1], nn_in[2], nn_in[3], nn_in[4], nn_in[5], nn_in[6], nn_in[7], nn_in[8], nn_in[9], action);
+    if (!((action[0] - action[0]) == 0.0f)) {
         for (k = 0u; k < POLICY_OUT_DIM; ++k) {
             action[k] = 0.0f;
         }

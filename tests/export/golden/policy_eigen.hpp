@@ -84,20 +84,23 @@ static inline float policy_fmod_two_pi(float x)
 
 /* Angle wrapped to [-pi, pi): r = fmod(a + pi, 2 pi), plus 2 pi if r < 0, minus pi, all in
  * float. fmod is exact, so this is bit for bit the torch reference (export/deployable.py).
- * The common cases (|a| < 3 pi) cost two comparisons and at most two additions. */
+ * The common cases (|a| < 3 pi) cost at most two comparisons and two additions. */
 static inline float policy_wrap_angle(float a)
 {
-    float t = a + policy_PI;
+    policy_bits_t t;
     float r;
 
-    if (t >= 0.0f && t < policy_TWO_PI) {
-        r = t;
-    } else if (t < 0.0f && t > -policy_TWO_PI) {
-        r = t + policy_TWO_PI;
-    } else if (t >= policy_TWO_PI && t < 2.0f * policy_TWO_PI) {
-        r = t - policy_TWO_PI; /* exact (Sterbenz), equal to fmod */
+    t.f = a + policy_PI;
+    /* 0 <= t < 2 pi in one unsigned compare: for t >= +0 the bits grow with the value, a
+     * negative t (sign bit) or a NaN compares larger, and t is never -0 (a + pi = 0 is +0). */
+    if (t.u < 0x40c90fdbu) {
+        r = t.f;
+    } else if (t.f < 0.0f && t.f > -policy_TWO_PI) {
+        r = t.f + policy_TWO_PI;
+    } else if (t.f >= policy_TWO_PI && t.f < 2.0f * policy_TWO_PI) {
+        r = t.f - policy_TWO_PI; /* exact (Sterbenz), equal to fmod */
     } else {
-        r = policy_fmod_two_pi(t);
+        r = policy_fmod_two_pi(t.f);
         if (r < 0.0f) {
             r += policy_TWO_PI;
         }
@@ -139,34 +142,33 @@ static inline void policy_sincosf(float x, float *sin_x, float *cos_x)
     *cos_x = c;
 }
 
-/* exp(x) - 1 for x <= 0 (its callers: ELU, tanh); see export/fastmath.py. */
-static inline float policy_expm1f(float x)
+/* exp(x) - 1 for x <= 0, absolute error < 2e-7: ELU's negative branch, whose result only
+ * enters sums; shorter than policy_expm1f (see export/fastmath.py). */
+static inline float policy_elu_neg(float x)
 {
     policy_bits_t t;
-    policy_bits_t scale;
     float k;
     float r;
-    float p;
+    float q;
 
     if (x < -17.5f) {
-        return -1.0f; /* exp(x) < 2.6e-8 < half an ulp of 1 */
+        return -1.0f; /* exp(x) < 2.6e-8 */
     }
-    t.f = x * 0x1.715476p+0f + policy_ROUND_MAGIC; /* k = round(x / ln 2) in the low bits */
-    k = t.f - policy_ROUND_MAGIC;
-    scale.u = (t.u << 23) + 0x3f800000u;        /* 2^k: k + 127 in the exponent field */
-    r = policy_MADD(k, -0x1.62e4p-1f, x);          /* ln 2 = 0.693145751953125 */
-    r = policy_MADD(k, -0x1.7f7d1cp-20f, r);       /*      + 1.4286068203094173e-6 */
-    p = policy_MADD(r, 0x1.6d7536p-10f, 0x1.12297ap-7f);
-    p = policy_MADD(r, p, 0x1.5554acp-5f);
-    p = policy_MADD(r, p, 0x1.5554acp-3f);
-    p = policy_MADD(r, p, 0.5f);
-    p = policy_MADD(r * r, p, r);                  /* expm1(r) */
-    return policy_MADD(scale.f, p, scale.f - 1.0f); /* 2^k (1 + p) - 1, exact p when k = 0 */
+    /* 1.5 * 2^23 + 127: the low bits of t become round(x / ln 2) + 127, the exponent of 2^k */
+    t.f = policy_MADD(x, 0x1.715476p+0f, 0x1.8000fep+23f);
+    k = t.f - 0x1.8000fep+23f;
+    t.u <<= 23;                           /* 2^k (k >= -25: a normal float) */
+    r = policy_MADD(k, -0x1.62e43p-1f, x);  /* x - k ln 2, |r| <= 0.347 */
+    q = policy_MADD(r, 0x1.126036p-7f, 0x1.573d6ap-5f);
+    q = policy_MADD(r, q, 0x1.55545p-3f);
+    q = policy_MADD(r, q, 0x1.fffdbep-2f);
+    r = policy_MADD(r * r, q, r);            /* expm1(r) */
+    return policy_MADD(t.f, r, t.f) - 1.0f;  /* 2^k (1 + r) - 1: absolute error is enough */
 }
 
 static inline float policy_act_elu(float v)
 {
-    return (v <= 0.0f) ? policy_expm1f(v) : v;
+    return (v <= 0.0f) ? policy_elu_neg(v) : v;
 }
 
 /* Weights, bit-exact, row-major [out][in] as torch.nn.Linear.weight. */
