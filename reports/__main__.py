@@ -1,0 +1,87 @@
+"""python -m reports {plan,sweep,report,all}: the thesis's cartpole experiments on Ray, and REPORT.md.
+
+    python -m reports all --budget local              # sweep (resumable), then the report
+    python -m reports sweep --budget full             # thesis-like; RAY_ADDRESS=... for a cluster
+    python -m reports report --budget quick --out build/report-quick --no-cost
+    python -m reports plan --budget local             # what would run, without running it
+
+Budgets (reports/experiments.py): quick (smoke test, minutes), local (this 2-core machine,
+hours), full (thesis-like, for a cluster).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from reports.experiments import BUDGETS, EXPERIMENT_KEYS, plan, unique_trials
+
+
+def parse(argv):
+    ap = argparse.ArgumentParser(prog="python -m reports", description=__doc__.splitlines()[0])
+    ap.add_argument("command", choices=("plan", "sweep", "report", "all"))
+    ap.add_argument("--budget", choices=sorted(BUDGETS), default="local")
+    ap.add_argument("--full", action="store_true", help="same as --budget full")
+    ap.add_argument("--experiments", default=",".join(EXPERIMENT_KEYS),
+                    help=f"comma-separated subset of {','.join(EXPERIMENT_KEYS)}")
+    ap.add_argument("--sweep-dir", type=Path, help="default runs/sweeps/<budget>")
+    ap.add_argument("--out", type=Path, help="report folder (default reports/cartpole)")
+    ap.add_argument("--max-concurrent", type=int, default=2,
+                    help="trials at a time (default 2; 0: as many as the Ray cluster fits)")
+    ap.add_argument("--address", help="Ray cluster address (default $RAY_ADDRESS, else local Ray)")
+    ap.add_argument("--on-change", choices=("error", "rerun"), default="error",
+                    help="a finished trial whose config changed since: refuse (default) or rerun")
+    ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--no-cost", action="store_true", help="skip the Cortex-M4F cost columns")
+    args = ap.parse_args(argv)
+    if args.full:
+        args.budget = "full"
+    keys = tuple(k.strip() for k in args.experiments.split(",") if k.strip())
+    bad = [k for k in keys if k not in EXPERIMENT_KEYS]
+    if bad:
+        ap.error(f"--experiments: unknown {bad}; choose from {list(EXPERIMENT_KEYS)}")
+    args.keys = keys
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    from reports.report import DEFAULT_OUT, write_report
+    from reports.sweep import SweepError, default_sweep_dir, run_sweep
+
+    args = parse(sys.argv[1:] if argv is None else argv)
+    budget = BUDGETS[args.budget]
+    sweep_dir = args.sweep_dir or default_sweep_dir(budget)
+    if args.command == "plan":
+        rows = plan(budget, args.keys)
+        trials = unique_trials(rows)
+        print(f"budget {budget.name}: {budget.description}")
+        print(f"{len(rows)} (experiment, config, seed) rows, {len(trials)} distinct trials of "
+              f"{budget.env_steps():,} env steps at most, in {sweep_dir}/trials/")
+        for t in trials:
+            print(f"  {t.name}")
+        return 0
+    errors = {}
+    if args.command in ("sweep", "all"):
+        try:
+            s = run_sweep(budget, args.keys, sweep_dir, max_concurrent=args.max_concurrent,
+                          address=args.address, progress=not args.no_progress,
+                          on_change=args.on_change)
+        except SweepError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            return 130
+        errors = s.errors
+        print(f"sweep {sweep_dir}: {len(s.ran)} trial(s) run, {len(s.skipped)} already finished, "
+              f"{len(errors)} failed; tables: {sweep_dir}/results.csv, {sweep_dir}/curves.csv")
+        for name, err in errors.items():
+            print(f"  failed: {name}: {err}", file=sys.stderr)
+    if args.command in ("report", "all"):
+        path = write_report(sweep_dir, args.out or DEFAULT_OUT, budget, args.keys,
+                            measure_cost=False if args.no_cost else None)
+        print(f"report: {path}")
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,229 @@
+"""The cartpole experiments of the thesis (SPEC.md), as configs x seeds, and the budgets that size them.
+
+Every trial is ``PRESETS["train-min"]`` (read at run time: the recipe is still being tuned) with
+the experiment's changes (observation set, actor size, reward) and the budget's changes (env-step
+budget, and for ``quick`` a toy rollout), so the experiments differ from the flagship recipe only
+where the thesis's experiment differs.
+
+Choices the thesis leaves open are made here, listed in ``CHOICES`` and printed in the report.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from training.config import TrainConfig
+from training.presets import PRESETS
+
+PRESET = "train-min"
+THESIS_ITERATION_STEPS = 16_384 * 12
+"""environment steps in one thesis iteration (16,384 agents x 12 steps)"""
+FULL_ACTOR = (128, 128, 128)
+GROUPS = ("both", "dynamics", "controls", "none")
+NAIVE_SIZES = [(128,) * 3, (32,) * 3, (16,) * 3, (8,) * 3, (64,) * 2, (32,) * 2, (16,) * 2]
+AUG_SIZES = [(128,) * 3, (32,) * 2, (32,), (16,), (8,), (12,), (14,)]
+CHOICES = [
+    "the \"full-sized\" actor of the learning-speed, knockout and coupled-reward experiments is "
+    "3x128, the largest size of Table 3.3 (the thesis does not state it; its naive 3x128 row, 1142 "
+    "iterations, is the closest to its naive learning-speed figure, ~1350)",
+    "the coupled-reward experiments use naive observations, as the thesis's figure 4-2 compares "
+    "against the naively trained cart-pole, and every run trains to the end of its budget",
+    "learning-speed and knockout runs stop at 99% (so the thesis's 99% spread is measurable), "
+    "capacity runs at 95% (the thesis's Table 3.3 criterion)",
+    "success is the *deterministic* policy's pole-stable rate on fresh episodes, measured every "
+    "`eval_every` iterations (the thesis's figures plot training success); env steps to 95% are "
+    "those of the first evaluation at or above 95%",
+    "physically intuitive sigma_switch values: (0.2 rad)^2 (the +-4 N catch region), (0.2 pi)^2 "
+    "(the success threshold on the pole angle) and pi (the width of r_theta)",
+]
+SIGMA_INTUITIVE = {
+    "0.04 (catch region, (0.2 rad)^2)": 0.04,
+    "0.395 (success threshold, (0.2 pi)^2)": (0.2 * math.pi) ** 2,
+    "pi (width of r_theta)": math.pi,
+}
+SIGMA_BEST = {"4 pi (thesis's best)": 4 * math.pi}
+SIGMA_WIDE = {"2 pi": 2 * math.pi, "8 pi": 8 * math.pi}
+
+
+def arch(hidden: tuple[int, ...]) -> str:
+    """(32, 32) -> '2x32'; mixed widths -> '32-16'."""
+    if len(set(hidden)) == 1:
+        return f"{len(hidden)}x{hidden[0]}"
+    return "-".join(map(str, hidden))
+
+
+def base_config() -> TrainConfig:
+    """The preset as the trainer would apply it (values read now, not copied)."""
+    return TrainConfig(**PRESETS[PRESET], preset=PRESET)
+
+
+def rollout_steps() -> int:
+    cfg = base_config()
+    return cfg.n_envs * cfg.n_steps
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How big a sweep is. ``max_env_steps`` None: 5000 of our iterations (the thesis's Table 3.3
+    budget counted in iterations, with our rollout of n_envs x n_steps)."""
+
+    name: str
+    description: str
+    seeds: dict[str, int]
+    """seeds per experiment key"""
+    max_env_steps: int | None
+    sigmas: dict[str, float]
+    naive_sizes: list[tuple[int, ...]]
+    aug_sizes: list[tuple[int, ...]]
+    knockout_groups: tuple[str, ...] = GROUPS
+    full_actor: tuple[int, ...] = FULL_ACTOR
+    trainer: dict = field(default_factory=dict)
+    """extra TrainConfig values (the quick budget's toy rollout)"""
+    cost: bool = True
+    """measure the Cortex-M4F cost columns (ARM builds + emulation) in the report"""
+
+    def env_steps(self) -> int:
+        if self.max_env_steps is not None:
+            return self.max_env_steps
+        cfg = base_config()
+        n_envs = self.trainer.get("n_envs", cfg.n_envs)
+        n_steps = self.trainer.get("n_steps", cfg.n_steps)
+        return 5000 * n_envs * n_steps
+
+
+BUDGETS: dict[str, Budget] = {
+    "quick": Budget(
+        "quick", "smoke test: toy rollout (16 envs x 8 steps), 3 iterations, 1 seed, 2 configs per "
+                 "experiment; proves the pipeline, not the thesis",
+        seeds={"speed": 1, "knockouts": 1, "capacity": 1, "coupled": 1},
+        max_env_steps=3 * 16 * 8, sigmas=dict(SIGMA_BEST),
+        naive_sizes=[(14,)], aug_sizes=[(14,)], knockout_groups=("both", "none"),
+        full_actor=(14,),
+        trainer=dict(n_envs=16, n_steps=8, n_minibatches=2, eval_every=1, eval_episodes=16,
+                     episode_seconds=1.0, checkpoint_every=1)),
+    "local": Budget(
+        "local", "this 2-core machine: 10M env steps per trial (about 1% of the thesis's "
+                 "5000 x 196,608 steps), 5 seeds for augmented vs naive, 3 for the single-group knockouts, 1 per size for "
+                 "capacity, 2 per reward setting for the coupled rewards",
+        seeds={"speed": 5, "knockouts": 3, "capacity": 1, "coupled": 2},
+        max_env_steps=10_000_000,
+        sigmas={"0.395 (success threshold, (0.2 pi)^2)": (0.2 * math.pi) ** 2,
+                "pi (width of r_theta)": math.pi, **SIGMA_BEST},
+        naive_sizes=NAIVE_SIZES, aug_sizes=AUG_SIZES),
+    "full": Budget(
+        "full", "thesis-like, for a cluster: 5000 of our iterations per trial, 5 seeds for every "
+                "config",
+        seeds={"speed": 5, "knockouts": 5, "capacity": 5, "coupled": 5},
+        max_env_steps=None, sigmas={**SIGMA_INTUITIVE, **SIGMA_WIDE, **SIGMA_BEST},
+        naive_sizes=NAIVE_SIZES, aug_sizes=AUG_SIZES),
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """One training configuration of an experiment (seeds are added by the plan)."""
+
+    name: str
+    """the label in tables and figures"""
+    label: str
+    """folder-safe identity of the config; configs with equal labels are one trial"""
+    overrides: tuple[tuple[str, object], ...]
+
+    @property
+    def values(self) -> dict:
+        return dict(self.overrides)
+
+
+def make_config(name: str, group: str, hidden: tuple[int, ...], target: float | None,
+                coupled: float | None = None) -> Config:
+    label = f"{group}-{arch(hidden)}"
+    if coupled is not None:
+        label += f"-coupled{coupled:.4g}"
+    label += f"-t{round(target * 100)}" if target is not None else "-tbudget"
+    ov = dict(augmentation_group=group, actor_hidden=tuple(hidden), target_success=target,
+              coupled_reward=coupled is not None)
+    if coupled is not None:
+        ov["sigma_switch"] = float(coupled)
+    return Config(name, label, tuple(ov.items()))
+
+
+@dataclass(frozen=True)
+class Experiment:
+    key: str
+    title: str
+    thesis: str
+    configs: tuple[Config, ...]
+    seeds: int
+
+
+EXPERIMENT_KEYS = ("speed", "knockouts", "capacity", "coupled")
+
+
+def experiments(budget: Budget) -> dict[str, Experiment]:
+    fa = budget.full_actor
+    # learning speed and knockouts stop at 99% so that the thesis's 99% spread is measurable
+    speed = (make_config("augmented (both)", "both", fa, 0.99),
+             make_config("naive", "none", fa, 0.99))
+    group_names = {"both": "both groups", "dynamics": "dynamics only", "controls": "controls only",
+                   "none": "none (naive)"}
+    knock = tuple(make_config(group_names[g], g, fa, 0.99) for g in budget.knockout_groups)
+    cap = tuple([make_config(f"naive {arch(h)}", "none", h, 0.95) for h in budget.naive_sizes]
+                + [make_config(f"augmented {arch(h)}", "both", h, 0.95) for h in budget.aug_sizes])
+    coupled = (make_config("baseline reward", "none", fa, None),) + tuple(
+        make_config(f"coupled, sigma_switch = {name}", "none", fa, None, coupled=s)
+        for name, s in budget.sigmas.items())
+    return {
+        "speed": Experiment("speed", "Learning speed: augmented (both groups) vs naive",
+                            "figure 3-1", speed, budget.seeds["speed"]),
+        "knockouts": Experiment("knockouts", "Augmentation knockouts", "figure 3-3", knock,
+                                budget.seeds["knockouts"]),
+        "capacity": Experiment("capacity", "Minimal capacity", "table 3.3", cap,
+                               budget.seeds["capacity"]),
+        "coupled": Experiment("coupled", "Coupled rewards: sigma_switch sweep",
+                              "figures 4-1 and 4-2", coupled, budget.seeds["coupled"]),
+    }
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One training run: a config and a seed. Shared by every experiment that plans it."""
+
+    config: Config
+    seed: int
+    budget: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.config.label}-s{self.seed}"
+
+    def train_values(self, budget: Budget) -> dict:
+        """Everything the trial changes from the preset (not the run folder or threads)."""
+        return {**budget.trainer, "max_env_steps": budget.env_steps(), **self.config.values,
+                "seed": self.seed}
+
+
+@dataclass(frozen=True)
+class PlanRow:
+    experiment: str
+    config: str
+    trial: Trial
+
+
+def plan(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS) -> list[PlanRow]:
+    """(experiment, config, trial) rows; a trial may appear under several experiments (in the
+    knockouts the "both" and "none" seeds are the learning-speed runs, for example)."""
+    exps = experiments(budget)
+    rows = []
+    for key in keys:
+        exp = exps[key]
+        for cfg in exp.configs:
+            for seed in range(exp.seeds):
+                rows.append(PlanRow(key, cfg.name, Trial(cfg, seed, budget.name)))
+    return rows
+
+
+def unique_trials(rows: list[PlanRow]) -> list[Trial]:
+    seen: dict[str, Trial] = {}
+    for r in rows:
+        seen.setdefault(r.trial.name, r.trial)
+    return list(seen.values())

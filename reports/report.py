@@ -1,0 +1,238 @@
+"""REPORT.md from a sweep directory: figures, tables, the thesis's numbers beside ours."""
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+import os
+import platform
+import subprocess
+from pathlib import Path
+
+import pandas as pd
+
+from reports import experiments as E
+from reports import figures, thesis
+from reports.tables import (PLATEAU_MAX_STABLE, PLATEAU_MAX_TERMINATED, PLATEAU_MIN_EVALS,
+                            PLATEAU_MIN_FAST, build_tables, summarize)
+
+DEFAULT_OUT = Path("reports/cartpole")
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True, cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _steps(v) -> str:
+    if v is None or (isinstance(v, float) and (math.isnan(v))):
+        return "-"
+    if isinstance(v, float) and math.isinf(v):
+        return "not reached"
+    return f"{v / 1e6:.2f}M"
+
+
+def _secs(v) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    return "not reached" if math.isinf(v) else f"{v:.0f} s"
+
+
+def _duration(s: float) -> str:
+    return f"{s / 3600:.2f} h" if s >= 3600 else f"{s:.0f} s"
+
+
+def _pct(v) -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v * 100:.1f}%"
+
+
+def _md_table(header: list[str], rows: list[list]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return out + [""]
+
+
+def _speed_table(results: pd.DataFrame, experiment: str) -> list[str]:
+    s = summarize(results, experiment, "steps_to_95")
+    w = summarize(results, experiment, "wall_to_95")
+    i = summarize(results, experiment, "iterations_to_95")
+    rows = []
+    for (_, a), (_, b), (_, c) in zip(s.iterrows(), w.iterrows(), i.iterrows()):
+        rows.append([a["config"], f"{a['reached']}/{a['finished']} (of {a['seeds']} planned)",
+                     " / ".join(_steps(a[k]) for k in ("min", "median", "max")),
+                     " / ".join(_secs(b[k]) for k in ("min", "median", "max")),
+                     " / ".join("-" if math.isnan(c[k]) else ("not reached" if math.isinf(c[k])
+                                                              else f"{c[k]:.0f}")
+                                for k in ("min", "median", "max"))])
+    return _md_table(["config", "reached 95% / finished", "env steps to 95% (min / median / max)",
+                      "wall-clock to 95% (min / median / max)", "our iterations (min / median / max)"],
+                     rows)
+
+
+def _comparison_table(comps: list[thesis.Comparison]) -> list[str]:
+    mark = {True: "yes", False: "**no**", None: "open"}
+    return _md_table(["claim", "thesis", "ours", "reproduced?", "verdict"],
+                     [[c.claim, c.thesis, c.ours, mark[c.reproduced], c.verdict] for c in comps])
+
+
+def _capacity_table(cap: pd.DataFrame) -> list[str]:
+    rows = []
+    for _, r in cap.iterrows():
+        t = ("-" if r["thesis_success"] is None or (isinstance(r["thesis_success"], float)
+                                                    and math.isnan(r["thesis_success"]))
+             else (f"{int(r['thesis_iterations'])} it" if r["thesis_success"] else "fail"))
+        ours = (_steps(r["median_steps_to_95"]) if r["reached_median"] else
+                ("fail" if r["finished"] else "not run"))
+        f = lambda k: "-" if r.get(k) is None or (isinstance(r.get(k), float) and math.isnan(r.get(k))) \
+            else f"{r[k]:.0f}"  # noqa: E731
+        rows.append([r["obs"], r["actor"], t, f"{ours} ({r['reached']}/{r['finished']})",
+                     r["network_computations"], f("params"), f("checkpoint_bytes"),
+                     f("actor_bytes"), f("c_weights_bytes"), f("m4f_flash_bytes"),
+                     f("m4f_instructions_mean")])
+    return _md_table(["obs", "actor", "thesis: iterations to 95%", "ours: env steps to 95% "
+                      "(median; reached/finished)", "network computations (eq. 3.5)", "parameters",
+                      "checkpoint B (model.zip)", "actor B (state dict)", "C weights B",
+                      "Cortex-M4F flash B", "Cortex-M4F instructions / step (mean)"], rows)
+
+
+def _coupled_table(results: pd.DataFrame) -> list[str]:
+    sub = results[(results["experiment"] == "coupled")]
+    rows = []
+    for config, g in sub.groupby("config", sort=False):
+        d = g[g["status"] == "done"]
+        if d.empty:
+            rows.append([config, f"0/{len(g)}", "-", "-", "-", "-"])
+            continue
+        fs = d["final_pole_stable"]
+        rows.append([config, f"{len(d)}/{len(g)}",
+                     f"{_pct(fs.mean())} ({_pct(fs.min())} to {_pct(fs.max())})",
+                     _pct(d["final_terminated"].mean()), _pct(d["train_terminated_last"].mean()),
+                     f"{int(d['spinning_plateau'].fillna(False).astype(bool).sum())}/{len(d)}"])
+    return _md_table(["reward", "finished", "final pole-stable (mean, min to max)",
+                      "final rail terminations (deterministic)", "training terminations (last iteration)",
+                      "spinning-pole plateau"], rows)
+
+
+def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERIMENT_KEYS,
+                 measure_cost: bool | None = None, log=print) -> Path:
+    from reports.cost import capacity_costs
+
+    sweep_dir, out_dir = Path(sweep_dir), Path(out_dir)
+    rows = E.plan(budget, tuple(keys))
+    results, curves = build_tables(sweep_dir, rows, budget)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig_dir = out_dir / "figures"
+    measure = budget.cost if measure_cost is None else measure_cost
+    costs, cost_note = capacity_costs(results, sweep_dir, measure, log=log) \
+        if "capacity" in keys else ({}, "")
+    cap = thesis.capacity_rows(results, costs)
+    comps = thesis.compare_all(results, cap, thesis_budget=budget.name == "full")
+    exps = E.experiments(budget)
+    base = E.base_config()
+    tv = {**E.PRESETS[E.PRESET], **budget.trainer}
+    n_envs, n_steps = tv.get("n_envs", base.n_envs), tv.get("n_steps", base.n_steps)
+    done = results.drop_duplicates("trial")
+    n_done = int((done["status"] == "done").sum())
+    total_wall = float(done["wall_s"].fillna(0).sum())
+    results.to_csv(out_dir / "results.csv", index=False)
+    curves.to_csv(out_dir / "curves.csv.gz", index=False, compression="gzip")
+
+    L: list[str] = []
+    L += ["# Cartpole: the thesis's results, reproduced on our MuJoCo cart-pole", "",
+          f"Generated by `python -m reports report --budget {budget.name}` on "
+          f"{dt.date.today().isoformat()} at commit `{_git_commit()}` from `{sweep_dir}`.", "",
+          "## Budget of this report", "",
+          f"**{budget.name}**: {budget.description}.", "",
+          f"- env steps per trial: {budget.env_steps():,} (= {budget.env_steps() / (n_envs * n_steps):.0f} "
+          f"of our iterations of {n_envs} envs x {n_steps} steps = "
+          f"{budget.env_steps() / E.THESIS_ITERATION_STEPS:.1f} thesis iterations of 196,608 steps)",
+          "- seeds: " + ", ".join(f"{k} {v}" for k, v in budget.seeds.items() if k in keys),
+          f"- trials finished: {n_done} of {len(done)} planned; their wall-clock adds up to "
+          f"{_duration(total_wall)} ({platform.node()}, {os.cpu_count()} CPUs)",
+          f"- recipe: preset `{E.PRESET}` from training/presets.py, as it was when the trials ran "
+          f"(each trial's config.json holds its exact values)", ""]
+    if budget.name != "full":
+        L += ["> **Read with care.** This budget is smaller than the thesis's (5000 iterations of "
+              "196,608 env steps, and likely more seeds). A config that did not reach 95% here may "
+              "reach it with more steps; \"not reached\" means *not within this budget*. "
+              "`make report FULL=1` on a cluster runs the thesis-like budget.", ""]
+    if n_done < len(done):
+        L += [f"> **Incomplete:** {len(done) - n_done} planned trial(s) have no result; the "
+              "tables count them as not finished. Re-run the sweep to complete them.", ""]
+    L += ["## The thesis's numbers and ours", "",
+          "Thesis numbers are in its iterations (16,384 agents x 12 steps); ours in env steps, "
+          "so only ratios, orderings and success rates are compared. A ratio \"has a similar size\" "
+          f"when ours is within {thesis.SIZE_FACTOR:g}x of the thesis's.", ""]
+    all_comps = [c for k in keys for c in comps[k]]
+    L += _comparison_table(all_comps)
+
+    if "speed" in keys:
+        L += [f"## 1. {exps['speed'].title} ({exps['speed'].thesis})", "",
+              f"Actor {E.arch(budget.full_actor)} for both observation sets (our choice: the thesis "
+              "does not state its full-sized actor); runs stop at 99%.", "",
+              f"![learning speed](figures/{figures.fig_speed(curves, fig_dir / 'speed.png').name})", ""]
+        L += _speed_table(results, "speed")
+    if "knockouts" in keys:
+        L += [f"## 2. {exps['knockouts'].title} ({exps['knockouts'].thesis})", "",
+              f"![knockouts](figures/{figures.fig_knockouts(curves, fig_dir / 'knockouts.png').name})", ""]
+        L += _speed_table(results, "knockouts")
+    if "capacity" in keys:
+        p = figures.fig_capacity(cap, budget.env_steps(), fig_dir / "capacity.png")
+        sa, sn = thesis.smallest_success(cap, "augmented"), thesis.smallest_success(cap, "naive")
+        L += [f"## 3. {exps['capacity'].title} ({exps['capacity'].thesis})", "",
+              f"Success: median seed reaches 95% deterministic pole-stable success within "
+              f"{budget.env_steps():,} env steps (the thesis: within 5000 iterations). Smallest by "
+              "eq. 3.5 network computations. " + cost_note + ".", "",
+              f"- smallest augmented success: {f'{sa[0]} ({sa[1]} computations)' if sa else 'none'}",
+              f"- smallest naive success: {f'{sn[0]} ({sn[1]} computations)' if sn else 'none'}",
+              "", f"![capacity](figures/{p.name})", ""]
+        L += _capacity_table(cap)
+        L += ["The thesis's storage numbers (427.8 kB, 435.7 kB) are its training `.pt` files; "
+              "our checkpoint column is the SB3 `model.zip` (actor, critic and optimizer state), the "
+              "actor column the actor alone, the C column the float32 weights the generated C holds.", ""]
+    if "coupled" in keys:
+        cfgs = [c.name for c in exps["coupled"].configs]
+        best = [cfgs[0]] + [c for c in cfgs if "4 pi" in c]
+        L += [f"## 4. {exps['coupled'].title} ({exps['coupled'].thesis})", "",
+              f"Naive observations, actor {E.arch(budget.full_actor)}, every run trains to the end of "
+              "its budget (no early stop): \"at convergence\" here means at the end of the budget.", "",
+              f"![sigma sweep](figures/{figures.fig_coupled_sweep(curves, fig_dir / 'coupled_sweep.png').name})",
+              "", f"![baseline vs 4 pi](figures/"
+              f"{figures.fig_coupled_best(curves, fig_dir / 'coupled_best.png', best).name})", ""]
+        L += _coupled_table(results)
+        L += [f"Spinning-pole plateau (our definition, a heuristic): at least {PLATEAU_MIN_EVALS} "
+              f"consecutive evaluations with pole-stable success <= {PLATEAU_MAX_STABLE:.0%}, rail "
+              f"terminations <= {PLATEAU_MAX_TERMINATED:.0%} and >= {PLATEAU_MIN_FAST:.0%} of the "
+              "episodes ending with a fast pole: the cart stays on the rail while the pole keeps "
+              "turning. The thesis saw it in its pole-position reward curve.", ""]
+    L += ["## Method", "",
+          "- Each trial is one `Trainer(TrainConfig(...)).run()` in a Ray task (1 CPU, one torch "
+          "and one MuJoCo thread), its run folder under the sweep directory; the tables "
+          "(`results.csv`, `curves.csv.gz` beside this report) are rebuilt from those folders.",
+          "- Success is the deterministic policy's pole-stable rate on fresh episodes, evaluated "
+          f"every {tv.get('eval_every', base.eval_every)} iterations on "
+          f"{tv.get('eval_episodes', base.eval_episodes)} episodes (the thesis plots training "
+          "success); env steps to 95% are those of the first evaluation at or above 95%, so they "
+          "are resolved to one evaluation interval.",
+          "- Curves: median over seeds, band from min to max; a run that stopped at its target is "
+          "held at its last evaluation.",
+          "- Choices the thesis leaves open, made here:", *[f"  - {c}" for c in E.CHOICES],
+          *([f"  - this budget uses a {E.arch(budget.full_actor)} actor instead of "
+             f"{E.arch(E.FULL_ACTOR)} (smaller, faster)"] if budget.full_actor != E.FULL_ACTOR else []),
+          "",
+          "## Reproduce", "",
+          "```", "make report          # local budget on this machine (hours; resumable)",
+          "make report FULL=1   # thesis-like budget; RAY_ADDRESS=... to run it on a cluster",
+          "make report-quick    # the smoke version (build/report-quick/)", "```", ""]
+    path = out_dir / "REPORT.md"
+    tmp = path.with_name("REPORT.md.tmp")
+    tmp.write_text("\n".join(L))
+    os.replace(tmp, path)
+    (out_dir / "report.json").write_text(json.dumps({
+        "budget": budget.name, "env_steps_per_trial": budget.env_steps(), "trials_finished": n_done,
+        "trials_planned": len(done), "comparisons": {k: [c.__dict__ for c in comps[k]] for k in keys},
+    }, indent=2, default=str))
+    return path

@@ -1,0 +1,24 @@
+# reports/: the thesis's cartpole experiments as Ray sweeps, and reports/cartpole/REPORT.md.
+# Included by the top-level Makefile, which defines PY and VENV_STAMP.
+# Budgets (reports/experiments.py): local (default, this 2-core machine, hours), full (FULL=1:
+# thesis-like, for a cluster: RAY_ADDRESS=ray://host:10001 make report FULL=1), quick (smoke).
+REPORT_BUDGET := $(if $(FULL),full,local)
+REPORT_OUT ?= reports/cartpole
+REPORT_QUICK_DIR ?= build/report-quick
+REPORT_ARGS ?=
+
+##@ Reports
+report: $(VENV_STAMP) ## run (or resume) the cartpole sweeps on Ray and write reports/cartpole/REPORT.md (FULL=1: thesis-like budget)
+	$(PY) -m reports all --budget $(REPORT_BUDGET) --out $(REPORT_OUT) $(REPORT_ARGS)
+
+report-only: $(VENV_STAMP) ## rebuild REPORT.md, tables and figures from the finished trials, without training
+	$(PY) -m reports report --budget $(REPORT_BUDGET) --out $(REPORT_OUT) $(REPORT_ARGS)
+
+report-plan: $(VENV_STAMP) ## list the trials `make report` would run, and its budget
+	$(PY) -m reports plan --budget $(REPORT_BUDGET) $(REPORT_ARGS)
+
+report-quick: $(VENV_STAMP) ## smoke version of `make report` (toy budget, minutes) into build/report-quick/
+	rm -rf $(REPORT_QUICK_DIR)
+	$(PY) -m reports all --budget quick --sweep-dir $(REPORT_QUICK_DIR)/sweep --out $(REPORT_QUICK_DIR) --no-progress $(REPORT_ARGS)
+
+.PHONY: report report-only report-plan report-quick

@@ -1,0 +1,419 @@
+"""Configs x seeds on Ray: one ``Trainer(cfg).run()`` per Ray task, resumable, with a progress view.
+
+Layout of a sweep directory (``runs/sweeps/<budget>/`` by default)::
+
+    plan.json                      the budget and the planned (experiment, config, seed) rows
+    trials/<config>-s<seed>/       one run folder per trial (config.json, metrics.csv, model.zip, ...)
+        trial.json                 what the trial is (its TrainConfig, less the folder and threads)
+        result.json                the marker of a finished trial, written atomically, last
+    results.csv, curves.csv        the tables (reports.tables), rebuilt after every sweep
+
+Resuming: a trial whose ``result.json`` exists is skipped; one with a checkpoint (model.zip +
+checkpoint.json) resumes from it (``resume=True``, metrics rows after the checkpoint dropped); one
+without is started afresh. A trial whose saved ``trial.json`` differs from the current plan (the
+preset was retuned, say) is refused unless ``on_change="rerun"``, which moves the old folder aside.
+
+Ray: local Ray with ``max_concurrent`` CPUs by default; a cluster when ``address`` or
+``RAY_ADDRESS`` names one (the repository is shipped as the job's working_dir; give a sweep
+directory on a shared filesystem to resume there, otherwise each finished trial's files are
+copied back to this machine).
+"""
+from __future__ import annotations
+
+import base64
+import dataclasses
+import datetime as dt
+import json
+import os
+import shutil
+import socket
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from reports.experiments import (EXPERIMENT_KEYS, PRESET, Budget, PlanRow, Trial, plan,
+                                 unique_trials)
+
+ROOT = Path(__file__).resolve().parents[1]
+SWEEP_ROOT = Path("runs/sweeps")
+RESULT = "result.json"
+TRIAL = "trial.json"
+ERROR = "error.txt"
+SHIPPED = ("config.json", "metrics.csv", "checkpoint.json", "actor.pt", "model.zip", TRIAL, RESULT)
+# fields of TrainConfig that do not change what a trial computes
+NOT_IDENTITY = ("runs_dir", "resume", "progress", "tensorboard", "sim_threads", "torch_threads")
+
+
+class SweepError(RuntimeError):
+    """A sweep that cannot go on; the message says why and what to do."""
+
+
+def atomic_write(path: Path, data: str | bytes) -> None:
+    path = Path(path)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    (tmp.write_bytes if isinstance(data, bytes) else tmp.write_text)(data)
+    os.replace(tmp, path)
+
+
+def default_sweep_dir(budget: Budget) -> Path:
+    return SWEEP_ROOT / budget.name
+
+
+def trial_config(trial: Trial, budget: Budget, sweep_dir: Path):
+    """The TrainConfig of a trial: preset, then experiment and budget values, then sweep fixtures."""
+    from training.config import TrainConfig
+    from training.presets import PRESETS
+
+    values = {**PRESETS[PRESET], "preset": PRESET, **trial.train_values(budget),
+              "runs_dir": Path(sweep_dir).absolute() / "trials", "name": trial.name,
+              "torch_threads": 1, "sim_threads": 1, "progress": False, "tensorboard": False}
+    return TrainConfig(**values).validate()
+
+
+def identity(cfg) -> dict:
+    d = json.loads(cfg.to_json())
+    for k in NOT_IDENTITY:
+        d.pop(k, None)
+    return d
+
+
+# -- one trial, in a Ray worker (or in-process) ----------------------------------------------
+def _truncate_metrics(run_dir: Path, env_steps: int) -> None:
+    """Drop metrics rows written after the checkpoint (they are re-trained on resume)."""
+    path = run_dir / "metrics.csv"
+    if not path.is_file():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    if not lines:
+        return
+    header = lines[0].rstrip("\n").split(",")
+    col = header.index("env_steps")
+    keep = [lines[0]] + [ln for ln in lines[1:]
+                         if ln.strip() and int(float(ln.split(",")[col])) <= env_steps]
+    atomic_write(path, "".join(keep))
+
+
+def prepare(cfg) -> tuple[object, bool]:
+    """Decide fresh start or resume for the trial's folder; returns (cfg to run, resumed)."""
+    d = cfg.run_dir
+    if not d.exists():
+        return cfg, False
+    ckpt = d / "checkpoint.json"
+    if (d / "model.zip").is_file() and ckpt.is_file() and (d / "config.json").is_file():
+        state = json.loads(ckpt.read_text())
+        steps = int(state["env_steps"])
+        _truncate_metrics(d, steps)
+        if state.get("steps_to_target") is not None and cfg.target_success is not None:
+            # it had reached the target when it was cut off: evaluate, do not train on
+            cfg = dataclasses.replace(cfg, max_env_steps=max(steps, 1))
+        return dataclasses.replace(cfg, resume=True), True
+    shutil.rmtree(d)  # a start that never reached a checkpoint: nothing worth keeping
+    return cfg, False
+
+
+def execute_trial(cfg_json: str, trial_json: str, ship_files: bool = False) -> dict:
+    """Train one trial to its budget or target and write its marker; returns the result."""
+    from training.config import TrainConfig
+    from training.run import Trainer
+
+    cfg = TrainConfig.from_json(cfg_json)
+    marker = cfg.run_dir / RESULT
+    if marker.is_file():
+        return {**json.loads(marker.read_text()), "skipped": True}
+    cfg, resumed = prepare(cfg)
+    cfg.run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write(cfg.run_dir / TRIAL, trial_json)
+    t0 = time.time()
+    res = Trainer(cfg).run()
+    ev = res.final_eval
+    result = {
+        "trial": cfg.run_name, "status": "done", "env_steps": res.env_steps, "wall_s": res.wall_s,
+        "reached_target": res.reached_target, "steps_to_target": res.steps_to_target,
+        "wall_to_target": res.wall_to_target, "target_success": cfg.target_success,
+        "final": None if ev is None else {"episodes": ev.episodes, "terminated": ev.terminated,
+                                          "rates": ev.rates, "mean_return": ev.mean_return},
+        "resumed": resumed, "session_s": time.time() - t0, "host": socket.gethostname(),
+        "finished_at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+    atomic_write(marker, json.dumps(result, indent=2))
+    if ship_files:
+        result["files"] = {n: base64.b64encode((cfg.run_dir / n).read_bytes()).decode()
+                           for n in SHIPPED if (cfg.run_dir / n).is_file()}
+    return result
+
+
+# -- the sweep -------------------------------------------------------------------------------
+@dataclass
+class TrialState:
+    trial: Trial
+    run_dir: Path
+    cfg_json: str
+    trial_json: str
+    status: str = "todo"  # todo | done | running | error | changed
+    result: dict | None = None
+    error: str | None = None
+
+
+@dataclass
+class SweepSummary:
+    sweep_dir: Path
+    rows: list[PlanRow]
+    states: dict[str, TrialState]
+    ran: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    errors: dict[str, str] = field(default_factory=dict)
+
+
+def trial_states(budget: Budget, rows: list[PlanRow], sweep_dir: Path) -> dict[str, TrialState]:
+    states = {}
+    for t in unique_trials(rows):
+        cfg = trial_config(t, budget, sweep_dir)
+        tj = json.dumps({"trial": t.name, "budget": budget.name, "config": identity(cfg)},
+                        indent=2, sort_keys=True)
+        st = TrialState(t, cfg.run_dir, cfg.to_json(), tj)
+        saved = cfg.run_dir / TRIAL
+        if saved.is_file() and json.loads(saved.read_text())["config"] != identity(cfg):
+            st.status = "changed"
+        elif (cfg.run_dir / RESULT).is_file():
+            st.status, st.result = "done", json.loads((cfg.run_dir / RESULT).read_text())
+        states[t.name] = st
+    return states
+
+
+def _changed_fields(st: TrialState) -> list[str]:
+    old = json.loads((st.run_dir / TRIAL).read_text())["config"]
+    new = json.loads(st.trial_json)["config"]
+    return sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+
+
+def write_plan(sweep_dir: Path, budget: Budget, rows: list[PlanRow]) -> None:
+    sweep_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write(sweep_dir / "plan.json", json.dumps({
+        "budget": dataclasses.asdict(budget) | {"env_steps_per_trial": budget.env_steps()},
+        "preset": PRESET,
+        "rows": [{"experiment": r.experiment, "config": r.config, "trial": r.trial.name,
+                  "label": r.trial.config.label, "seed": r.trial.seed,
+                  "values": {k: (list(v) if isinstance(v, tuple) else v)
+                             for k, v in r.trial.config.overrides}} for r in rows],
+    }, indent=2, default=str))
+
+
+def connect(address: str | None, max_concurrent: int, num_cpus: int | None = None) -> tuple[bool, bool]:
+    """Start or join Ray; returns (we started it, it is a cluster)."""
+    import ray
+
+    if ray.is_initialized():
+        return False, False
+    address = address or os.environ.get("RAY_ADDRESS")
+    if address:
+        ray.init(address=address, log_to_driver=False, runtime_env={
+            "working_dir": str(ROOT), "env_vars": {"PYTHONPATH": "."},
+            "excludes": ["runs/", "build/", ".venv/", ".git/", "*.egg-info/", "reports/*/work/"]})
+        return True, True
+    ray.init(num_cpus=num_cpus or max(max_concurrent, 1), include_dashboard=False,
+             log_to_driver=False, configure_logging=False,
+             runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
+    return True, False
+
+
+def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir: Path | None = None,
+              *, max_concurrent: int = 2, address: str | None = None, progress: bool = True,
+              on_change: str = "error", num_cpus: int | None = None,
+              build_tables: bool = True) -> SweepSummary:
+    import ray
+
+    sweep_dir = Path(sweep_dir or default_sweep_dir(budget))
+    rows = plan(budget, keys)
+    write_plan(sweep_dir, budget, rows)
+    states = trial_states(budget, rows, sweep_dir)
+    changed = [s for s in states.values() if s.status == "changed"]
+    if changed and on_change != "rerun":
+        lines = [f"  {s.trial.name}: {', '.join(_changed_fields(s))}" for s in changed[:10]]
+        raise SweepError(
+            f"{len(changed)} trial(s) in {sweep_dir} were run with another config:\n"
+            + "\n".join(lines) + "\npass --on-change rerun to move them aside and run them again, "
+            "or use another --sweep-dir")
+    for s in changed:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        s.run_dir.rename(s.run_dir.with_name(f"{s.run_dir.name}.stale-{stamp}"))
+        s.status = "todo"
+    summary = SweepSummary(sweep_dir, rows, states,
+                           skipped=[n for n, s in states.items() if s.status == "done"])
+    todo = deque(s for s in states.values() if s.status == "todo")
+    view = ProgressView(states, enabled=progress)
+    if todo:
+        started, cluster = connect(address, max_concurrent, num_cpus)
+        limit = max_concurrent if (max_concurrent > 0) else len(todo)
+        remote = ray.remote(num_cpus=1, max_retries=0)(execute_trial)
+        running: dict = {}
+        try:
+            view.start()
+            while todo or running:
+                while todo and len(running) < limit:
+                    st = todo.popleft()
+                    st.status = "running"
+                    running[remote.remote(st.cfg_json, st.trial_json, cluster)] = st
+                ready, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
+                for ref in ready:
+                    st = running.pop(ref)
+                    try:
+                        res = ray.get(ref)
+                    except Exception as exc:  # the trial's own failure: record it, go on
+                        st.status, st.error = "error", _short_error(exc)
+                        summary.errors[st.trial.name] = st.error
+                        st.run_dir.mkdir(parents=True, exist_ok=True)
+                        atomic_write(st.run_dir / ERROR, str(exc))
+                    else:
+                        _land(st, res)
+                        summary.ran.append(st.trial.name)
+                    view.finished(st)
+                view.refresh()
+        except KeyboardInterrupt:
+            view.stop()
+            print(f"\ninterrupted: asking {len(running)} running trial(s) to checkpoint ...",
+                  file=sys.stderr)
+            for ref in running:
+                ray.cancel(ref)
+            ray.wait(list(running), num_returns=len(running), timeout=30)
+            print("re-run the same command to resume the sweep", file=sys.stderr)
+            raise
+        finally:
+            view.stop()
+            if started:
+                ray.shutdown()
+    if build_tables:
+        from reports.tables import build_tables as build
+
+        build(sweep_dir, rows, budget)
+    return summary
+
+
+def _short_error(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return next((ln for ln in reversed(text) if ln.strip()), type(exc).__name__)[:300]
+
+
+def _land(st: TrialState, res: dict) -> None:
+    """Write what a (possibly remote) worker returned, if this machine does not have it yet."""
+    files = res.pop("files", None)
+    if files:
+        st.run_dir.mkdir(parents=True, exist_ok=True)
+        for name, b64 in files.items():
+            data = base64.b64decode(b64)
+            p = st.run_dir / name
+            if not p.is_file() or p.read_bytes() != data:
+                atomic_write(p, data)
+    res.pop("skipped", None)
+    if not (st.run_dir / RESULT).is_file():
+        atomic_write(st.run_dir / RESULT, json.dumps(res, indent=2))
+    st.status, st.result = "done", res
+
+
+# -- progress --------------------------------------------------------------------------------
+def latest_metrics(run_dir: Path) -> dict:
+    """Last row and last evaluation of a run's metrics.csv (cheap: reads the file's tail)."""
+    path = run_dir / "metrics.csv"
+    out: dict = {}
+    try:
+        with open(path, "rb") as f:
+            header = f.readline().decode().strip().split(",")
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 64_000))
+            tail = f.read().decode(errors="ignore").splitlines()[1:]
+    except OSError:
+        return out
+    ev_col = header.index("eval_pole_stable") if "eval_pole_stable" in header else None
+    for line in tail:
+        cells = line.split(",")
+        if len(cells) != len(header):
+            continue
+        row = dict(zip(header, cells))
+        out["env_steps"] = row.get("env_steps")
+        out["train"] = row.get("train_pole_stable")
+        if ev_col is not None and cells[ev_col]:
+            out["eval"] = cells[ev_col]
+    return out
+
+
+def _pct(v) -> str:
+    try:
+        return f"{float(v) * 100:.1f}%"
+    except (TypeError, ValueError):
+        return "-"
+
+
+class ProgressView:
+    """rich: a bar over trials finished and a table of the running and recent trials with their
+    latest deterministic success; plain lines when not on a terminal or disabled."""
+
+    def __init__(self, states: dict[str, TrialState], enabled: bool = True):
+        from rich.console import Console
+
+        self.states = states
+        self.console = Console(stderr=True)
+        self.live = None
+        self.enabled = enabled
+        self.recent: deque = deque(maxlen=6)
+        self.total = len(states)
+        self.t0 = time.time()
+
+    def _done(self) -> int:
+        return sum(s.status in ("done", "error") for s in self.states.values())
+
+    def _render(self):
+        from rich.console import Group
+        from rich.progress_bar import ProgressBar
+        from rich.table import Table
+
+        done = self._done()
+        t = Table(box=None, pad_edge=False)
+        for col in ("trial", "state", "env steps", "train", "eval pole-stable"):
+            t.add_column(col)
+        for st in [s for s in self.states.values() if s.status == "running"]:
+            m = latest_metrics(st.run_dir)
+            t.add_row(st.trial.name, "running", str(m.get("env_steps", "-")), _pct(m.get("train")),
+                      _pct(m.get("eval")))
+        for st in self.recent:
+            t.add_row(*self._final_cells(st))
+        head = (f"trials {done}/{self.total}  ({time.time() - self.t0:.0f} s)")
+        return Group(head, ProgressBar(total=max(self.total, 1), completed=done, width=50), t)
+
+    def _final_cells(self, st: TrialState) -> list[str]:
+        if st.status == "error":
+            return [st.trial.name, "error", "-", "-", (st.error or "")[:60]]
+        r = st.result or {}
+        final = (r.get("final") or {}).get("rates", {}).get("pole_stable")
+        return [st.trial.name, "reached" if r.get("reached_target") else "budget",
+                str(r.get("env_steps", "-")), "", _pct(final)]
+
+    def start(self) -> None:
+        if not self.enabled:
+            return
+        if self.console.is_terminal:
+            from rich.live import Live
+
+            self.live = Live(self._render(), console=self.console, refresh_per_second=1,
+                             transient=False)
+            self.live.start()
+        else:
+            print(f"sweep: {self._done()}/{self.total} trials already finished", file=sys.stderr)
+
+    def refresh(self) -> None:
+        if self.live is not None:
+            self.live.update(self._render())
+
+    def finished(self, st: TrialState) -> None:
+        self.recent.appendleft(st)
+        if self.enabled and self.live is None:
+            cells = self._final_cells(st)
+            print(f"[{self._done()}/{self.total}] {cells[0]}: {cells[1]}, {cells[2]} env steps, "
+                  f"final eval pole-stable {cells[4]}", file=sys.stderr, flush=True)
+        self.refresh()
+
+    def stop(self) -> None:
+        if self.live is not None:
+            self.live.update(self._render())
+            self.live.stop()
+            self.live = None

@@ -1,0 +1,128 @@
+"""The sweep runner: finished trials are skipped and the table rebuilt, interrupted ones resume
+from their checkpoint, a changed config is refused; and one real quick sweep on local Ray."""
+import json
+
+import pandas as pd
+import pytest
+
+from reports import sweep
+from reports.experiments import BUDGETS, plan, unique_trials
+from reports.sweep import SweepError, prepare, run_sweep, trial_config, trial_states
+from tests.reports.synthetic import write_trial
+
+QUICK = BUDGETS["quick"]
+
+
+def finish_all(sweep_dir, keys=("speed",)):
+    rows = plan(QUICK, keys)
+    states = trial_states(QUICK, rows, sweep_dir)
+    for st in states.values():
+        write_trial(st.run_dir, [0.2, 0.97])
+        (st.run_dir / "trial.json").write_text(st.trial_json)
+    return rows
+
+
+def test_finished_trials_are_skipped_and_the_table_rebuilt(tmp_path, monkeypatch):
+    finish_all(tmp_path)
+    (tmp_path / "results.csv").write_text("stale\n")
+    monkeypatch.setattr(sweep, "connect", lambda *a, **k: pytest.fail("Ray started for nothing"))
+    s = run_sweep(QUICK, ("speed",), tmp_path, progress=False)
+    assert s.ran == [] and len(s.skipped) == 2
+    df = pd.read_csv(tmp_path / "results.csv")
+    assert len(df) == 2 and set(df["steps_to_95"]) == {2000}
+    assert json.loads((tmp_path / "plan.json").read_text())["budget"]["name"] == "quick"
+
+
+def test_changed_config_is_refused_then_rerun_moves_it_aside(tmp_path, monkeypatch):
+    finish_all(tmp_path)
+    st = next(iter(trial_states(QUICK, plan(QUICK, ("speed",)), tmp_path).values()))
+    tj = json.loads(st.trial_json)
+    tj["config"]["learning_rate"] = 1.0
+    (st.run_dir / "trial.json").write_text(json.dumps(tj))
+    with pytest.raises(SweepError, match="learning_rate"):
+        run_sweep(QUICK, ("speed",), tmp_path, progress=False)
+
+
+    def fake_connect(*a, **k):
+        raise RuntimeError("stop here")  # we only check the folder was moved before training
+
+    monkeypatch.setattr(sweep, "connect", fake_connect)
+    with pytest.raises(RuntimeError, match="stop here"):
+        run_sweep(QUICK, ("speed",), tmp_path, progress=False, on_change="rerun")
+    assert not st.run_dir.exists() and list(st.run_dir.parent.glob(st.run_dir.name + ".stale-*"))
+
+
+
+def test_prepare_resumes_from_a_checkpoint_and_drops_later_rows(tmp_path):
+    t = unique_trials(plan(QUICK, ("speed",)))[0]
+    cfg = trial_config(t, QUICK, tmp_path)
+    d = cfg.run_dir
+    write_trial(d, [0.1, 0.2, 0.3, 0.4])
+    (d / "result.json").unlink()
+    (d / "config.json").write_text(cfg.to_json())
+    (d / "model.zip").write_bytes(b"zip")
+    (d / "checkpoint.json").write_text(json.dumps({"env_steps": 2000, "wall_s": 4.0,
+                                                   "steps_to_target": None}))
+    new, resumed = prepare(cfg)
+    assert resumed and new.resume and new.max_env_steps == cfg.max_env_steps
+    assert pd.read_csv(d / "metrics.csv")["iteration"].tolist() == [1, 2]
+    # reached the target before it was cut off: evaluate only, train no further
+    (d / "checkpoint.json").write_text(json.dumps({"env_steps": 2000, "wall_s": 4.0,
+                                                   "steps_to_target": 2000}))
+    new, _ = prepare(cfg)
+    assert new.max_env_steps == 2000
+
+
+def test_prepare_starts_afresh_without_a_checkpoint(tmp_path):
+    cfg = trial_config(unique_trials(plan(QUICK, ("speed",)))[0], QUICK, tmp_path)
+    cfg.run_dir.mkdir(parents=True)
+    (cfg.run_dir / "config.json").write_text(cfg.to_json())
+    new, resumed = prepare(cfg)
+    assert not resumed and not cfg.run_dir.exists()
+
+
+@pytest.mark.timeout(240)
+def test_quick_sweep_on_local_ray(tmp_path, ray_cleanup):
+    """Two tiny trials on local Ray (2 CPUs), the table, then a re-run that skips both and a
+    resumed trial after its marker is removed."""
+    import ray
+
+    from reports.report import write_report
+
+    s = run_sweep(QUICK, ("speed",), tmp_path, max_concurrent=2, progress=False)
+    assert sorted(s.ran) == sorted(t.trial.name for t in s.states.values()) and not s.errors
+    assert not ray.is_initialized()  # the sweep shut down the Ray it started
+    df = pd.read_csv(tmp_path / "results.csv")
+    assert len(df) == 2 and (df["status"] == "done").all() and (df["env_steps"] == 384).all()
+    curves = pd.read_csv(tmp_path / "curves.csv")
+    assert sorted(curves.groupby("trial")["iteration"].max()) == [3, 3]
+    again = run_sweep(QUICK, ("speed",), tmp_path, progress=False)
+    assert again.ran == [] and len(again.skipped) == 2
+    # an interrupted trial (no marker, a checkpoint): resumed, not retrained from scratch
+    d = next(iter(s.states.values())).run_dir
+    (d / "result.json").unlink()
+    third = run_sweep(QUICK, ("speed",), tmp_path, progress=False)
+    assert third.ran == [d.name]
+    assert json.loads((d / "result.json").read_text())["resumed"] is True
+    assert pd.read_csv(d / "metrics.csv")["iteration"].tolist() == [1, 2, 3]
+    path = write_report(tmp_path, tmp_path / "report", QUICK, keys=("speed",), measure_cost=False,
+                        log=lambda *_: None)
+    assert "augmented (both)" in path.read_text()
+
+
+def test_progress_view_shows_running_and_finished_trials(tmp_path):
+    from rich.console import Console
+
+    from reports.sweep import ProgressView
+
+    rows = finish_all(tmp_path)
+    states = trial_states(QUICK, rows, tmp_path)
+    running, done = list(states.values())
+    running.status = "running"
+    view = ProgressView(states, enabled=False)
+    view.finished(done)
+    console = Console(record=True, width=120)
+    console.print(view._render())
+    text = console.export_text()
+    assert "trials 1/2" in text and running.trial.name in text and "97.0%" in text
+    assert "reached" in text

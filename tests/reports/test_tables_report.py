@@ -1,0 +1,91 @@
+"""Tables, figures and REPORT.md from synthetic trial folders (no training)."""
+import math
+
+import pandas as pd
+
+from reports import figures
+from reports.experiments import BUDGETS, plan, unique_trials
+from reports.report import write_report
+from reports.figures import band
+from reports.tables import build_tables, first_crossing, spinning_plateau, summarize
+from tests.reports.synthetic import fake_metrics, write_trial
+
+QUICK = BUDGETS["quick"]
+
+
+def curve_for(name: str) -> list[float]:
+    """Augmented trials learn in 3 iterations, naive ones never reach 95%."""
+    if name.startswith("both"):
+        return [0.1, 0.5, 0.96, 0.99]
+    return [0.0, 0.1, 0.2, 0.4, 0.5, 0.6]
+
+
+def make_sweep(tmp_path):
+    rows = plan(QUICK)
+    for t in unique_trials(rows):
+        write_trial(tmp_path / "trials" / t.name, curve_for(t.name))
+    return rows
+
+
+def test_first_crossing_and_plateau():
+    df = fake_metrics([0.1, 0.5, 0.96, 0.99], steps_per_it=100)
+    assert first_crossing(df, 0.95) == (300.0, 6.0, 3.0)
+    assert first_crossing(df, 0.995) is None
+    spin = fake_metrics([0.0] * 5 + [0.5, 0.97], slow=0.05, steps_per_it=10)
+    assert spinning_plateau(spin) == (10.0, 50.0)
+    assert spinning_plateau(fake_metrics([0.0] * 2 + [0.97], slow=0.05)) is None  # too short
+    assert spinning_plateau(fake_metrics([0.0] * 6, slow=0.05, terminated=0.5)) is None
+
+
+def test_tables_one_row_per_experiment_config_seed(tmp_path):
+    rows = make_sweep(tmp_path)
+    results, curves = build_tables(tmp_path, rows, QUICK)
+    assert len(results) == len(rows)
+    assert (tmp_path / "results.csv").is_file() and (tmp_path / "curves.csv").is_file()
+    sp = results[results["experiment"] == "speed"].set_index("config")
+    assert sp.loc["augmented (both)", "steps_to_95"] == 3000
+    assert sp.loc["augmented (both)", "steps_to_99"] == 4000
+    assert sp.loc["augmented (both)", "iterations_to_95"] == 3
+    assert pd.isna(sp.loc["naive", "steps_to_95"]) and sp.loc["naive", "final_pole_stable"] == 0.6
+    assert set(curves["experiment"]) == {"speed", "knockouts", "capacity", "coupled"}
+    assert len(curves[(curves["experiment"] == "speed") & (curves["config"] == "naive")]) == 6
+    s = summarize(results, "speed").set_index("config")
+    assert s.loc["augmented (both)", "median"] == 3000 and math.isinf(s.loc["naive", "median"])
+
+
+def test_missing_trial_is_reported_not_hidden(tmp_path):
+    rows = make_sweep(tmp_path)
+    import shutil
+
+    shutil.rmtree(tmp_path / "trials" / rows[0].trial.name)
+    results, _ = build_tables(tmp_path, rows, QUICK)
+    assert results.iloc[0]["status"] == "missing"
+
+
+def test_band_holds_a_stopped_run_at_its_last_value():
+    a = fake_metrics([0.2, 0.96]).assign(seed=0)
+    b = fake_metrics([0.0, 0.2, 0.4, 0.6]).assign(seed=1)
+    bd = band(pd.concat([a, b]), "eval_pole_stable")
+    assert bd["env_steps"].tolist() == [1000, 2000, 3000, 4000]
+    assert bd["max"].tolist() == [0.2, 0.96, 0.96, 0.96]
+    assert bd["min"].tolist() == [0.0, 0.2, 0.4, 0.6]
+    assert bd["n"].tolist() == [2, 2, 2, 2]
+    wall = band(pd.concat([a, b]), "eval_pole_stable", x="wall_s", grid=5)
+    assert len(wall) == 5
+
+
+def test_figures_and_report_from_synthetic_runs(tmp_path):
+    rows = make_sweep(tmp_path)
+    out = tmp_path / "report"
+    path = write_report(tmp_path, out, QUICK, measure_cost=False, log=lambda *_: None)
+    text = path.read_text()
+    for png in ("speed", "knockouts", "capacity", "coupled_sweep", "coupled_best"):
+        assert (out / "figures" / f"{png}.png").stat().st_size > 5000
+        assert f"figures/{png}.png" in text
+    assert "**quick**" in text and "Read with care" in text
+    assert "| claim | thesis | ours | reproduced? | verdict |" in text
+    assert (out / "results.csv").is_file() and (out / "curves.csv.gz").is_file()
+    # augmented reached, naive did not: a censored ratio, same direction
+    assert "same direction" in text
+    _, curves = build_tables(tmp_path, rows, QUICK, write=False)
+    assert figures.fig_speed(curves, tmp_path / "x.png").is_file()
