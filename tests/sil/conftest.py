@@ -2,7 +2,7 @@
 
 ``sil_run_dir`` is the run the SIL tests fly. It is the run of a session fixture named
 ``e2e_run_dir`` when one is defined (the end-to-end test's trained policy: define it in
-tests/conftest.py), else a small fixture run made here (tests/sil/fixture_run.py).
+tests/conftest.py), else a small fixture run (tests/fixture_run.py).
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from tests.firmware.conftest import ROOT, make
-from tests.sil.fixture_run import make_fixture_run
+from tests.fixture_run import make_run
 
 
 @pytest.fixture(scope="session")
@@ -21,7 +21,7 @@ def sil_run_dir(request, tmp_path_factory) -> Path:
     try:
         return Path(request.getfixturevalue("e2e_run_dir"))
     except pytest.FixtureLookupError:
-        return make_fixture_run(tmp_path_factory.mktemp("sil_run") / "fixture")
+        return make_run(tmp_path_factory.mktemp("sil_run") / "fixture")
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,43 @@
+"""A run directory made on the spot, in the trainer's format (config.json, actor.pt, model.zip),
+for tests that must not depend on a trained run.
+
+The actor is an untrained SB3 PPO MlpPolicy (critic [64, 64], ELU) on the batched cartpole, with
+its weights redrawn larger (seeded) so that hidden units take both ELU branches and the output
+reaches the clip limits: parity must not depend on training quality, but it should exercise
+every branch.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+
+def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) -> Path:
+    from stable_baselines3 import PPO
+
+    from sim.batch_env import BatchedTask
+    from sim.systems import get_system
+    from sim.vec_env import BatchedVecEnv
+    from training.actor import actor_from_sb3, save_actor
+
+    torch.manual_seed(seed)
+    env = BatchedVecEnv(BatchedTask(get_system("cartpole"), 8, augmentation_group=group))
+    model = PPO("MlpPolicy", env, seed=seed, device="cpu", n_steps=16,
+                policy_kwargs=dict(net_arch=dict(pi=list(hidden), vf=[64, 64]),
+                                   activation_fn=torch.nn.ELU))
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for m in list(model.policy.mlp_extractor.policy_net) + [model.policy.action_net]:
+            if isinstance(m, torch.nn.Linear):
+                m.weight.copy_(torch.randn(m.weight.shape, generator=gen) * 0.5)
+                m.bias.copy_(torch.randn(m.bias.shape, generator=gen) * 0.3)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    model.save(run_dir / "model.zip")
+    save_actor(run_dir / "actor.pt", actor_from_sb3(model.policy), system="cartpole",
+               augmentation_group=group, activation="elu", log_std=model.policy.log_std)
+    (run_dir / "config.json").write_text(json.dumps(
+        {"system": "cartpole", "augmentation_group": group, "actor_hidden": list(hidden),
+         "activation": "elu", "fixture": True}, indent=2))
+    return run_dir
