@@ -60,6 +60,23 @@ def _seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def _drop_rows_after(metrics_csv: Path, env_steps: int) -> None:
+    """Forget the iterations trained after the last checkpoint (they are trained again)."""
+    if not metrics_csv.is_file():
+        return
+    with open(metrics_csv, newline="") as f:
+        rows = list(csv.DictReader(f))
+    kept = [r for r in rows if int(r["env_steps"]) <= env_steps]
+    if len(kept) == len(rows):
+        return
+    tmp = metrics_csv.with_name(metrics_csv.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+        writer.writeheader()
+        writer.writerows(kept)
+    os.replace(tmp, metrics_csv)
+
+
 class Trainer:
     def __init__(self, cfg: TrainConfig):
         self.cfg = cfg.validate()
@@ -109,6 +126,7 @@ class Trainer:
                            f"delete the run folder or start a new --name") from None
         state = json.loads((self.run_dir / "checkpoint.json").read_text())
         self.wall_before = float(state["wall_s"])
+        _drop_rows_after(self.run_dir / "metrics.csv", int(state["env_steps"]))
         self.steps_to_target = state.get("steps_to_target")
         self.wall_to_target = state.get("wall_to_target")
         return model
@@ -165,6 +183,8 @@ class Trainer:
         else:
             model.set_logger(configure(None, []))
         callback = _MetricsCallback(self, task, model)
+        # a resumed run that had already reached its target does not train on
+        callback.done = cfg.target_success is not None and self.steps_to_target is not None
         remaining = max(cfg.max_env_steps - int(model.num_timesteps), 0)
         interrupted = False
         try:
@@ -180,7 +200,7 @@ class Trainer:
                                 target=cfg.target_success)
         if interrupted:
             raise KeyboardInterrupt
-        final = self.last_eval if callback.done else self.evaluate(model)
+        final = self.last_eval if callback.done and self.last_eval else self.evaluate(model)
         return RunResult(self.run_dir, int(model.num_timesteps), callback.wall_s(),
                          self.steps_to_target is not None, self.steps_to_target,
                          self.wall_to_target, final)

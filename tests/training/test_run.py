@@ -88,3 +88,32 @@ def test_same_seed_reproduces_the_run(tmp_path):
     ma = pd.read_csv(a.run_dir / "metrics.csv").drop(columns=["wall_s"])
     mb = pd.read_csv(b.run_dir / "metrics.csv").drop(columns=["wall_s"])
     pd.testing.assert_frame_equal(ma, mb)
+
+
+def test_interrupt_saves_a_checkpoint_and_resume_drops_unsaved_rows(tmp_path, monkeypatch):
+    """Ctrl-C in iteration 3 (checkpoints every 2): the checkpoint holds all 3 iterations'
+    steps; rows written after an older checkpoint are dropped on resume, not duplicated."""
+    from training import run as run_mod
+
+    calls = {"n": 0}
+    original = run_mod._MetricsCallback._on_rollout_end
+
+    def interrupting(self):
+        original(self)
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(run_mod._MetricsCallback, "_on_rollout_end", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        Trainer(tiny(tmp_path, max_env_steps=10 * 128, checkpoint_every=2)).run()
+    d = tmp_path / "tiny"
+    assert json.loads((d / "checkpoint.json").read_text())["env_steps"] == 3 * 128
+    monkeypatch.setattr(run_mod._MetricsCallback, "_on_rollout_end", original)
+    # pretend the process died after iteration 3's row but before its checkpoint
+    ck = json.loads((d / "checkpoint.json").read_text())
+    ck["env_steps"] = 2 * 128
+    (d / "checkpoint.json").write_text(json.dumps(ck))
+    Trainer(tiny(tmp_path, max_env_steps=4 * 128, resume=True)).run()
+    df = pd.read_csv(d / "metrics.csv")
+    assert df["env_steps"].tolist() == sorted(set(df["env_steps"].tolist()))
