@@ -105,9 +105,10 @@ class Options:
 
 
 def _activation_fn(p: str, act: str, math: str) -> str:
-    if act == "elu":  # written so that NaN passes through, as torch's ELU
-        neg = f"{p}_elu_neg" if math == "fast" else f"{p}_expm1f"  # libm: a #define
-        body = f"return (v <= 0.0f) ? {neg}(v) : v;"
+    if act == "elu" and math == "fast":  # the Eigen header's; policy.c calls {p}_elu directly
+        body = f"return {p}_elu(v, {p}_ELU_K_C);"
+    elif act == "elu":  # written so that NaN passes through, as torch's ELU
+        body = f"return (v <= 0.0f) ? {p}_expm1f(v) : v;"  # libm: a #define
     elif act == "relu":
         body = "return (v < 0.0f) ? 0.0f : v;"
     elif act == "tanh":
@@ -125,22 +126,6 @@ def _math_names(p: str, math: str) -> dict[str, str]:
 
 VLDM_MAX = 16
 """a weight row of at most this many floats is loaded with one VLDM (s16..s31) on an ARM FPU"""
-
-
-def _vldm_guard(p: str) -> str:
-    P = p.upper()
-    return f"""
-/* GCC and clang never merge float loads into one VLDM, so on an ARM FPU each weight row below
- * is brought into s16.. by one VLDM instead of one VLDR per float (12 instructions become 1 for
- * a 10-input unit). The values and the arithmetic are the same either way: only the load
- * instructions differ, so both paths give bit-identical results. Define {P}_NO_VLDM to build
- * the plain C loads everywhere. */
-#if defined(__GNUC__) && defined(__ARM_FP) && ((__ARM_FP & 4) != 0) && !defined({P}_NO_VLDM)
-#define {P}_VLDM 1
-#else
-#define {P}_VLDM 0
-#endif
-"""
 
 
 def _row_names(n_in: int, n_fused: int) -> list[str]:
@@ -163,20 +148,29 @@ def _row_load(p: str, names: list[str], indent: str) -> list[str]:
     return [f"#if {p.upper()}_VLDM", *regs, *asm, "#else", *plain, "#endif"]
 
 
-def _layer_code(p: str, i: int, layer, src: str, dst: str, fused=None) -> str:
+def _act_expr(p: str, act: str, math: str, v: str) -> str:
+    if act == "elu" and math == "fast":  # constants in registers, loaded once per layer
+        return f"{p}_elu({v}, {p}_ELU_K)"
+    return f"{p}_act_{act}({v})" if act != "none" else v
+
+
+def _layer_code(p: str, i: int, layer, src: str, dst: str, fused=None, math: str = "fast") -> str:
     """Layer ``i`` (+ activation) from ``src`` into ``dst``; with ``fused`` (the next, last
     layer) each unit is folded into the outputs as soon as it is computed, so the hidden vector
     never goes through memory. ``src`` is None when the inputs are the locals/parameters x<k>.
 
     The weights are packed one row per unit (bias, weights, weights into the fused layer) and
-    walked with one pointer, so that a row is one contiguous load (see _vldm_guard)."""
-    act = f"{p}_act_{layer.activation}(acc)" if layer.activation != "none" else "acc"
+    walked with one pointer, so that a row is one contiguous load (the VLDM guard in
+    export/fastmath.py's COMMON text)."""
+    act = _act_expr(p, layer.activation, math, "acc")
     title = f"layer {i}: {layer.n_in} -> {layer.n_out}, {layer.activation}"
     if fused is not None:
         title += f"; fused with layer {i + 1}: -> {fused.n_out}, {fused.activation}"
     unrolled = layer.n_in <= UNROLL_MAX
     n_fused = fused.n_out if fused is not None else 0
     lines = [f"    /* {title} */", "    {", f"        const float *u = {p}_l{i}[0];"]
+    if math == "fast" and "elu" in (layer.activation, fused.activation if fused else None):
+        lines.append(f"        {p}_ELU_K_LOAD;")
     if unrolled and src is not None:
         lines += [f"        const float x{k} = {src}[{k}];" for k in range(layer.n_in)]
     if fused is not None:
@@ -205,8 +199,7 @@ def _layer_code(p: str, i: int, layer, src: str, dst: str, fused=None) -> str:
             lines.append(f"            u += {1 + layer.n_in + n_fused};")
     lines += ["        }"]
     if fused is not None:
-        fin = (lambda m: f"{p}_act_{fused.activation}(y{m})") if fused.activation != "none" \
-            else (lambda m: f"y{m}")
+        fin = lambda m: _act_expr(p, fused.activation, math, f"y{m}")  # noqa: E731
         lines += [f"        {dst}[{m}] = {fin(m)};" for m in range(fused.n_out)]
     lines += ["    }"]
     return "\n".join(lines) + "\n"
@@ -235,7 +228,7 @@ def network_call(p: str, net: Network, src: str, dst: str) -> str:
     return f"{p}_network({src}, {dst})"
 
 
-def _network_code(p: str, net: Network) -> str:
+def _network_code(p: str, net: Network, math: str = "fast") -> str:
     P = p.upper()
     layers = list(net.layers)
     fuse = _fused(net)
@@ -246,7 +239,7 @@ def _network_code(p: str, net: Network) -> str:
         params = ", ".join(f"float x{k}" for k in range(net.n_in))
     else:
         params = f"const float in[{P}_IN_DIM]"
-    body = [_vldm_guard(p), "\n",
+    body = ["\n",
             f"/* Forward pass, no checks: out = layer_{len(layers) - 1}(... layer_0(in)). */\n"
             f"static void {p}_network({params}, float out[{P}_OUT_DIM])\n{{\n",
             *bufs, "    unsigned int j;\n", "    unsigned int k;\n" if needs_k else "", "\n"]
@@ -255,7 +248,7 @@ def _network_code(p: str, net: Network) -> str:
         src = ("in" if not network_by_value(net) else None) if i == 0 else f"h{i - 1}"
         dst = "out" if i == last else f"h{i}"
         body.append(_layer_code(p, i, layers[i], src, dst, layers[-1] if fuse and i == last
-                                else None))
+                                else None, math))
     body.append("}\n")
     return "".join(body)
 
@@ -481,10 +474,10 @@ def source(net: Network, full: FullPolicy | None, vec: Vectors, banner: Banner,
     if opt.math == "libm":
         body.append(f"\n#define {p}_sinf sinf\n#define {p}_cosf cosf\n"
                     f"#define {p}_expm1f expm1f\n#define {p}_tanhf tanhf\n")
-    body += [_activation_fn(p, a, opt.math) for a in acts]
+    body += [_activation_fn(p, a, opt.math) for a in acts if not (a == "elu" and opt.math == "fast")]
     body.append(_finite_code(p))
     body.append("\n" + _weights_code(p, net) + "\n")
-    body.append(_network_code(p, net))
+    body.append(_network_code(p, net, opt.math))
     body.append(f"""
 int {p}_infer(const float in[{P}_IN_DIM], float out[{P}_OUT_DIM])
 {{

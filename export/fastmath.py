@@ -24,11 +24,16 @@ ELU's negative branch)
   relative error (1.6e-8 in exact arithmetic), 2^k built from the bits of the rounding sum, and
   expm1(x) = 2^k p + (2^k - 1): for k = 0 that is p exactly, so tiny |x| keeps its relative
   accuracy.
-* elu_neg: the same reduction with a one-part ln 2 and degree 5 instead of 6, about 8 fewer
-  instructions per negative ELU unit. ELU's output only ever enters the next layer's sums,
-  where an absolute error is what counts (2e-7 per unit, against the 1e-5 parity target);
-  k + 127 is added in the rounding constant, so 2^k is one shift of its bits, and the result
-  is fma(2^k, p, 2^k) - 1 (near 0 that loses relative, not absolute, accuracy).
+* elu_neg: the same reduction with a one-part ln 2 and degree 5 instead of 6, the cubic
+  evaluated as (c2 + c3 r) + r^2 (c4 + c5 r). ELU's output only ever enters the next layer's
+  sums, where an absolute error is what counts (2e-7 per unit, against the 1e-5 parity target);
+  the result is fma(2^k, p, 2^k) - 1 (near 0 that loses relative, not absolute, accuracy).
+  ``elu`` tests the sign and the -17.5 cut-off on the float's bits in the integer unit (2
+  instructions for a negative unit instead of 6). On an ARM FPU with FMA the body is inline asm:
+  2^k by one fixed-point VCVT of k + 127 (no core-register round trip), the constants in
+  registers loaded once per layer by VLDM, 12 + 1 VLDM instructions (export/cgen.py);
+  elsewhere plain C doing the same operations, so both give bit-identical results
+  (checked by the cost report's -DPOLICY_NO_VLDM build).
 * tanh(x) = -e / (e + 2) with e = expm1(-2|x|), sign restored; |x| > 9.1 gives +-1.
 
 ``PFX_`` in the text is replaced by the module prefix (``policy_``).
@@ -55,6 +60,21 @@ typedef union {
 #define PFX_MADD(a, b, c) __builtin_fmaf((a), (b), (c))
 #else
 #define PFX_MADD(a, b, c) ((a) * (b) + (c))
+#endif
+
+/* GCC and clang never merge float loads into one VLDM, and never build 2^k in the FPU: on an ARM
+ * FPU the weight rows are loaded by one VLDM each and ELU's exp is inline asm (export/cgen.py,
+ * below). Values and arithmetic are the same either way, so both give bit-identical results.
+ * Define PFXU_NO_VLDM to build the plain C everywhere. */
+#if defined(__GNUC__) && defined(__ARM_FP) && ((__ARM_FP & 4) != 0) && !defined(PFXU_NO_VLDM)
+#define PFXU_VLDM 1
+#else
+#define PFXU_VLDM 0
+#endif
+#if PFXU_VLDM && defined(__ARM_FEATURE_FMA)
+#define PFXU_ASM_FMA 1
+#else
+#define PFXU_ASM_FMA 0
 #endif
 
 #define PFX_PI 0x1.921fb6p+1f     /* pi rounded to float */
@@ -218,28 +238,120 @@ static float PFX_expm1f(float x)
 """
 
 ELU_NEG = r"""
-/* exp(x) - 1 for x <= 0, absolute error < 2e-7: ELU's negative branch, whose result only
- * enters sums; shorter than PFX_expm1f (see export/fastmath.py). */
-static float PFX_elu_neg(float x)
-{
-    PFX_bits_t t;
-    float k;
-    float r;
-    float q;
+/* ELU's negative branch, exp(x) - 1 for -17.5 <= x <= 0, absolute error < 2e-7 (its result only
+ * enters sums). k = round(x / ln 2) by the 1.5 * 2^23 rounding constant, r = x - k ln 2
+ * (|r| <= 0.347), expm1(r) = r + r^2 q(r) with the cubic q evaluated as (c2 + c3 r) + r^2 (c4 +
+ * c5 r), and 2^k (1 + expm1(r)) - 1. The constants travel as arguments (PFX_ELU_K): on an ARM FPU
+ * with FMA one VLDM per layer loads them into registers (PFX_ELU_K_LOAD) and the body is the same
+ * 15 instructions in inline asm, 2^k built in the FPU by one fixed-point VCVT; elsewhere the plain
+ * C below, operation for operation the same (bit-identical results); see export/fastmath.py. */
+static const float PFX_elu_k[12] = {
+    0x1.8p+23f,       /* M: 1.5 * 2^23 */
+    0x1.715476p+0f,   /* 1 / ln 2 */
+    0x1.7fff02p+23f,  /* M - 127: t - (M - 127) = k + 127 */
+    0x1.62e43p-1f,    /* ln 2 */
+    0x1.fffdbep-2f, 0x1.55545p-3f, 0x1.573d6ap-5f, 0x1.126036p-7f, /* c2..c5 */
+    0x1p+0f,
+    0x1.8p+23f, 0x1.fffdbep-2f, 0x1.573d6ap-5f /* M, c2, c4 again: the asm's VLDM */
+};
 
-    if (x < -17.5f) {
-        return -1.0f; /* exp(x) < 2.6e-8 */
+#if PFXU_ASM_FMA && !defined(__cplusplus)
+#define PFX_ELU_K_LOAD                                                                        \
+    register float kM __asm__("s10");                                                          \
+    register float kL __asm__("s11");                                                          \
+    register float kM127 __asm__("s12");                                                       \
+    register float kLN2 __asm__("s13");                                                        \
+    register float kC2 __asm__("s14");                                                         \
+    register float kC3 __asm__("s15");                                                         \
+    register float kC4 __asm__("s28");                                                         \
+    register float kC5 __asm__("s29");                                                         \
+    register float kOne __asm__("s30");                                                        \
+    __asm__("vldmia %[p], {s10-s15}"                                                           \
+            : "=t"(kM), "=t"(kL), "=t"(kM127), "=t"(kLN2), "=t"(kC2), "=t"(kC3)               \
+            : [p] "r"(PFX_elu_k), "m"(*(const float (*)[6])PFX_elu_k));                      \
+    __asm__("vldmia %[p], {s28-s30}"                                                           \
+            : "=t"(kC4), "=t"(kC5), "=t"(kOne)                                                 \
+            : [p] "r"(PFX_elu_k + 6), "m"(*(const float (*)[3])(PFX_elu_k + 6)))
+#else
+#define PFX_ELU_K_LOAD                                                                        \
+    const float kM = PFX_elu_k[0];                                                             \
+    const float kL = PFX_elu_k[1];                                                             \
+    const float kM127 = PFX_elu_k[2];                                                          \
+    const float kLN2 = PFX_elu_k[3];                                                           \
+    const float kC2 = PFX_elu_k[4];                                                            \
+    const float kC3 = PFX_elu_k[5];                                                            \
+    const float kC4 = PFX_elu_k[6];                                                            \
+    const float kC5 = PFX_elu_k[7];                                                            \
+    const float kOne = PFX_elu_k[8]
+#endif
+#define PFX_ELU_K kM, kL, kM127, kLN2, kC2, kC3, kC4, kC5, kOne
+#define PFX_ELU_K_C PFX_elu_k[0], PFX_elu_k[1], PFX_elu_k[2], PFX_elu_k[3], PFX_elu_k[4], \
+    PFX_elu_k[5], PFX_elu_k[6], PFX_elu_k[7], PFX_elu_k[8]
+
+static float PFX_elu_neg(float x, float kM, float kL, float kM127, float kLN2, float kC2,
+    float kC3, float kC4, float kC5, float kOne)
+{
+#if PFXU_ASM_FMA && !defined(__cplusplus)
+    register float r __asm__("s16") = x; /* where the VLDM rows leave the sum: no move */
+    float k;
+
+    (void)kC2; /* the constants that fma overwrites come in by one VLDM (1 instruction, */
+    (void)kC4; /* 4 cycles, for 3 register moves) */
+    __asm__("vldmia %[kp], {s17-s19}\n\t"       /* s17 = M, s18 = c2, s19 = c4 */
+            "vfma.f32 s17, %[r], %[L]\n\t"       /* t = x / ln 2 + M: k in the low bits */
+            "vsub.f32 %[k], s17, %[M]\n\t"       /* k */
+            "vsub.f32 s17, s17, %[M127]\n\t"     /* k + 127 */
+            "vfms.f32 %[r], %[k], %[LN2]\n\t"    /* r = x - k ln 2 */
+            "vcvt.u32.f32 s17, s17, #23\n\t"     /* (k + 127) << 23: the bits of 2^k */
+            "vmul.f32 %[k], %[r], %[r]\n\t"      /* r^2 */
+            "vfma.f32 s18, %[r], %[C3]\n\t"      /* c2 + c3 r */
+            "vfma.f32 s19, %[r], %[C5]\n\t"      /* c4 + c5 r */
+            "vfma.f32 s18, %[k], s19\n\t"        /* q(r) */
+            "vfma.f32 %[r], %[k], s18\n\t"       /* expm1(r) */
+            "vfma.f32 s17, s17, %[r]\n\t"        /* 2^k (1 + expm1(r)) */
+            "vsub.f32 %[r], s17, %[One]"
+            : [r] "+&t"(r), [k] "=&t"(k)
+            : [kp] "r"(PFX_elu_k + 9), "m"(*(const float (*)[3])(PFX_elu_k + 9)), [M] "t"(kM),
+              [L] "t"(kL), [M127] "t"(kM127), [LN2] "t"(kLN2), [C3] "t"(kC3), [C5] "t"(kC5),
+              [One] "t"(kOne)
+            : "s17", "s18", "s19");
+    return r;
+#else
+    PFX_bits_t t;
+    PFX_bits_t s;
+    float k;
+    float r2;
+    float a;
+    float b;
+
+    t.f = PFX_MADD(x, kL, kM);
+    k = t.f - kM;
+    s.u = (uint32_t)(t.f - kM127) << 23; /* k + 127 in [101, 127]: an exact conversion */
+    x = PFX_MADD(k, -kLN2, x);
+    r2 = x * x;
+    a = PFX_MADD(x, kC3, kC2);
+    b = PFX_MADD(x, kC5, kC4);
+    a = PFX_MADD(r2, b, a);
+    x = PFX_MADD(r2, a, x);
+    return PFX_MADD(s.f, x, s.f) - kOne;
+#endif
+}
+
+/* ELU (alpha 1) with the tests in the integer unit: v > +0 (or a positive NaN) is itself, a
+ * value below -17.5 (exp < 2.6e-8) is -1 and a negative NaN itself; the rest PFX_elu_neg. */
+static float PFX_elu(float v, float kM, float kL, float kM127, float kLN2, float kC2, float kC3,
+    float kC4, float kC5, float kOne)
+{
+    PFX_bits_t b;
+
+    b.f = v;
+    if ((int32_t)b.u > 0) {
+        return v;
     }
-    /* 1.5 * 2^23 + 127: the low bits of t become round(x / ln 2) + 127, the exponent of 2^k */
-    t.f = PFX_MADD(x, 0x1.715476p+0f, 0x1.8000fep+23f);
-    k = t.f - 0x1.8000fep+23f;
-    t.u <<= 23;                           /* 2^k (k >= -25: a normal float) */
-    r = PFX_MADD(k, -0x1.62e43p-1f, x);  /* x - k ln 2, |r| <= 0.347 */
-    q = PFX_MADD(r, 0x1.126036p-7f, 0x1.573d6ap-5f);
-    q = PFX_MADD(r, q, 0x1.55545p-3f);
-    q = PFX_MADD(r, q, 0x1.fffdbep-2f);
-    r = PFX_MADD(r * r, q, r);            /* expm1(r) */
-    return PFX_MADD(t.f, r, t.f) - 1.0f;  /* 2^k (1 + r) - 1: absolute error is enough */
+    if (b.u > 0xc18c0000u) { /* -17.5 */
+        return (v != v) ? v : -1.0f;
+    }
+    return PFX_elu_neg(v, kM, kL, kM127, kLN2, kC2, kC3, kC4, kC5, kOne);
 }
 """
 
@@ -274,4 +386,4 @@ def c_source(prefix: str, needed: set[str]) -> str:
     for name in list(want):
         want.update(PIECES[name][1])
     text = COMMON + "".join(PIECES[n][0] for n in PIECES if n in want)
-    return text.replace("PFX_", prefix + "_")
+    return text.replace("PFXU_", prefix.upper() + "_").replace("PFX_", prefix + "_")

@@ -20,7 +20,11 @@ from export.network import Network
 from export.target import OPT, TARGETS, build, cycle_estimate, disassembly, section_sizes, stack_bound
 
 N_STATES = 32
-"""representative inputs per target for the instruction count (seeded)"""
+"""seeded initial-range states per target for the instruction count"""
+N_ROLLOUT = 64
+"""plus this many states (with their previous actions) from rollouts under the policy itself:
+trained weights put many ELU units on the negative, expensive, branch in the states a running
+controller sees, more than at the start of an episode"""
 
 
 def network_counts(net: Network) -> dict:
@@ -86,11 +90,26 @@ def representative_inputs(result, n: int = N_STATES, seed: int = 1) -> np.ndarra
     return states
 
 
+def rollout_inputs(result, n: int = N_ROLLOUT, seed: int = 0):
+    """(states, previous actions): n seeded picks among the steps of 8 seeded noise-free rollouts of the batched
+    system under the exported policy (export.bench.rollout_states); None for a bare network."""
+    if result.full is None or n == 0:
+        return None
+    from export.bench import rollout_states
+    from export.pipeline import deployable
+
+    pol = deployable(result.source, result.full)
+    states, prevs = rollout_states(pol, n_envs=8, steps=n, seed=seed)
+    idx = np.sort(np.random.default_rng(seed).choice(len(states), n, replace=False))
+    return states[idx].astype(np.float32), prevs[idx].astype(np.float32)
+
+
 def target_costs(result, workdir: Path) -> dict:
     """Build, size and run the export for every target."""
     p = result.options.prefix
     full = result.full is not None
     inputs = representative_inputs(result)
+    rollout = rollout_inputs(result)
     out = {}
     for name, target in TARGETS.items():
         b = build(result.out_dir, workdir / name, target, p, full)
@@ -111,16 +130,30 @@ def target_costs(result, workdir: Path) -> dict:
             cycles.append(cycle_estimate(call.trace, dis, target))
             stack.append(call.stack_bytes)
             outputs.append(m.read_floats(res, result.source.network.n_out))
+        rcounts, routs = [], []
+        for x, prev in zip(*rollout) if rollout is not None else ():
+            m.write_floats(ctx, prev)  # the context holds the previous action
+            m.write_floats(arg, x)
+            call = m.call(entry, ctx, arg, res)
+            rcounts.append(call.instructions)
+            cycles.append(cycle_estimate(call.trace, dis, target))
+            stack.append(call.stack_bytes)
+            routs.append(m.read_floats(res, result.source.network.n_out))
         st = m.call(f"{p}_self_test")
         portable = None
-        if target.hard_float:  # the same code with plain C loads instead of VLDM (cgen.py)
+        if target.hard_float:  # the same code in plain C: no VLDM, no asm (fastmath.py)
             pb = build(result.out_dir, workdir / f"{name}-no-vldm", target, p, full,
                        (f"{p.upper()}_NO_VLDM",))
             pm = Machine(pb.elf, target)
             pcounts, same = [], True
             if full:
                 pm.call(f"{p}_init", ctx)
-            for x, y in zip(inputs, outputs):
+            runs = [(x, None, y) for x, y in zip(inputs, outputs)]
+            if rollout is not None:
+                runs += list(zip(*rollout, routs))
+            for x, prev, y in runs:
+                if prev is not None:
+                    pm.write_floats(ctx, prev)
                 pm.write_floats(arg, x)
                 call = pm.call(entry, ctx, arg, res) if full else pm.call(entry, arg, res)
                 pcounts.append(call.instructions)
@@ -141,10 +174,19 @@ def target_costs(result, workdir: Path) -> dict:
             "empty_image": empty,
             "stack_bound_bytes": stack_bound(b, entry),
             "stack_measured_bytes": int(max(stack)),
-            "instructions_per_step": {"entry": entry, "inputs": len(inputs),
-                                      "first_input": counts[0], "min": int(min(counts)),
-                                      "mean": float(np.mean(counts)), "max": int(max(counts)),
-                                      "plain_c_loads": portable},
+            "instructions_per_step": {
+                "entry": entry, "inputs": len(inputs) + len(rcounts),
+                "states": (f"{len(inputs)} seeded initial-range states (stepped in sequence) + "
+                           f"{len(rcounts)} rollout states with their previous actions"
+                           if full else f"{len(inputs)} seeded inputs in [-2, 2]"),
+                "first_input": counts[0], "min": int(min(counts + rcounts)),
+                "mean": float(np.mean(counts + rcounts)), "max": int(max(counts + rcounts)),
+                "initial_states": {"n": len(counts), "min": int(min(counts)),
+                                   "mean": float(np.mean(counts)), "max": int(max(counts))},
+                "rollout_states": ({"n": len(rcounts), "min": int(min(rcounts)),
+                                    "mean": float(np.mean(rcounts)), "max": int(max(rcounts))}
+                                   if rcounts else None),
+                "plain_c_loads": portable},
             "cycles_per_step_estimate": {
                 "low": int(min(c[0] for c in cycles)), "high": int(max(c[1] for c in cycles)),
                 "note": "ESTIMATE from TRM instruction timings over the executed trace, "
@@ -211,9 +253,11 @@ def markdown(r: dict) -> str:
             f"| minimal firmware image text / data / bss | {im['text']} / {im['data']} / {im['bss']} B |",
             f"| stack bound (-fstack-usage call graph) / measured | "
             f"{t['stack_bound_bytes']['bytes']} B / {t['stack_measured_bytes']} B |",
-            f"| executed instructions per step ({ips['entry']}, {ips['inputs']} inputs) | "
+            f"| executed instructions per step ({ips['entry']}, {ips['states']}) | "
             f"min {ips['min']}, mean {ips['mean']:.0f}, max {ips['max']} |",
-            *([f"| ... built with -D{pc['define']} (plain C loads, no VLDM) | min {pc['min']}, "
+            *([f"| ... initial / rollout states alone | max {ips['initial_states']['max']} / "
+               f"{ips['rollout_states']['max']} |"] if ips.get("rollout_states") else []),
+            *([f"| ... built with -D{pc['define']} (plain C: no VLDM, no inline asm) | min {pc['min']}, "
                f"mean {pc['mean']:.0f}, max {pc['max']} (outputs bit-identical: "
                f"{'yes' if pc['bit_identical_outputs'] else 'NO'}) |"]
               if (pc := ips.get("plain_c_loads")) else []),

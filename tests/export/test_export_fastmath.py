@@ -24,7 +24,7 @@ int main(int argc, char **argv)
         y[2] = x <= 0.0f ? t_expm1f(x) : 0.0f;
         y[3] = t_tanhf(x);
         y[4] = t_wrap_angle(x);
-        y[5] = x <= 0.0f ? t_elu_neg(x) : 0.0f;
+        y[5] = t_elu(x, t_ELU_K_C);
         fwrite(y, 4, 6, g);
     }
     fclose(f);
@@ -73,14 +73,21 @@ def test_expm1_error(evaluate):
     assert (np.abs(y[nz, 2] - ref[nz]) / np.abs(ref[nz])).max() < 2e-7
 
 
-def test_elu_neg_error(evaluate):
-    """ELU's expm1 on [-20, 0], near 0 and past the -17.5 cut-off: absolute error < 2e-7;
-    exact 0 at 0 and -1 far out (NaN never reaches it: ELU tests v <= 0 first)."""
+def test_elu_error(evaluate):
+    """ELU (the C that runs everywhere but on an ARM FPU, where the same operations are inline
+    asm, bit for bit: test_export_report) on [-20, 0], near 0 and past the -17.5 cut-off:
+    absolute error < 2e-7 against expm1; exact 0 at +-0, -1 far out and at -inf, x itself for
+    x > 0, +inf and NaN of either sign."""
     x = np.concatenate([_grid(-20, 0), _grid(-1, 0), -np.logspace(-30, 1.3, 20001),
                         [-0.0, -17.49, -17.5, -17.51, -1e4, -np.inf]]).astype(np.float32)
     y = evaluate(x)[:, 5]
     assert np.abs(y - np.expm1(x.astype(np.float64))).max() < 2e-7
     assert y[-6] == 0 and y[-2] == -1 and y[-1] == -1
+    nan = np.array([np.nan, -np.nan], np.float32)
+    nan[1] = np.frombuffer(np.uint32(0xFFC00000).tobytes(), np.float32)[0]  # a negative NaN
+    pos = np.concatenate([_grid(0, 50, 20001), [0.0, 1e-45, 3.4e38, np.inf], nan]).astype(np.float32)
+    y = evaluate(pos)[:, 5]
+    assert np.array_equal(y[:-2], pos[:-2].astype(np.float64)) and np.isnan(y[-2:]).all()
 
 
 def test_tanh_error(evaluate):

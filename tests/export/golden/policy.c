@@ -26,6 +26,21 @@ typedef union {
 #define policy_MADD(a, b, c) ((a) * (b) + (c))
 #endif
 
+/* GCC and clang never merge float loads into one VLDM, and never build 2^k in the FPU: on an ARM
+ * FPU the weight rows are loaded by one VLDM each and ELU's exp is inline asm (export/cgen.py,
+ * below). Values and arithmetic are the same either way, so both give bit-identical results.
+ * Define POLICY_NO_VLDM to build the plain C everywhere. */
+#if defined(__GNUC__) && defined(__ARM_FP) && ((__ARM_FP & 4) != 0) && !defined(POLICY_NO_VLDM)
+#define POLICY_VLDM 1
+#else
+#define POLICY_VLDM 0
+#endif
+#if POLICY_VLDM && defined(__ARM_FEATURE_FMA)
+#define POLICY_ASM_FMA 1
+#else
+#define POLICY_ASM_FMA 0
+#endif
+
 #define policy_PI 0x1.921fb6p+1f     /* pi rounded to float */
 #define policy_TWO_PI 0x1.921fb6p+2f /* 2 pi rounded to float, bits 0x40c90fdb */
 
@@ -128,33 +143,120 @@ static void policy_sincosf(float x, float *sin_x, float *cos_x)
     *cos_x = c;
 }
 
-/* exp(x) - 1 for x <= 0, absolute error < 2e-7: ELU's negative branch, whose result only
- * enters sums; shorter than policy_expm1f (see export/fastmath.py). */
-static float policy_elu_neg(float x)
-{
-    policy_bits_t t;
-    float k;
-    float r;
-    float q;
+/* ELU's negative branch, exp(x) - 1 for -17.5 <= x <= 0, absolute error < 2e-7 (its result only
+ * enters sums). k = round(x / ln 2) by the 1.5 * 2^23 rounding constant, r = x - k ln 2
+ * (|r| <= 0.347), expm1(r) = r + r^2 q(r) with the cubic q evaluated as (c2 + c3 r) + r^2 (c4 +
+ * c5 r), and 2^k (1 + expm1(r)) - 1. The constants travel as arguments (policy_ELU_K): on an ARM FPU
+ * with FMA one VLDM per layer loads them into registers (policy_ELU_K_LOAD) and the body is the same
+ * 15 instructions in inline asm, 2^k built in the FPU by one fixed-point VCVT; elsewhere the plain
+ * C below, operation for operation the same (bit-identical results); see export/fastmath.py. */
+static const float policy_elu_k[12] = {
+    0x1.8p+23f,       /* M: 1.5 * 2^23 */
+    0x1.715476p+0f,   /* 1 / ln 2 */
+    0x1.7fff02p+23f,  /* M - 127: t - (M - 127) = k + 127 */
+    0x1.62e43p-1f,    /* ln 2 */
+    0x1.fffdbep-2f, 0x1.55545p-3f, 0x1.573d6ap-5f, 0x1.126036p-7f, /* c2..c5 */
+    0x1p+0f,
+    0x1.8p+23f, 0x1.fffdbep-2f, 0x1.573d6ap-5f /* M, c2, c4 again: the asm's VLDM */
+};
 
-    if (x < -17.5f) {
-        return -1.0f; /* exp(x) < 2.6e-8 */
-    }
-    /* 1.5 * 2^23 + 127: the low bits of t become round(x / ln 2) + 127, the exponent of 2^k */
-    t.f = policy_MADD(x, 0x1.715476p+0f, 0x1.8000fep+23f);
-    k = t.f - 0x1.8000fep+23f;
-    t.u <<= 23;                           /* 2^k (k >= -25: a normal float) */
-    r = policy_MADD(k, -0x1.62e43p-1f, x);  /* x - k ln 2, |r| <= 0.347 */
-    q = policy_MADD(r, 0x1.126036p-7f, 0x1.573d6ap-5f);
-    q = policy_MADD(r, q, 0x1.55545p-3f);
-    q = policy_MADD(r, q, 0x1.fffdbep-2f);
-    r = policy_MADD(r * r, q, r);            /* expm1(r) */
-    return policy_MADD(t.f, r, t.f) - 1.0f;  /* 2^k (1 + r) - 1: absolute error is enough */
+#if POLICY_ASM_FMA && !defined(__cplusplus)
+#define policy_ELU_K_LOAD                                                                        \
+    register float kM __asm__("s10");                                                          \
+    register float kL __asm__("s11");                                                          \
+    register float kM127 __asm__("s12");                                                       \
+    register float kLN2 __asm__("s13");                                                        \
+    register float kC2 __asm__("s14");                                                         \
+    register float kC3 __asm__("s15");                                                         \
+    register float kC4 __asm__("s28");                                                         \
+    register float kC5 __asm__("s29");                                                         \
+    register float kOne __asm__("s30");                                                        \
+    __asm__("vldmia %[p], {s10-s15}"                                                           \
+            : "=t"(kM), "=t"(kL), "=t"(kM127), "=t"(kLN2), "=t"(kC2), "=t"(kC3)               \
+            : [p] "r"(policy_elu_k), "m"(*(const float (*)[6])policy_elu_k));                      \
+    __asm__("vldmia %[p], {s28-s30}"                                                           \
+            : "=t"(kC4), "=t"(kC5), "=t"(kOne)                                                 \
+            : [p] "r"(policy_elu_k + 6), "m"(*(const float (*)[3])(policy_elu_k + 6)))
+#else
+#define policy_ELU_K_LOAD                                                                        \
+    const float kM = policy_elu_k[0];                                                             \
+    const float kL = policy_elu_k[1];                                                             \
+    const float kM127 = policy_elu_k[2];                                                          \
+    const float kLN2 = policy_elu_k[3];                                                           \
+    const float kC2 = policy_elu_k[4];                                                            \
+    const float kC3 = policy_elu_k[5];                                                            \
+    const float kC4 = policy_elu_k[6];                                                            \
+    const float kC5 = policy_elu_k[7];                                                            \
+    const float kOne = policy_elu_k[8]
+#endif
+#define policy_ELU_K kM, kL, kM127, kLN2, kC2, kC3, kC4, kC5, kOne
+#define policy_ELU_K_C policy_elu_k[0], policy_elu_k[1], policy_elu_k[2], policy_elu_k[3], policy_elu_k[4], \
+    policy_elu_k[5], policy_elu_k[6], policy_elu_k[7], policy_elu_k[8]
+
+static float policy_elu_neg(float x, float kM, float kL, float kM127, float kLN2, float kC2,
+    float kC3, float kC4, float kC5, float kOne)
+{
+#if POLICY_ASM_FMA && !defined(__cplusplus)
+    register float r __asm__("s16") = x; /* where the VLDM rows leave the sum: no move */
+    float k;
+
+    (void)kC2; /* the constants that fma overwrites come in by one VLDM (1 instruction, */
+    (void)kC4; /* 4 cycles, for 3 register moves) */
+    __asm__("vldmia %[kp], {s17-s19}\n\t"       /* s17 = M, s18 = c2, s19 = c4 */
+            "vfma.f32 s17, %[r], %[L]\n\t"       /* t = x / ln 2 + M: k in the low bits */
+            "vsub.f32 %[k], s17, %[M]\n\t"       /* k */
+            "vsub.f32 s17, s17, %[M127]\n\t"     /* k + 127 */
+            "vfms.f32 %[r], %[k], %[LN2]\n\t"    /* r = x - k ln 2 */
+            "vcvt.u32.f32 s17, s17, #23\n\t"     /* (k + 127) << 23: the bits of 2^k */
+            "vmul.f32 %[k], %[r], %[r]\n\t"      /* r^2 */
+            "vfma.f32 s18, %[r], %[C3]\n\t"      /* c2 + c3 r */
+            "vfma.f32 s19, %[r], %[C5]\n\t"      /* c4 + c5 r */
+            "vfma.f32 s18, %[k], s19\n\t"        /* q(r) */
+            "vfma.f32 %[r], %[k], s18\n\t"       /* expm1(r) */
+            "vfma.f32 s17, s17, %[r]\n\t"        /* 2^k (1 + expm1(r)) */
+            "vsub.f32 %[r], s17, %[One]"
+            : [r] "+&t"(r), [k] "=&t"(k)
+            : [kp] "r"(policy_elu_k + 9), "m"(*(const float (*)[3])(policy_elu_k + 9)), [M] "t"(kM),
+              [L] "t"(kL), [M127] "t"(kM127), [LN2] "t"(kLN2), [C3] "t"(kC3), [C5] "t"(kC5),
+              [One] "t"(kOne)
+            : "s17", "s18", "s19");
+    return r;
+#else
+    policy_bits_t t;
+    policy_bits_t s;
+    float k;
+    float r2;
+    float a;
+    float b;
+
+    t.f = policy_MADD(x, kL, kM);
+    k = t.f - kM;
+    s.u = (uint32_t)(t.f - kM127) << 23; /* k + 127 in [101, 127]: an exact conversion */
+    x = policy_MADD(k, -kLN2, x);
+    r2 = x * x;
+    a = policy_MADD(x, kC3, kC2);
+    b = policy_MADD(x, kC5, kC4);
+    a = policy_MADD(r2, b, a);
+    x = policy_MADD(r2, a, x);
+    return policy_MADD(s.f, x, s.f) - kOne;
+#endif
 }
 
-static float policy_act_elu(float v)
+/* ELU (alpha 1) with the tests in the integer unit: v > +0 (or a positive NaN) is itself, a
+ * value below -17.5 (exp < 2.6e-8) is -1 and a negative NaN itself; the rest policy_elu_neg. */
+static float policy_elu(float v, float kM, float kL, float kM127, float kLN2, float kC2, float kC3,
+    float kC4, float kC5, float kOne)
 {
-    return (v <= 0.0f) ? policy_elu_neg(v) : v;
+    policy_bits_t b;
+
+    b.f = v;
+    if ((int32_t)b.u > 0) {
+        return v;
+    }
+    if (b.u > 0xc18c0000u) { /* -17.5 */
+        return (v != v) ? v : -1.0f;
+    }
+    return policy_elu_neg(v, kM, kL, kM127, kLN2, kC2, kC3, kC4, kC5, kOne);
 }
 
 /* 1 when all n values are finite: v - v is 0 for finite v and NaN for NaN and +-Inf, and a NaN
@@ -189,17 +291,6 @@ static const float policy_b1[POLICY_OUT_DIM] = {
 };
 
 
-/* GCC and clang never merge float loads into one VLDM, so on an ARM FPU each weight row below
- * is brought into s16.. by one VLDM instead of one VLDR per float (12 instructions become 1 for
- * a 10-input unit). The values and the arithmetic are the same either way: only the load
- * instructions differ, so both paths give bit-identical results. Define POLICY_NO_VLDM to build
- * the plain C loads everywhere. */
-#if defined(__GNUC__) && defined(__ARM_FP) && ((__ARM_FP & 4) != 0) && !defined(POLICY_NO_VLDM)
-#define POLICY_VLDM 1
-#else
-#define POLICY_VLDM 0
-#endif
-
 /* Forward pass, no checks: out = layer_1(... layer_0(in)). */
 static void policy_network(float x0, float x1, float x2, float x3, float x4, float x5, float x6, float x7, float x8, float x9, float out[POLICY_OUT_DIM])
 {
@@ -208,6 +299,7 @@ static void policy_network(float x0, float x1, float x2, float x3, float x4, flo
     /* layer 0: 10 -> 3, elu; fused with layer 1: -> 1, none */
     {
         const float *u = policy_l0[0];
+        policy_ELU_K_LOAD;
         float y0 = policy_b1[0];
         for (j = 0u; j < 3u; ++j) {
 #if POLICY_VLDM
@@ -252,7 +344,7 @@ static void policy_network(float x0, float x1, float x2, float x3, float x4, flo
             acc = policy_MADD(w7, x7, acc);
             acc = policy_MADD(w8, x8, acc);
             acc = policy_MADD(w9, x9, acc);
-            acc = policy_act_elu(acc);
+            acc = policy_elu(acc, policy_ELU_K);
             y0 = policy_MADD(v0, acc, y0);
         }
         out[0] = y0;
