@@ -53,6 +53,18 @@ def input_ranges(system: System) -> tuple[np.ndarray, np.ndarray]:
     return -half, half
 
 
+def edge_states(system) -> np.ndarray:
+    """Zeros, range limits, angles on the wrap boundaries, huge and non-finite values."""
+    lo, hi = input_ranges(system)
+    pi = np.float32(np.pi)
+    rows = [np.zeros(4), lo, hi, [0, pi, 0, 0], [0, -pi, 0, 0], [0, 2 * pi, 0, 0],
+            [0, 3 * pi, 0, 0], [0, -3 * pi, 0, 0], [0, 1e4, 0, 0], [0, -1e30, 0, 0],
+            [1e30, 0, 0, 0], [0, 0, 1e30, 0], [0, 0, 0, 1e6], [0, 0, 0, -1e6], [0, 0, 0, 1e13],
+            [3.4e38, 3.4e38, 3.4e38, 3.4e38], [np.nan, 0, 0, 0], [0, np.inf, 0, 0],
+            [0, 0, -np.inf, 0], [0, 0, 0, np.nan], [1e-40, -1e-40, 1e-45, 0]]
+    return np.array(rows, dtype=np.float32)
+
+
 def deployable(source: Source, full: cgen.FullPolicy) -> DeployablePolicy:
     return DeployablePolicy(full.system, full.augmentation_group, source.network.to_torch())
 

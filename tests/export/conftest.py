@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.fixture_run import make_run  # noqa: F401  (re-exported for the export tests)
+from export.pipeline import edge_states  # noqa: F401  (re-exported for the export tests)
+from tests.fixture_run import make_run  # noqa: F401
 
 
 @pytest.fixture(scope="session")
@@ -45,16 +46,3 @@ def cpolicy(exported):
 
     return CPolicy.build(exported.out_dir)
 
-
-def edge_states(system) -> np.ndarray:
-    """Zeros, range limits, angles on the wrap boundaries, huge and non-finite values."""
-    from export.pipeline import input_ranges
-
-    lo, hi = input_ranges(system)
-    pi = np.float32(np.pi)
-    rows = [np.zeros(4), lo, hi, [0, pi, 0, 0], [0, -pi, 0, 0], [0, 2 * pi, 0, 0],
-            [0, 3 * pi, 0, 0], [0, -3 * pi, 0, 0], [0, 1e4, 0, 0], [0, -1e30, 0, 0],
-            [1e30, 0, 0, 0], [0, 0, 1e30, 0], [0, 0, 0, 1e6], [0, 0, 0, -1e6], [0, 0, 0, 1e13],
-            [3.4e38, 3.4e38, 3.4e38, 3.4e38], [np.nan, 0, 0, 0], [0, np.inf, 0, 0],
-            [0, 0, -np.inf, 0], [0, 0, 0, np.nan], [1e-40, -1e-40, 1e-45, 0]]
-    return np.array(rows, dtype=np.float32)
