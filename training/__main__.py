@@ -1,13 +1,25 @@
 """python -m training [--preset train-min] [--field value ...]: train one run (see --help)."""
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
+from pathlib import Path
 
 import tyro
 
 from training.config import ConfigError, TrainConfig
 from training.presets import PRESETS
+
+
+def _saved_config(argv: list[str]) -> TrainConfig | None:
+    """With --resume and --name, the config.json of that run (if it exists)."""
+    if "--resume" not in argv or "--name" not in argv:
+        return None
+    i = argv.index("--name")
+    runs_dir = argv[argv.index("--runs-dir") + 1] if "--runs-dir" in argv else "runs"
+    path = Path(runs_dir) / argv[i + 1] / "config.json" if i + 1 < len(argv) else None
+    return TrainConfig.from_json(path.read_text()) if path and path.is_file() else None
 
 
 def parse(argv: list[str]) -> TrainConfig:
@@ -19,6 +31,9 @@ def parse(argv: list[str]) -> TrainConfig:
             raise ConfigError(f"--preset: choose one of {sorted(PRESETS)}")
         preset = argv[i + 1]
     default = TrainConfig(**PRESETS[preset], preset=preset) if preset else TrainConfig()
+    saved = _saved_config(argv)
+    if saved is not None:  # --resume: the run's own config, then whatever the command line says
+        default = dataclasses.replace(saved, resume=True)
     return tyro.cli(TrainConfig, args=argv, default=default,
                     description="Train a policy with PPO on a batched MuJoCo task.")
 
@@ -40,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print(f"\ninterrupted: checkpoint saved in {cfg.run_dir}; continue with "
-              f"`python -m training --name {cfg.run_name} --resume` (plus the same options)",
+              f"`python -m training --name {cfg.run_name} --resume`",
               file=sys.stderr)
         return 130
     if result.reached_target:

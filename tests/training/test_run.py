@@ -117,3 +117,14 @@ def test_interrupt_saves_a_checkpoint_and_resume_drops_unsaved_rows(tmp_path, mo
     Trainer(tiny(tmp_path, max_env_steps=4 * 128, resume=True)).run()
     df = pd.read_csv(d / "metrics.csv")
     assert df["env_steps"].tolist() == sorted(set(df["env_steps"].tolist()))
+
+
+def test_cli_resume_reuses_the_saved_config(tmp_path):
+    """`--name X --resume` continues with the run's saved config; only given flags change."""
+    from training.__main__ import parse
+
+    Trainer(tiny(tmp_path, max_env_steps=128)).run()
+    cfg = parse(["--runs-dir", str(tmp_path), "--name", "tiny", "--resume",
+                 "--max-env-steps", "256"])
+    assert cfg.resume and cfg.n_envs == 16 and cfg.n_steps == 8 and cfg.max_env_steps == 256
+    assert Trainer(cfg).run().env_steps == 256
