@@ -12,9 +12,9 @@ from training.run import RunResult, Trainer
 
 E2E_ACTOR = (64, 64)
 """The end-to-end test trains train-min's recipe with this actor instead of 1x14. Measured here:
-the 1x14 actor needed 2.6M steps on seed 0 but sat at 25-55% for 6M+ steps on other seeds,
-while 2x64 reached >= 99% in 1.8-2.6M steps on every seed tried (README, "Tuning log"). A test
-that CI must pass cannot rest on the seed-sensitive size."""
+the 1x14 actor passed 95% after 5.1-6.7M steps on seeds 0-2 but one more seed was at 55% after
+6.2M, while 2x64 reached >= 99% in 1.5-2.6M steps on every seed tried (README, "Tuning log").
+A test that CI must pass cannot rest on the seed-dependent plateau of the tiny actor."""
 E2E_MAX_ENV_STEPS = 12_000_000
 """budget of the end-to-end run: about 5x what the 2x64 actor needed"""
 
