@@ -102,14 +102,17 @@ BUDGETS: dict[str, Budget] = {
         trainer=dict(n_envs=16, n_steps=8, n_minibatches=2, eval_every=1, eval_episodes=16,
                      episode_seconds=1.0, checkpoint_every=1)),
     "local": Budget(
-        "local", "this 2-core machine: 10M env steps per trial (about 1% of the thesis's "
-                 "5000 x 196,608 steps), 5 seeds for augmented vs naive, 3 for the single-group knockouts, 1 per size for "
-                 "capacity, 2 per reward setting for the coupled rewards",
-        seeds={"speed": 5, "knockouts": 3, "capacity": 1, "coupled": 2},
-        max_env_steps=10_000_000,
-        sigmas={"0.395 (success threshold, (0.2 pi)^2)": (0.2 * math.pi) ** 2,
-                "pi (width of r_theta)": math.pi, **SIGMA_BEST},
-        naive_sizes=NAIVE_SIZES, aug_sizes=AUG_SIZES),
+        "local", "this 2-core machine, about two hours with 2 trials at a time: 6M env steps per "
+                 "trial (366 of our iterations, 0.6% of the thesis's 5000 x 196,608 steps), a 2x64 "
+                 "actor instead of 3x128 (1.4x faster per step here), 5 seeds for augmented vs "
+                 "naive, 2 for the single-group knockouts, 1 per size for capacity (a subset of "
+                 "Table 3.3 around each smallest success) and per reward setting",
+        seeds={"speed": 5, "knockouts": 2, "capacity": 1, "coupled": 1},
+        max_env_steps=6_000_000,
+        sigmas={"0.395 (success threshold, (0.2 pi)^2)": (0.2 * math.pi) ** 2, **SIGMA_BEST},
+        naive_sizes=[(32,) * 3, (32,) * 2, (16,) * 2],
+        aug_sizes=[(32,) * 2, (16,), (14,), (12,), (8,)],
+        full_actor=(64, 64)),
     "full": Budget(
         "full", "thesis-like, for a cluster: 5000 of our iterations per trial, 5 seeds for every "
                 "config",

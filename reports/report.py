@@ -224,7 +224,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
              f"{E.arch(E.FULL_ACTOR)} (smaller, faster)"] if budget.full_actor != E.FULL_ACTOR else []),
           "",
           "## Reproduce", "",
-          "```", "make report          # local budget on this machine (hours; resumable)",
+          "```", "make report          # local budget on this machine (about two hours; resumable)",
           "make report FULL=1   # thesis-like budget; RAY_ADDRESS=... to run it on a cluster",
           "make report-quick    # the smoke version (build/report-quick/)", "```", ""]
     path = out_dir / "REPORT.md"
