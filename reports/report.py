@@ -214,9 +214,11 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
           "(`results.csv`, `curves.csv.gz` beside this report) are rebuilt from those folders.",
           "- Success is the deterministic policy's pole-stable rate on fresh episodes, evaluated "
           f"every {tv.get('eval_every', base.eval_every)} iterations on "
-          f"{tv.get('eval_episodes', base.eval_episodes)} episodes (the thesis plots training "
-          "success); env steps to 95% are those of the first evaluation at or above 95%, so they "
-          "are resolved to one evaluation interval.",
+          f"{tv.get('screen_episodes', base.screen_episodes)} episodes, and on "
+          f"{tv.get('eval_episodes', base.eval_episodes)} when that screen reaches the run's "
+          "target, which then decides (the thesis plots training success); env steps to 95% are "
+          "those of the first evaluation at or above 95% (in runs that stop at 99%, a screen), "
+          "so they are resolved to one evaluation interval.",
           "- Curves: median over seeds, band from min to max; a run that stopped at its target is "
           "held at its last evaluation.",
           "- Choices the thesis leaves open, made here:", *[f"  - {c}" for c in E.CHOICES],
