@@ -81,8 +81,13 @@ class Budget:
     """extra TrainConfig values (the quick budget's toy rollout)"""
     cost: bool = True
     """measure the Cortex-M4F cost columns (ARM builds + emulation) in the report"""
+    experiment_steps: dict[str, int] = field(default_factory=dict)
+    """env-step budgets of single experiments, where they differ from ``max_env_steps``"""
 
-    def env_steps(self) -> int:
+    def env_steps(self, experiment: str | None = None) -> int:
+        """The env-step budget of a trial of ``experiment`` (default: of the budget)."""
+        if experiment in self.experiment_steps:
+            return self.experiment_steps[experiment]
         if self.max_env_steps is not None:
             return self.max_env_steps
         cfg = base_config()
@@ -102,13 +107,14 @@ BUDGETS: dict[str, Budget] = {
         trainer=dict(n_envs=16, n_steps=8, n_minibatches=2, eval_every=1, eval_episodes=16,
                      episode_seconds=1.0, checkpoint_every=1)),
     "local": Budget(
-        "local", "this 2-core machine, about two hours with 2 trials at a time: 6M env steps per "
-                 "trial (366 of our iterations, 0.6% of the thesis's 5000 x 196,608 steps), a 2x64 "
-                 "actor instead of 3x128 (1.4x faster per step here), 5 seeds for augmented vs "
-                 "naive, 2 for the single-group knockouts, 1 per size for capacity (a subset of "
-                 "Table 3.3 around each smallest success) and per reward setting",
+        "local", "this 2-core machine, about two hours with 2 trials at a time: 10M env steps per "
+                 "trial for learning speed, knockouts and coupled rewards, 6M for capacity "
+                 "(610 and 366 of our iterations; 1% and 0.6% of the thesis's 5000 x 196,608 "
+                 "steps), a 2x64 actor instead of 3x128 (1.4x faster per step here), 5 seeds for "
+                 "augmented vs naive, 2 for the single-group knockouts, 1 per size for capacity (a "
+                 "subset of Table 3.3 around each smallest success) and per reward setting",
         seeds={"speed": 5, "knockouts": 2, "capacity": 1, "coupled": 1},
-        max_env_steps=6_000_000,
+        max_env_steps=10_000_000, experiment_steps={"capacity": 6_000_000},
         sigmas={"0.395 (success threshold, (0.2 pi)^2)": (0.2 * math.pi) ** 2, **SIGMA_BEST},
         naive_sizes=[(32,) * 3, (32,) * 2, (16,) * 2],
         aug_sizes=[(32,) * 2, (16,), (14,), (12,), (8,)],
@@ -194,6 +200,8 @@ class Trial:
     config: Config
     seed: int
     budget: str
+    max_env_steps: int
+    """its env-step budget (a trial planned by several experiments gets the largest)"""
 
     @property
     def name(self) -> str:
@@ -201,7 +209,7 @@ class Trial:
 
     def train_values(self, budget: Budget) -> dict:
         """Everything the trial changes from the preset (not the run folder or threads)."""
-        return {**budget.trainer, "max_env_steps": budget.env_steps(), **self.config.values,
+        return {**budget.trainer, "max_env_steps": self.max_env_steps, **self.config.values,
                 "seed": self.seed}
 
 
@@ -221,12 +229,15 @@ def plan(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS) -> list[PlanRo
         exp = exps[key]
         for cfg in exp.configs:
             for seed in range(exp.seeds):
-                rows.append(PlanRow(key, cfg.name, Trial(cfg, seed, budget.name)))
+                rows.append(PlanRow(key, cfg.name,
+                                    Trial(cfg, seed, budget.name, budget.env_steps(key))))
     return rows
 
 
 def unique_trials(rows: list[PlanRow]) -> list[Trial]:
     seen: dict[str, Trial] = {}
     for r in rows:
-        seen.setdefault(r.trial.name, r.trial)
+        old = seen.get(r.trial.name)
+        if old is None or r.trial.max_env_steps > old.max_env_steps:
+            seen[r.trial.name] = r.trial
     return list(seen.values())

@@ -45,6 +45,28 @@ def _duration(s: float) -> str:
     return f"{s / 3600:.2f} h" if s >= 3600 else f"{s:.0f} s"
 
 
+def _steps_by_budget(budget: E.Budget, keys) -> list[tuple[int, list[str]]]:
+    """The experiments grouped by their env-step budget, largest first."""
+    by: dict[int, list[str]] = {}
+    for k in keys:
+        by.setdefault(budget.env_steps(k), []).append(k)
+    return sorted(by.items(), reverse=True)
+
+
+def _keys_named(keys: list[str]) -> str:
+    return ", ".join(keys) + ":"
+
+
+def _extended(sweep_dir: Path, trials) -> list[str]:
+    """Trials that first ran to a smaller budget and were continued from their checkpoint."""
+    out = []
+    for name in trials:
+        p = sweep_dir / "trials" / name / "trial.json"
+        if p.is_file() and "extended_from" in json.loads(p.read_text()):
+            out.append(name)
+    return out
+
+
 def _pct(v) -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v * 100:.1f}%"
 
@@ -146,9 +168,10 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
           f"{dt.date.today().isoformat()} at commit `{_git_commit()}` from `{sweep_dir}`.", "",
           "## Budget of this report", "",
           f"**{budget.name}**: {budget.description}.", "",
-          f"- env steps per trial: {budget.env_steps():,} (= {budget.env_steps() / (n_envs * n_steps):.0f} "
-          f"of our iterations of {n_envs} envs x {n_steps} steps = "
-          f"{budget.env_steps() / E.THESIS_ITERATION_STEPS:.1f} thesis iterations of 196,608 steps)",
+          "- env steps per trial: " + "; ".join(
+              f"{_keys_named(ks)} {steps:,} (= {steps / (n_envs * n_steps):.0f} of our iterations of "
+              f"{n_envs} envs x {n_steps} steps = {steps / E.THESIS_ITERATION_STEPS:.1f} thesis "
+              "iterations of 196,608 steps)" for steps, ks in _steps_by_budget(budget, keys)),
           "- seeds: " + ", ".join(f"{k} {v}" for k, v in budget.seeds.items() if k in keys),
           f"- trials finished: {n_done} of {len(done)} planned; their wall-clock adds up to "
           f"{_duration(total_wall)} ({platform.node()}, {os.cpu_count()} CPUs)",
@@ -180,11 +203,11 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
               f"![knockouts](figures/{figures.fig_knockouts(curves, fig_dir / 'knockouts.png').name})", ""]
         L += _speed_table(results, "knockouts")
     if "capacity" in keys:
-        p = figures.fig_capacity(cap, budget.env_steps(), fig_dir / "capacity.png")
+        p = figures.fig_capacity(cap, budget.env_steps("capacity"), fig_dir / "capacity.png")
         sa, sn = thesis.smallest_success(cap, "augmented"), thesis.smallest_success(cap, "naive")
         L += [f"## 3. {exps['capacity'].title} ({exps['capacity'].thesis})", "",
               f"Success: median seed reaches 95% deterministic pole-stable success within "
-              f"{budget.env_steps():,} env steps (the thesis: within 5000 iterations). Smallest by "
+              f"{budget.env_steps('capacity'):,} env steps (the thesis: within 5000 iterations). Smallest by "
               "eq. 3.5 network computations. " + cost_note + ".", "",
               f"- smallest augmented success: {f'{sa[0]} ({sa[1]} computations)' if sa else 'none'}",
               f"- smallest naive success: {f'{sn[0]} ({sn[1]} computations)' if sn else 'none'}",
@@ -219,6 +242,10 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
           "target, which then decides (the thesis plots training success); env steps to 95% are "
           "those of the first evaluation at or above 95% (in runs that stop at 99%, a screen), "
           "so they are resolved to one evaluation interval.",
+          *([f"- {len(ext)} trial(s) first ran to a smaller env-step budget and were continued "
+             "from their last checkpoint when the budget grew (fresh episodes and random stream "
+             "from there; `extended_from` in their trial.json): " + ", ".join(ext) + "."]
+            if (ext := _extended(sweep_dir, done["trial"])) else []),
           "- Curves: median over seeds, band from min to max; a run that stopped at its target is "
           "held at its last evaluation.",
           "- Choices the thesis leaves open, made here:", *[f"  - {c}" for c in E.CHOICES],
@@ -234,7 +261,8 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
     tmp.write_text("\n".join(L))
     os.replace(tmp, path)
     (out_dir / "report.json").write_text(json.dumps({
-        "budget": budget.name, "env_steps_per_trial": budget.env_steps(), "trials_finished": n_done,
+        "budget": budget.name, "env_steps_per_trial": budget.env_steps(),
+        "env_steps_by_experiment": {k: budget.env_steps(k) for k in keys}, "trials_finished": n_done,
         "trials_planned": len(done), "comparisons": {k: [c.__dict__ for c in comps[k]] for k in keys},
     }, indent=2, default=str))
     return path

@@ -12,6 +12,11 @@ Resuming: a trial whose ``result.json`` exists is skipped; one with a checkpoint
 checkpoint.json) resumes from it (``resume=True``, metrics rows after the checkpoint dropped); one
 without is started afresh. A trial whose saved ``trial.json`` differs from the current plan (the
 preset was retuned, say) is refused unless ``on_change="rerun"``, which moves the old folder aside.
+A new env-step budget alone is not such a change: a trial that stopped at its target within the
+new budget is kept, one that ran to a smaller budget continues from its last checkpoint (its old
+marker kept as ``result.to-<steps>.json``, its ``trial.json`` noting ``extended_from``; being
+resumed, it is not bit-identical to a trial trained to the larger budget in one go), and a budget
+below what a trial already ran counts as a change.
 
 Ray: local Ray with ``max_concurrent`` CPUs by default; a cluster when ``address`` or
 ``RAY_ADDRESS`` names one (the repository is shipped as the job's working_dir; give a sweep
@@ -173,13 +178,39 @@ def trial_states(budget: Budget, rows: list[PlanRow], sweep_dir: Path) -> dict[s
         tj = json.dumps({"trial": t.name, "budget": budget.name, "config": identity(cfg)},
                         indent=2, sort_keys=True)
         st = TrialState(t, cfg.run_dir, cfg.to_json(), tj)
-        saved = cfg.run_dir / TRIAL
-        if saved.is_file() and json.loads(saved.read_text())["config"] != identity(cfg):
-            st.status = "changed"
-        elif (cfg.run_dir / RESULT).is_file():
-            st.status, st.result = "done", json.loads((cfg.run_dir / RESULT).read_text())
+        saved, marker = cfg.run_dir / TRIAL, cfg.run_dir / RESULT
+        result = json.loads(marker.read_text()) if marker.is_file() else None
+        old = json.loads(saved.read_text()) if saved.is_file() else None
+        if old is not None and old["config"] != identity(cfg):
+            st.status = budget_change(old["config"], identity(cfg), result)
+            if st.status == "extend":
+                st.trial_json = json.dumps(
+                    {**json.loads(tj), "extended_from": old["config"]["max_env_steps"]},
+                    indent=2, sort_keys=True)
+        elif result is not None:
+            st.status = "done"
+        if st.status in ("done", "kept"):
+            st.result = result
         states[t.name] = st
     return states
+
+
+def budget_change(old: dict, new: dict, result: dict | None) -> str:
+    """What a change of the trial's config means when it may be a new env-step budget alone:
+    'kept' (it stopped at its target within the new budget: still valid), 'extend' (it ran to a
+    smaller budget: continue from its last checkpoint), 'todo' (unfinished: resume to the new
+    budget) or 'changed' (anything else, including a budget below what it already ran)."""
+    others = lambda d: {k: v for k, v in d.items() if k != "max_env_steps"}
+    if others(old) != others(new):
+        return "changed"
+    cap_old, cap_new = old["max_env_steps"], new["max_env_steps"]
+    if result is None:
+        return "todo" if cap_new >= cap_old else "changed"
+    if result.get("reached_target") and result["env_steps"] <= cap_new:
+        return "kept"
+    if not result.get("reached_target") and cap_new > cap_old:
+        return "extend"
+    return "changed"
 
 
 def _changed_fields(st: TrialState) -> list[str]:
@@ -239,6 +270,14 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir
         stamp = time.strftime("%Y%m%d-%H%M%S")
         s.run_dir.rename(s.run_dir.with_name(f"{s.run_dir.name}.stale-{stamp}"))
         s.status = "todo"
+    for s in states.values():  # a new env-step budget: keep what it does not change
+        if s.status == "kept":
+            atomic_write(s.run_dir / TRIAL, s.trial_json)
+            s.status = "done"
+        elif s.status == "extend":
+            old = json.loads((s.run_dir / TRIAL).read_text())["config"]["max_env_steps"]
+            os.replace(s.run_dir / RESULT, s.run_dir / f"result.to-{old}.json")
+            s.status = "todo"
     summary = SweepSummary(sweep_dir, rows, states,
                            skipped=[n for n, s in states.items() if s.status == "done"])
     todo = deque(s for s in states.values() if s.status == "todo")

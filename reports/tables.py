@@ -100,7 +100,7 @@ def trial_row(row: PlanRow, run_dir: Path, budget: Budget) -> tuple[dict, pd.Dat
                obs="naive" if vals["augmentation_group"] == "none" else "augmented",
                actor=arch(tuple(vals["actor_hidden"])), coupled_reward=vals["coupled_reward"],
                sigma_switch=vals.get("sigma_switch") if vals["coupled_reward"] else None,
-               target_success=vals["target_success"], budget_env_steps=budget.env_steps(),
+               target_success=vals["target_success"], budget_env_steps=budget.env_steps(row.experiment),
                run_dir=str(run_dir))
     marker = Path(run_dir) / "result.json"
     df = read_metrics(run_dir)

@@ -1,5 +1,6 @@
 """The sweep runner: finished trials are skipped and the table rebuilt, interrupted ones resume
 from their checkpoint, a changed config is refused; and one real quick sweep on local Ray."""
+import dataclasses
 import json
 
 import pandas as pd
@@ -7,7 +8,8 @@ import pytest
 
 from reports import sweep
 from reports.experiments import BUDGETS, plan, unique_trials
-from reports.sweep import SweepError, prepare, run_sweep, trial_config, trial_states
+from reports.sweep import (SweepError, budget_change, prepare, run_sweep, trial_config,
+                           trial_states)
 from tests.reports.synthetic import write_trial
 
 QUICK = BUDGETS["quick"]
@@ -51,6 +53,28 @@ def test_changed_config_is_refused_then_rerun_moves_it_aside(tmp_path, monkeypat
         run_sweep(QUICK, ("speed",), tmp_path, progress=False, on_change="rerun")
     assert not st.run_dir.exists() and list(st.run_dir.parent.glob(st.run_dir.name + ".stale-*"))
 
+
+
+def test_a_new_budget_keeps_extends_or_refuses():
+    old = {"lr": 1.0, "max_env_steps": 1000}
+    reached = {"reached_target": True, "env_steps": 800}
+    capped = {"reached_target": False, "env_steps": 1000}
+    assert budget_change(old, {"lr": 2.0, "max_env_steps": 1000}, reached) == "changed"
+    assert budget_change(old, {"lr": 1.0, "max_env_steps": 2000}, reached) == "kept"
+    assert budget_change(old, {"lr": 1.0, "max_env_steps": 800}, reached) == "kept"
+    assert budget_change(old, {"lr": 1.0, "max_env_steps": 500}, reached) == "changed"
+    assert budget_change(old, {"lr": 1.0, "max_env_steps": 2000}, capped) == "extend"
+    assert budget_change(old, {"lr": 1.0, "max_env_steps": 500}, capped) == "changed"
+    assert budget_change(old, {"lr": 1.0, "max_env_steps": 2000}, None) == "todo"
+    assert budget_change(old, {"lr": 1.0, "max_env_steps": 500}, None) == "changed"
+
+
+def test_trials_planned_by_two_experiments_get_the_larger_budget():
+    b = dataclasses.replace(QUICK, experiment_steps={"knockouts": 999})
+    rows = plan(b, ("speed", "knockouts"))
+    shared = [t for t in unique_trials(rows) if t.config.label.startswith("both")]
+    assert len(shared) == 1 and shared[0].max_env_steps == 999
+    assert trial_config(shared[0], b, "/tmp").max_env_steps == 999
 
 
 def test_prepare_resumes_from_a_checkpoint_and_drops_later_rows(tmp_path):
@@ -105,6 +129,14 @@ def test_quick_sweep_on_local_ray(tmp_path, ray_cleanup):
     assert third.ran == [d.name]
     assert json.loads((d / "result.json").read_text())["resumed"] is True
     assert pd.read_csv(d / "metrics.csv")["iteration"].tolist() == [1, 2, 3]
+    # a larger budget: both trials (capped, target not reached) continue from their checkpoints
+    bigger = dataclasses.replace(QUICK, max_env_steps=5 * 16 * 8)
+    fourth = run_sweep(bigger, ("speed",), tmp_path, progress=False)
+    assert sorted(fourth.ran) == sorted(s.ran) and not fourth.errors
+    assert json.loads((d / "trial.json").read_text())["extended_from"] == 384
+    assert (d / "result.to-384.json").is_file()
+    assert pd.read_csv(d / "metrics.csv")["iteration"].tolist() == [1, 2, 3, 4, 5]
+    assert json.loads((d / "result.json").read_text())["env_steps"] == 640
     path = write_report(tmp_path, tmp_path / "report", QUICK, keys=("speed",), measure_cost=False,
                         log=lambda *_: None)
     assert "augmented (both)" in path.read_text()
