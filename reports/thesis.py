@@ -154,6 +154,21 @@ def compare_speed(results: pd.DataFrame) -> list[Comparison]:
         verdict = ("Same direction: the augmented spread is narrower." if narrower else
                    "Not reproduced: the augmented spread is not narrower here.")
         ok = narrower
+    elif (len(aug99) > 1 and np.isfinite(aug99).all() and np.isfinite(nai99).any()
+          and (cap := _cap(results, "speed", "naive", "env_steps")) is not None):
+        # some naive runs did not reach 99%: their last run is beyond the budget, so the naive
+        # spread is at least (budget - first)
+        sa, sn_min = aug99.max() - aug99.min(), cap - np.nanmin(nai99)
+        ours = f"first/last to 99%: {_fmt_steps(aug99.min())}/{_fmt_steps(aug99.max())} vs " \
+               f"{_fmt_steps(nai99.min())}/not reached ({int(np.isfinite(nai99).sum())}/" \
+               f"{len(nai99)} naive runs reached 99% within {_fmt_steps(cap)})"
+        if sa < sn_min:
+            verdict, ok = ("Same direction: the augmented spread is narrower (the naive spread is "
+                           f"at least {_fmt_steps(sn_min)}, a bound, as not every naive run "
+                           "reached 99% within the budget)."), True
+        else:
+            verdict, ok = ("Not measurable: not every naive run reached 99% within the budget, "
+                           "and the bound on its spread does not exceed the augmented one."), None
     else:
         ours = f"99% reached by {int(np.isfinite(aug99).sum())}/{len(aug99)} augmented and " \
                f"{int(np.isfinite(nai99).sum())}/{len(nai99)} naive runs"

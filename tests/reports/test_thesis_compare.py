@@ -55,6 +55,15 @@ def test_compare_speed_rows():
     assert comps[0].reproduced is False
 
 
+def test_spread_to_99_is_bounded_when_some_naive_runs_did_not_reach_it():
+    df = results([1e5, 2e5, 3e5], [6e5, INF, INF])
+    df["steps_to_99"] = [1.5e5, 2.5e5, 3.5e5, 7e5, None, None]
+    spread = thesis.compare_speed(df)[1]
+    assert spread.reproduced is True and "at least 0.30M" in spread.verdict
+    df["steps_to_99"] = [1e5, 2.5e5, 9.9e5, 7e5, None, None]  # augmented spread 0.89M > 0.3M
+    assert thesis.compare_speed(df)[1].reproduced is None
+
+
 def cap_frame(rows):
     return pd.DataFrame([dict(config=f"{o} {a}", obs=o, actor=a, network_computations=nc,
                               thesis_success=ts, finished=1, reached_median=ok,
