@@ -182,6 +182,9 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
               "196,608 env steps, and likely more seeds). A config that did not reach 95% here may "
               "reach it with more steps; \"not reached\" means *not within this budget*. "
               "`make report FULL=1` on a cluster runs the thesis-like budget.", ""]
+    if (out_dir / "DISCUSSION.md").is_file():
+        L += ["A discussion of these results, written by hand for the sweep it names, is in "
+              "[DISCUSSION.md](DISCUSSION.md) (this file is generated; that one is not).", ""]
     if n_done < len(done):
         L += [f"> **Incomplete:** {len(done) - n_done} planned trial(s) have no result; the "
               "tables count them as not finished. Re-run the sweep to complete them.", ""]
