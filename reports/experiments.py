@@ -28,6 +28,8 @@ CHOICES = [
     "iterations, is the closest to its naive learning-speed figure, ~1350)",
     "the coupled-reward experiments use naive observations, as the thesis's figure 4-2 compares "
     "against the naively trained cart-pole, and every run trains to the end of its budget",
+    "the knockouts' \"both\" and \"none\" rows are the learning-speed runs, with all of their "
+    "seeds when the learning-speed experiment is in the sweep",
     "learning-speed and knockout runs stop at 99% (so the thesis's 99% spread is measurable), "
     "capacity runs at 95% (the thesis's Table 3.3 criterion)",
     "success is the *deterministic* policy's pole-stable rate on fresh episodes, measured every "
@@ -224,11 +226,14 @@ def plan(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS) -> list[PlanRo
     """(experiment, config, trial) rows; a trial may appear under several experiments (in the
     knockouts the "both" and "none" seeds are the learning-speed runs, for example)."""
     exps = experiments(budget)
+    speed_labels = {c.label for c in exps["speed"].configs} if "speed" in keys else set()
     rows = []
     for key in keys:
         exp = exps[key]
         for cfg in exp.configs:
-            for seed in range(exp.seeds):
+            # the knockouts' "both" and "none" are learning-speed trials: use all of their seeds
+            seeds = max(exp.seeds, exps["speed"].seeds) if cfg.label in speed_labels else exp.seeds
+            for seed in range(seeds):
                 rows.append(PlanRow(key, cfg.name,
                                     Trial(cfg, seed, budget.name, budget.env_steps(key))))
     return rows

@@ -77,6 +77,15 @@ def test_trials_planned_by_two_experiments_get_the_larger_budget():
     assert trial_config(shared[0], b, "/tmp").max_env_steps == 999
 
 
+def test_knockouts_reuse_every_learning_speed_seed():
+    rows = plan(BUDGETS["local"], ("speed", "knockouts"))
+    seeds = lambda cfg: sorted(r.trial.seed for r in rows  # noqa: E731
+                               if r.experiment == "knockouts" and r.config == cfg)
+    assert seeds("both groups") == seeds("none (naive)") == [0, 1, 2, 3, 4]
+    assert seeds("dynamics only") == [0, 1]
+    assert len(plan(BUDGETS["local"], ("knockouts",))) == 4 * 2
+
+
 def test_prepare_resumes_from_a_checkpoint_and_drops_later_rows(tmp_path):
     t = unique_trials(plan(QUICK, ("speed",)))[0]
     cfg = trial_config(t, QUICK, tmp_path)
