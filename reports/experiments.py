@@ -113,9 +113,9 @@ BUDGETS: dict[str, Budget] = {
                  "trial for learning speed, knockouts and coupled rewards, 6M for capacity "
                  "(610 and 366 of our iterations; 1% and 0.6% of the thesis's 5000 x 196,608 "
                  "steps), a 2x64 actor instead of 3x128 (1.4x faster per step here), 5 seeds for "
-                 "augmented vs naive, 2 for the single-group knockouts, 1 per size for capacity (a "
-                 "subset of Table 3.3 around each smallest success) and per reward setting",
-        seeds={"speed": 5, "knockouts": 2, "capacity": 1, "coupled": 1},
+                 "augmented vs naive, 2 for the single-group knockouts and per reward setting, 1 per "
+                 "size for capacity (a subset of Table 3.3 around each smallest success)",
+        seeds={"speed": 5, "knockouts": 2, "capacity": 1, "coupled": 2},
         max_env_steps=10_000_000, experiment_steps={"capacity": 6_000_000},
         sigmas={"0.395 (success threshold, (0.2 pi)^2)": (0.2 * math.pi) ** 2, **SIGMA_BEST},
         naive_sizes=[(32,) * 3, (32,) * 2, (16,) * 2],
