@@ -77,7 +77,15 @@ def main(argv: list[str] | None = None) -> int:
         for name, err in errors.items():
             print(f"  failed: {name}: {err}", file=sys.stderr)
     if args.command in ("report", "all"):
-        path = write_report(sweep_dir, args.out or DEFAULT_OUT, budget, args.keys,
+        out = args.out or DEFAULT_OUT
+        if (args.command == "report" and (out / "REPORT.md").is_file()
+                and not any((sweep_dir / "trials").glob("*/result.json"))):
+            # a fresh checkout has the committed report but not the trials it was made from
+            print(f"error: {sweep_dir} holds no finished trial, so a new report would replace "
+                  f"{out / 'REPORT.md'} with an empty one; run the sweep first (`make report`) "
+                  "or pass --sweep-dir / --out", file=sys.stderr)
+            return 2
+        path = write_report(sweep_dir, out, budget, args.keys,
                             measure_cost=False if args.no_cost else None)
         print(f"report: {path}")
     return 1 if errors else 0

@@ -89,3 +89,15 @@ def test_figures_and_report_from_synthetic_runs(tmp_path):
     assert "same direction" in text
     _, curves = build_tables(tmp_path, rows, QUICK, write=False)
     assert figures.fig_speed(curves, tmp_path / "x.png").is_file()
+
+
+def test_report_only_does_not_replace_a_report_with_an_empty_one(tmp_path, capsys):
+    from reports.__main__ import main
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "REPORT.md").write_text("the committed report\n")
+    rc = main(["report", "--budget", "quick", "--sweep-dir", str(tmp_path / "sweep"),
+               "--out", str(out), "--no-cost"])
+    assert rc == 2 and "no finished trial" in capsys.readouterr().err
+    assert (out / "REPORT.md").read_text() == "the committed report\n"
