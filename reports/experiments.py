@@ -114,12 +114,12 @@ BUDGETS: dict[str, Budget] = {
                  "(610 and 366 of our iterations; 1% and 0.6% of the thesis's 5000 x 196,608 "
                  "steps), a 2x64 actor instead of 3x128 (1.4x faster per step here), 5 seeds for "
                  "augmented vs naive, 2 for the single-group knockouts and per reward setting, 1 per "
-                 "size for capacity (a subset of Table 3.3 around each smallest success)",
+                 "size for capacity (Table 3.3 without its 3x128 rows and naive 2x64)",
         seeds={"speed": 5, "knockouts": 2, "capacity": 1, "coupled": 2},
         max_env_steps=10_000_000, experiment_steps={"capacity": 6_000_000},
         sigmas={"0.395 (success threshold, (0.2 pi)^2)": (0.2 * math.pi) ** 2, **SIGMA_BEST},
-        naive_sizes=[(32,) * 3, (32,) * 2, (16,) * 2],
-        aug_sizes=[(32,) * 2, (16,), (14,), (12,), (8,)],
+        naive_sizes=[(32,) * 3, (16,) * 3, (8,) * 3, (32,) * 2, (16,) * 2],
+        aug_sizes=[(32,) * 2, (32,), (16,), (14,), (12,), (8,)],
         full_actor=(64, 64)),
     "full": Budget(
         "full", "thesis-like, for a cluster: 5000 of our iterations per trial, 5 seeds for every "
