@@ -234,7 +234,8 @@ def _network_code(p: str, net: Network, math: str = "fast") -> str:
     fuse = _fused(net)
     n_buf = len(layers) - 1 - (1 if fuse else 0)
     bufs = [f"    float h{i}[{P}_H{i}_DIM];\n" for i in range(n_buf)]
-    needs_k = any(layer.n_in > UNROLL_MAX for layer in layers)
+    # a fused last layer is folded into the unit loop before it: it has no loop over inputs
+    needs_k = any(layer.n_in > UNROLL_MAX for layer in (layers[:-1] if fuse else layers))
     if network_by_value(net):
         params = ", ".join(f"float x{k}" for k in range(net.n_in))
     else:

@@ -99,6 +99,8 @@ def _variants():
         src = tiny_source(sizes=(6, 20, 8, 2), act=act)
         yield f"bare-{act}", render(src, None, cgen.Options())[0]
     yield "bare-wide-unfused", render(tiny_source(sizes=(20, 5, 7)), None, cgen.Options())[0]
+    # one hidden layer wider than UNROLL_MAX, fused into the output (the 1x32 capacity actor)
+    yield "bare-wide-fused", render(tiny_source(sizes=(10, 32, 1)), None, cgen.Options())[0]
 
 
 @pytest.mark.parametrize("name,files", list(_variants()), ids=lambda v: v if isinstance(v, str) else "")
