@@ -64,6 +64,8 @@ def run_cost(run_dir: Path, out_dir: Path, measure: bool) -> dict:
 def capacity_costs(results: pd.DataFrame, sweep_dir: Path, measure: bool,
                    log=print) -> tuple[dict[str, dict], str]:
     """{config: cost fields} for the capacity experiment, and a note on what was measured."""
+    from export.network import ExportError
+
     if measure and not arm_available():
         measure = False
         note = "arm-none-eabi-gcc not found: Cortex-M4F columns not measured"
@@ -71,12 +73,20 @@ def capacity_costs(results: pd.DataFrame, sweep_dir: Path, measure: bool,
         note = ("Cortex-M4F columns measured (arm-none-eabi-gcc -O2, instructions counted under "
                 "unicorn over 32 seeded states)" if measure else
                 "Cortex-M4F columns not measured (--no-cost)")
-    costs = {}
+    costs, failed = {}, []
     sub = results[(results["experiment"] == "capacity") & (results["status"] == "done")]
     for config, g in sub.groupby("config", sort=False):
         run_dir = Path(g.sort_values("seed")["run_dir"].iloc[0])
         if not (run_dir / "actor.pt").is_file():
             continue
         log(f"cost: {config} ({'export + ARM cost' if measure else 'export --no-cost'})")
-        costs[config] = run_cost(run_dir, Path(sweep_dir) / "export" / run_dir.name, measure)
+        out = Path(sweep_dir) / "export" / run_dir.name
+        try:
+            costs[config] = run_cost(run_dir, out, measure)
+        except ExportError as exc:  # one size's export must not cost the whole report
+            log(f"cost: {config}: {exc}")
+            failed.append(f"{config} ({str(exc).splitlines()[0][:200]})")
+            costs[config] = run_cost(run_dir, out, False) if measure else {}
+    if failed:
+        note += "; the export failed for " + "; ".join(failed)
     return costs, note

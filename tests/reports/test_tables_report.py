@@ -101,3 +101,27 @@ def test_report_only_does_not_replace_a_report_with_an_empty_one(tmp_path, capsy
                "--out", str(out), "--no-cost"])
     assert rc == 2 and "no finished trial" in capsys.readouterr().err
     assert (out / "REPORT.md").read_text() == "the committed report\n"
+
+
+def test_a_failed_export_leaves_its_cost_columns_empty_not_the_report(tmp_path, monkeypatch):
+    from export.network import ExportError
+    from reports import cost
+
+    runs = {}
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "actor.pt").write_bytes(b"")
+        runs[name] = str(tmp_path / name)
+
+    def fake_run_cost(run_dir, out_dir, measure):
+        if measure and run_dir.name == "b":
+            raise ExportError("arm-none-eabi-gcc... failed: policy.c: error")
+        return {"params": 1, "m4f_flash_bytes": 10} if measure else {"params": 1}
+
+    monkeypatch.setattr(cost, "run_cost", fake_run_cost)
+    monkeypatch.setattr(cost, "arm_available", lambda: True)
+    results = pd.DataFrame([dict(experiment="capacity", status="done", config=f"cfg {n}", seed=0,
+                                 run_dir=d) for n, d in runs.items()])
+    costs, note = cost.capacity_costs(results, tmp_path, True, log=lambda *_: None)
+    assert costs == {"cfg a": {"params": 1, "m4f_flash_bytes": 10}, "cfg b": {"params": 1}}
+    assert "export failed for cfg b (arm-none-eabi-gcc... failed" in note
