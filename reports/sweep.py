@@ -183,10 +183,11 @@ def trial_states(budget: Budget, rows: list[PlanRow], sweep_dir: Path) -> dict[s
         old = json.loads(saved.read_text()) if saved.is_file() else None
         if old is not None and old["config"] != identity(cfg):
             st.status = budget_change(old["config"], identity(cfg), result)
-            if st.status == "extend":
-                st.trial_json = json.dumps(
-                    {**json.loads(tj), "extended_from": old["config"]["max_env_steps"]},
-                    indent=2, sort_keys=True)
+            # the budget it first ran to, kept across later extensions
+            first = old.get("extended_from", old["config"]["max_env_steps"])
+            if st.status == "extend" or (st.status == "kept" and "extended_from" in old):
+                st.trial_json = json.dumps({**json.loads(tj), "extended_from": first},
+                                           indent=2, sort_keys=True)
         elif result is not None:
             st.status = "done"
         if st.status in ("done", "kept"):

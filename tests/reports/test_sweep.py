@@ -146,6 +146,11 @@ def test_quick_sweep_on_local_ray(tmp_path, ray_cleanup):
     assert (d / "result.to-384.json").is_file()
     assert pd.read_csv(d / "metrics.csv")["iteration"].tolist() == [1, 2, 3, 4, 5]
     assert json.loads((d / "result.json").read_text())["env_steps"] == 640
+    # extended again: trial.json still names the budget it first ran to
+    run_sweep(dataclasses.replace(QUICK, max_env_steps=6 * 16 * 8), ("speed",), tmp_path,
+              progress=False)
+    assert json.loads((d / "trial.json").read_text())["extended_from"] == 384
+    assert json.loads((d / "result.json").read_text())["env_steps"] == 768
     path = write_report(tmp_path, tmp_path / "report", QUICK, keys=("speed",), measure_cost=False,
                         log=lambda *_: None)
     assert "augmented (both)" in path.read_text()
