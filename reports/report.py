@@ -53,10 +53,6 @@ def _steps_by_budget(budget: E.Budget, keys) -> list[tuple[int, list[str]]]:
     return sorted(by.items(), reverse=True)
 
 
-def _keys_named(keys: list[str]) -> str:
-    return ", ".join(keys) + ":"
-
-
 def _extended(sweep_dir: Path, trials) -> list[str]:
     """Trials that first ran to a smaller budget and were continued from their checkpoint."""
     out = []
@@ -169,7 +165,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
           "## Budget of this report", "",
           f"**{budget.name}**: {budget.description}.", "",
           "- env steps per trial: " + "; ".join(
-              f"{_keys_named(ks)} {steps:,} (= {steps / (n_envs * n_steps):.0f} of our iterations of "
+              f"{', '.join(ks)}: {steps:,} (= {steps / (n_envs * n_steps):.0f} of our iterations of "
               f"{n_envs} envs x {n_steps} steps = {steps / E.THESIS_ITERATION_STEPS:.1f} thesis "
               "iterations of 196,608 steps)" for steps, ks in _steps_by_budget(budget, keys)),
           "- seeds: " + ", ".join(f"{k} {v}" for k, v in budget.seeds.items() if k in keys),

@@ -158,7 +158,7 @@ def compare_speed(results: pd.DataFrame) -> list[Comparison]:
           and (cap := _cap(results, "speed", "naive", "env_steps")) is not None):
         # some naive runs did not reach 99%: their last run is beyond the budget, so the naive
         # spread is at least (budget - first)
-        sa, sn_min = aug99.max() - aug99.min(), cap - np.nanmin(nai99)
+        sa, sn_min = aug99.max() - aug99.min(), cap - nai99.min()
         ours = f"first/last to 99%: {_fmt_steps(aug99.min())}/{_fmt_steps(aug99.max())} vs " \
                f"{_fmt_steps(nai99.min())}/not reached ({int(np.isfinite(nai99).sum())}/" \
                f"{len(nai99)} naive runs reached 99% within {_fmt_steps(cap)})"
