@@ -43,7 +43,7 @@ evaluate: $(VENV_STAMP) ## deterministic evaluation of a run on 1000 fresh episo
 	$(PY) -m training.evaluate $(RUN)
 
 baseline: $(VENV_STAMP) ## the model-based reference controller (energy pumping + LQR), same success metrics
-	$(PY) -m sim.reference_controller
+	$(PY) -m plants.reference_controller
 
 bench: $(VENV_STAMP) ## all benchmarks: env throughput ratio, a fresh train-min to 95%, export parity/cost/latency, SIL
 	$(PY) -m sim.bench

@@ -11,7 +11,6 @@ in one run on this machine. onnx/onnxruntime are benchmark-only peers, imported 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import sys
 import tempfile
@@ -22,7 +21,7 @@ import numpy as np
 import torch
 
 from export.cpolicy import CPolicy
-from export.deployable import DeployablePolicy
+from export.deployable import DeployablePolicy, rollout_states
 from export.pipeline import edge_states, export, input_ranges
 from export.sources import load_run
 
@@ -30,11 +29,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def fixture_run(root: Path) -> Path:
-    """The tests' untrained fixture actor, for a bench without a trained run."""
-    spec = importlib.util.spec_from_file_location("fixture_run", REPO / "tests/fixture_run.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.make_run(root / "fixture-1x14")
+    """An untrained 1x14 actor, for a bench without a trained run."""
+    from training.untrained_run import make_run
+
+    return make_run(root / "fixture-1x14")
 
 
 def ulps(a, b) -> np.ndarray:
@@ -42,24 +40,6 @@ def ulps(a, b) -> np.ndarray:
         i = np.asarray(x, np.float32).view(np.int32).astype(np.int64)
         return np.where(i < 0, -(i & 0x7FFFFFFF), i)
     return np.abs(key(a) - key(b))
-
-
-def rollout_states(policy: DeployablePolicy, n_envs=64, steps=80, seed=0):
-    from sim.batch_env import BatchedTask
-
-    task = BatchedTask(policy.system, n_envs, policy.augmentation_group, seed=seed, noise=False)
-    task.reset()
-    states, prevs = [], []
-    for _ in range(steps):
-        s = task.state().astype(np.float32)
-        p = task.prev_action.astype(np.float32)
-        a, _, _ = policy.rollout_step(s, p)
-        states.append(s), prevs.append(p)
-        _, term, trunc, _ = task.step(a)
-        done = np.flatnonzero(term | trunc)
-        if len(done):
-            task.reset(done)
-    return np.concatenate(states), np.concatenate(prevs)
 
 
 def parity_inputs(policy: DeployablePolicy, n_random=8000, seed=0):

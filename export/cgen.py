@@ -13,8 +13,8 @@ import numpy as np
 
 from export import __version__, fastmath
 from export.network import Network
-from sim.augment import render_c, select
-from sim.system import System
+from plants.augment import render_c, select
+from plants.system import System
 
 UNROLL_MAX = 16
 """inner products over at most this many inputs are written out (inputs kept in registers)"""

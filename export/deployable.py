@@ -4,8 +4,8 @@ raw measured state (physical units) -> wrapped angles -> previous action appende
 (noise-free: the device measures, it does not add noise) -> augmentations of the wrapped state
 (each times its scale) -> MLP -> deterministic mean -> clip to [-1, 1] -> times action_scale.
 
-This follows ``sim.observation.Observer`` without noise and evaluates the augmentations with
-``sim.augment.torch_function``, so training, this module and the generated C (which is generated
+This follows ``plants.observation.Observer`` without noise and evaluates the augmentations with
+``plants.augment.torch_function``, so training, this module and the generated C (which is generated
 from this module's parts only) share one definition. Two choices that are the device's, not
 training's, and that the C mirrors exactly:
 
@@ -21,8 +21,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from sim.augment import select, torch_function
-from sim.system import System
+from plants.augment import select, torch_function
+from plants.batch_env import BatchedTask
+from plants.system import System
 
 PI_F32 = float(np.float32(np.pi))
 TWO_PI_F32 = float(np.float32(2 * np.pi))
@@ -91,3 +92,21 @@ class DeployablePolicy(nn.Module):
         a, c, s = self.forward_with_status(torch.as_tensor(state, dtype=torch.float32),
                                            torch.as_tensor(prev_action, dtype=torch.float32))
         return a.numpy(), c.numpy(), s.numpy()
+
+
+def rollout_states(policy: DeployablePolicy, n_envs=64, steps=80, seed=0):
+    """(states, previous actions) of noise-free seeded rollouts of the batched system under
+    ``policy``, every step of every env in order."""
+    task = BatchedTask(policy.system, n_envs, policy.augmentation_group, seed=seed, noise=False)
+    task.reset()
+    states, prevs = [], []
+    for _ in range(steps):
+        s = task.state().astype(np.float32)
+        p = task.prev_action.astype(np.float32)
+        a, _, _ = policy.rollout_step(s, p)
+        states.append(s), prevs.append(p)
+        _, term, trunc, _ = task.step(a)
+        done = np.flatnonzero(term | trunc)
+        if len(done):
+            task.reset(done)
+    return np.concatenate(states), np.concatenate(prevs)

@@ -19,14 +19,14 @@ from export import __version__, cgen, eigen
 from export.deployable import DeployablePolicy
 from export.network import ExportError, Network
 from export.sources import Source
-from sim.system import System
+from plants.system import System
 
 N_VECTORS = 4
 """embedded self-test vectors per kind (kept small: they cost flash)"""
 
 
 def get_system(name: str) -> System:
-    from sim.systems import get_system as lookup
+    from plants.systems import get_system as lookup
 
     try:
         return lookup(name)
@@ -63,10 +63,6 @@ def edge_states(system) -> np.ndarray:
             [3.4e38, 3.4e38, 3.4e38, 3.4e38], [np.nan, 0, 0, 0], [0, np.inf, 0, 0],
             [0, 0, -np.inf, 0], [0, 0, 0, np.nan], [1e-40, -1e-40, 1e-45, 0]]
     return np.array(rows, dtype=np.float32)
-
-
-def deployable(source: Source, full: cgen.FullPolicy) -> DeployablePolicy:
-    return DeployablePolicy(full.system, full.augmentation_group, source.network.to_torch())
 
 
 def make_vectors(network: Network, full: cgen.FullPolicy | None, seed: int = 0) -> cgen.Vectors:

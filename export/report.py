@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import sympy
 
+from export.deployable import DeployablePolicy, rollout_states
 from export.emulate import SCRATCH, Machine
 from export.network import Network
 from export.target import OPT, TARGETS, build, cycle_estimate, disassembly, section_sizes, stack_bound
@@ -28,7 +29,7 @@ controller sees, more than at the start of an episode"""
 
 
 def network_counts(net: Network) -> dict:
-    from training.actor import network_computations
+    from common.cost import network_computations
 
     hidden = net.hidden
     try:
@@ -92,13 +93,11 @@ def representative_inputs(result, n: int = N_STATES, seed: int = 1) -> np.ndarra
 
 def rollout_inputs(result, n: int = N_ROLLOUT, seed: int = 0):
     """(states, previous actions): n seeded picks among the steps of 8 seeded noise-free rollouts of the batched
-    system under the exported policy (export.bench.rollout_states); None for a bare network."""
+    system under the exported policy (export.deployable.rollout_states); None for a bare network."""
     if result.full is None or n == 0:
         return None
-    from export.bench import rollout_states
-    from export.pipeline import deployable
-
-    pol = deployable(result.source, result.full)
+    pol = DeployablePolicy(result.full.system, result.full.augmentation_group,
+                           result.source.network.to_torch())
     states, prevs = rollout_states(pol, n_envs=8, steps=n, seed=seed)
     idx = np.sort(np.random.default_rng(seed).choice(len(states), n, replace=False))
     return states[idx].astype(np.float32), prevs[idx].astype(np.float32)

@@ -63,7 +63,7 @@ def _need_file(path: Path, what: str) -> Path:
 # -- a training run ---------------------------------------------------------------------------
 def load_run(run_dir: Path) -> Source:
     """``runs/<name>/``: ``config.json`` plus ``actor.pt`` (or, lacking it, ``model.zip``)."""
-    from training.actor import ActorFileError, load_actor
+    from common.actor_file import ActorFileError, load_actor
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():

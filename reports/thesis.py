@@ -231,7 +231,7 @@ def smallest_success(cap: pd.DataFrame, obs: str) -> tuple[str, int] | None:
 
 def capacity_rows(results: pd.DataFrame, costs: dict[str, dict] | None = None) -> pd.DataFrame:
     """Per (obs, size): thesis iterations, ours (median env steps to 95%, censored), reached."""
-    from training.actor import network_computations
+    from common.cost import network_computations
 
     costs = costs or {}
     sub = results[results["experiment"] == "capacity"]

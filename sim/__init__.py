@@ -1,4 +1,2 @@
-"""Plants, their tasks and the batched MuJoCo environment (and, in sim.sil, the SIL harness)."""
-from sim.gym_env import register as _register
-
-_register()
+"""The top layer: the MuJoCo software-in-the-loop harness (sim.sil) and the env benchmark.
+It may import every other layer; nothing imports it."""

@@ -14,10 +14,10 @@ import mujoco.batch
 import numpy as np
 import torch
 
-from sim.batch_env import BatchedTask
-from sim.systems import get_system
-from sim.vec_env import BatchedVecEnv
-from training.actor import build_mlp
+from plants.batch_env import BatchedTask
+from plants.systems import get_system
+from plants.vec_env import BatchedVecEnv
+from common.actor_file import build_mlp
 
 
 def _rate(fn, seconds: float, per_call: int) -> float:

@@ -2,6 +2,7 @@
 per test session; the end-to-end test asserts its outcome and the SIL tests fly its policy."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -28,5 +29,9 @@ def e2e_result(tmp_path_factory) -> RunResult:
 
 
 @pytest.fixture(scope="session")
-def e2e_run_dir(e2e_result) -> Path:
-    return e2e_result.run_dir
+def e2e_run_dir(request) -> Path:
+    """The end-to-end run; ``TINYPOLICY_E2E_RUN=runs/<name>`` flies an existing run instead, so
+    that an edit-test loop on the SIL or the export need not train first."""
+    if os.environ.get("TINYPOLICY_E2E_RUN"):
+        return Path(os.environ["TINYPOLICY_E2E_RUN"]).resolve()
+    return request.getfixturevalue("e2e_result").run_dir

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from sim.systems import SYSTEM_NAMES, get_system
-from training.actor import ACTIVATIONS
+from plants.systems import SYSTEM_NAMES, get_system, is_known
+from common.actor_file import ACTIVATIONS
 
 
 class ConfigError(ValueError):
@@ -27,7 +27,7 @@ class TrainConfig:
     runs_dir: Path = Path("runs")
     """where run folders are written"""
     system: str = "cartpole"
-    """plant and task (sim/systems)"""
+    """plant and task (plants/systems)"""
     augmentation_group: str = "both"
     """observation augmentations: none, dynamics, controls or both"""
     actor_hidden: tuple[int, ...] = (14,)
@@ -110,7 +110,8 @@ class TrainConfig:
             if not ok:
                 raise ConfigError(msg)
 
-        need(self.system in SYSTEM_NAMES, f"system: unknown {self.system!r}; choose from {list(SYSTEM_NAMES)}")
+        need(is_known(self.system), f"system: unknown {self.system!r}; choose from {list(SYSTEM_NAMES)} "
+             "or a dotted module path that defines SYSTEM")
         groups = get_system(self.system).augmentation_groups
         need(self.augmentation_group in groups,
              f"augmentation_group: unknown {self.augmentation_group!r}; choose from {list(groups)}")

@@ -8,35 +8,18 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import torch
 
-from sim.batch_env import BatchedTask
-from sim.system import System, TaskParams
+from plants.batch_env import BatchedTask
+from plants.results import EvalResult
+from plants.system import System, TaskParams
 
 # observation batch (n, n_obs) float32 -> action batch (n, n_act) in [-1, 1]
 PolicyFn = Callable[[np.ndarray], np.ndarray]
-
-
-@dataclass
-class EvalResult:
-    episodes: int
-    terminated: int
-    rates: dict[str, float]
-    mean_return: float
-
-    @property
-    def success(self) -> float:
-        return next(iter(self.rates.values()))
-
-    def table(self) -> str:
-        rows = [f"| {name} | {rate * 100:.1f}% |" for name, rate in self.rates.items()]
-        rows.append(f"| terminated (rail) | {self.terminated / self.episodes * 100:.1f}% |")
-        return "\n".join(["| metric | rate |", "|---|---|", *rows])
 
 
 def evaluate_policy(policy: PolicyFn, system: System, augmentation_group: str, *,
@@ -71,8 +54,8 @@ def mlp_policy(mlp: torch.nn.Module) -> PolicyFn:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from sim.systems import get_system
-    from training.actor import ActorFileError, load_actor
+    from plants.systems import get_system
+    from common.actor_file import ActorFileError, load_actor
 
     p = argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
     p.add_argument("run", type=Path, nargs="?", help="run directory (holds actor.pt)")

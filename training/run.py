@@ -17,11 +17,12 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 
-from sim.batch_env import BatchedTask
-from sim.system import TaskParams
-from sim.systems import get_system
-from sim.vec_env import BatchedVecEnv
-from training.actor import ACTIVATIONS, actor_from_sb3, save_actor
+from plants.batch_env import BatchedTask
+from plants.system import TaskParams
+from plants.systems import get_system
+from plants.vec_env import BatchedVecEnv
+from common.actor_file import ACTIVATIONS, save_actor
+from training.actor import actor_from_sb3
 from training.config import TrainConfig
 from training.evaluate import EvalResult, evaluate_policy, mlp_policy
 from training.ppo import AdaptivePPO

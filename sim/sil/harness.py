@@ -8,7 +8,7 @@ from pathlib import Path
 from sim.sil import loop, report
 from sim.sil.link import BusSpec, FirmwareProcess, Link
 from sim.sil.tiers import CTier, FirmwareTier, TorchTier, load_c_policy, load_torch_policy
-from sim.systems import get_system
+from plants.systems import get_system
 
 TIERS = ("torch", "c", "firmware")
 

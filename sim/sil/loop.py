@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from firmware.codec import quantize_state
-from sim.system import System, wrap_angle
+from plants.system import System, wrap_angle
 
 
 def initial_states(system: System, n: int, seed: int) -> np.ndarray:

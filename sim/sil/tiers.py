@@ -116,8 +116,8 @@ class FirmwareTier:
 def load_torch_policy(run_dir: Path):
     """The deployable torch policy of a run (actor.pt)."""
     from export.deployable import DeployablePolicy
-    from sim.systems import get_system
-    from training.actor import load_actor
+    from plants.systems import get_system
+    from common.actor_file import load_actor
 
     mlp, meta = load_actor(Path(run_dir) / "actor.pt")
     return DeployablePolicy(get_system(meta["system"]), meta["augmentation_group"], mlp)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from export.pipeline import edge_states  # noqa: F401  (re-exported for the export tests)
-from tests.fixture_run import make_run  # noqa: F401
+from training.untrained_run import make_run  # noqa: F401
 
 
 @pytest.fixture(scope="session")
@@ -33,8 +33,8 @@ def exported(run_dir, tmp_path_factory):
 @pytest.fixture(scope="session")
 def deployable(run_dir):
     from export.deployable import DeployablePolicy
-    from sim.systems import get_system
-    from training.actor import load_actor
+    from plants.systems import get_system
+    from common.actor_file import load_actor
 
     mlp, meta = load_actor(run_dir / "actor.pt")
     return DeployablePolicy(get_system("cartpole"), meta["augmentation_group"], mlp)

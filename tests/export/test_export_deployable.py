@@ -5,8 +5,8 @@ import numpy as np
 import torch
 
 from export.deployable import ERR_NONFINITE, ERR_RANGE, OK, wrap_angle_f32
-from sim.observation import Observer
-from sim.systems import get_system
+from plants.observation import Observer
+from plants.systems import get_system
 
 
 def test_matches_sb3_predict_deterministic(run_dir, deployable):
@@ -30,9 +30,9 @@ def test_matches_sb3_predict_deterministic(run_dir, deployable):
 
 def test_wrap_matches_float64_and_range():
     """The float32 wrap lies in [-pi, pi] and is within 1e-5 rad of the float64 wrap of
-    sim.system for |a| <= 100 rad: 2 pi rounded to float is 1.7e-7 rad long, so 16 turns
+    plants.system for |a| <= 100 rad: 2 pi rounded to float is 1.7e-7 rad long, so 16 turns
     accumulate 2.8e-6, plus the rounding of a + pi."""
-    from sim.system import wrap_angle
+    from plants.system import wrap_angle
 
     a = np.linspace(-100, 100, 100001).astype(np.float32)
     w = wrap_angle_f32(torch.from_numpy(a)).numpy()

@@ -9,7 +9,7 @@ import pytest
 from export import eigen
 from export.deployable import ERR_NONFINITE, OK
 from export.pipeline import input_ranges
-from sim.systems import get_system
+from plants.systems import get_system
 
 from conftest import edge_states
 

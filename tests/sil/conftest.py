@@ -2,7 +2,7 @@
 
 ``sil_run_dir`` is the run the SIL tests fly. It is the run of a session fixture named
 ``e2e_run_dir`` when one is defined (the end-to-end test's trained policy: define it in
-tests/conftest.py), else a small fixture run (tests/fixture_run.py).
+tests/conftest.py), else a small fixture run (training/untrained_run.py).
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from tests.firmware.conftest import ROOT, make
-from tests.fixture_run import make_run
+from training.untrained_run import make_run
 
 
 @pytest.fixture(scope="session")

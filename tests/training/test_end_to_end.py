@@ -1,7 +1,7 @@
 """End to end: the `make train-min` recipe, trained from scratch, reaches the target."""
-from sim.systems import get_system
+from plants.systems import get_system
 from tests.conftest import E2E_ACTOR
-from training.actor import load_actor
+from common.actor_file import load_actor
 from training.evaluate import evaluate_policy, mlp_policy
 
 

@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from training.__main__ import main
-from training.actor import load_actor
+from common.actor_file import load_actor
 from training.config import TrainConfig
 from training.run import RunError, Trainer
 

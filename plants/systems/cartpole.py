@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import sympy
 
-from sim.augment import Augmentation
-from sim.system import System, TaskParams, wrap_angle
+from plants.augment import Augmentation
+from plants.system import System, TaskParams, wrap_angle
 
 M_CART = 1.0  # kg
 M_POLE = 1.0  # kg, point mass at the pole's end
@@ -109,3 +109,6 @@ def analytic_accelerations(state: np.ndarray, force: np.ndarray) -> np.ndarray:
     b1, b2 = force - m * l * ang_vel**2 * s, g * s
     det = a11 * a22 - a12 * a21
     return np.stack([(b1 * a22 - a12 * b2) / det, (a11 * b2 - a21 * b1) / det], axis=-1)
+
+SYSTEM = CARTPOLE
+"""the registry's entry point (plants.systems finds every module that defines SYSTEM)"""

@@ -3,7 +3,7 @@
 metrics and observation noise as the policies: the environment's sanity check and the
 baseline to compare against.
 
-    python -m sim.reference_controller [--episodes 1000] [--seed 12345] [--search]
+    python -m plants.reference_controller [--episodes 1000] [--seed 12345] [--search]
 
 It reads only the noisy measured state [x, θ, ẋ, θ̇] and is vectorised over environments.
 
@@ -69,8 +69,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sim.system import wrap_angle
-from sim.systems import cartpole as cp
+from plants.system import wrap_angle
+from plants.systems import cartpole as cp
 
 TOTAL_MASS = cp.M_CART + cp.M_POLE
 OMEGA = float(np.sqrt(cp.GRAVITY * TOTAL_MASS / (cp.M_CART * cp.POLE_LENGTH)))
@@ -174,8 +174,8 @@ def evaluate_controller(ctrl: EnergyLqrController, episodes: int = 1000, seed: i
     at time-out, terminated episodes fail. The controller reads the measured state with the
     observation noise of SPEC.md (``noise=False``: the true state). With ``trace`` also returns
     the forces applied, (steps, episodes)."""
-    from sim.batch_env import BatchedTask
-    from training.evaluate import EvalResult
+    from plants.batch_env import BatchedTask
+    from plants.results import EvalResult
 
     system = cp.CARTPOLE
     sim = BatchedTask(system, episodes, "none", int(round(episode_seconds / system.control_dt())),
@@ -216,7 +216,7 @@ def search(episodes: int = 200, seed: int = 777) -> list[tuple[EnergyLqrControll
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sim.reference_controller",
+    p = argparse.ArgumentParser(prog="python -m plants.reference_controller",
                                 description="evaluate the energy-pumping + LQR reference controller")
     p.add_argument("--episodes", type=int, default=None,
                    help="episodes to evaluate (default 1000; 200 per grid point with --search)")

@@ -1,13 +1,13 @@
 """A single-simulation ``gymnasium`` environment over the same task, for users who want the
-plain API: ``gymnasium.make("tinypolicy/CartpoleSwingup-v0")`` (registered by ``import sim``)."""
+plain API: ``gymnasium.make("tinypolicy/CartpoleSwingup-v0")`` (registered by ``import plants``)."""
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
 
-from sim.batch_env import BatchedTask
-from sim.system import TaskParams
-from sim.systems import get_system
+from plants.batch_env import BatchedTask
+from plants.system import TaskParams
+from plants.systems import get_system
 
 ENV_ID = "tinypolicy/CartpoleSwingup-v0"
 
@@ -43,4 +43,4 @@ class SystemEnv(gym.Env):
 
 def register() -> None:
     if ENV_ID not in gym.registry:
-        gym.register(ENV_ID, entry_point="sim.gym_env:SystemEnv")
+        gym.register(ENV_ID, entry_point="plants.gym_env:SystemEnv")

@@ -2,7 +2,7 @@
 import mujoco
 import numpy as np
 
-from sim.systems.cartpole import CARTPOLE, analytic_accelerations
+from plants.systems.cartpole import CARTPOLE, analytic_accelerations
 
 
 def test_mujoco_accelerations_match_the_analytic_equations():

@@ -17,10 +17,11 @@ import torch
 def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) -> Path:
     from stable_baselines3 import PPO
 
-    from sim.batch_env import BatchedTask
-    from sim.systems import get_system
-    from sim.vec_env import BatchedVecEnv
-    from training.actor import actor_from_sb3, save_actor
+    from plants.batch_env import BatchedTask
+    from plants.systems import get_system
+    from plants.vec_env import BatchedVecEnv
+    from common.actor_file import save_actor
+    from training.actor import actor_from_sb3
 
     torch.manual_seed(seed)
     env = BatchedVecEnv(BatchedTask(get_system("cartpole"), 8, augmentation_group=group))

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from sim.batch_env import BatchedTask
+from plants.batch_env import BatchedTask
 
 
 class BatchedVecEnv(VecEnv):

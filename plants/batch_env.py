@@ -1,7 +1,7 @@
 """Many copies of a system's task stepped together by ``mujoco.batch.Batch``.
 
 Observations, rewards, resets and success bookkeeping are numpy over all copies: there is no
-Python loop per simulation. ``sim.vec_env`` exposes this as a stable-baselines3 VecEnv.
+Python loop per simulation. ``plants.vec_env`` exposes this as a stable-baselines3 VecEnv.
 """
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from sim.observation import Observer
-from sim.system import System, TaskParams
+from plants.observation import Observer
+from plants.system import System, TaskParams
 
 
 @dataclass

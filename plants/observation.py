@@ -6,8 +6,8 @@ from typing import Callable
 
 import numpy as np
 
-from sim.augment import numpy_function, select
-from sim.system import System, wrap_angle
+from plants.augment import numpy_function, select
+from plants.system import System, wrap_angle
 
 
 class Observer:

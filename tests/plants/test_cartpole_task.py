@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 import torch
 
-from sim.augment import numpy_function, render_c, select, torch_function
-from sim.observation import Observer
-from sim.system import TaskParams
-from sim.systems.cartpole import CARTPOLE, reward, success
+from plants.augment import numpy_function, render_c, select, torch_function
+from plants.observation import Observer
+from plants.system import TaskParams
+from plants.systems.cartpole import CARTPOLE, reward, success
 
 
 def test_reward_at_upright_rest_at_origin_is_the_sum_of_the_weights():

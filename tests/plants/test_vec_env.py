@@ -4,9 +4,9 @@ import numpy as np
 from stable_baselines3.common.env_checker import check_env
 
 import sim  # noqa: F401  (registers the gymnasium id)
-from sim.batch_env import BatchedTask
-from sim.systems import get_system
-from sim.vec_env import BatchedVecEnv
+from plants.batch_env import BatchedTask
+from plants.systems import get_system
+from plants.vec_env import BatchedVecEnv
 
 CARTPOLE = get_system("cartpole")
 

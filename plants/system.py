@@ -1,7 +1,7 @@
 """What a plant is, as data plus a few vectorised functions.
 
 The batched environment, the trainer, the exporter and the SIL harness read only this, so a
-second plant (the quadruped) is one new module under ``sim/systems/`` and its MJCF model.
+second plant (the quadruped) is one new module under ``plants/systems/`` and its MJCF model.
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from typing import Callable, Mapping
 import numpy as np
 import sympy
 
-from sim.augment import Augmentation
+from plants.augment import Augmentation
 
 # (state (n, n_state), action (n, n_act), params) -> reward (n,)
 RewardFn = Callable[[np.ndarray, np.ndarray, "TaskParams"], np.ndarray]

@@ -1,13 +1,13 @@
-"""The model-based reference controller (sim.reference_controller): LQR design, the energy
+"""The model-based reference controller (plants.reference_controller): LQR design, the energy
 identity its swing-up rests on, swing-up and hold, success rate and force limit."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sim.reference_controller import (TOTAL_MASS, EnergyLqrController, com_frame_energy,
+from plants.reference_controller import (TOTAL_MASS, EnergyLqrController, com_frame_energy,
                                       evaluate_controller, linearised_upright)
-from sim.systems import cartpole as cp
+from plants.systems import cartpole as cp
 
 DT = cp.CARTPOLE.control_dt()
 SUCCESS_FLOOR = 0.90  # measured 99.5% on these 200 episodes and 99.7% on 1000 (seed 12345)

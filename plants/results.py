@@ -1,0 +1,23 @@
+"""What an evaluation over many episodes yields: success rates judged at time-out (terminated
+episodes fail), shared by the learned policies' and the reference controller's evaluations."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class EvalResult:
+    episodes: int
+    terminated: int
+    rates: dict[str, float]
+    """success rate per metric of the system, the headline metric first"""
+    mean_return: float
+
+    @property
+    def success(self) -> float:
+        return next(iter(self.rates.values()))
+
+    def table(self) -> str:
+        rows = [f"| {name} | {rate * 100:.1f}% |" for name, rate in self.rates.items()]
+        rows.append(f"| terminated | {self.terminated / self.episodes * 100:.1f}% |")
+        return "\n".join(["| metric | rate |", "|---|---|", *rows])

@@ -1,0 +1,45 @@
+"""Registered plants, found by name: every module in this package that defines ``SYSTEM`` is one.
+
+Adding a plant is one module and its model here; nothing else names it. A plant that lives
+elsewhere (a user's package, the test tree) is named by its dotted module path, e.g.
+``--system tests.plants.pendulum``: that module must define ``SYSTEM`` too.
+"""
+from __future__ import annotations
+
+import importlib
+import pkgutil
+
+from plants.system import System
+
+
+def _builtin_names() -> tuple[str, ...]:
+    return tuple(sorted(m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_")))
+
+
+SYSTEM_NAMES = _builtin_names()
+"""the plants that ship with the toolchain"""
+
+
+def get_system(name: str) -> System:
+    """The system definition called ``name`` (a built-in name or a dotted module path)."""
+    module_name = f"{__name__}.{name}" if name in SYSTEM_NAMES else name
+    if name not in SYSTEM_NAMES and "." not in name:
+        raise ValueError(f"unknown system {name!r}; known systems: {list(SYSTEM_NAMES)} "
+                         "(or a dotted module path that defines SYSTEM)")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"system {name!r}: cannot import {module_name} ({exc})") from None
+    system = getattr(module, "SYSTEM", None)
+    if not isinstance(system, System):
+        raise ValueError(f"system {name!r}: {module_name} defines no SYSTEM (a plants.system.System)")
+    return system
+
+
+def is_known(name: str) -> bool:
+    """Whether ``get_system(name)`` would find a system (without raising)."""
+    try:
+        get_system(name)
+    except ValueError:
+        return False
+    return True
