@@ -28,14 +28,17 @@ def build_mlp(sizes: list[int], activation: str) -> nn.Sequential:
 
 
 def save_actor(path: Path, mlp: nn.Sequential, *, system: str, augmentation_group: str,
-               activation: str, log_std: torch.Tensor, extra: dict | None = None) -> None:
-    """Write atomically: a reader never sees half a file."""
+               activation: str, log_std: torch.Tensor, scale_reading: str = "spec",
+               extra: dict | None = None) -> None:
+    """Write atomically: a reader never sees half a file. ``scale_reading`` names the system's
+    reading of its augmentation scales (plants.systems.scale_readings)."""
     linears = [m for m in mlp if isinstance(m, nn.Linear)]
     payload = {
         "format": ACTOR_FORMAT,
         "version": ACTOR_VERSION,
         "system": system,
         "augmentation_group": augmentation_group,
+        "scale_reading": scale_reading,
         "activation": activation,
         "sizes": [linears[0].in_features] + [m.out_features for m in linears],
         "state_dict": {k: v.detach().cpu().clone() for k, v in mlp.state_dict().items()},
@@ -63,6 +66,7 @@ def load_actor(path: Path) -> tuple[nn.Sequential, dict]:
                              f"this toolchain reads {ACTOR_VERSION}; re-save it with this version")
     if payload.get("activation") not in ACTIVATIONS:
         raise ActorFileError(f"{path}: unsupported activation {payload.get('activation')!r}")
+    payload.setdefault("scale_reading", "spec")  # files written before readings were selectable
     mlp = build_mlp(list(payload["sizes"]), payload["activation"])
     try:
         mlp.load_state_dict(payload["state_dict"])

@@ -36,6 +36,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
                          "libm: <math.h>")
     ap.add_argument("--system", help="system of a foreign actor, to generate the full policy")
     ap.add_argument("--augmentation-group", help="augmentation group of a foreign actor")
+    ap.add_argument("--scale-reading", help="augmentation scale reading of a foreign actor "
+                    "(default spec; a run's own comes from its actor file)")
     ap.add_argument("--activation", choices=("elu", "relu", "tanh"),
                     help="hidden activation of an --sb3-zip / --rsl-rl actor when the file does "
                          "not say (rsl_rl default elu, SB3 default tanh)")
@@ -70,10 +72,13 @@ def main(argv: list[str] | None = None) -> int:
         source = load(args)
         if (args.system is None) != (args.augmentation_group is None) and args.run is None:
             raise ExportError("--system and --augmentation-group go together")
+        if args.scale_reading is not None and args.system is None:
+            raise ExportError("--scale-reading goes with --system and --augmentation-group "
+                              "(a run's reading is in its actor file)")
         out = args.out or DEFAULT_ROOT / source.name
         result = export(source, out, cgen.Options(prefix=args.prefix, math=args.math),
                         system=args.system, augmentation_group=args.augmentation_group,
-                        cost=not args.no_cost)
+                        cost=not args.no_cost, scale_reading=args.scale_reading)
     except ExportError as exc:
         print(f"export: error: {exc}", file=sys.stderr)
         return 2

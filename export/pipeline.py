@@ -25,13 +25,13 @@ N_VECTORS = 4
 """embedded self-test vectors per kind (kept small: they cost flash)"""
 
 
-def get_system(name: str) -> System:
-    from plants.systems import get_system as lookup
+def get_system(name: str, scale_reading: str | None = None) -> System:
+    from plants.systems import DEFAULT_SCALE_READING, get_system as lookup
 
     try:
-        return lookup(name)
+        return lookup(name, scale_reading or DEFAULT_SCALE_READING)
     except (KeyError, ValueError) as exc:
-        raise ExportError(f"unknown system {name!r} ({exc})") from None
+        raise ExportError(str(exc)) from None
 
 
 @dataclass(frozen=True)
@@ -103,13 +103,16 @@ def render(source: Source, full: cgen.FullPolicy | None, options: cgen.Options
     return files, calls
 
 
-def full_policy(source: Source, system: str | None, group: str | None
-                ) -> cgen.FullPolicy | None:
+def full_policy(source: Source, system: str | None, group: str | None,
+                scale_reading: str | None = None) -> cgen.FullPolicy | None:
+    """The run's own observation (system, group and scale reading from its actor file) unless
+    the caller names them (a foreign actor)."""
     system = system or source.system
     group = group or source.augmentation_group
+    scale_reading = scale_reading or source.scale_reading
     if system is None:
         return None
-    sysdef = get_system(system)
+    sysdef = get_system(system, scale_reading)
     if group not in sysdef.augmentation_groups:
         raise ExportError(f"unknown augmentation group {group!r} for {system}; choose one of "
                           f"{sorted(sysdef.augmentation_groups)}")
@@ -118,13 +121,13 @@ def full_policy(source: Source, system: str | None, group: str | None
 
 def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options(),
            system: str | None = None, augmentation_group: str | None = None,
-           cost: bool = True) -> Exported:
+           cost: bool = True, scale_reading: str | None = None) -> Exported:
     """Generate everything for ``source`` into ``out_dir`` (replaced only when complete)."""
     from export import report
 
     if not options.prefix.isidentifier() or not options.prefix.islower():
         raise ExportError(f"prefix {options.prefix!r} must be a lower-case C identifier")
-    full = full_policy(source, system, augmentation_group)
+    full = full_policy(source, system, augmentation_group, scale_reading)
     files, calls = render(source, full, options)
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -137,6 +140,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
                     "full_policy": full is not None,
                     "system": full.system.name if full else None,
                     "augmentation_group": full.augmentation_group if full else None,
+                    "scale_reading": (scale_reading or source.scale_reading or "spec") if full else None,
                     "sizes": source.network.sizes,
                     "checkpoint": source.checkpoint.name,
                     "checkpoint_sha256": source.checkpoint_sha256}

@@ -31,6 +31,8 @@ class Source:
     """the actor alone: its state dict as torch.save writes it"""
     system: str | None = None
     augmentation_group: str | None = None
+    scale_reading: str | None = None
+    """the system's reading of its augmentation scales (None: the declared ones)"""
     kind: str = "run"
     """run | torch-module | sb3-zip | rsl-rl"""
     extra_files: dict[str, str] = field(default_factory=dict)
@@ -82,20 +84,22 @@ def load_run(run_dir: Path) -> Source:
         except ActorFileError as exc:
             raise ExportError(str(exc)) from None
         network = from_sequential(mlp, str(actor_path))
-        system, group = meta["system"], meta["augmentation_group"]
+        system, group, reading = meta["system"], meta["augmentation_group"], meta["scale_reading"]
     elif model_path.is_file():
         network = load_sb3_zip(model_path).network
         system, group = config.get("system"), config.get("augmentation_group")
+        reading = config.get("scale_reading", "spec")
     else:
         raise ExportError(f"{run_dir}: no checkpoint (neither actor.pt nor model.zip)")
-    for key, value in (("system", system), ("augmentation_group", group)):
+    for key, value in (("system", system), ("augmentation_group", group),
+                       ("scale_reading", reading)):
         if config.get(key) not in (None, value):
             raise ExportError(f"{run_dir}: config.json says {key}={config.get(key)!r} but the "
                               f"actor says {value!r}")
     checkpoint = model_path if model_path.is_file() else actor_path
     extra = {p.name: sha256(p) for p in (actor_path, config_path) if p.is_file()}
     return _source(run_dir.name, network, checkpoint, system=system, augmentation_group=group,
-                   kind="run", extra_files=extra)
+                   scale_reading=reading, kind="run", extra_files=extra)
 
 
 # -- a plain torch.nn.Sequential --------------------------------------------------------------

@@ -8,6 +8,7 @@ common subexpressions (cos θ is computed once for cos θ and cos² θ) and lamb
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
@@ -36,6 +37,16 @@ def select(augmentations: Mapping[str, Augmentation], groups: Mapping[str, Seque
     if group not in groups:
         raise ValueError(f"unknown augmentation group {group!r}; choose one of {sorted(groups)}")
     return tuple(augmentations[name] for name in groups[group])
+
+
+def rescaled(augmentations: Mapping[str, Augmentation],
+             scales: Mapping[str, float]) -> dict[str, Augmentation]:
+    """The augmentations with the scales of ``scales`` in place of the declared ones."""
+    unknown = sorted(set(scales) - set(augmentations))
+    if unknown:
+        raise ValueError(f"scale overrides for undeclared augmentations {unknown}")
+    return {n: dataclasses.replace(a, scale=float(scales.get(n, a.scale)))
+            for n, a in augmentations.items()}
 
 
 def numpy_function(symbols: Sequence[sympy.Symbol],

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from plants.systems import SYSTEM_NAMES, get_system, is_known
+from plants.systems import SYSTEM_NAMES, get_system, is_known, scale_readings
 from common.actor_file import ACTIVATIONS
 
 
@@ -30,6 +30,11 @@ class TrainConfig:
     """plant and task (plants/systems)"""
     augmentation_group: str = "both"
     """observation augmentations: none, dynamics, controls or both"""
+    scale_reading: Literal["spec", "swapped"] = "spec"
+    """which reading of the thesis's Table 3.1 sets the augmentation scales (the system's
+    SCALE_READINGS; cartpole: spec = theta_dot^2 x 0.0002, theta_dot^3 x 0.0045 as SPEC.md,
+    swapped = 0.0045 and 0.0002). Saved in the actor file, so export and SIL rebuild the same
+    observation"""
     actor_hidden: tuple[int, ...] = (14,)
     """hidden layer widths of the actor"""
     critic_hidden: tuple[int, ...] = (64, 64)
@@ -113,6 +118,9 @@ class TrainConfig:
         need(is_known(self.system), f"system: unknown {self.system!r}; choose from {list(SYSTEM_NAMES)} "
              "or a dotted module path that defines SYSTEM")
         groups = get_system(self.system).augmentation_groups
+        readings = scale_readings(self.system)
+        need(self.scale_reading in readings,
+             f"scale_reading: unknown {self.scale_reading!r}; choose from {list(readings)}")
         need(self.augmentation_group in groups,
              f"augmentation_group: unknown {self.augmentation_group!r}; choose from {list(groups)}")
         need(self.activation in ACTIVATIONS, f"activation: unknown {self.activation!r}; choose from {list(ACTIVATIONS)}")

@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     cfg = json.loads((args.run / "config.json").read_text())
-    system = get_system(meta["system"])
+    system = get_system(meta["system"], meta["scale_reading"])
     steps = int(round(cfg["episode_seconds"] / system.control_dt()))
     res = evaluate_policy(mlp_policy(mlp), system, meta["augmentation_group"],
                           episodes=args.episodes, seed=args.seed, episode_steps=steps,

@@ -82,7 +82,7 @@ class Trainer:
     def __init__(self, cfg: TrainConfig):
         self.cfg = cfg.validate()
         self.run_dir = cfg.run_dir
-        self.system = get_system(cfg.system)
+        self.system = get_system(cfg.system, cfg.scale_reading)
         self.task_params = TaskParams(cfg.coupled_reward, cfg.sigma_switch)
         self.episode_steps = int(round(cfg.episode_seconds / self.system.control_dt()))
         self.wall_before = 0.0  # wall-clock of earlier sessions of a resumed run
@@ -139,7 +139,7 @@ class Trainer:
             if not config_path.is_file():
                 raise RunError(f"{self.run_dir}: nothing to resume (no config.json)")
             saved = TrainConfig.from_json(config_path.read_text())
-            for fld in ("system", "augmentation_group", "actor_hidden", "critic_hidden",
+            for fld in ("system", "augmentation_group", "scale_reading", "actor_hidden", "critic_hidden",
                         "activation", "n_envs", "n_steps"):
                 if getattr(saved, fld) != getattr(cfg, fld):
                     raise RunError(f"--resume: {fld} is {getattr(cfg, fld)} but the run was "
@@ -156,7 +156,8 @@ class Trainer:
         model.save(tmp)
         os.replace(tmp, self.run_dir / "model.zip")
         save_actor(self.run_dir / "actor.pt", actor_from_sb3(model.policy), system=self.cfg.system,
-                   augmentation_group=self.cfg.augmentation_group, activation=self.cfg.activation,
+                   augmentation_group=self.cfg.augmentation_group,
+                   scale_reading=self.cfg.scale_reading, activation=self.cfg.activation,
                    log_std=model.policy.log_std,
                    extra={"env_steps": int(model.num_timesteps), "episode_steps": self.episode_steps})
         _atomic_write(self.run_dir / "checkpoint.json", json.dumps({

@@ -14,7 +14,8 @@ from pathlib import Path
 import torch
 
 
-def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) -> Path:
+def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0,
+             scale_reading: str = "spec") -> Path:
     from stable_baselines3 import PPO
 
     from plants.batch_env import BatchedTask
@@ -24,7 +25,8 @@ def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) ->
     from training.actor import actor_from_sb3
 
     torch.manual_seed(seed)
-    env = BatchedVecEnv(BatchedTask(get_system("cartpole"), 8, augmentation_group=group))
+    env = BatchedVecEnv(BatchedTask(get_system("cartpole", scale_reading), 8,
+                                    augmentation_group=group))
     model = PPO("MlpPolicy", env, seed=seed, device="cpu", n_steps=16,
                 policy_kwargs=dict(net_arch=dict(pi=list(hidden), vf=[64, 64]),
                                    activation_fn=torch.nn.ELU))
@@ -37,8 +39,10 @@ def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) ->
     run_dir.mkdir(parents=True, exist_ok=True)
     model.save(run_dir / "model.zip")
     save_actor(run_dir / "actor.pt", actor_from_sb3(model.policy), system="cartpole",
-               augmentation_group=group, activation="elu", log_std=model.policy.log_std)
+               augmentation_group=group, scale_reading=scale_reading, activation="elu",
+               log_std=model.policy.log_std)
     (run_dir / "config.json").write_text(json.dumps(
-        {"system": "cartpole", "augmentation_group": group, "actor_hidden": list(hidden),
+        {"system": "cartpole", "augmentation_group": group, "scale_reading": scale_reading,
+         "actor_hidden": list(hidden),
          "activation": "elu", "fixture": True}, indent=2))
     return run_dir

@@ -6,9 +6,12 @@ elsewhere (a user's package, the test tree) is named by its dotted module path, 
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import pkgutil
+from typing import Mapping
 
+from plants.augment import rescaled
 from plants.system import System
 
 
@@ -20,8 +23,11 @@ SYSTEM_NAMES = _builtin_names()
 """the plants that ship with the toolchain"""
 
 
-def get_system(name: str) -> System:
-    """The system definition called ``name`` (a built-in name or a dotted module path)."""
+DEFAULT_SCALE_READING = "spec"
+"""the augmentation scales exactly as the system declares them"""
+
+
+def _module(name: str):
     module_name = f"{__name__}.{name}" if name in SYSTEM_NAMES else name
     if name not in SYSTEM_NAMES and "." not in name:
         raise ValueError(f"unknown system {name!r}; known systems: {list(SYSTEM_NAMES)} "
@@ -30,10 +36,29 @@ def get_system(name: str) -> System:
         module = importlib.import_module(module_name)
     except ImportError as exc:
         raise ValueError(f"system {name!r}: cannot import {module_name} ({exc})") from None
-    system = getattr(module, "SYSTEM", None)
-    if not isinstance(system, System):
+    if not isinstance(getattr(module, "SYSTEM", None), System):
         raise ValueError(f"system {name!r}: {module_name} defines no SYSTEM (a plants.system.System)")
-    return system
+    return module
+
+
+def scale_readings(name: str) -> dict[str, Mapping[str, float]]:
+    """A system's readings of its augmentation scales: name -> {augmentation: scale} overrides
+    of the declared scales (a module may define ``SCALE_READINGS``; "spec" is always one)."""
+    return {DEFAULT_SCALE_READING: {}, **getattr(_module(name), "SCALE_READINGS", {})}
+
+
+def get_system(name: str, scale_reading: str = DEFAULT_SCALE_READING) -> System:
+    """The system definition called ``name`` (a built-in name or a dotted module path), its
+    augmentation scales as ``scale_reading`` reads them."""
+    system = _module(name).SYSTEM
+    readings = scale_readings(name)
+    if scale_reading not in readings:
+        raise ValueError(f"system {name!r}: unknown scale reading {scale_reading!r}; "
+                         f"choose from {list(readings)}")
+    if not readings[scale_reading]:
+        return system
+    return dataclasses.replace(system, augmentations=rescaled(system.augmentations,
+                                                              readings[scale_reading]))
 
 
 def is_known(name: str) -> bool:

@@ -34,6 +34,15 @@ AUGMENTATIONS = {
         Augmentation("theta_dot_cubed", theta_dot**3, 0.0045),
     )
 }
+# Table 3.1 prints 0.0002 for theta_dot^2 and 0.0045 for a row labelled "theta_dot", which is
+# already observed. "spec" (SPEC.md, the scales above) reads that row as theta_dot^3. "swapped"
+# reads 0.0045 ~ 0.0652^2 and 0.0002 ~ 0.0652^3 (0.0652 is theta_dot's own scale, Table 2.4), so
+# theta_dot^2 and theta_dot^3 reach order 1 at the speeds the pole reaches (at 9 rad/s the spec
+# reading gives 0.016 and 3.3). Selected per run (TrainConfig.scale_reading), kept in the actor.
+SCALE_READINGS = {
+    "spec": {},
+    "swapped": {"theta_dot_sq": 0.0045, "theta_dot_cubed": 0.0002},
+}
 AUGMENTATION_GROUPS = {
     "none": (),
     "dynamics": ("cos_theta", "sin_theta", "theta_dot_sq"),  # eq. 3.1

@@ -120,7 +120,8 @@ def load_torch_policy(run_dir: Path):
     from common.actor_file import load_actor
 
     mlp, meta = load_actor(Path(run_dir) / "actor.pt")
-    return DeployablePolicy(get_system(meta["system"]), meta["augmentation_group"], mlp)
+    return DeployablePolicy(get_system(meta["system"], meta["scale_reading"]),
+                            meta["augmentation_group"], mlp)
 
 
 def load_c_policy(policy_dir: Path):
