@@ -93,7 +93,8 @@ class TrainConfig:
     """episodes of the cheaper evaluation run every ``eval_every`` iterations; only when it
     reaches the target is the full ``eval_episodes`` evaluation run"""
     eval_seed: int = 12345
-    """seed of the evaluation's initial states (distinct from training)"""
+    """base of the evaluations' seeds: each evaluation draws fresh initial states from this, the
+    run's seed, the iteration and its purpose (the seed used is in metrics.csv)"""
     checkpoint_every: int = 50
     """iterations between checkpoints (a checkpoint is also written on Ctrl-C and at the end)"""
     sim_threads: int = 0

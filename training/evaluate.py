@@ -2,6 +2,9 @@
 judged at time-out (terminated episodes fail), as SPEC.md's Table 2.3.
 
     python -m training.evaluate runs/<name> [--episodes 1000] [--seed 12345]
+
+The trainer draws every evaluation's seed from its ``eval_seed`` (12345 by default) and the
+iteration, never 12345 itself, so this command's default states are fresh for any run.
 """
 from __future__ import annotations
 

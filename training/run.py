@@ -31,7 +31,10 @@ METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "ep_return", "ep_length", "
                  "train_pole_stable", "train_pole_vertical", "train_pole_slow",
                  "train_cart_centered", "eval_pole_stable", "eval_pole_vertical",
                  "eval_pole_slow", "eval_cart_centered", "eval_terminated", "eval_episodes", "learning_rate",
-                 "kl", "action_std"]
+                 "kl", "action_std", "eval_seed"]
+
+# what an evaluation is for, mixed into its seed so that no two evaluations share initial states
+SCREEN, DECIDE, FINAL = 0, 1, 2
 
 
 class RunError(RuntimeError):
@@ -62,13 +65,15 @@ def _seed_everything(seed: int) -> None:
 
 
 def _drop_rows_after(metrics_csv: Path, env_steps: int) -> None:
-    """Forget the iterations trained after the last checkpoint (they are trained again)."""
+    """Forget the iterations trained after the last checkpoint (they are trained again); a file
+    from before a column was added gets today's header (the new column empty in old rows)."""
     if not metrics_csv.is_file():
         return
     with open(metrics_csv, newline="") as f:
-        rows = list(csv.DictReader(f))
+        reader = csv.DictReader(f)
+        rows = list(reader)
     kept = [r for r in rows if int(r["env_steps"]) <= env_steps]
-    if len(kept) == len(rows):
+    if len(kept) == len(rows) and reader.fieldnames == METRIC_FIELDS:
         return
     tmp = metrics_csv.with_name(metrics_csv.name + ".tmp")
     with open(tmp, "w", newline="") as f:
@@ -165,11 +170,18 @@ class Trainer:
             "steps_to_target": self.steps_to_target, "wall_to_target": self.wall_to_target,
         }, indent=2))
 
-    def evaluate(self, model: AdaptivePPO, episodes: int | None = None) -> EvalResult:
-        """Deterministic evaluation on fresh initial states (seeded apart from training)."""
+    def eval_seed(self, iteration: int, purpose: int) -> int:
+        """A different seed for every evaluation (from ``eval_seed``, the run's seed, the
+        iteration and the purpose), so each one sees initial states no other has seen and a
+        pass at 95% is a pass on fresh episodes, not on a replayed set the policy was tuned on."""
+        seq = np.random.SeedSequence([self.cfg.eval_seed, self.cfg.seed, iteration, purpose])
+        return int(seq.generate_state(1)[0])
+
+    def evaluate(self, model: AdaptivePPO, seed: int, episodes: int | None = None) -> EvalResult:
+        """Deterministic evaluation on the initial states of ``seed``."""
         return evaluate_policy(mlp_policy(actor_from_sb3(model.policy)), self.system,
                                self.cfg.augmentation_group, episodes=episodes or self.cfg.eval_episodes,
-                               seed=self.cfg.eval_seed, episode_steps=self.episode_steps,
+                               seed=seed, episode_steps=self.episode_steps,
                                task=self.task_params, nthread=self.cfg.sim_threads)
 
     # -- the loop ----------------------------------------------------------------------------
@@ -202,7 +214,8 @@ class Trainer:
                                 target=cfg.target_success)
         if interrupted:
             raise KeyboardInterrupt
-        final = self.last_eval if callback.done and self.last_eval else self.evaluate(model)
+        final = (self.last_eval if callback.done and self.last_eval
+                 else self.evaluate(model, self.eval_seed(callback.iteration, FINAL)))
         return RunResult(self.run_dir, int(model.num_timesteps), callback.wall_s(),
                          self.steps_to_target is not None, self.steps_to_target,
                          self.wall_to_target, final)
@@ -253,14 +266,17 @@ class _MetricsCallback(BaseCallback):
         if stats.episodes:
             row.update({f"train_{k}": v for k, v in rates.items()})
         if self.iteration % self.cfg.eval_every == 0:
-            res = self.trainer.evaluate(self.model, self.cfg.screen_episodes)
+            seed = self.trainer.eval_seed(self.iteration, SCREEN)
+            res = self.trainer.evaluate(self.model, seed, self.cfg.screen_episodes)
             target = self.cfg.target_success
-            if target is not None and res.success >= target:
-                res = self.trainer.evaluate(self.model)  # the full evaluation decides
+            if target is not None and res.success >= target:  # the full evaluation decides
+                seed = self.trainer.eval_seed(self.iteration, DECIDE)
+                res = self.trainer.evaluate(self.model, seed)
             self.trainer.last_eval = res
             row.update({f"eval_{k}": v for k, v in res.rates.items()})
             row["eval_terminated"] = res.terminated / res.episodes
             row["eval_episodes"] = res.episodes
+            row["eval_seed"] = seed
             self.logger.record("eval/pole_stable", res.success)
             if target is not None and res.success >= target:
                 if self.trainer.steps_to_target is None:
