@@ -33,6 +33,9 @@ def parse(argv):
                     help="a finished trial whose config changed since: refuse (default) or rerun")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--no-cost", action="store_true", help="skip the Cortex-M4F cost columns")
+    ap.add_argument("--from-tables", action="store_true",
+                    help="report: rebuild from the tables committed beside the report (results.csv, "
+                         "curves.csv.gz, capacity.csv, report.json) instead of the trial folders")
     args = ap.parse_args(argv)
     if args.full:
         args.budget = "full"
@@ -78,15 +81,21 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  failed: {name}: {err}", file=sys.stderr)
     if args.command in ("report", "all"):
         out = args.out or DEFAULT_OUT
-        if (args.command == "report" and (out / "REPORT.md").is_file()
+        if (args.command == "report" and not args.from_tables and (out / "REPORT.md").is_file()
                 and not any((sweep_dir / "trials").glob("*/result.json"))):
             # a fresh checkout has the committed report but not the trials it was made from
             print(f"error: {sweep_dir} holds no finished trial, so a new report would replace "
                   f"{out / 'REPORT.md'} with an empty one; run the sweep first (`make report`) "
-                  "or pass --sweep-dir / --out", file=sys.stderr)
+                  "or pass --sweep-dir / --out, or --from-tables to rebuild it from its committed "
+                  "tables", file=sys.stderr)
             return 2
-        path = write_report(sweep_dir, out, budget, args.keys,
-                            measure_cost=False if args.no_cost else None)
+        try:
+            path = write_report(sweep_dir, out, budget, args.keys,
+                                measure_cost=False if args.no_cost else None,
+                                from_tables=args.from_tables and args.command == "report")
+        except FileNotFoundError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         print(f"report: {path}")
     return 1 if errors else 0
 

@@ -13,8 +13,8 @@ import pandas as pd
 
 from reports import experiments as E
 from reports import figures, thesis
-from reports.tables import (PLATEAU_MAX_STABLE, PLATEAU_MAX_TERMINATED, PLATEAU_MIN_EVALS,
-                            PLATEAU_MIN_FAST, build_tables, summarize)
+from reports.tables import (PLATEAU_LEVEL, PLATEAU_MAX_STABLE, PLATEAU_MIN_STEPS, PLATEAU_SMOOTH,
+                            build_tables, summarize, with_plateau)
 
 DEFAULT_OUT = Path("reports/cartpole")
 
@@ -92,8 +92,17 @@ def _speed_table(results: pd.DataFrame, experiment: str) -> list[str]:
 
 def _comparison_table(comps: list[thesis.Comparison]) -> list[str]:
     mark = {True: "yes", False: "**no**", None: "open"}
-    return _md_table(["claim", "thesis", "ours", "reproduced?", "verdict"],
-                     [[c.claim, c.thesis, c.ours, mark[c.reproduced], c.verdict] for c in comps])
+    p = lambda c: "-" if c.p_value is None or math.isnan(c.p_value) else f"{c.p_value:.2g}"  # noqa: E731
+    return _md_table(["claim", "thesis", "ours", "reproduced?", "p (exact rank test)", "verdict"],
+                     [[c.claim, c.thesis, c.ours, mark[c.reproduced], p(c), c.verdict] for c in comps])
+
+
+def _rules() -> list[str]:
+    return (["## Verdict rules", "",
+             "Every verdict below follows these rules (reports/thesis.py `RULES`, pinned by "
+             "tests/reports/test_verdict_rules.py); *yes* means reproduced, **no** not "
+             "reproduced, *open* not decided by this data.", ""]
+            + [f"{i}. {r}" for i, r in enumerate(thesis.RULES, 1)] + [""])
 
 
 def _capacity_table(cap: pd.DataFrame) -> list[str]:
@@ -134,35 +143,79 @@ def _coupled_table(results: pd.DataFrame) -> list[str]:
                       "spinning-pole plateau"], rows)
 
 
+COST_FIELDS = ("params", "checkpoint_bytes", "actor_bytes", "c_weights_bytes", "m4f_flash_bytes",
+               "m4f_instructions_mean", "m4f_instructions_max", "network_computations")
+
+
+def _from_tables(out_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict, dict]:
+    """results, curves, costs and the sweep's provenance from a report folder's committed tables
+    (results.csv, curves.csv.gz, capacity.csv, report.json): a report rebuilt where the trial
+    folders are not (a fresh checkout), with today's verdict rules and plateau definition."""
+    for name in ("results.csv", "curves.csv.gz", "report.json"):
+        if not (out_dir / name).is_file():
+            raise FileNotFoundError(f"{out_dir / name}: no committed table to rebuild from")
+    results = pd.read_csv(out_dir / "results.csv")
+    curves = pd.read_csv(out_dir / "curves.csv.gz")
+    results = with_plateau(results, curves)
+    costs = {}
+    if (out_dir / "capacity.csv").is_file():
+        for _, r in pd.read_csv(out_dir / "capacity.csv").iterrows():
+            costs[r["config"]] = {k: r[k] for k in COST_FIELDS if k in r and pd.notna(r[k])}
+    return results, curves, costs, json.loads((out_dir / "report.json").read_text()).get("sweep", {})
+
+
 def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERIMENT_KEYS,
-                 measure_cost: bool | None = None, log=print) -> Path:
+                 measure_cost: bool | None = None, log=print, from_tables: bool = False) -> Path:
+    """REPORT.md and its tables from the trials in ``sweep_dir``, or (``from_tables``) from the
+    tables an earlier report left in ``out_dir``."""
     from reports.cost import capacity_costs
 
     sweep_dir, out_dir = Path(sweep_dir), Path(out_dir)
-    rows = E.plan(budget, tuple(keys))
-    results, curves = build_tables(sweep_dir, rows, budget)
+    base = E.base_config()
+    tv = {**E.PRESETS[E.PRESET], **budget.trainer}
+    if from_tables:
+        results, curves, costs, sweep = _from_tables(out_dir)
+        cost_note = sweep.get("cost_note", "cost columns from capacity.csv")
+    else:
+        rows = E.plan(budget, tuple(keys))
+        results, curves = build_tables(sweep_dir, rows, budget)
+        measure = budget.cost if measure_cost is None else measure_cost
+        costs, cost_note = capacity_costs(results, sweep_dir, measure, log=log) \
+            if "capacity" in keys else ({}, "")
+        done = results.drop_duplicates("trial")
+        sweep = {"sweep_dir": str(sweep_dir), "commit": _git_commit(),
+                 "date": dt.date.today().isoformat(),
+                 "machine": f"{platform.node()}, {os.cpu_count()} CPUs", "cost_note": cost_note,
+                 "extended_trials": _extended(sweep_dir, done["trial"]),
+                 "recipe": {k: tv.get(k, getattr(base, k)) for k in
+                            ("n_envs", "n_steps", "eval_every", "screen_episodes", "eval_episodes")}}
     out_dir.mkdir(parents=True, exist_ok=True)
     fig_dir = out_dir / "figures"
-    measure = budget.cost if measure_cost is None else measure_cost
-    costs, cost_note = capacity_costs(results, sweep_dir, measure, log=log) \
-        if "capacity" in keys else ({}, "")
     cap = thesis.capacity_rows(results, costs)
     comps = thesis.compare_all(results, cap, thesis_budget=budget.name == "full")
     exps = E.experiments(budget)
-    base = E.base_config()
-    tv = {**E.PRESETS[E.PRESET], **budget.trainer}
+    tv = {**tv, **sweep.get("recipe", {})}  # the recipe the trials ran with
     n_envs, n_steps = tv.get("n_envs", base.n_envs), tv.get("n_steps", base.n_steps)
     done = results.drop_duplicates("trial")
     n_done = int((done["status"] == "done").sum())
     total_wall = float(done["wall_s"].fillna(0).sum())
     results.to_csv(out_dir / "results.csv", index=False)
-    curves.to_csv(out_dir / "curves.csv.gz", index=False, compression="gzip")
+    cap.to_csv(out_dir / "capacity.csv", index=False)
+    if not from_tables:
+        curves.to_csv(out_dir / "curves.csv.gz", index=False, compression="gzip")
 
     L: list[str] = []
-    L += ["# Cartpole: the thesis's results, reproduced on our MuJoCo cart-pole", "",
-          f"Generated by `python -m reports report --budget {budget.name}` on "
-          f"{dt.date.today().isoformat()} at commit `{_git_commit()}` from `{sweep_dir}`.", "",
-          "## Budget of this report", "",
+    origin = (f"Rebuilt by `python -m reports report --budget {budget.name} --from-tables` on "
+              f"{dt.date.today().isoformat()} at commit `{_git_commit()}` from the committed tables "
+              f"beside it (results.csv, curves.csv.gz, capacity.csv), which the sweep "
+              f"`{sweep.get('sweep_dir', '?')}` produced at commit `{sweep.get('commit', '?')}` on "
+              f"{sweep.get('date', '?')}; its trial folders were not at hand, so the verdicts and "
+              "the plateau are recomputed from those tables." if from_tables else
+              f"Generated by `python -m reports report --budget {budget.name}` on "
+              f"{sweep['date']} at commit `{sweep['commit']}` from `{sweep_dir}`.")
+    L += ["# Cartpole: the thesis's results, reproduced on our MuJoCo cart-pole", "", origin, ""]
+    L += _rules()
+    L += ["## Budget of this report", "",
           f"**{budget.name}**: {budget.description}.", "",
           "- env steps per trial: " + "; ".join(
               f"{', '.join(ks)}: {steps:,} (= {steps / (n_envs * n_steps):.0f} of our iterations of "
@@ -170,7 +223,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
               "iterations of 196,608 steps)" for steps, ks in _steps_by_budget(budget, keys)),
           "- seeds: " + ", ".join(f"{k} {v}" for k, v in budget.seeds.items() if k in keys),
           f"- trials finished: {n_done} of {len(done)} planned; their wall-clock adds up to "
-          f"{_duration(total_wall)} ({platform.node()}, {os.cpu_count()} CPUs)",
+          f"{_duration(total_wall)} ({sweep.get('machine', '?')})",
           f"- recipe: preset `{E.PRESET}` from training/presets.py, as it was when the trials ran "
           f"(each trial's config.json holds its exact values)", ""]
     if budget.name != "full":
@@ -186,8 +239,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
               "tables count them as not finished. Re-run the sweep to complete them.", ""]
     L += ["## The thesis's numbers and ours", "",
           "Thesis numbers are in its iterations (16,384 agents x 12 steps); ours in env steps, "
-          "so only ratios, orderings and success rates are compared. A ratio \"has a similar size\" "
-          f"when ours is within {thesis.SIZE_FACTOR:g}x of the thesis's.", ""]
+          "so only ratios, orderings and success rates are compared, by the verdict rules above.", ""]
     all_comps = [c for k in keys for c in comps[k]]
     L += _comparison_table(all_comps)
 
@@ -225,11 +277,15 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
               "", f"![baseline vs 4 pi](figures/"
               f"{figures.fig_coupled_best(curves, fig_dir / 'coupled_best.png', best).name})", ""]
         L += _coupled_table(results)
-        L += [f"Spinning-pole plateau (our definition, a heuristic): at least {PLATEAU_MIN_EVALS} "
-              f"consecutive evaluations with pole-stable success <= {PLATEAU_MAX_STABLE:.0%}, rail "
-              f"terminations <= {PLATEAU_MAX_TERMINATED:.0%} and >= {PLATEAU_MIN_FAST:.0%} of the "
-              "episodes ending with a fast pole: the cart stays on the rail while the pole keeps "
-              "turning. The thesis saw it in its pole-position reward curve.", ""]
+        L += [f"Spinning-pole plateau: the per-step training reward (mean over {PLATEAU_SMOOTH} "
+              f"iterations) at or above {PLATEAU_LEVEL:.0%} of what a pole turning at constant speed "
+              "with the cart centred collects under the run's reward (6.46 per step uncoupled, "
+              "5.83 with sigma_switch = 4 pi, 3.99 with (0.2 pi)^2), while the deterministic "
+              f"pole-stable success stays below {PLATEAU_MAX_STABLE:.0%}, for at least "
+              f"{PLATEAU_MIN_STEPS / 1e6:g}M env steps. The thesis saw it in its pole-position "
+              "reward curve; our metrics hold the summed reward, so the level is set per reward. "
+              "Validated on this sweep: it flags every run that ended its budget below 95% and "
+              "none of the runs that reached 95% within 2M steps.", ""]
     L += ["## Method", "",
           "- Each trial is one `Trainer(TrainConfig(...)).run()` in a Ray task (1 CPU, one torch "
           "and one MuJoCo thread), its run folder under the sweep directory; the tables "
@@ -244,7 +300,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
           *([f"- {len(ext)} trial(s) first ran to a smaller env-step budget and were continued "
              "from their last checkpoint when the budget grew (fresh episodes and random stream "
              "from there; `extended_from` in their trial.json): " + ", ".join(ext) + "."]
-            if (ext := _extended(sweep_dir, done["trial"])) else []),
+            if (ext := sweep.get("extended_trials")) else []),
           "- Curves: median over seeds, band from min to max; a run that stopped at its target is "
           "held at its last evaluation.",
           "- Choices the thesis leaves open, made here:", *[f"  - {c}" for c in E.CHOICES],
@@ -262,6 +318,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
     (out_dir / "report.json").write_text(json.dumps({
         "budget": budget.name, "env_steps_per_trial": budget.env_steps(),
         "env_steps_by_experiment": {k: budget.env_steps(k) for k in keys}, "trials_finished": n_done,
-        "trials_planned": len(done), "comparisons": {k: [c.__dict__ for c in comps[k]] for k in keys},
+        "trials_planned": len(done), "sweep": sweep,
+        "comparisons": {k: [c.__dict__ for c in comps[k]] for k in keys},
     }, indent=2, default=str))
     return path

@@ -14,6 +14,9 @@ report: $(VENV_STAMP) ## run (or resume) the cartpole sweeps on Ray and write re
 report-only: $(VENV_STAMP) ## rebuild REPORT.md, tables and figures from the finished trials, without training
 	$(PY) -m reports report --budget $(REPORT_BUDGET) --out $(REPORT_OUT) $(REPORT_ARGS)
 
+report-tables: $(VENV_STAMP) ## rebuild REPORT.md and figures from the tables committed beside it (no trial folders needed)
+	$(PY) -m reports report --budget $(REPORT_BUDGET) --out $(REPORT_OUT) --from-tables $(REPORT_ARGS)
+
 report-plan: $(VENV_STAMP) ## list the trials `make report` would run, and its budget
 	$(PY) -m reports plan --budget $(REPORT_BUDGET) $(REPORT_ARGS)
 
@@ -21,4 +24,4 @@ report-quick: $(VENV_STAMP) ## smoke version of `make report` (toy budget, minut
 	rm -rf $(REPORT_QUICK_DIR)
 	$(PY) -m reports all --budget quick --sweep-dir $(REPORT_QUICK_DIR)/sweep --out $(REPORT_QUICK_DIR) --no-progress $(REPORT_ARGS)
 
-.PHONY: report report-only report-plan report-quick
+.PHONY: report report-only report-tables report-plan report-quick

@@ -28,14 +28,39 @@ RESULT_COLUMNS = [
     "spinning_plateau", "plateau_from_steps", "plateau_to_steps", "run_dir"]
 KEYS = ["experiment", "config", "seed"]
 
-# The "spinning pole" plateau (thesis 4.3.2): the deterministic policy keeps the cart on the rail
-# but the pole is still moving fast at time-out, for a stretch of evaluations, before (or
-# instead of) swinging up and holding. The thesis shows it in a reward curve; we define it on
-# our evaluation rates (a heuristic, stated in the report):
-PLATEAU_MIN_EVALS = 3
-PLATEAU_MAX_STABLE = 0.10
-PLATEAU_MAX_TERMINATED = 0.10
-PLATEAU_MIN_FAST = 0.80
+# The "spinning pole" plateau (thesis 4.3.2): the policy keeps the cart centred and turns the pole
+# over the top again and again, collecting about half the pole-position reward, for hundreds of
+# iterations before (or instead of) learning to catch and hold it. The thesis saw it in its
+# pole-position reward curve; our metrics log the summed reward per episode, so the curve used is
+# the per-step training reward, against the level a pole turning at constant speed with the cart
+# at the centre collects under the run's own reward (so coupled rewards get their own level):
+PLATEAU_LEVEL = 0.93
+"""fraction of that turning-pole level the per-step reward must reach (6.0 of 6.46 uncoupled)"""
+PLATEAU_MAX_STABLE = 0.5
+"""...while the deterministic pole-stable success stays below this"""
+PLATEAU_MIN_STEPS = 2_000_000
+"""...for at least this many env steps. Validated on the committed local sweep: every run that
+ended its budget below 95% holds it for >= 4.4M steps, every augmented 2x64 and controls-only run
+(95% within 2M steps) for <= 1.0M (tests/reports/test_plateau.py)"""
+PLATEAU_SMOOTH = 20
+"""iterations of the rolling mean over the per-step reward (episodes end in few iterations)"""
+
+
+def spin_level(coupled_reward: bool = False, sigma_switch: float | None = None,
+               system: str = "cartpole") -> float:
+    """Per-step reward of a pole turning at constant speed (angle uniform over a turn, 2 pi
+    rad/s) with the cart at rest at the centre, under the given reward."""
+    from plants.system import TaskParams
+    from plants.systems import get_system
+
+    sysdef = get_system(system)
+    n = 3600
+    state = np.zeros((n, sysdef.n_state))
+    state[:, 1] = np.linspace(-np.pi, np.pi, n, endpoint=False)
+    state[:, 3] = 2 * np.pi
+    params = TaskParams(bool(coupled_reward), float(sigma_switch)) if coupled_reward and sigma_switch \
+        else TaskParams()
+    return float(sysdef.reward(state, np.zeros((n, sysdef.n_action)), params).mean())
 
 
 def read_metrics(run_dir: Path) -> pd.DataFrame | None:
@@ -63,29 +88,54 @@ def first_crossing(df: pd.DataFrame, level: float) -> tuple[float, float, float]
     return float(r["env_steps"]), float(r["wall_s"]), float(r["iteration"])
 
 
-def spinning_plateau(df: pd.DataFrame) -> tuple[float, float] | None:
-    """(from, to) env steps of the longest run of >= PLATEAU_MIN_EVALS evaluations that show
-    the spinning pole, or None."""
-    if df is None or "eval_pole_slow" not in df:
+def spinning_plateau(df: pd.DataFrame, level: float | None = None) -> tuple[float, float] | None:
+    """(from, to) env steps of the longest stretch of evaluations, lasting >= PLATEAU_MIN_STEPS,
+    in which the per-step training reward (rolling mean) is at or above ``PLATEAU_LEVEL`` x
+    ``level`` (default: the uncoupled turning-pole level) and the deterministic pole-stable
+    success below PLATEAU_MAX_STABLE; None if there is none."""
+    if df is None or "eval_pole_stable" not in df or "ep_return" not in df:
         return None
-    ev = df[df["eval_pole_stable"].notna()]
-    if ev.empty:
+    level = spin_level() if level is None else level
+    df = df.sort_values("iteration")
+    per_step = (df["ep_return"] / df["ep_length"]).rolling(PLATEAU_SMOOTH, min_periods=1).mean()
+    ev = df["eval_pole_stable"].notna().to_numpy()
+    if not ev.any():
         return None
-    flag = ((ev["eval_pole_stable"] <= PLATEAU_MAX_STABLE)
-            & (ev["eval_terminated"] <= PLATEAU_MAX_TERMINATED)
-            & ((1 - ev["eval_pole_slow"]) >= PLATEAU_MIN_FAST)).to_numpy()
-    steps = ev["env_steps"].to_numpy()
-    best, start = None, None
+    flag = ((per_step.to_numpy()[ev] >= PLATEAU_LEVEL * level)
+            & (df["eval_pole_stable"].to_numpy()[ev] < PLATEAU_MAX_STABLE))
+    steps = df["env_steps"].to_numpy()[ev]
+    interval = float(np.median(np.diff(steps))) if len(steps) > 1 else float(steps[0])
+    best = None
+    start = None
     for i, f in enumerate(list(flag) + [False]):
         if f and start is None:
             start = i
         elif not f and start is not None:
-            if i - start >= PLATEAU_MIN_EVALS and (best is None or i - start > best[1] - best[0]):
-                best = (start, i)
+            span = (float(steps[start]) - interval, float(steps[i - 1]))  # from the evaluation before
+            if span[1] - span[0] >= PLATEAU_MIN_STEPS and (best is None or
+                                                           span[1] - span[0] > best[1] - best[0]):
+                best = span
             start = None
-    if best is None:
-        return None
-    return float(steps[best[0]]), float(steps[best[1] - 1])
+    return best
+
+
+def run_spin_level(rec: dict) -> float:
+    """The turning-pole level of one results row's reward."""
+    return spin_level(bool(rec.get("coupled_reward")), _num(rec.get("sigma_switch")))
+
+
+def with_plateau(results: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
+    """The plateau columns recomputed from the curves (e.g. the committed tables, when the trial
+    folders are not at hand, or after the definition changed)."""
+    out = results.copy()
+    groups = {k: g for k, g in curves.groupby("trial")} if "trial" in curves else {}
+    for i, rec in out.iterrows():
+        g = groups.get(rec["trial"])
+        plat = spinning_plateau(g.drop_duplicates("iteration", keep="last"), run_spin_level(rec)) \
+            if g is not None and rec["status"] == "done" else None
+        out.at[i, "spinning_plateau"] = None if g is None else plat is not None
+        out.at[i, "plateau_from_steps"], out.at[i, "plateau_to_steps"] = plat or (None, None)
+    return out
 
 
 def _num(v):
@@ -131,7 +181,7 @@ def trial_row(row: PlanRow, run_dir: Path, budget: Budget) -> tuple[dict, pd.Dat
         rec["best_eval_pole_stable"] = float(ev.max()) if not ev.empty else None
         term = df["terminated"].dropna()
         rec["train_terminated_last"] = float(term.iloc[-1]) if not term.empty else None
-        plat = spinning_plateau(df)
+        plat = spinning_plateau(df, run_spin_level(rec))
         rec["spinning_plateau"] = plat is not None
         if plat:
             rec["plateau_from_steps"], rec["plateau_to_steps"] = plat

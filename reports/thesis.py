@@ -2,8 +2,8 @@
 
 Thesis numbers are iterations of 196,608 env steps; ours are env steps. Only unit-free
 quantities are compared: ratios (augmented / naive steps to 95%), orderings, success/fail per
-size, and differences in success rates. A ratio "has the same size" when ours is within a
-factor of ``SIZE_FACTOR`` of the thesis's.
+size, and differences in success rates. The rules a verdict follows are ``RULES``, printed at the
+top of every report; the tests pin them (tests/reports/test_verdict_rules.py).
 """
 from __future__ import annotations
 
@@ -14,10 +14,45 @@ import numpy as np
 import pandas as pd
 
 from reports.experiments import arch
+from reports.ranktest import mann_whitney_exact
 
 SIZE_FACTOR = 2.0
+"""a ratio is the thesis's size when ours is within this factor of it, on either side"""
+MIN_SEEDS = 5
+"""seeds per arm below which a comparison reads "open", whatever it shows"""
+ALPHA = 0.05
+"""a direction counts (with >= MIN_SEEDS per arm) only when the exact rank test's p is below this"""
+MIN_SIZE_SEEDS = 3
+"""seeds per size for a capacity verdict; a size succeeds when a majority of them reach 95%"""
 RATE_TOLERANCE = 0.05
 """success-rate differences within 5 points count as "about the same" """
+
+RULES = [
+    f"**Seeds.** A comparison of two arms is decided only with at least {MIN_SEEDS} seeds per arm; "
+    f"with fewer it reads *open*, whatever it shows, with the two-sided p-value of an exact "
+    "Mann-Whitney rank test beside it (runs that did not reach 95% rank as the slowest, tied).",
+    f"**Direction.** With {MIN_SEEDS} or more seeds per arm a difference in the thesis's direction "
+    f"counts only when that test gives p < {ALPHA:g}; otherwise it is *open*. The opposite "
+    f"direction at p < {ALPHA:g} is *no*.",
+    f"**Size.** A ratio (medians of ours against the thesis's) is *reproduced* only when ours lies "
+    f"within {SIZE_FACTOR:g}x of the thesis's on both sides: an effect more than {SIZE_FACTOR:g}x "
+    "larger than the thesis's is not a reproduction any more than one more than "
+    f"{SIZE_FACTOR:g}x smaller (*no*, same direction). A censored ratio (the slower arm's median "
+    "did not reach 95% within the budget) is a bound: *open* unless the bound alone falls outside "
+    "the band.",
+    f"**Smallest size.** A size succeeds when a majority of its seeds (at least {MIN_SIZE_SEEDS}) "
+    "reach 95%. The smallest success is a result only when a smaller size in the grid failed by the "
+    "same rule; otherwise the grid, not the data, decided it: *open*.",
+    "**Spinning-pole plateau.** The per-step training reward (rolling mean) holds at or above "
+    "93% of what a pole turning at constant speed with the cart centred collects under the run's "
+    "reward, while the deterministic pole-stable success stays below 50%, for at least 2M env "
+    "steps. Validated on the committed sweep: it flags every run that ended its budget below 95% "
+    "and none of the runs that reached 95% within 2M steps.",
+    "**Wall-clock.** Reported, never judged: the trials shared the machine (several at a time, "
+    "other work beside them), so their wall-clock ratios are not measurements of the method.",
+    "**Coupled rewards.** A success drop is judged only against a baseline that learned the task "
+    "(at least 50% in the mean), by the seed and direction rules above.",
+]
 
 SPEED = {"augmented": 250, "naive": 1350}
 SPREAD_99 = {"augmented": (100, 350), "naive": (800, 1600)}
@@ -57,7 +92,9 @@ class Comparison:
     ours: str
     verdict: str
     reproduced: bool | None
-    """True: same direction and size; False: not reproduced; None: not measurable here"""
+    """True: same direction and size; False: not reproduced; None: open (not decided here)"""
+    p_value: float | None = None
+    """two-sided exact Mann-Whitney p of the two arms, where the claim compares two arms"""
 
 
 def ratio_of_medians(a: np.ndarray, b: np.ndarray, b_cap: float | None = None) -> Measure:
@@ -76,34 +113,55 @@ def ratio_of_medians(a: np.ndarray, b: np.ndarray, b_cap: float | None = None) -
 
 
 def judge_ratio(what: str, thesis_ratio: float, ours: Measure) -> tuple[str, bool | None]:
+    """Direction and size of a ratio against the thesis's, before the seed rules (``decide``)."""
     if ours.value is None and ours.bound == "=":
         return f"{what}: not measurable in this sweep (too few runs reached 95%).", None
     if ours.value is None and ours.bound == ">":
         return (f"{what}: opposite direction: the first group did not reach 95% within the "
                 f"budget (in the median). Not reproduced.", False)
     r = ours.value
+    lo, hi = thesis_ratio / SIZE_FACTOR, thesis_ratio * SIZE_FACTOR
     if ours.bound == "<":
         if r is None or r >= 1:
             return (f"{what}: the slower group mostly did not reach 95% within the budget; "
                     f"not enough to compare with the thesis's {thesis_ratio:.2f}.", None)
-        if r <= thesis_ratio * SIZE_FACTOR:
-            return (f"{what}: same direction, and at least {1 / r:.1f}x (thesis "
-                    f"{1 / thesis_ratio:.1f}x): a bound, because the slower group mostly did not "
-                    f"reach 95% within the budget.", True)
-        return (f"{what}: same direction (at least {1 / r:.1f}x, thesis {1 / thesis_ratio:.1f}x); "
-                f"the size is unknown because the slower group mostly did not reach 95% within "
-                f"the budget.", None)
+        if r < lo:
+            return (f"{what}: same direction, but at least {1 / r:.1f}x (thesis "
+                    f"{1 / thesis_ratio:.1f}x): more than {SIZE_FACTOR:g}x larger than the thesis's "
+                    f"effect even as a bound. Not reproduced (size).", False)
+        return (f"{what}: same direction, at least {1 / r:.1f}x (thesis {1 / thesis_ratio:.1f}x); "
+                f"a bound, because the slower group mostly did not reach 95% within the budget, "
+                f"so the size is open.", None)
     same_dir = (r < 1) == (thesis_ratio < 1)
     if not same_dir:
         return (f"{what}: opposite direction (ours {r:.2f}, thesis {thesis_ratio:.2f}). "
                 f"Not reproduced.", False)
-    f = r / thesis_ratio
-    if 1 / SIZE_FACTOR <= f <= SIZE_FACTOR:
+    if lo <= r <= hi:
         return (f"{what}: same direction and similar size (ours {r:.2f}, thesis "
-                f"{thesis_ratio:.2f}).", True)
+                f"{thesis_ratio:.2f}, within {SIZE_FACTOR:g}x).", True)
     size = "smaller" if abs(math.log(r)) < abs(math.log(thesis_ratio)) else "larger"
     return (f"{what}: same direction, but the effect is {size} here (ours {r:.2f}, thesis "
-            f"{thesis_ratio:.2f}, more than {SIZE_FACTOR:g}x apart).", None if size == "smaller" else True)
+            f"{thesis_ratio:.2f}, more than {SIZE_FACTOR:g}x apart). Not reproduced (size).", False)
+
+
+def _p_text(p: float, n_a: int, n_b: int) -> str:
+    return ("" if p is None or math.isnan(p) else
+            f" Exact Mann-Whitney p = {p:.2g} ({n_a} vs {n_b} seeds).")
+
+
+def decide(verdict: str, ok: bool | None, a: np.ndarray, b: np.ndarray
+           ) -> tuple[str, bool | None, float]:
+    """The seed and direction rules (``RULES``) over a verdict of arms ``a`` and ``b``: fewer than
+    MIN_SEEDS per arm is open; a difference without p < ALPHA is open. Returns (verdict, ok, p)."""
+    p = mann_whitney_exact(a, b)
+    n_a, n_b = len(a), len(b)
+    if min(n_a, n_b) < MIN_SEEDS:
+        return (f"Open: fewer than {MIN_SEEDS} seeds per arm ({n_a} vs {n_b}). As measured: "
+                f"{verdict}" + _p_text(p, n_a, n_b)), None, p
+    if ok is not None and not p < ALPHA:
+        return (f"Open: the arms do not differ at p < {ALPHA:g}. As measured: {verdict}"
+                + _p_text(p, n_a, n_b)), None, p
+    return verdict + _p_text(p, n_a, n_b), ok, p
 
 
 def _vals(results: pd.DataFrame, experiment: str, where, column: str = "steps_to_95") -> np.ndarray:
@@ -135,12 +193,12 @@ def compare_speed(results: pd.DataFrame) -> list[Comparison]:
     out = []
     t_ratio = SPEED["augmented"] / SPEED["naive"]
     m = ratio_of_medians(aug, nai, _cap(results, "speed", "naive", "env_steps"))
-    verdict, ok = judge_ratio("Augmented vs naive steps to 95%", t_ratio, m)
+    verdict, ok, p = decide(*judge_ratio("Augmented vs naive steps to 95%", t_ratio, m), aug, nai)
     out.append(Comparison(
         "Steps to 95% pole-stable, augmented vs naive (median)",
         f"~{SPEED['augmented']} vs ~{SPEED['naive']} iterations: ratio {t_ratio:.2f} (81% fewer)",
         f"{_spread(aug)} vs {_spread(nai)} (min / median / max): ratio {m.fmt(lambda v: f'{v:.2f}')}",
-        verdict, ok))
+        verdict, ok, p))
     aug99 = _vals(results, "speed", lambda d: d["obs"] == "augmented", "steps_to_99")
     nai99 = _vals(results, "speed", lambda d: d["obs"] == "naive", "steps_to_99")
     ta, tn = (SPREAD_99["augmented"][1] - SPREAD_99["augmented"][0],
@@ -174,6 +232,9 @@ def compare_speed(results: pd.DataFrame) -> list[Comparison]:
                f"{int(np.isfinite(nai99).sum())}/{len(nai99)} naive runs"
         verdict = "Not measurable: not every run (or too few runs) reached 99% within the budget."
         ok = None
+    if min(len(aug99), len(nai99)) < MIN_SEEDS:
+        verdict, ok = (f"Open: fewer than {MIN_SEEDS} seeds per arm ({len(aug99)} vs "
+                       f"{len(nai99)}). As measured: {verdict}"), None
     out.append(Comparison("Spread of the runs, first/last to 99% success",
                           f"augmented 100/350 (spread {ta}), naive 800/1600 (spread {tn}) iterations",
                           ours, verdict, ok))
@@ -183,9 +244,11 @@ def compare_speed(results: pd.DataFrame) -> list[Comparison]:
     fmt = lambda v: "not reached" if math.isinf(v) else f"{v:.0f} s"  # noqa: E731
     ours = (f"median {fmt(np.median(wa)) if len(wa) else '-'} vs {fmt(np.median(wn)) if len(wn) else '-'}: "
             f"ratio {wm.fmt(lambda v: f'{v:.2f}')}")
-    verdict, ok = judge_ratio("Wall-clock (thesis: the same ratio in iterations)", t_ratio, wm)
+    verdict, _ = judge_ratio("as measured", t_ratio, wm)
+    p = mann_whitney_exact(wa, wn)
     out.append(Comparison("Wall-clock to 95%, augmented vs naive", "not reported (iterations only)",
-                          ours, verdict, ok))
+                          ours, "Not judged: the trials shared the machine, so wall-clock ratios are "
+                          f"indicative only ({verdict})" + _p_text(p, len(wa), len(wn)), None, p))
     return out
 
 
@@ -201,11 +264,11 @@ def compare_knockouts(results: pd.DataFrame) -> list[Comparison]:
             continue
         t = KNOCKOUTS[g] / KNOCKOUTS["none"]
         m = ratio_of_medians(v[g], v["none"], _cap(results, "knockouts", "naive", "env_steps"))
-        verdict, ok = judge_ratio(f"{g} vs naive", t, m)
+        verdict, ok, p = decide(*judge_ratio(f"{g} vs naive", t, m), v[g], v["none"])
         out.append(Comparison(f"{g} vs naive, steps to 95% (median)",
                               f"~{KNOCKOUTS[g]} vs ~{KNOCKOUTS['none']} iterations: ratio {t:.2f}",
                               f"{_spread(v[g])} vs {_spread(v['none'])}: ratio "
-                              f"{m.fmt(lambda x: f'{x:.2f}')}", verdict, ok))
+                              f"{m.fmt(lambda x: f'{x:.2f}')}", verdict, ok, p))
     if len(v["dynamics"]) and len(v["controls"]):
         md, mc = np.median(v["dynamics"]), np.median(v["controls"])
         if math.isinf(md) and math.isinf(mc):
@@ -214,18 +277,31 @@ def compare_knockouts(results: pd.DataFrame) -> list[Comparison]:
             verdict, ok = "Same ordering: the dynamics group alone learns faster than the controls group.", True
         else:
             verdict, ok = "Not reproduced: the controls group alone is as fast or faster here.", False
+        verdict, ok, p = decide(verdict, ok, v["dynamics"], v["controls"])
         out.append(Comparison("Ordering of the single groups", "dynamics (209) < controls (669)",
                               f"dynamics {_fmt_steps(md)} vs controls {_fmt_steps(mc)} (median)",
-                              verdict, ok))
+                              verdict, ok, p))
     return out
 
 
-def smallest_success(cap: pd.DataFrame, obs: str) -> tuple[str, int] | None:
-    """The size with the fewest network computations whose seeds (median) reached 95%."""
-    sub = cap[(cap["obs"] == obs) & cap["reached_median"]]
+def smallest_success(cap: pd.DataFrame, obs: str, min_seeds: int = 1) -> tuple[str, int] | None:
+    """The size with the fewest network computations where a majority of the seeds (at least
+    ``min_seeds`` finished) reached 95%."""
+    sub = cap[(cap["obs"] == obs) & cap["reached_median"] & (cap["finished"] >= min_seeds)]
     if sub.empty:
         return None
     r = sub.sort_values("network_computations").iloc[0]
+    return r["actor"], int(r["network_computations"])
+
+
+def failure_below(cap: pd.DataFrame, obs: str, computations: int) -> tuple[str, int] | None:
+    """The largest size below ``computations`` that failed (a majority of >= MIN_SIZE_SEEDS
+    seeds did not reach 95%): what makes a smallest success a result and not the grid's edge."""
+    sub = cap[(cap["obs"] == obs) & ~cap["reached_median"].astype(bool)
+              & (cap["finished"] >= MIN_SIZE_SEEDS) & (cap["network_computations"] < computations)]
+    if sub.empty:
+        return None
+    r = sub.sort_values("network_computations").iloc[-1]
     return r["actor"], int(r["network_computations"])
 
 
@@ -263,21 +339,31 @@ def capacity_rows(results: pd.DataFrame, costs: dict[str, dict] | None = None) -
 
 
 def compare_capacity(cap: pd.DataFrame, thesis_budget: bool = False) -> list[Comparison]:
-    """Per size, success/fail against Table 3.3. Where the thesis succeeded and we did not within
-    a budget smaller than its own, that is no contradiction: counted as open, not as a failure."""
+    """Per size, success/fail against Table 3.3, and the smallest successes (``RULES``). Where the
+    thesis succeeded and we did not within a budget smaller than its own, that is no
+    contradiction: counted as open, not as a failure."""
     out = []
     if cap.empty:
         return [Comparison("Minimal capacity", "table 3.3", "not run", "Not measured.", None)]
-    both = cap[cap["thesis_success"].notna() & (cap["finished"] > 0)]
+    ran = cap[cap["thesis_success"].notna() & (cap["finished"] > 0)]
+    both = ran[ran["finished"] >= MIN_SIZE_SEEDS]
+    seeds = f"{int(cap['finished'].min())}-{int(cap['finished'].max())}" \
+        if cap["finished"].min() != cap["finished"].max() else f"{int(cap['finished'].max())}"
+    ts_all, ours_all = ran["thesis_success"].astype(bool), ran["reached_median"].astype(bool)
+    as_run = f"{int((ts_all == ours_all).sum())} of {len(ran)} sizes run here agree with the thesis's success/fail"
     ts, ours = both["thesis_success"].astype(bool), both["reached_median"].astype(bool)
     agree = int((ts == ours).sum())
     short = int((ts & ~ours).sum()) if not thesis_budget else 0
     better = int((~ts & ours).sum())
     differ = len(both) - agree - short
-    if not len(both):
+    if not len(ran):
         verdict, ok = "No size of Table 3.3 was run here.", None
+    elif not len(both):
+        verdict, ok = (f"Open: fewer than {MIN_SIZE_SEEDS} seeds per size ({seeds} here); "
+                       f"as run, {as_run}."), None
     elif differ == 0 and short == 0:
-        verdict, ok = "Same outcome for every size run.", True
+        verdict, ok = (f"Same outcome for every size run with >= {MIN_SIZE_SEEDS} seeds "
+                       f"({len(both)} of {len(ran)})."), True
     else:
         parts = []
         if short:
@@ -291,25 +377,43 @@ def compare_capacity(cap: pd.DataFrame, thesis_budget: bool = False) -> list[Com
         verdict = "; ".join(parts) + "."
         ok = False if differ else None
     out.append(Comparison(
-        "Success/fail per size (Table 3.3)", f"{len(CAPACITY)} sizes, 4 fail",
-        f"{agree} of {len(both)} sizes run here agree with the thesis's success/fail", verdict, ok))
+        "Success/fail per size (Table 3.3)", f"{len(CAPACITY)} sizes, 4 fail", as_run, verdict, ok))
     sa, sn = smallest_success(cap, "augmented"), smallest_success(cap, "naive")
     ours = (f"augmented {sa[0]} ({sa[1]}), naive {sn[0]} ({sn[1]})" if sa and sn else
             f"augmented {sa[0] if sa else 'none succeeded'}, naive {sn[0] if sn else 'none succeeded'}")
+    thesis_ratios = (1344 / 182, 704 / 182)  # by the thesis's text and by its table
+    lo, hi = min(thesis_ratios) / SIZE_FACTOR, max(thesis_ratios) * SIZE_FACTOR
     if sa and sn:
         r = sn[1] / sa[1]
-        ok = r > 1
-        verdict = (f"{'Same direction' if ok else 'Opposite direction'}: the smallest naive "
-                   f"success needs {r:.1f}x the computations of the smallest augmented one "
-                   f"(thesis 7.4x by its text, 3.9x by its table)"
-                   + ("." if ok else "; not reproduced."))
-    elif sa and not sn:
-        verdict, ok = ("Same direction, stronger: an augmented size succeeded and no naive size "
-                       "did within the budget."), True
-    elif sn and not sa:
-        verdict, ok = "Not reproduced: a naive size succeeded and no augmented size did.", False
+        as_measured = (f"the smallest naive success needs {r:.1f}x the computations of the "
+                       "smallest augmented one (thesis 7.4x by its text, 3.9x by its table)")
+    elif sa:
+        as_measured, r = "an augmented size succeeded and no naive size did within the budget", None
+    elif sn:
+        as_measured, r = "a naive size succeeded and no augmented size did", None
     else:
-        verdict, ok = "Not measurable: no size reached 95% within the budget.", None
+        as_measured, r = "no size reached 95% within the budget", None
+    reasons = []
+    for obs, small in (("augmented", sa), ("naive", sn)):
+        if small is None:
+            continue
+        n = int(cap[(cap["obs"] == obs) & (cap["actor"] == small[0])]["finished"].max())
+        if n < MIN_SIZE_SEEDS:
+            reasons.append(f"{obs} {small[0]} has {n} seed(s), fewer than {MIN_SIZE_SEEDS}")
+        elif failure_below(cap, obs, small[1]) is None:
+            reasons.append(f"no {obs} size below {small[0]} failed (with >= {MIN_SIZE_SEEDS} seeds): "
+                           "the grid decides, not the data")
+    if sa is None or sn is None or reasons or r is None:
+        verdict = ("Open: " + "; ".join(reasons or ["not both observation sets have a success"])
+                   + f". As measured: {as_measured}.")
+        ok = None
+    elif r <= 1:
+        verdict, ok = f"Opposite direction: {as_measured}; not reproduced.", False
+    elif lo <= r <= hi:
+        verdict, ok = f"Same direction and size: {as_measured}.", True
+    else:
+        verdict, ok = (f"Same direction, but not the thesis's size (more than {SIZE_FACTOR:g}x "
+                       f"from both of its readings): {as_measured}. Not reproduced (size)."), False
     out.append(Comparison("Smallest successful actor (eq. 3.5 computations)",
                           "augmented 1x14 (182); naive 2x32 (1344) by the text, 3x16 (704) by the "
                           "table, whose caption also says 3x16", ours, verdict, ok))
@@ -357,10 +461,12 @@ def compare_coupled(results: pd.DataFrame) -> list[Comparison]:
             verdict = (f"Opposite direction: {-drop * 100:.1f} points above the baseline"
                        + ("; not reproduced." if thesis != "not reported" else "."))
             ok = False if thesis != "not reported" else None
+        verdict, ok, p = decide(verdict, ok, base["final_pole_stable"].to_numpy(float),
+                                g["final_pole_stable"].to_numpy(float))
         out.append(Comparison(
             f"Success at the end of the budget, {config}", thesis,
             f"{s * 100:.1f}% (baseline {b_succ * 100:.1f}%); rail terminations "
-            f"{t * 100:.1f}% (baseline {b_term * 100:.1f}%)", verdict, ok))
+            f"{t * 100:.1f}% (baseline {b_term * 100:.1f}%)", verdict, ok, p))
     b_plat = base["spinning_plateau"].fillna(False).astype(bool)
     c_plat = coup["spinning_plateau"].fillna(False).astype(bool)
     ours = (f"plateau in {int(b_plat.sum())}/{len(base)} baseline runs and "
@@ -375,8 +481,9 @@ def compare_coupled(results: pd.DataFrame) -> list[Comparison]:
                        "definition (it may be too strict, or the budget too short)."), False
     else:
         verdict, ok = "Not reproduced: the coupled runs show the plateau as often.", False
+    verdict, ok, p = decide(verdict, ok, b_plat.to_numpy(float), c_plat.to_numpy(float))
     out.append(Comparison("Spinning-pole plateau", "in the baseline (300-800 iterations), "
-                          "avoided by the coupled reward", ours, verdict, ok))
+                          "avoided by the coupled reward", ours, verdict, ok, p))
     return out
 
 

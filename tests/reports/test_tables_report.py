@@ -31,10 +31,24 @@ def test_first_crossing_and_plateau():
     df = fake_metrics([0.1, 0.5, 0.96, 0.99], steps_per_it=100)
     assert first_crossing(df, 0.95) == (300.0, 6.0, 3.0)
     assert first_crossing(df, 0.995) is None
-    spin = fake_metrics([0.0] * 5 + [0.5, 0.97], slow=0.05, steps_per_it=10)
-    assert spinning_plateau(spin) == (10.0, 50.0)
-    assert spinning_plateau(fake_metrics([0.0] * 2 + [0.97], slow=0.05)) is None  # too short
-    assert spinning_plateau(fake_metrics([0.0] * 6, slow=0.05, terminated=0.5)) is None
+
+
+def _turning(n_low: int, per_step: float, steps_per_it: int = 100_000):
+    """n_low iterations at ``per_step`` reward with no success, then the pole is held."""
+    df = fake_metrics([0.0] * n_low + [0.97, 0.99], steps_per_it=steps_per_it)
+    df["ep_length"] = 600.0
+    df["ep_return"] = [600 * per_step] * n_low + [600 * 8.5] * 2
+    return df
+
+
+def test_plateau_needs_the_turning_pole_level_for_two_million_steps():
+    """Per-step reward 6.3 (>= 0.93 x 6.46) without success for 25 x 100k steps: a plateau, from
+    the evaluation before the first flagged one; 15 iterations (1.5M) are too short; a reward of
+    5 (the pole not going over the top) is no plateau."""
+    assert spinning_plateau(_turning(25, 6.3)) == (0.0, 2_500_000.0)
+    assert spinning_plateau(_turning(15, 6.3)) is None
+    assert spinning_plateau(_turning(25, 5.0)) is None
+    assert spinning_plateau(_turning(25, 5.0), level=5.2) is not None  # a coupled reward's level
 
 
 def test_tables_one_row_per_experiment_config_seed(tmp_path):
@@ -83,9 +97,11 @@ def test_figures_and_report_from_synthetic_runs(tmp_path):
         assert (out / "figures" / f"{png}.png").stat().st_size > 5000
         assert f"figures/{png}.png" in text
     assert "**quick**" in text and "Read with care" in text
-    assert "| claim | thesis | ours | reproduced? | verdict |" in text
+    assert "| claim | thesis | ours | reproduced? | p (exact rank test) | verdict |" in text
+    assert text.index("## Verdict rules") < text.index("## The thesis's numbers and ours")
+    assert "(1 vs 1 seeds)" in text and "Open: fewer than 5 seeds per arm" in text
     assert (out / "results.csv").is_file() and (out / "curves.csv.gz").is_file()
-    # augmented reached, naive did not: a censored ratio, same direction
+    # augmented reached, naive did not: a censored ratio, same direction, but one seed: open
     assert "same direction" in text
     _, curves = build_tables(tmp_path, rows, QUICK, write=False)
     assert figures.fig_speed(curves, tmp_path / "x.png").is_file()
@@ -125,3 +141,24 @@ def test_a_failed_export_leaves_its_cost_columns_empty_not_the_report(tmp_path, 
     costs, note = cost.capacity_costs(results, tmp_path, True, log=lambda *_: None)
     assert costs == {"cfg a": {"params": 1, "m4f_flash_bytes": 10}, "cfg b": {"params": 1}}
     assert "export failed for cfg b (arm-none-eabi-gcc... failed" in note
+
+
+def test_report_rebuilds_from_its_committed_tables(tmp_path, capsys):
+    """A fresh checkout has the tables but no trial folders: --from-tables rebuilds the report
+    (rules, verdicts, plateau) from them and keeps the cost columns of capacity.csv."""
+    from reports.__main__ import main
+
+    rows = make_sweep(tmp_path / "sweep")
+    out = tmp_path / "out"
+    write_report(tmp_path / "sweep", out, QUICK, measure_cost=False, log=lambda *_: None)
+    cap = pd.read_csv(out / "capacity.csv")
+    cap["m4f_flash_bytes"] = 4242
+    cap.to_csv(out / "capacity.csv", index=False)
+    rc = main(["report", "--budget", "quick", "--sweep-dir", str(tmp_path / "gone"),
+               "--out", str(out), "--from-tables"])
+    assert rc == 0, capsys.readouterr().err
+    text = (out / "REPORT.md").read_text()
+    assert "--from-tables" in text and "## Verdict rules" in text and "| 4242 |" in text
+    assert len(pd.read_csv(out / "results.csv")) == len(rows)
+    (out / "report.json").unlink()
+    assert main(["report", "--budget", "quick", "--out", str(out), "--from-tables"]) == 2
