@@ -70,6 +70,11 @@ def test_exported_c_uses_the_runs_reading(tmp_path, reading):
     assert (rc == 0).all()
     s2, s3 = np.linalg.solve([[1, 1], [4, 8]], action[:, 0].astype(np.float64))
     assert (s2, s3) == pytest.approx(WANT[reading], rel=1e-4)
+    # the SIL harness's torch tier rebuilds the same observation from the actor file
+    from sim.sil.tiers import load_torch_policy
+
+    scales = {a.name: a.scale for a in load_torch_policy(run).augmentations}
+    assert (scales["theta_dot_sq"], scales["theta_dot_cubed"]) == WANT[reading]
 
 
 def test_actor_files_without_a_reading_load_as_spec(tmp_path):
