@@ -7,6 +7,10 @@ PRESETS: dict[str, dict[str, object]] = {
     "train-min": dict(
         augmentation_group="both",
         actor_hidden=(14,),
+        # Table 3.1's theta_dot^2 x 0.0045, theta_dot^3 x 0.0002 (README, tuning log #10): on
+        # seeds 0-4, 2.8-4.4M env steps to 95% against 3.9M to > 5.5M with SPEC.md's reading
+        # (exact rank test p = 0.03).
+        scale_reading="swapped",
         # Fewer, longer rollouts than the thesis's 16,384 x 12 (we have 2 cores, not a GPU):
         n_envs=512,
         n_steps=32,
