@@ -19,7 +19,7 @@ import pandas as pd
 from reports.experiments import THESIS_ITERATION_STEPS, Budget, PlanRow, arch
 
 RESULT_COLUMNS = [
-    "experiment", "config", "seed", "trial", "status", "obs", "augmentation_group", "actor",
+    "experiment", "config", "seed", "trial", "status", "obs", "augmentation_group", "scale_reading", "actor",
     "coupled_reward", "sigma_switch", "target_success", "budget_env_steps",
     "steps_to_95", "wall_to_95", "iterations_to_95", "thesis_iterations_to_95",
     "steps_to_99", "wall_to_99", "env_steps", "wall_s", "iterations",
@@ -148,6 +148,7 @@ def trial_row(row: PlanRow, run_dir: Path, budget: Budget) -> tuple[dict, pd.Dat
     rec.update(experiment=row.experiment, config=row.config, seed=row.trial.seed,
                trial=row.trial.name, augmentation_group=vals["augmentation_group"],
                obs="naive" if vals["augmentation_group"] == "none" else "augmented",
+               scale_reading=vals.get("scale_reading", "spec"),
                actor=arch(tuple(vals["actor_hidden"])), coupled_reward=vals["coupled_reward"],
                sigma_switch=vals.get("sigma_switch") if vals["coupled_reward"] else None,
                target_success=vals["target_success"], budget_env_steps=budget.env_steps(row.experiment),
