@@ -30,6 +30,11 @@ class EpisodeStats:
         return {k: v / n for k, v in self.successes.items()}
 
 
+def make_task(system: System, n_envs: int, *args, **kwargs) -> "BatchedTask":
+    """The batched task of ``system``: its own ``task_class`` or the generic one."""
+    return (system.task_class or BatchedTask)(system, n_envs, *args, **kwargs)
+
+
 class BatchedTask:
     """``n_envs`` simulations of one system's task with auto-reset."""
 
@@ -113,8 +118,13 @@ class BatchedTask:
         s.terminated += int(terminated.sum())
         s.return_sum += float(self.returns[done].sum())
         s.length_sum += int(self.t[done].sum())
-        for name, ok in self.system.success(state[truncated]).items():
+        for name, ok in self.final_success(state, np.flatnonzero(truncated)).items():
             s.successes[name] += int(ok.sum())
+
+    def final_success(self, state: np.ndarray, ids: np.ndarray) -> dict[str, np.ndarray]:
+        """Success metrics of the simulations ``ids`` whose episodes end now (not terminated),
+        judged from their final ``state``; a task with episode-long metrics overrides it."""
+        return self.system.success(state[ids])
 
     def pop_stats(self) -> EpisodeStats:
         stats, self.stats = self.stats, EpisodeStats(

@@ -67,6 +67,12 @@ class System:
     default_episode_seconds: float
     extras: Mapping[str, object] = field(default_factory=dict)
     """plant constants that model-based controllers and tests need"""
+    task_class: type | None = None
+    """the batched task (a ``plants.batch_env.BatchedTask`` subclass) for a plant whose task
+    needs more than state -> observation, reward and success: filters, a state machine,
+    commands, per-episode randomisation (the quadruped). None: ``BatchedTask`` itself"""
+    metric_help: Mapping[str, str] = field(default_factory=dict)
+    """one line per success metric, for plots and reports"""
 
     @property
     def n_state(self) -> int:

@@ -1,0 +1,432 @@
+"""The Mini Cheetah jump of the thesis (section 2.2.2): jump to a commanded height and land.
+
+Plant: ``quadruped.xml`` (sources of every number in its header). Task, as Tables 2.8-2.12 and
+eq. 2.8-2.11 give it; each choice where the thesis is ambiguous is written beside its definition
+and marked "choice:". Legs and joints are ordered FR, FL, HR, HL x (ab/ad, hip, knee).
+
+Measured state (what firmware has, physical units), 58 entries:
+  z, V (3, body frame), Omega (3, body frame), g (3, projected gravity), q (12), q_dot (12),
+  q_prev (12: q as measured one control step ago), tau (12: the joints' torques, as the motor
+  controllers report them).
+Observation (eq. 2.8), 85 entries, scaled and noised per Table 2.8:
+  z, V, Omega, g, z_cmd, q, q_dot, q_nom, a_{t-1}, a_{t-2}, a_ave, sin(phi), cos(phi).
+Augmentations (Table 3.2, 88 entries): functions of the noisy q, q_prev and tau only.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import sympy
+
+from plants.augment import Augmentation, numpy_function, select
+from plants.batch_env import BatchedTask
+from plants.legged import jacobian, site_position, static_force_sq
+from plants.system import System, TaskParams
+
+MJCF = Path(__file__).with_name("quadruped.xml")
+LEGS = ("FR", "FL", "HR", "HL")
+JOINT_TYPES = ("haa", "hfe", "kfe")
+JOINTS = tuple(f"{leg}_{j}" for leg in LEGS for j in JOINT_TYPES)
+N_J = len(JOINTS)
+
+Q_DEFAULT = np.tile([0.0, -0.785398, 1.596976], 4)
+"""default (standing) pose, rad: mit-biomimetics/ORCAgym mini_cheetah_config.py"""
+CONTROL_SUBSTEPS = 5  # 500 Hz physics, 100 Hz policy
+CONTROL_DT = 0.01
+ACTION_SCALE = 0.25  # sigma_a, Table 2.9
+LPF_ALPHA = 0.85  # Table 2.9, eq. 2.9
+KP, KD = 20.0, 0.5  # Table 2.9 (in the MJCF's position actuators, eq. 2.10)
+Z_CMD_RANGE = (0.5, 0.9)  # m, section 2.2.2
+EPISODE_SECONDS = 5.0
+"""choice: the thesis gives no episode length; 5 s is room for several jumps and for the
+100-step (1 s) windows of Table 2.11 after one"""
+
+# -- the nominal-pose state machine (figure 2-3) -------------------------------------------------
+SKETCH_PERIOD = 0.5
+"""choice: s per crouch-and-push cycle of the jump sketch (the thesis gives none)"""
+SKETCH_AMPLITUDE = np.tile([0.0, -0.4, 0.8], 4)
+"""choice: rad added to the default pose times sin(phi): the knee folds by up to 0.8 rad and the
+hip follows by half of it, which keeps the foot under the hip (crouch for 0 < phi < pi, push for
+pi < phi < 2 pi); the leg then spans 0.15-0.37 m below the hip, against 0.28 m standing"""
+
+
+def nominal_pose(phase: np.ndarray, on_ground: np.ndarray) -> np.ndarray:
+    """q_nom (n, 12): on the ground the sketch at ``phase``, in the air the default pose."""
+    sketch = Q_DEFAULT + np.sin(phase)[:, None] * SKETCH_AMPLITUDE
+    return np.where(on_ground[:, None], sketch, Q_DEFAULT)
+
+
+def advance_phase(phase: np.ndarray, on_ground: np.ndarray) -> np.ndarray:
+    """On the ground phi advances one control step of the sketch (wrapping at 2 pi); in the air
+    it resets to 0 (figure 2-3)."""
+    nxt = np.mod(phase + 2 * np.pi * CONTROL_DT / SKETCH_PERIOD, 2 * np.pi)
+    return np.where(on_ground, nxt, 0.0)
+
+
+# -- observation: Table 2.8 ----------------------------------------------------------------------
+def _rep(v, n):
+    return [v] * n
+
+
+OBS_NAMES = (("z",) + tuple(f"v_{a}" for a in "xyz") + tuple(f"w_{a}" for a in "xyz")
+             + tuple(f"g_{a}" for a in "xyz") + ("z_cmd",) + tuple(f"q_{j}" for j in JOINTS)
+             + tuple(f"qd_{j}" for j in JOINTS) + tuple(f"qnom_{j}" for j in JOINTS)
+             + tuple(f"a1_{j}" for j in JOINTS) + tuple(f"a2_{j}" for j in JOINTS)
+             + tuple(f"aave_{j}" for j in JOINTS) + ("sin_phase", "cos_phase"))
+OBS_SCALES = np.array([0.33] + _rep(0.33, 3) + _rep(0.058, 3) + _rep(1.0, 3) + [1.0]
+                      + _rep(0.318, 12) + _rep(0.01, 12) + _rep(0.318, 12) + _rep(0.25, 36)
+                      + _rep(1.0, 2))
+OBS_NOISE = np.array([0.1] + _rep(0.1, 3) + _rep(0.2, 3) + _rep(0.05, 3) + [0.0]
+                     + _rep(0.001, 12) + _rep(0.01, 12) + _rep(0.0, 12 + 36 + 2))
+
+STATE_NAMES = (OBS_NAMES[:10] + tuple(f"q_{j}" for j in JOINTS) + tuple(f"qd_{j}" for j in JOINTS)
+               + tuple(f"qprev_{j}" for j in JOINTS) + tuple(f"tau_{j}" for j in JOINTS))
+STATE_NOISE = np.concatenate([OBS_NOISE[:10], OBS_NOISE[11:35], OBS_NOISE[11:23], np.zeros(12)])
+"""noise on the measured state, Table 2.8's. choice: q_prev is the noisy q of the last step as it
+was observed then (so r_{t-1} is FK of what the policy saw), and tau gets none (Table 2.8 has no
+torque row; on the robot it is the motor controllers' reply)"""
+Q0, QD0, QP0, TAU0 = 10, 22, 34, 46  # offsets of q, q_dot, q_prev, tau in the state
+
+STATE_SYMBOLS = tuple(sympy.Symbol(n, real=True) for n in STATE_NAMES)
+_Q = STATE_SYMBOLS[Q0:Q0 + N_J]
+_QP = STATE_SYMBOLS[QP0:QP0 + N_J]
+_TAU = STATE_SYMBOLS[TAU0:TAU0 + N_J]
+
+
+# -- augmentations: Table 3.2 --------------------------------------------------------------------
+def _augmentations() -> dict[str, Augmentation]:
+    model = mujoco.MjModel.from_xml_path(str(MJCF))
+    augs: list[Augmentation] = []
+    augs += [Augmentation(f"sin_q_{j}", sympy.sin(s), 1.0) for j, s in zip(JOINTS, _Q)]
+    augs += [Augmentation(f"cos_q_{j}", sympy.cos(s), 1.0) for j, s in zip(JOINTS, _Q)]
+    fk, fk_prev, grf, jac = [], [], [], []
+    for i, leg in enumerate(LEGS):
+        q_leg, qp_leg = _Q[3 * i:3 * i + 3], _QP[3 * i:3 * i + 3]
+        names = JOINTS[3 * i:3 * i + 3]
+        pos = site_position(model, f"{leg}_foot", "base", dict(zip(names, q_leg)))
+        pos_prev = pos.xreplace(dict(zip(q_leg, qp_leg)))
+        jl = jacobian(pos, q_leg)
+        fk += [Augmentation(f"foot_{leg}_{a}", pos[k], 0.609) for k, a in enumerate("xyz")]
+        fk_prev += [Augmentation(f"foot_prev_{leg}_{a}", pos_prev[k], 0.609)
+                    for k, a in enumerate("xyz")]
+        grf.append(Augmentation(f"grf_sq_{leg}", static_force_sq(jl, _TAU[3 * i:3 * i + 3]), 1e-3))
+        jac += [Augmentation(f"jac_{leg}_{r}{c}", jl[r, c], 1.0) for r in range(3) for c in range(3)]
+    return {a.name: a for a in augs + fk + fk_prev + grf + jac}
+
+
+AUGMENTATIONS = _augmentations()
+_SINCOS = tuple(n for n in AUGMENTATIONS if n.startswith(("sin_q", "cos_q")))
+_FK = tuple(n for n in AUGMENTATIONS if n.startswith("foot_") and "prev" not in n)
+_FK_PREV = tuple(n for n in AUGMENTATIONS if n.startswith("foot_prev"))
+_GRF = tuple(n for n in AUGMENTATIONS if n.startswith("grf_sq"))
+_JAC = tuple(n for n in AUGMENTATIONS if n.startswith("jac_"))
+AUGMENTATION_GROUPS = {
+    "none": (),
+    "kinematics": _SINCOS + _FK + _FK_PREV,  # eq. 3.3
+    "contact": _SINCOS + _GRF + _JAC,  # eq. 3.4
+    "both": _SINCOS + _FK + _FK_PREV + _GRF + _JAC,  # Table 3.2, 88 entries
+}
+
+# -- rewards: Table 2.10 (eq. 2.11) --------------------------------------------------------------
+W_TERM = -1.0
+W_LINVEL, S_LINVEL = 5.0, 0.25
+W_ANGVEL, S_ANGVEL = 5.0, 0.25
+W_ORIENT, S_ORIENT = 10.0, 0.25
+W_TAU = -5e-7
+W_NOSLIP, S_NOSLIP = 0.5, 0.25
+W_RATE = -0.001
+W_RATE2 = -0.001
+W_JUMP, S_JUMP = 10.0, 0.25
+W_POSE, S_POSE = 2.0, 0.318
+
+
+def reward_terms(v_body, w_body, euler, tau, foot_step_sq, foot_contact, target, target_1,
+                 target_2, z, z_cmd, q, q_nom, terminated) -> dict[str, np.ndarray]:
+    """Each term of eq. 2.11 per simulation. ``target*`` are the policy's joint-target offsets
+    sigma_a * a at t, t-1, t-2.
+
+    choice (r_a, r_a2): the thesis calls a_t "the joint targets q_des (equivalently a_t)", so the
+    rate penalties act on the offsets sigma_a * a in rad, not on the raw network outputs.
+    choice (r_a2): the second difference a_t - 2 a_{t-1} + a_{t-2}; the thesis prints
+    "+ 2 a_{t-2}", which is no difference at all (constant actions would be penalised).
+    choice (r_Theta): Theta is roll, pitch, yaw (ZYX Euler angles of the base).
+    choice (r_noslip): r_i is the foot's world position; the term counts feet in contact only."""
+    return {
+        "term": W_TERM * terminated,
+        "linvel": W_LINVEL * np.exp(-v_body[:, :2] ** 2 / S_LINVEL).sum(1),
+        "angvel": W_ANGVEL * np.exp(-w_body ** 2 / S_ANGVEL).sum(1),
+        "orient": W_ORIENT * np.exp(-euler ** 2 / S_ORIENT).sum(1),
+        "tau": W_TAU * (tau ** 2).sum(1),
+        "noslip": W_NOSLIP * (foot_contact * np.exp(-foot_step_sq / S_NOSLIP)).sum(1),
+        "rate": W_RATE * (((target - target_1) / CONTROL_DT) ** 2).sum(1),
+        "rate2": W_RATE2 * (((target - 2 * target_1 + target_2) / CONTROL_DT ** 2) ** 2).sum(1),
+        "jump": W_JUMP * np.exp(-(z - z_cmd) ** 2 / S_JUMP),
+        "pose": W_POSE * np.exp(-(q - q_nom) ** 2 / S_POSE).sum(1),
+    }
+
+
+# -- success: Table 2.11 -------------------------------------------------------------------------
+T_Z = 0.05  # m
+T_VZ = 0.1  # m/s
+T_G = 0.2
+T_V = 0.25
+T_W = 0.25 * np.pi
+WINDOW = 100  # control steps
+SUCCESS_METRICS = ("accurate_jump", "height_reached", "jump_apex", "upright", "lin_vel", "ang_vel")
+METRIC_HELP = {
+    "accurate_jump": "height reached at a jump apex, at some step (Table 2.11)",
+    "height_reached": "|z - z_cmd| < 5 cm at some step",
+    "jump_apex": "|V_z| < 0.1 m/s in flight at some step",
+    "upright": "mean |g_xy|^2 < 0.2 over the last 100 steps",
+    "lin_vel": "mean |V_xy|^2 < 0.25 over the last 100 steps",
+    "ang_vel": "mean |Omega|^2 < 0.25 pi over the last 100 steps",
+}
+"""choices: "jump apex" counts only in flight (standing still has V_z = 0 too); "upright" takes
+the horizontal part of g (|g|^2 is 1 whatever the attitude); "linear velocity" takes the
+horizontal part of V (the task is to jump repeatedly, so V_z is the behaviour itself)"""
+
+# -- domain randomisation: Table 2.12 ------------------------------------------------------------
+INIT_Z_LOW = 0.39  # m; the upper bound is z_cmd - T_z
+INIT_VZ = 0.05  # m/s
+INIT_Q_LOW = np.tile([-0.05, -0.85, -1.45], 4)
+INIT_Q_HIGH = np.tile([0.05, 0.65, 1.72], 4)
+"""offsets from the default pose, as Table 2.12 prints them; choice: the result is clipped to the
+joint ranges (default + 1.72 would fold the knee past its 2.7 rad limit)"""
+FRICTION_RANGE = (0.75, 1.05)
+PUSH_EVERY_S, PUSH_MAX = 2.0, 1.0
+"""choice: every 2 s each of V_x, V_y gets an impulse uniform in +-1 m/s"""
+# choice: "Base Mass 2.0 to 2.0" is read as no mass randomisation (a range of zero width).
+
+
+def projected_gravity(quat: np.ndarray) -> np.ndarray:
+    """World (0, 0, -1) in the body frame, from MuJoCo quaternions (w, x, y, z) (n, 4)."""
+    w, x, y, z = quat.T
+    return -np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], 1)
+
+
+def rotate_to_body(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """R^T v for body orientations ``quat`` (n, 4), world vectors v (n, 3)."""
+    w, u = quat[:, :1], -quat[:, 1:]  # the conjugate rotates world -> body
+    t = 2 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def euler_zyx(quat: np.ndarray) -> np.ndarray:
+    w, x, y, z = quat.T
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], 1)
+
+
+class JumpObserver:
+    """Noisy measured state and task variables -> the policy's input (eq. 2.8 + Table 3.2)."""
+
+    def __init__(self, system: System, augmentation_group: str):
+        self.system, self.group = system, augmentation_group
+        self.augmentations = select(system.augmentations, system.augmentation_groups,
+                                    augmentation_group)
+        self._augment = numpy_function(system.state_symbols, self.augmentations)
+
+    @property
+    def dim(self) -> int:
+        return len(OBS_NAMES) + len(self.augmentations)
+
+    def __call__(self, measured: np.ndarray, z_cmd, q_nom, a1, a2, a_ave, phase) -> np.ndarray:
+        """``measured`` (n, 58) already noisy; the rest are the task's own variables (noise-free,
+        Table 2.8: noise 0)."""
+        raw = np.concatenate([measured[:, :10], z_cmd[:, None], measured[:, Q0:QP0], q_nom, a1,
+                              a2, a_ave, np.sin(phase)[:, None], np.cos(phase)[:, None]], 1)
+        return np.concatenate([raw * OBS_SCALES, self._augment(measured)], 1).astype(np.float32)
+
+
+class JumpTask(BatchedTask):
+    """The jump task over ``mujoco.batch``: filter, PD targets, state machine, commands, pushes,
+    friction per episode, contact termination and the episode-long success metrics."""
+
+    def __init__(self, system: System, n_envs: int, augmentation_group: str = "both",
+                 episode_steps: int | None = None, task: TaskParams = TaskParams(),
+                 seed: int = 0, nthread: int = 0, noise: bool = True):
+        super().__init__(system, n_envs, augmentation_group, episode_steps, task, seed, nthread,
+                         noise)
+        self.observer = JumpObserver(system, augmentation_group)
+        m = self.model
+        self._sensordata = self.batch.bind("sensordata")
+        self._xpos = self.batch.bind("site_xpos")
+        self._force = self.batch.bind("actuator_force")
+        adr = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, i): int(m.sensor_adr[i])
+               for i in range(m.nsensor)}
+        self._bad = np.array([a for n, a in adr.items() if n.startswith("touch_")])
+        self._grf = np.array([adr[f"grf_{leg}"] for leg in LEGS])
+        self._feet = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{leg}_foot")
+                               for leg in LEGS])
+        self._floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        self._friction = self.batch.expand("geom_friction")
+        jr = m.jnt_range[[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in JOINTS]]
+        self._q_low, self._q_high = jr[:, 0], jr[:, 1]
+        self._push_every = int(round(PUSH_EVERY_S / CONTROL_DT))
+        n = n_envs
+        self.z_cmd = np.full(n, np.mean(Z_CMD_RANGE))
+        self.phase = np.zeros(n)
+        self.on_ground = np.zeros(n, dtype=bool)
+        self.q_nom = np.tile(Q_DEFAULT, (n, 1))
+        self.a1, self.a2, self.a_ave = (np.zeros((n, N_J)) for _ in range(3))
+        self.q_seen = np.tile(Q_DEFAULT, (n, 1))
+        self.foot_prev = np.zeros((n, 4, 3))
+        self._window = np.zeros((n, 3, WINDOW))
+        self._hit = np.zeros((n, 3), dtype=bool)  # height reached, apex, both
+        self.last_terms: dict[str, np.ndarray] = {}
+
+    # -- state -----------------------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        qpos, qvel = self._qpos, self._qvel
+        quat = qpos[:, 3:7]
+        return np.concatenate([
+            qpos[:, 2:3], rotate_to_body(quat, qvel[:, 0:3]), qvel[:, 3:6], projected_gravity(quat),
+            qpos[:, 7:], qvel[:, 6:], self.q_seen, self._force], 1)
+
+    def set_state(self, state, ids=None) -> None:
+        raise NotImplementedError("the jump task is set by reset(); it has no flat state to set")
+
+    def sample_initial_state(self, n: int) -> np.ndarray:
+        """(n, 1 + 1 + 12) rows of [z_cmd, z, q] from Table 2.12."""
+        z_cmd = self.rng.uniform(*Z_CMD_RANGE, n)
+        z = self.rng.uniform(INIT_Z_LOW, z_cmd - T_Z)
+        q = np.clip(Q_DEFAULT + self.rng.uniform(INIT_Q_LOW, INIT_Q_HIGH, (n, N_J)),
+                    self._q_low, self._q_high)
+        return np.concatenate([z_cmd[:, None], z[:, None], q], 1)
+
+    def reset(self, ids=None, initial_state=None) -> None:
+        ids = np.arange(self.n_envs) if ids is None else np.asarray(ids)
+        init = self.sample_initial_state(len(ids)) if initial_state is None else initial_state
+        self.z_cmd[ids] = init[:, 0]
+        qpos = np.zeros((len(ids), self.model.nq))
+        qpos[:, 2], qpos[:, 3], qpos[:, 7:] = init[:, 1], 1.0, init[:, 2:]
+        qvel = np.zeros((len(ids), self.model.nv))
+        qvel[:, 2] = self.rng.uniform(-INIT_VZ, INIT_VZ, len(ids))
+        self._qpos[ids], self._qvel[ids] = qpos, qvel
+        self._ctrl[ids] = Q_DEFAULT
+        self._friction[ids, self._floor, 0] = self.rng.uniform(*FRICTION_RANGE, len(ids))
+        self.batch.forward(ids)
+        self.phase[ids], self.on_ground[ids] = 0.0, False
+        self.q_nom[ids] = Q_DEFAULT
+        for a in (self.a1, self.a2, self.a_ave):
+            a[ids] = 0.0
+        self.prev_action[ids] = 0.0
+        self.q_seen[ids] = init[:, 2:]
+        self.foot_prev[ids] = self._xpos[ids][:, self._feet]
+        self._window[ids], self._hit[ids] = 0.0, False
+        self.t[ids] = 0
+        self.returns[ids] = 0.0
+
+    def observe(self, ids=None) -> np.ndarray:
+        ids = np.arange(self.n_envs) if ids is None else np.asarray(ids)
+        measured = self.state()[ids]
+        if self.noise:
+            measured = measured + self.rng.uniform(-1, 1, measured.shape) * STATE_NOISE
+        measured[:, QP0:QP0 + N_J] = self.q_seen[ids]
+        self.q_seen[ids] = measured[:, Q0:Q0 + N_J]
+        return self.observer(measured, self.z_cmd[ids], self.q_nom[ids], self.a1[ids],
+                             self.a2[ids], self.a_ave[ids], self.phase[ids])
+
+    # -- stepping --------------------------------------------------------------------------
+    def step(self, action: np.ndarray):
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(self.n_envs, N_J), -1.0, 1.0)
+        self.a_ave = LPF_ALPHA * a + (1 - LPF_ALPHA) * self.a_ave  # eq. 2.9
+        self._ctrl[:] = self.q_nom + ACTION_SCALE * self.a_ave  # eq. 2.10's target
+        pushed = (self.t > 0) & (self.t % self._push_every == 0)
+        if pushed.any():
+            ids = np.flatnonzero(pushed)
+            self._qvel[ids, 0:2] += self.rng.uniform(-PUSH_MAX, PUSH_MAX, (len(ids), 2))
+        self.batch.step(nstep=self.system.control_substeps)
+        qpos, qvel = self._qpos, self._qvel
+        quat = qpos[:, 3:7]
+        sens = self._sensordata
+        foot_contact = sens[:, self._grf] > 0
+        bad = (sens[:, self._bad] > 0).any(1)
+        feet = self._xpos[:, self._feet]
+        v_body = rotate_to_body(quat, qvel[:, 0:3])
+        g = projected_gravity(quat)
+        terminated = bad | ~np.isfinite(qpos).all(1) | ~np.isfinite(qvel).all(1)
+        terms = reward_terms(
+            v_body, qvel[:, 3:6], euler_zyx(quat), self._force,
+            ((feet - self.foot_prev) ** 2).sum(2), foot_contact, ACTION_SCALE * a,
+            ACTION_SCALE * self.a1, ACTION_SCALE * self.a2, qpos[:, 2], self.z_cmd,
+            qpos[:, 7:], self.q_nom, terminated)
+        reward = sum(terms.values())
+        self.last_terms = terms
+        # bookkeeping of Table 2.11 (judged on the true state)
+        height = np.abs(qpos[:, 2] - self.z_cmd) < T_Z
+        apex = (np.abs(qvel[:, 2]) < T_VZ) & ~foot_contact.any(1)
+        self._hit |= np.stack([height, apex, height & apex], 1)
+        self._window[np.arange(self.n_envs), :, self.t % WINDOW] = np.stack([
+            (g[:, :2] ** 2).sum(1), (v_body[:, :2] ** 2).sum(1), (qvel[:, 3:6] ** 2).sum(1)], 1)
+        # the state machine for the next step (figure 2-3)
+        self.on_ground = foot_contact.any(1)
+        self.phase = advance_phase(self.phase, self.on_ground)
+        self.q_nom = nominal_pose(self.phase, self.on_ground)
+        self.a2, self.a1 = self.a1, a
+        self.prev_action = a
+        self.foot_prev = feet
+        self.t += 1
+        self.returns += reward
+        truncated = (self.t >= self.episode_steps) & ~terminated
+        state = self.state()
+        self._book(state, terminated, truncated)
+        return reward, terminated, truncated, state
+
+    def final_success(self, state: np.ndarray, ids: np.ndarray) -> dict[str, np.ndarray]:
+        n = np.minimum(self.t[ids], WINDOW).clip(1)[:, None]
+        mean = self._window[ids].sum(2) / n
+        return {
+            "accurate_jump": self._hit[ids, 2],
+            "height_reached": self._hit[ids, 0],
+            "jump_apex": self._hit[ids, 1],
+            "upright": mean[:, 0] < T_G,
+            "lin_vel": mean[:, 1] < T_V,
+            "ang_vel": mean[:, 2] < T_W,
+        }
+
+
+def _no_success(state: np.ndarray) -> dict[str, np.ndarray]:
+    raise NotImplementedError("the jump's success is episode-long: JumpTask.final_success")
+
+
+def _terminated(state: np.ndarray) -> np.ndarray:
+    raise NotImplementedError("the jump terminates on contacts: JumpTask.step")
+
+
+def _reward(state, action, params) -> np.ndarray:
+    raise NotImplementedError("the jump's reward needs the task's history: JumpTask.step")
+
+
+QUADRUPED = System(
+    name="quadruped",
+    mjcf_path=MJCF,
+    state_names=STATE_NAMES,
+    state_symbols=STATE_SYMBOLS,
+    qpos_index=(2,) + tuple(range(7, 7 + N_J)),
+    angle_state=(False,) * len(STATE_NAMES),  # choice: joint angles are bounded, not wrapped
+    obs_scales=OBS_SCALES,
+    obs_noise=OBS_NOISE,
+    init_low=np.concatenate([[Z_CMD_RANGE[0], INIT_Z_LOW], Q_DEFAULT + INIT_Q_LOW]),
+    init_high=np.concatenate([[Z_CMD_RANGE[1], Z_CMD_RANGE[1] - T_Z], Q_DEFAULT + INIT_Q_HIGH]),
+    action_scale=np.full(N_J, ACTION_SCALE),
+    control_substeps=CONTROL_SUBSTEPS,
+    reward=_reward,
+    success=_no_success,
+    success_metrics=SUCCESS_METRICS,
+    terminated=_terminated,
+    augmentations=AUGMENTATIONS,
+    augmentation_groups=AUGMENTATION_GROUPS,
+    default_episode_seconds=EPISODE_SECONDS,
+    extras={"q_default": Q_DEFAULT, "kp": KP, "kd": KD, "lpf_alpha": LPF_ALPHA,
+            "legs": LEGS, "joints": JOINTS, "obs_names": OBS_NAMES},
+    task_class=JumpTask,
+    metric_help=METRIC_HELP,
+)
+
+SYSTEM = QUADRUPED
+"""the registry's entry point"""
