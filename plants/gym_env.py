@@ -5,7 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from plants.batch_env import BatchedTask
+from plants.batch_env import make_task
 from plants.system import TaskParams
 from plants.systems import get_system
 
@@ -20,7 +20,7 @@ class SystemEnv(gym.Env):
                  sigma_switch: float = 4 * np.pi, noise: bool = True):
         sysdef = get_system(system)
         steps = None if episode_seconds is None else int(round(episode_seconds / sysdef.control_dt()))
-        self.task = BatchedTask(sysdef, 1, augmentation_group, steps,
+        self.task = make_task(sysdef, 1, augmentation_group, steps,
                                 TaskParams(coupled_reward, sigma_switch), nthread=1, noise=noise)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.task.observer.dim,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (sysdef.n_action,), np.float32)

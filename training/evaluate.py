@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from plants.batch_env import BatchedTask
+from plants.batch_env import make_task
 from plants.results import EvalResult
 from plants.system import System, TaskParams
 
@@ -27,7 +27,7 @@ def evaluate_policy(policy: PolicyFn, system: System, augmentation_group: str, *
                     task: TaskParams = TaskParams(), noise: bool = True,
                     nthread: int = 0) -> EvalResult:
     """Run ``episodes`` episodes at once, one each per simulation, for a full episode length."""
-    sim = BatchedTask(system, episodes, augmentation_group, episode_steps, task, seed=seed,
+    sim = make_task(system, episodes, augmentation_group, episode_steps, task, seed=seed,
                       nthread=nthread, noise=noise)
     sim.reset()
     failed = np.zeros(episodes, dtype=bool)
@@ -38,7 +38,8 @@ def evaluate_policy(policy: PolicyFn, system: System, augmentation_group: str, *
         reward, terminated, _, state = sim.step(action)
         returns += np.where(failed, 0.0, reward)
         failed |= terminated
-    ok = {k: v & ~failed for k, v in system.success(np.nan_to_num(state)).items()}
+    final = sim.final_success(np.nan_to_num(state), np.arange(episodes))
+    ok = {k: v & ~failed for k, v in final.items()}
     return EvalResult(episodes, int(failed.sum()), {k: float(v.mean()) for k, v in ok.items()},
                       float(returns.mean()))
 

@@ -19,14 +19,17 @@ def plot_learning_curve(metrics_csv: Path, out_png: Path, target: float | None =
         return
     steps = df["env_steps"] / 1e6
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
-    ax1.plot(steps, df["train_pole_stable"] * 100, label="training (stochastic)", alpha=0.6)
-    ev = df.dropna(subset=["eval_pole_stable"])
-    ax1.plot(ev["env_steps"] / 1e6, ev["eval_pole_stable"] * 100, "o-", label="deterministic eval")
-    ax1.plot(ev["env_steps"] / 1e6, ev["eval_cart_centered"] * 100, ".--", label="eval cart centred")
+    metrics = [c[len("train_"):] for c in df.columns if c.startswith("train_")]
+    head = metrics[0]  # the system's headline success metric
+    ax1.plot(steps, df[f"train_{head}"] * 100, label="training (stochastic)", alpha=0.6)
+    ev = df.dropna(subset=[f"eval_{head}"])
+    ax1.plot(ev["env_steps"] / 1e6, ev[f"eval_{head}"] * 100, "o-", label="deterministic eval")
+    for m in metrics[1:]:
+        ax1.plot(ev["env_steps"] / 1e6, ev[f"eval_{m}"] * 100, ".--", lw=0.8, label=f"eval {m}")
     if target:
         ax1.axhline(target * 100, color="k", lw=0.8, ls=":", label=f"target {target * 100:.0f}%")
     ax1.set(xlabel="environment steps (M)", ylabel="success (%)", ylim=(-2, 102),
-            title="pole-stable success")
+            title=f"{head.replace('_', ' ')} success")
     ax1.legend(loc="lower right", fontsize=8)
     ax2.plot(steps, df["ep_return"], label="episode return")
     ax2.set(xlabel="environment steps (M)", ylabel="return", title="episode return")

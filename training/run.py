@@ -11,13 +11,14 @@ import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 
-from plants.batch_env import BatchedTask
+from plants.batch_env import BatchedTask, make_task
 from plants.system import TaskParams
 from plants.systems import get_system
 from plants.vec_env import BatchedVecEnv
@@ -27,11 +28,15 @@ from training.config import TrainConfig
 from training.evaluate import EvalResult, evaluate_policy, mlp_policy
 from training.ppo import AdaptivePPO
 
-METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "ep_return", "ep_length", "terminated",
-                 "train_pole_stable", "train_pole_vertical", "train_pole_slow",
-                 "train_cart_centered", "eval_pole_stable", "eval_pole_vertical",
-                 "eval_pole_slow", "eval_cart_centered", "eval_terminated", "eval_episodes", "learning_rate",
-                 "kl", "action_std"]
+def metric_fields(success_metrics: Sequence[str]) -> list[str]:
+    """metrics.csv's columns for a system with these success metrics (headline first)."""
+    return (["iteration", "env_steps", "wall_s", "ep_return", "ep_length", "terminated"]
+            + [f"train_{m}" for m in success_metrics] + [f"eval_{m}" for m in success_metrics]
+            + ["eval_terminated", "eval_episodes", "learning_rate", "kl", "action_std"])
+
+
+METRIC_FIELDS = metric_fields(get_system(TrainConfig.system).success_metrics)
+"""the columns for the default system"""
 
 
 class RunError(RuntimeError):
@@ -66,13 +71,14 @@ def _drop_rows_after(metrics_csv: Path, env_steps: int) -> None:
     if not metrics_csv.is_file():
         return
     with open(metrics_csv, newline="") as f:
-        rows = list(csv.DictReader(f))
+        reader = csv.DictReader(f)
+        rows, fields = list(reader), reader.fieldnames or METRIC_FIELDS
     kept = [r for r in rows if int(r["env_steps"]) <= env_steps]
     if len(kept) == len(rows):
         return
     tmp = metrics_csv.with_name(metrics_csv.name + ".tmp")
     with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+        writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         writer.writerows(kept)
     os.replace(tmp, metrics_csv)
@@ -93,7 +99,7 @@ class Trainer:
     # -- set-up ------------------------------------------------------------------------------
     def _make_env(self) -> tuple[BatchedTask, BatchedVecEnv]:
         cfg = self.cfg
-        task = BatchedTask(self.system, cfg.n_envs, cfg.augmentation_group, self.episode_steps,
+        task = make_task(self.system, cfg.n_envs, cfg.augmentation_group, self.episode_steps,
                            self.task_params, seed=cfg.seed, nthread=cfg.sim_threads)
         return task, BatchedVecEnv(task, cfg.reward_scale)
 
@@ -221,7 +227,9 @@ class _MetricsCallback(BaseCallback):
         path = trainer.run_dir / "metrics.csv"
         new = not path.exists()
         self.csv_file = open(path, "a", newline="")
-        self.writer = csv.DictWriter(self.csv_file, fieldnames=METRIC_FIELDS)
+        self.headline = trainer.system.success_metrics[0]
+        self.writer = csv.DictWriter(self.csv_file,
+                                     fieldnames=metric_fields(trainer.system.success_metrics))
         if new:
             self.writer.writeheader()
         self.bar = None
@@ -260,7 +268,7 @@ class _MetricsCallback(BaseCallback):
             row.update({f"eval_{k}": v for k, v in res.rates.items()})
             row["eval_terminated"] = res.terminated / res.episodes
             row["eval_episodes"] = res.episodes
-            self.logger.record("eval/pole_stable", res.success)
+            self.logger.record(f"eval/{self.headline}", res.success)
             if target is not None and res.success >= target:
                 if self.trainer.steps_to_target is None:
                     self.trainer.steps_to_target = int(self.model.num_timesteps)
@@ -270,14 +278,14 @@ class _MetricsCallback(BaseCallback):
             if row[k] != "":
                 self.logger.record(f"rollout/{k}", row[k])
         if stats.episodes:
-            self.logger.record("rollout/pole_stable", rates["pole_stable"])
+            self.logger.record(f"rollout/{self.headline}", rates[self.headline])
         self.writer.writerow(row)
         self.csv_file.flush()
         if self.bar is not None:
             self.bar.update(int(self.model.num_timesteps) - self.bar.n)
             ev = self.trainer.last_eval
             self.bar.set_postfix_str(
-                f"it {self.iteration} train {rates.get('pole_stable', 0) * 100:.0f}%"
+                f"it {self.iteration} train {rates.get(self.headline, 0) * 100:.0f}%"
                 + (f" eval {ev.success * 100:.1f}%" if ev else ""))
         if self.iteration % self.cfg.checkpoint_every == 0:
             self.trainer.save_checkpoint(self.model, self.wall_s())

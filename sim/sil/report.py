@@ -75,13 +75,13 @@ def check_targets(rows: list[TierSummary], *, rates: bool = True) -> list[str]:
 
 
 def table(rows: list[TierSummary]) -> str:
-    head = ("tier", "episodes", "stable", "vertical", "slow", "centered", "term.", "steps/s",
+    metrics = tuple(rows[0].success) if rows else ()  # the system's metric names
+    head = ("tier", "episodes", *metrics, "term.", "steps/s",
             "x real", "lat p50 us", "p99 us", "max|da| vs torch", "C bit diffs", "max|ds| vs torch")
     lines = [head]
     for r in rows:
         s = r.success
-        lines.append((r.name, str(r.episodes), f"{s['pole_stable']:.1%}", f"{s['pole_vertical']:.1%}",
-                      f"{s['pole_slow']:.1%}", f"{s['cart_centered']:.1%}", str(r.terminated),
+        lines.append((r.name, str(r.episodes), *(f"{s[m]:.1%}" for m in metrics), str(r.terminated),
                       f"{r.steps_per_s:,.0f}", f"{r.x_real_time:,.1f}",
                       f"{r.latency_us['p50']:.1f}", f"{r.latency_us['p99']:.1f}",
                       f"{r.action_diff_to_torch:.2e}",
