@@ -150,7 +150,11 @@ def reward_terms(v_body, w_body, euler, tau, foot_step_sq, foot_contact, target,
     choice (r_a, r_a2): the thesis calls a_t "the joint targets q_des (equivalently a_t)", so the
     rate penalties act on the offsets sigma_a * a in rad, not on the raw network outputs.
     choice (r_a2): the second difference a_t - 2 a_{t-1} + a_{t-2}; the thesis prints
-    "+ 2 a_{t-2}", which is no difference at all (constant actions would be penalised).
+    "+ 2 a_{t-2}", which is no difference at all (constant actions would be penalised). It is
+    squared, then divided by dt^2 once, as the lab's public code does (mit-biomimetics/ORCAgym,
+    legged_robot.py ``_reward_action_rate2``); as printed, ((...)/dt^2)^2 is -2.3e5 per step at
+    the initial action std 1 (measured), four orders above every other term together, which
+    leaves PPO nothing to learn but to stop exploring.
     choice (r_Theta): Theta is roll, pitch, yaw (ZYX Euler angles of the base).
     choice (r_noslip): r_i is the foot's world position; the term counts feet in contact only."""
     return {
@@ -161,7 +165,7 @@ def reward_terms(v_body, w_body, euler, tau, foot_step_sq, foot_contact, target,
         "tau": W_TAU * (tau ** 2).sum(1),
         "noslip": W_NOSLIP * (foot_contact * np.exp(-foot_step_sq / S_NOSLIP)).sum(1),
         "rate": W_RATE * (((target - target_1) / CONTROL_DT) ** 2).sum(1),
-        "rate2": W_RATE2 * (((target - 2 * target_1 + target_2) / CONTROL_DT ** 2) ** 2).sum(1),
+        "rate2": W_RATE2 * ((target - 2 * target_1 + target_2) ** 2 / CONTROL_DT ** 2).sum(1),
         "jump": W_JUMP * np.exp(-(z - z_cmd) ** 2 / S_JUMP),
         "pose": W_POSE * np.exp(-(q - q_nom) ** 2 / S_POSE).sum(1),
     }

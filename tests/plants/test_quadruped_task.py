@@ -137,7 +137,7 @@ def test_reward_terms_by_hand():
     terms = reward_terms(z3, z3, z3, tau, np.zeros((n, 4)), np.ones((n, 4), bool), a, z12, z12,
                          np.array([0.6]), np.array([0.6]), z12, z12, np.zeros(n, bool))
     assert terms["rate"][0] == pytest.approx(-0.001 * 12 * 1.0)  # (0.01 / 0.01)^2
-    assert terms["rate2"][0] == pytest.approx(-0.001 * 12 * 100.0 ** 2)  # (0.01 / 1e-4)^2
+    assert terms["rate2"][0] == pytest.approx(-0.001 * 12 * 1.0)  # 0.01^2 / 0.01^2
 
 
 def test_success_is_episode_long_and_terminated_episodes_fail():
