@@ -36,6 +36,12 @@ $(VENV_STAMP): pyproject.toml
 train-min: $(VENV_STAMP) ## train the 1x14 augmented actor to >=95% pole-stable success (runs/train-min-*)
 	$(PY) -m training --preset train-min
 
+QUADRUPED_SEEDS ?= 0
+train-quadruped: $(VENV_STAMP) ## the Mini Cheetah jump: augmented then naive actor, local budget (~2 h per seed here; run again to resume; QUADRUPED_SEEDS="0 1")
+	@for s in $(QUADRUPED_SEEDS); do for p in quadruped-aug quadruped-naive; do \
+	  r=; [ -f runs/$$p-s$$s/config.json ] && r=--resume; \
+	  $(PY) -m training --preset $$p --seed $$s --name $$p-s$$s $$r || exit $$?; done; done
+
 train: $(VENV_STAMP) ## train with your own options: make train ARGS="--actor-hidden 32 32 --augmentation-group none"
 	$(PY) -m training $(ARGS)
 
@@ -57,4 +63,4 @@ clean: ## remove build/ (runs/ and .venv are kept)
 -include firmware/firmware.mk
 -include reports/reports.mk
 
-.PHONY: help demo test venv train-min train evaluate baseline bench clean
+.PHONY: help demo test venv train-min train-quadruped train evaluate baseline bench clean

@@ -1,7 +1,8 @@
 """Environment throughput with the policy in the loop, as a ratio against raw ``mujoco.batch``
-stepping of the same model (2 physics steps per control step), measured in the same run.
+stepping of the same model (the system's physics steps per control step, from the same initial
+states), measured in the same run.
 
-    python -m sim.bench [--envs 1024] [--seconds 5]
+    python -m sim.bench [--system cartpole] [--envs 1024] [--seconds 5] [--actor-hidden 14]
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import mujoco.batch
 import numpy as np
 import torch
 
-from plants.batch_env import BatchedTask
+from plants.batch_env import make_task
 from plants.systems import get_system
 from plants.vec_env import BatchedVecEnv
 from common.actor_file import build_mlp
@@ -29,21 +30,24 @@ def _rate(fn, seconds: float, per_call: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def measure(n_envs: int = 1024, seconds: float = 5.0, nthread: int = 0) -> dict[str, float]:
+def measure(n_envs: int = 1024, seconds: float = 5.0, nthread: int = 0, system_name: str = "cartpole",
+            actor_hidden: tuple[int, ...] = (14,), group: str = "both") -> dict[str, float]:
     torch.set_num_threads(1)
-    system = get_system("cartpole")
+    system = get_system(system_name)
+    env = BatchedVecEnv(make_task(system, n_envs, group, nthread=nthread))
+    actor = build_mlp([env.observation_space.shape[0], *actor_hidden, system.n_action], "elu")
+    obs = [env.reset()]
+    task = env.task
     model = mujoco.MjModel.from_xml_path(str(system.mjcf_path))
     raw = mujoco.batch.Batch(model, n_envs, nthread)
+    raw.bind("qpos")[:], raw.bind("qvel")[:] = task._qpos, task._qvel
     ctrl = raw.bind("ctrl")
+    ctrl0 = np.array(task._ctrl)
     rng = np.random.default_rng(0)
 
-    def raw_step():
-        ctrl[:, 0] = rng.uniform(-4, 4, n_envs)
+    def raw_step():  # the commands the env would send, without the env's work
+        ctrl[:] = ctrl0 + system.action_scale * rng.uniform(-1, 1, ctrl0.shape)
         raw.step(nstep=system.control_substeps)
-
-    env = BatchedVecEnv(BatchedTask(system, n_envs, "both", nthread=nthread))
-    actor = build_mlp([env.observation_space.shape[0], 14, 1], "elu")
-    obs = [env.reset()]
 
     @torch.no_grad()
     def policy_step():
@@ -58,6 +62,7 @@ def measure(n_envs: int = 1024, seconds: float = 5.0, nthread: int = 0) -> dict[
     raw_rate, env_rate = float(np.median(raw_rates)), float(np.median(env_rates))
     return {"n_envs": n_envs, "raw_control_steps_per_s": raw_rate,
             "raw_physics_steps_per_s": raw_rate * system.control_substeps,
+            "substeps": system.control_substeps, "system": system.name,
             "env_with_policy_steps_per_s": env_rate, "ratio": env_rate / raw_rate}
 
 
@@ -65,11 +70,15 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n")[0])
     p.add_argument("--envs", type=int, default=1024)
     p.add_argument("--seconds", type=float, default=6.0)
+    p.add_argument("--system", default="cartpole", help="plant (a name or a dotted module path)")
+    p.add_argument("--actor-hidden", type=int, nargs="+", default=[14])
+    p.add_argument("--threads", type=int, default=0, help="MuJoCo batch threads (0: all cores)")
     args = p.parse_args(argv)
-    r = measure(args.envs, args.seconds)
-    print(f"## Environment throughput ({r['n_envs']} cartpoles, 1x14 actor in the loop)\n")
+    r = measure(args.envs, args.seconds, args.threads, args.system, tuple(args.actor_hidden))
+    size = "x".join(map(str, args.actor_hidden))
+    print(f"## Environment throughput ({r['n_envs']} x {r['system']}, {size} actor in the loop)\n")
     print("| measurement | rate |\n|---|---|")
-    print(f"| raw mujoco.batch, 2 physics steps per control step | {r['raw_control_steps_per_s']:,.0f} control steps/s "
+    print(f"| raw mujoco.batch, {r['substeps']} physics steps per control step | {r['raw_control_steps_per_s']:,.0f} control steps/s "
           f"({r['raw_physics_steps_per_s']:,.0f} physics steps/s) |")
     print(f"| VecEnv + observation/reward/reset + torch actor | {r['env_with_policy_steps_per_s']:,.0f} control steps/s |")
     print(f"| **ratio** (target >= 0.5) | **{r['ratio']:.2f}** |")

@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 130
     if result.reached_target:
-        print(f"reached {cfg.target_success * 100:.0f}% pole-stable success (deterministic, "
+        print(f"reached {cfg.target_success * 100:.0f}% {trainer.system.success_metrics[0]} success (deterministic, "
               f"{cfg.eval_episodes} fresh episodes) after {result.steps_to_target:,} env steps "
               f"and {result.wall_to_target:.1f} s wall-clock")
     else:

@@ -2,6 +2,31 @@
 "Tuning log" for what each change did)."""
 from __future__ import annotations
 
+QUADRUPED_LOCAL_STEPS = 6_000_000
+"""local budget per run: sized so that `make train-quadruped` (one augmented and one naive run)
+takes about two hours here (measured training throughput: README, "Quadruped")"""
+QUADRUPED_CLUSTER_STEPS = 1_500_000_000
+"""the thesis's scale: about 3,800 iterations of 16,384 x 24 steps"""
+
+_QUADRUPED: dict[str, object] = dict(
+    system="quadruped",
+    actor_hidden=(64, 64),  # ours: the thesis gives no Mini Cheetah actor size
+    critic_hidden=(128, 128),
+    learning_rate=1e-3,  # Table 2.2, Mini Cheetah
+    n_steps=24,  # Table 2.2, Mini Cheetah
+    # 512 simulations, not 16,384: what two cores step at a useful rate (README, "Quadruped")
+    n_envs=512,
+    episode_seconds=5.0,
+    # rewards are ~80 per step (Table 2.10's weights), so 1e-3 keeps the values O(10)
+    reward_scale=1e-3,
+    target_success=None,  # run the budget; the thesis's 85% is out of reach locally
+    max_env_steps=QUADRUPED_LOCAL_STEPS,
+    eval_every=25,
+    eval_episodes=256,  # 256 x 500 steps: ~1 min here, every 25 iterations (~5 min)
+    screen_episodes=256,
+    checkpoint_every=10,
+)
+
 PRESETS: dict[str, dict[str, object]] = {
     # The flagship: the 1x14 augmented actor (both groups) to >= 95% pole-stable success.
     "train-min": dict(
@@ -16,4 +41,8 @@ PRESETS: dict[str, dict[str, object]] = {
         critic_hidden=(128, 128),
         eval_every=10,
     ),
+    # The Mini Cheetah jump (issue 12), Table 2.2's Mini Cheetah column where it gives a value.
+    # Augmented (Table 3.2, all 88 terms) and naive actors, equal in everything else.
+    "quadruped-aug": dict(_QUADRUPED, augmentation_group="both"),
+    "quadruped-naive": dict(_QUADRUPED, augmentation_group="none"),
 }
