@@ -44,7 +44,7 @@ class BatchedTask:
         if n_envs < 1:
             raise ValueError(f"n_envs must be >= 1, got {n_envs}")
         self.system, self.task, self.n_envs = system, task, n_envs
-        self.observer = Observer(system, augmentation_group)
+        self.observer = self.make_observer(augmentation_group)
         self.model = mujoco.MjModel.from_xml_path(str(system.mjcf_path))
         self.batch = mujoco.batch.Batch(self.model, n_envs, nthread)
         self._qpos, self._qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
@@ -59,6 +59,10 @@ class BatchedTask:
         self.stats = EpisodeStats(successes={m: 0 for m in system.success_metrics})
         self._npos = len(system.qpos_index)
         self.render_mode = None  # SB3's VecEnv asks; nothing is rendered
+
+    def make_observer(self, augmentation_group: str):
+        """The observation pipeline (``dim`` and a call); tasks with their own override it."""
+        return Observer(self.system, augmentation_group)
 
     # -- state -----------------------------------------------------------------------------
     def state(self) -> np.ndarray:

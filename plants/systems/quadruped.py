@@ -255,7 +255,6 @@ class JumpTask(BatchedTask):
                  seed: int = 0, nthread: int = 0, noise: bool = True):
         super().__init__(system, n_envs, augmentation_group, episode_steps, task, seed, nthread,
                          noise)
-        self.observer = JumpObserver(system, augmentation_group)
         m = self.model
         self._sensordata = self.batch.bind("sensordata")
         self._xpos = self.batch.bind("site_xpos")
@@ -282,6 +281,9 @@ class JumpTask(BatchedTask):
         self._window = np.zeros((n, 3, WINDOW))
         self._hit = np.zeros((n, 3), dtype=bool)  # height reached, apex, both
         self.last_terms: dict[str, np.ndarray] = {}
+
+    def make_observer(self, augmentation_group: str) -> JumpObserver:
+        return JumpObserver(self.system, augmentation_group)
 
     # -- state -----------------------------------------------------------------------------
     def state(self) -> np.ndarray:
