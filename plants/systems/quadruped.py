@@ -4,10 +4,13 @@ Plant: ``quadruped.xml`` (sources of every number in its header). Task, as Table
 eq. 2.8-2.11 give it; each choice where the thesis is ambiguous is written beside its definition
 and marked "choice:". Legs and joints are ordered FR, FL, HR, HL x (ab/ad, hip, knee).
 
-Measured state (what firmware has, physical units), 58 entries:
-  z, V (3, body frame), Omega (3, body frame), g (3, projected gravity), q (12), q_dot (12),
-  q_prev (12: q as measured one control step ago), tau (12: the joints' torques, as the motor
-  controllers report them).
+Measured state (the controller's inputs, what firmware receives each 100 Hz tick), 51 entries:
+  z, V (3, body frame), Omega (3, body frame), g (3, projected gravity), z_cmd (the operator's
+  command), q (12), q_dot (12), tau (12: the joints' torques as the motor controllers report
+  them), contact (4: 1 for a foot on the ground, from the feet's contact sensing or the state
+  estimator; the state machine of figure 2-3 needs it).
+The controller (``JumpController``: what runs on the robot between the sensors and the motor
+controllers) keeps q_prev, the action history, the filter, the phase and the nominal pose.
 Observation (eq. 2.8), 85 entries, scaled and noised per Table 2.8:
   z, V, Omega, g, z_cmd, q, q_dot, q_nom, a_{t-1}, a_{t-2}, a_ave, sin(phi), cos(phi).
 Augmentations (Table 3.2, 88 entries): functions of the noisy q, q_prev and tau only.
@@ -81,18 +84,23 @@ OBS_SCALES = np.array([0.33] + _rep(0.33, 3) + _rep(0.058, 3) + _rep(1.0, 3) + [
 OBS_NOISE = np.array([0.1] + _rep(0.1, 3) + _rep(0.2, 3) + _rep(0.05, 3) + [0.0]
                      + _rep(0.001, 12) + _rep(0.01, 12) + _rep(0.0, 12 + 36 + 2))
 
-STATE_NAMES = (OBS_NAMES[:10] + tuple(f"q_{j}" for j in JOINTS) + tuple(f"qd_{j}" for j in JOINTS)
-               + tuple(f"qprev_{j}" for j in JOINTS) + tuple(f"tau_{j}" for j in JOINTS))
-STATE_NOISE = np.concatenate([OBS_NOISE[:10], OBS_NOISE[11:35], OBS_NOISE[11:23], np.zeros(12)])
-"""noise on the measured state, Table 2.8's. choice: q_prev is the noisy q of the last step as it
-was observed then (so r_{t-1} is FK of what the policy saw), and tau gets none (Table 2.8 has no
-torque row; on the robot it is the motor controllers' reply)"""
-Q0, QD0, QP0, TAU0 = 10, 22, 34, 46  # offsets of q, q_dot, q_prev, tau in the state
+STATE_NAMES = (OBS_NAMES[:11] + tuple(f"q_{j}" for j in JOINTS) + tuple(f"qd_{j}" for j in JOINTS)
+               + tuple(f"tau_{j}" for j in JOINTS) + tuple(f"contact_{leg}" for leg in LEGS))
+STATE_NOISE = np.concatenate([OBS_NOISE[:35], np.zeros(12 + 4)])
+"""noise on the measured state, Table 2.8's. choice: tau (the motor controllers' reply) and the
+contact flags get none: Table 2.8 has no row for them"""
+Q0, QD0, TAU0, CONTACT0 = 11, 23, 35, 47  # offsets in the measured state
+N_STATE = len(STATE_NAMES)
+QP0 = N_STATE  # q_prev follows the measured state in the augmentations' input
+AUG_INPUT_NAMES = STATE_NAMES + tuple(f"qprev_{j}" for j in JOINTS)
+"""the augmentations' input: the (noisy) measured state, then q_prev, the noisy q the policy saw
+one tick earlier (so r_{t-1} is FK of what the policy saw then)"""
 
 STATE_SYMBOLS = tuple(sympy.Symbol(n, real=True) for n in STATE_NAMES)
-_Q = STATE_SYMBOLS[Q0:Q0 + N_J]
-_QP = STATE_SYMBOLS[QP0:QP0 + N_J]
-_TAU = STATE_SYMBOLS[TAU0:TAU0 + N_J]
+AUG_SYMBOLS = STATE_SYMBOLS + tuple(sympy.Symbol(n, real=True) for n in AUG_INPUT_NAMES[N_STATE:])
+_Q = AUG_SYMBOLS[Q0:Q0 + N_J]
+_QP = AUG_SYMBOLS[QP0:QP0 + N_J]
+_TAU = AUG_SYMBOLS[TAU0:TAU0 + N_J]
 
 
 # -- augmentations: Table 3.2 --------------------------------------------------------------------
@@ -225,36 +233,72 @@ def euler_zyx(quat: np.ndarray) -> np.ndarray:
     return np.stack([roll, pitch, yaw], 1)
 
 
-class JumpObserver:
-    """Noisy measured state and task variables -> the policy's input (eq. 2.8 + Table 3.2)."""
+class JumpController:
+    """What runs on the robot at 100 Hz between the sensors and the motor controllers, for n
+    robots at once: each tick, ``observe`` updates the nominal-pose state machine from the feet's
+    contacts (figure 2-3) and assembles the policy's input (eq. 2.8 scaled by Table 2.8, then
+    Table 3.2's augmentations), and ``targets`` filters the policy's action (eq. 2.9) into the
+    motor controllers' position targets (eq. 2.10: q_nom + sigma_a a_ave). Training runs this
+    same code on noisy measurements; firmware runs it on real ones."""
 
-    def __init__(self, system: System, augmentation_group: str):
-        self.system, self.group = system, augmentation_group
+    def __init__(self, system: System, augmentation_group: str, n: int):
+        self.system, self.group, self.n = system, augmentation_group, n
         self.augmentations = select(system.augmentations, system.augmentation_groups,
                                     augmentation_group)
-        self._augment = numpy_function(system.state_symbols, self.augmentations)
+        self._augment = numpy_function(AUG_SYMBOLS, self.augmentations)
+        self.phase = np.zeros(n)
+        self.on_ground = np.zeros(n, dtype=bool)
+        self.q_nom = np.tile(Q_DEFAULT, (n, 1))
+        self.q_prev = np.tile(Q_DEFAULT, (n, 1))
+        self.a1, self.a2, self.a_ave = (np.zeros((n, N_J)) for _ in range(3))
 
     @property
     def dim(self) -> int:
         return len(OBS_NAMES) + len(self.augmentations)
 
-    def __call__(self, measured: np.ndarray, z_cmd, q_nom, a1, a2, a_ave, phase) -> np.ndarray:
-        """``measured`` (n, 58) already noisy; the rest are the task's own variables (noise-free,
-        Table 2.8: noise 0)."""
-        raw = np.concatenate([measured[:, :10], z_cmd[:, None], measured[:, Q0:QP0], q_nom, a1,
-                              a2, a_ave, np.sin(phase)[:, None], np.cos(phase)[:, None]], 1)
-        return np.concatenate([raw * OBS_SCALES, self._augment(measured)], 1).astype(np.float32)
+    def reset(self, ids: np.ndarray, q: np.ndarray) -> None:
+        """Start of an episode (the robot switched on): phase 0, default pose, no actions yet;
+        q_prev is the joints' first reading."""
+        self.phase[ids], self.on_ground[ids] = 0.0, False
+        self.q_nom[ids], self.q_prev[ids] = Q_DEFAULT, q
+        for a in (self.a1, self.a2, self.a_ave):
+            a[ids] = 0.0
+
+    def observe(self, measured: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """One tick's first half for robots ``ids``: measured state (len(ids), 51) -> policy
+        input (len(ids), dim)."""
+        on_ground = measured[:, CONTACT0:CONTACT0 + 4].max(1) > 0.5
+        self.phase[ids] = advance_phase(self.phase[ids], on_ground)
+        self.on_ground[ids] = on_ground
+        self.q_nom[ids] = nominal_pose(self.phase[ids], on_ground)
+        aug_in = np.concatenate([measured, self.q_prev[ids]], 1)
+        self.q_prev[ids] = measured[:, Q0:Q0 + N_J]
+        phase = self.phase[ids]
+        raw = np.concatenate([measured[:, :Q0 + 2 * N_J], self.q_nom[ids], self.a1[ids],
+                              self.a2[ids], self.a_ave[ids], np.sin(phase)[:, None],
+                              np.cos(phase)[:, None]], 1)
+        return np.concatenate([raw * OBS_SCALES, self._augment(aug_in)], 1).astype(np.float32)
+
+    def targets(self, action: np.ndarray) -> np.ndarray:
+        """One tick's second half for all robots: actions (n, 12), clipped to [-1, 1] ->
+        joint position targets (n, 12); the filter and the action history advance."""
+        a = np.clip(action, -1.0, 1.0)
+        self.a_ave = LPF_ALPHA * a + (1 - LPF_ALPHA) * self.a_ave  # eq. 2.9
+        self.a2, self.a1 = self.a1, a
+        return self.q_nom + ACTION_SCALE * self.a_ave  # eq. 2.10's target
 
 
 class JumpTask(BatchedTask):
-    """The jump task over ``mujoco.batch``: filter, PD targets, state machine, commands, pushes,
-    friction per episode, contact termination and the episode-long success metrics."""
+    """The jump task over ``mujoco.batch``: the robot (physics, PD in the motor controllers,
+    commands, pushes, friction per episode, contact termination, rewards, the episode-long
+    success metrics) around a ``JumpController`` fed noisy measurements."""
 
     def __init__(self, system: System, n_envs: int, augmentation_group: str = "both",
                  episode_steps: int | None = None, task: TaskParams = TaskParams(),
                  seed: int = 0, nthread: int = 0, noise: bool = True):
         super().__init__(system, n_envs, augmentation_group, episode_steps, task, seed, nthread,
                          noise)
+        self.controller = self.observer
         m = self.model
         self._sensordata = self.batch.bind("sensordata")
         self._xpos = self.batch.bind("site_xpos")
@@ -272,26 +316,23 @@ class JumpTask(BatchedTask):
         self._push_every = int(round(PUSH_EVERY_S / CONTROL_DT))
         n = n_envs
         self.z_cmd = np.full(n, np.mean(Z_CMD_RANGE))
-        self.phase = np.zeros(n)
-        self.on_ground = np.zeros(n, dtype=bool)
-        self.q_nom = np.tile(Q_DEFAULT, (n, 1))
-        self.a1, self.a2, self.a_ave = (np.zeros((n, N_J)) for _ in range(3))
-        self.q_seen = np.tile(Q_DEFAULT, (n, 1))
         self.foot_prev = np.zeros((n, 4, 3))
         self._window = np.zeros((n, 3, WINDOW))
         self._hit = np.zeros((n, 3), dtype=bool)  # height reached, apex, both
         self.last_terms: dict[str, np.ndarray] = {}
 
-    def make_observer(self, augmentation_group: str) -> JumpObserver:
-        return JumpObserver(self.system, augmentation_group)
+    def make_observer(self, augmentation_group: str) -> JumpController:
+        return JumpController(self.system, augmentation_group, self.n_envs)
 
     # -- state -----------------------------------------------------------------------------
     def state(self) -> np.ndarray:
+        """The true measured state (n, 51); contacts from the last physics substep."""
         qpos, qvel = self._qpos, self._qvel
         quat = qpos[:, 3:7]
         return np.concatenate([
             qpos[:, 2:3], rotate_to_body(quat, qvel[:, 0:3]), qvel[:, 3:6], projected_gravity(quat),
-            qpos[:, 7:], qvel[:, 6:], self.q_seen, self._force], 1)
+            self.z_cmd[:, None], qpos[:, 7:], qvel[:, 6:], self._force,
+            (self._sensordata[:, self._grf] > 0).astype(np.float64)], 1)
 
     def set_state(self, state, ids=None) -> None:
         raise NotImplementedError("the jump task is set by reset(); it has no flat state to set")
@@ -316,32 +357,27 @@ class JumpTask(BatchedTask):
         self._ctrl[ids] = Q_DEFAULT
         self._friction[ids, self._floor, 0] = self.rng.uniform(*FRICTION_RANGE, len(ids))
         self.batch.forward(ids)
-        self.phase[ids], self.on_ground[ids] = 0.0, False
-        self.q_nom[ids] = Q_DEFAULT
-        for a in (self.a1, self.a2, self.a_ave):
-            a[ids] = 0.0
+        self.controller.reset(ids, init[:, 2:])
         self.prev_action[ids] = 0.0
-        self.q_seen[ids] = init[:, 2:]
         self.foot_prev[ids] = self._xpos[ids][:, self._feet]
         self._window[ids], self._hit[ids] = 0.0, False
         self.t[ids] = 0
         self.returns[ids] = 0.0
 
     def observe(self, ids=None) -> np.ndarray:
+        """The controller's tick on noisy measurements (call once per control step)."""
         ids = np.arange(self.n_envs) if ids is None else np.asarray(ids)
         measured = self.state()[ids]
         if self.noise:
             measured = measured + self.rng.uniform(-1, 1, measured.shape) * STATE_NOISE
-        measured[:, QP0:QP0 + N_J] = self.q_seen[ids]
-        self.q_seen[ids] = measured[:, Q0:Q0 + N_J]
-        return self.observer(measured, self.z_cmd[ids], self.q_nom[ids], self.a1[ids],
-                             self.a2[ids], self.a_ave[ids], self.phase[ids])
+        return self.controller.observe(measured, ids)
 
     # -- stepping --------------------------------------------------------------------------
     def step(self, action: np.ndarray):
+        ctl = self.controller
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(self.n_envs, N_J), -1.0, 1.0)
-        self.a_ave = LPF_ALPHA * a + (1 - LPF_ALPHA) * self.a_ave  # eq. 2.9
-        self._ctrl[:] = self.q_nom + ACTION_SCALE * self.a_ave  # eq. 2.10's target
+        a1, a2, q_nom = ctl.a1, ctl.a2, ctl.q_nom.copy()
+        self._ctrl[:] = ctl.targets(a)
         pushed = (self.t > 0) & (self.t % self._push_every == 0)
         if pushed.any():
             ids = np.flatnonzero(pushed)
@@ -359,8 +395,8 @@ class JumpTask(BatchedTask):
         terms = reward_terms(
             v_body, qvel[:, 3:6], euler_zyx(quat), self._force,
             ((feet - self.foot_prev) ** 2).sum(2), foot_contact, ACTION_SCALE * a,
-            ACTION_SCALE * self.a1, ACTION_SCALE * self.a2, qpos[:, 2], self.z_cmd,
-            qpos[:, 7:], self.q_nom, terminated)
+            ACTION_SCALE * a1, ACTION_SCALE * a2, qpos[:, 2], self.z_cmd, qpos[:, 7:], q_nom,
+            terminated)
         reward = sum(terms.values())
         self.last_terms = terms
         # bookkeeping of Table 2.11 (judged on the true state)
@@ -369,11 +405,6 @@ class JumpTask(BatchedTask):
         self._hit |= np.stack([height, apex, height & apex], 1)
         self._window[np.arange(self.n_envs), :, self.t % WINDOW] = np.stack([
             (g[:, :2] ** 2).sum(1), (v_body[:, :2] ** 2).sum(1), (qvel[:, 3:6] ** 2).sum(1)], 1)
-        # the state machine for the next step (figure 2-3)
-        self.on_ground = foot_contact.any(1)
-        self.phase = advance_phase(self.phase, self.on_ground)
-        self.q_nom = nominal_pose(self.phase, self.on_ground)
-        self.a2, self.a1 = self.a1, a
         self.prev_action = a
         self.foot_prev = feet
         self.t += 1
@@ -413,10 +444,11 @@ QUADRUPED = System(
     mjcf_path=MJCF,
     state_names=STATE_NAMES,
     state_symbols=STATE_SYMBOLS,
-    qpos_index=(2,) + tuple(range(7, 7 + N_J)),
+    qpos_index=(2,) + tuple(range(7, 7 + N_J)),  # z and q (the rest is not qpos)
     angle_state=(False,) * len(STATE_NAMES),  # choice: joint angles are bounded, not wrapped
-    obs_scales=OBS_SCALES,
+    obs_scales=OBS_SCALES,  # of the 85 observation entries (OBS_NAMES), not of the state
     obs_noise=OBS_NOISE,
+    # init_low/high: rows of JumpTask.sample_initial_state, [z_cmd, z, q]
     init_low=np.concatenate([[Z_CMD_RANGE[0], INIT_Z_LOW], Q_DEFAULT + INIT_Q_LOW]),
     init_high=np.concatenate([[Z_CMD_RANGE[1], Z_CMD_RANGE[1] - T_Z], Q_DEFAULT + INIT_Q_HIGH]),
     action_scale=np.full(N_J, ACTION_SCALE),
@@ -429,7 +461,8 @@ QUADRUPED = System(
     augmentation_groups=AUGMENTATION_GROUPS,
     default_episode_seconds=EPISODE_SECONDS,
     extras={"q_default": Q_DEFAULT, "kp": KP, "kd": KD, "lpf_alpha": LPF_ALPHA,
-            "legs": LEGS, "joints": JOINTS, "obs_names": OBS_NAMES},
+            "legs": LEGS, "joints": JOINTS, "obs_names": OBS_NAMES,
+            "aug_input_names": AUG_INPUT_NAMES, "aug_symbols": AUG_SYMBOLS},
     task_class=JumpTask,
     metric_help=METRIC_HELP,
 )

@@ -4,9 +4,9 @@ joint-target perturbations:  PYTHONPATH=. python -m tests.plants.grf_compare"""
 import numpy as np
 from plants.augment import numpy_function, select
 from plants.batch_env import make_task
-from plants.systems.quadruped import QUADRUPED, LEGS, Q_DEFAULT
+from plants.systems.quadruped import AUG_SYMBOLS, LEGS, Q0, QUADRUPED
 both = select(QUADRUPED.augmentations, QUADRUPED.augmentation_groups, "both")
-names = [a.name for a in both]; f = numpy_function(QUADRUPED.state_symbols, both)
+names = [a.name for a in both]; f = numpy_function(AUG_SYMBOLS, both)
 gi = [names.index(f"grf_sq_{l}") for l in LEGS]
 task = make_task(QUADRUPED, 256, "both", seed=0, nthread=1, noise=False)
 task.reset(); task.observe()
@@ -14,7 +14,8 @@ E, T = [], []
 rng = np.random.default_rng(0)
 for k in range(300):
     task.step(rng.uniform(-0.3, 0.3, (256, 12)) if k > 100 else np.zeros((256, 12))); task.observe()
-    est = np.sqrt(f(task.state())[:, gi] / 1e-3)
+    st = task.state()
+    est = np.sqrt(f(np.concatenate([st, st[:, Q0:Q0 + 12]], 1))[:, gi] / 1e-3)
     s = task._sensordata
     true = np.stack([np.linalg.norm(s[:, a + 1:a + 4], axis=1) for a in task._grf], 1)
     E.append(est); T.append(true)

@@ -9,13 +9,14 @@ import pytest
 
 from plants.augment import numpy_function, render_c, select
 from plants.batch_env import make_task
-from plants.systems.quadruped import (JOINTS, LEGS, MJCF, Q0, Q_DEFAULT, QP0, QUADRUPED, TAU0,
-                                      JumpTask)
+from plants.systems.quadruped import (AUG_INPUT_NAMES, AUG_SYMBOLS, JOINTS, LEGS, MJCF, Q0,
+                                      Q_DEFAULT, QP0, QUADRUPED, TAU0, JumpTask)
 
 N_CONFIGS = 3000
 BOTH = select(QUADRUPED.augmentations, QUADRUPED.augmentation_groups, "both")
 NAMES = [a.name for a in BOTH]
-UNSCALED = numpy_function(QUADRUPED.state_symbols, BOTH)
+UNSCALED = numpy_function(AUG_SYMBOLS, BOTH)
+N_IN = len(AUG_INPUT_NAMES)
 SCALES = np.array([a.scale for a in BOTH])
 
 
@@ -42,7 +43,7 @@ def test_forward_kinematics_and_jacobians_equal_mujoco_over_random_configuration
     rng = np.random.default_rng(0)
     model, qpos = _random_configs(rng, N_CONFIGS)
     data = mujoco.MjData(model)
-    state = np.zeros((N_CONFIGS, QUADRUPED.n_state))
+    state = np.zeros((N_CONFIGS, N_IN))
     state[:, Q0:Q0 + 12] = qpos[:, 7:]
     state[:, QP0:QP0 + 12] = qpos[:, 7:]
     aug = _augment(state)
@@ -68,7 +69,7 @@ def test_forward_kinematics_and_jacobians_equal_mujoco_over_random_configuration
 
 def test_sin_cos_entries_are_of_the_joint_angles():
     q = np.random.default_rng(1).uniform(-3, 3, (50, 12))
-    state = np.zeros((50, QUADRUPED.n_state))
+    state = np.zeros((50, N_IN))
     state[:, Q0:Q0 + 12] = q
     aug = _augment(state)
     for i, j in enumerate(JOINTS):
@@ -77,8 +78,8 @@ def test_sin_cos_entries_are_of_the_joint_angles():
 
 
 def _c_program(tmp_path):
-    names = [f"s{i}" for i in range(QUADRUPED.n_state)]
-    r = render_c(QUADRUPED.state_symbols, names, BOTH)
+    names = [f"s{i}" for i in range(N_IN)]
+    r = render_c(AUG_SYMBOLS, names, BOTH)
     body = [f"  const float {n} = in[{i}];" for i, n in enumerate(names)]
     body += [f"  const float {n} = {e};" for n, e in r.temporaries]
     body += [f"  out[{i}] = {e};" for i, (_, e) in enumerate(r.outputs)]
@@ -103,7 +104,7 @@ def test_c_rendering_equals_numpy_to_float32_rounding(tmp_path):
     det(J)^2, so its inputs' rounding is amplified by its condition; it gets a looser bound)."""
     rng = np.random.default_rng(2)
     n = 2000
-    state = np.zeros((n, QUADRUPED.n_state))
+    state = np.zeros((n, N_IN))
     state[:, Q0:Q0 + 12] = Q_DEFAULT + rng.uniform(-1.0, 1.0, (n, 12))
     state[:, QP0:QP0 + 12] = state[:, Q0:Q0 + 12] + rng.normal(0, 0.05, (n, 12))
     state[:, TAU0:TAU0 + 12] = rng.uniform(-18, 18, (n, 12))
@@ -131,7 +132,8 @@ def test_static_force_estimate_matches_mujoco_contact_forces_when_standing():
         task._ctrl[:] = Q_DEFAULT
         task.batch.step(nstep=5)
     task.batch.step(nstep=1)
-    est = np.sqrt(UNSCALED(task.state())[:, [NAMES.index(f"grf_sq_{leg}") for leg in LEGS]] / 1e-3)
+    aug_in = np.concatenate([task.state(), task.state()[:, Q0:Q0 + 12]], 1)
+    est = np.sqrt(UNSCALED(aug_in)[:, [NAMES.index(f"grf_sq_{leg}") for leg in LEGS]] / 1e-3)
     sens = task._sensordata
     true = np.stack([np.linalg.norm(sens[:, a + 1:a + 4], axis=1) for a in task._grf], 1)
     assert (true > 10).all()

@@ -49,41 +49,50 @@ def test_noise_is_added_before_scaling_within_table_2_8():
 
 def test_actions_are_low_pass_filtered_targets_around_the_nominal_pose():
     """a_ave = 0.85 a + 0.15 a_ave; PD target = q_nom + 0.25 a_ave (eq. 2.9, 2.10); actions are
-    clipped to [-1, 1]."""
+    clipped to [-1, 1]; the observation's action history is a_{t-1}, a_{t-2}."""
     t = task(1)
-    t.reset(initial_state=STAND[None])
+    t.reset(initial_state=np.concatenate([[0.9, 0.8], Q_DEFAULT])[None])  # in the air
+    c = t.controller
     t.observe()
     a = np.linspace(-1.5, 1.5, 12)[None]
     t.step(a)
     ac = np.clip(a, -1, 1)
     np.testing.assert_allclose(t._ctrl, Q_DEFAULT + ACTION_SCALE * LPF_ALPHA * ac)
-    q_nom = t.q_nom.copy()
+    obs = t.observe()
+    q_nom = c.q_nom.copy()
     t.step(np.zeros((1, 12)))
-    np.testing.assert_allclose(t.a_ave, (1 - LPF_ALPHA) * LPF_ALPHA * ac)
-    np.testing.assert_allclose(t._ctrl, q_nom + ACTION_SCALE * t.a_ave)
-    np.testing.assert_allclose(t.a1, 0.0)
-    np.testing.assert_allclose(t.a2, ac)
+    np.testing.assert_allclose(c.a_ave, (1 - LPF_ALPHA) * LPF_ALPHA * ac)
+    np.testing.assert_allclose(t._ctrl, q_nom + ACTION_SCALE * c.a_ave)
+    np.testing.assert_allclose(c.a1, 0.0)
+    np.testing.assert_allclose(c.a2, ac)
+    i = OBS_NAMES.index("a1_FR_haa")
+    np.testing.assert_allclose(obs[0, i:i + 12], 0.25 * ac[0], atol=1e-6)
 
 
 def test_state_machine_advances_the_phase_on_the_ground_and_resets_it_in_the_air():
-    """Standing: phi grows by 2 pi dt / T per step and q_nom follows the sketch; dropped from
-    0.8 m: phi stays 0 and q_nom is the default pose until a foot lands."""
+    """Each tick the controller reads the feet's contacts first. Standing: phi grows by
+    2 pi dt / T per tick and q_nom follows the sketch; dropped from 0.8 m: phi stays 0 and q_nom
+    is the default pose until a foot lands."""
     t = task(2)
     t.reset(initial_state=np.stack([STAND, np.concatenate([[0.9, 0.8], Q_DEFAULT])]))
-    t.observe()
+    c = t.controller
     for _ in range(10):  # the standing robot starts 8 mm above the floor
-        t.step(np.zeros((2, 12)))
-        if t.on_ground[0]:
+        t.observe()
+        if c.on_ground[0]:
             break
-    assert t.on_ground.tolist() == [True, False]
+        t.step(np.zeros((2, 12)))
+    assert c.on_ground.tolist() == [True, False]
     step = 2 * np.pi * CONTROL_DT / SKETCH_PERIOD
-    assert t.phase[0] == pytest.approx(step) and t.phase[1] == 0.0
-    assert not np.allclose(t.q_nom[0], Q_DEFAULT)
-    np.testing.assert_allclose(t.q_nom[1], Q_DEFAULT)
+    assert c.phase[0] == pytest.approx(step) and c.phase[1] == 0.0
+    assert not np.allclose(c.q_nom[0], Q_DEFAULT)
+    np.testing.assert_allclose(c.q_nom[1], Q_DEFAULT)
     for _ in range(3):
         t.step(np.zeros((2, 12)))
-    assert t.on_ground.tolist() == [True, False]
-    assert t.phase[0] == pytest.approx(4 * step) and t.phase[1] == 0.0
+        obs = t.observe()
+    assert c.on_ground.tolist() == [True, False]
+    assert c.phase[0] == pytest.approx(4 * step) and c.phase[1] == 0.0
+    i = OBS_NAMES.index("sin_phase")
+    assert obs[0, i] == pytest.approx(np.sin(4 * step), abs=1e-6) and obs[1, i] == 0.0
 
 
 def test_a_base_on_the_ground_terminates_but_feet_and_shanks_do_not():
@@ -118,8 +127,10 @@ def test_pushes_come_every_two_seconds():
     t.observe()
     for _ in range(199):
         t.step(np.zeros((1, 12)))
+        t.observe()
     v = t._qvel[0, :2].copy()
     t.step(np.zeros((1, 12)))  # t = 199 -> no push; the push lands at the start of t = 200
+    t.observe()
     t.step(np.zeros((1, 12)))
     assert np.abs(t._qvel[0, :2] - v).max() > 1e-3
 
