@@ -110,6 +110,9 @@ def full_policy(source: Source, system: str | None, group: str | None
     if system is None:
         return None
     sysdef = get_system(system)
+    if sysdef.task_class is not None:  # its observation is not "state, previous action, scaled"
+        raise ExportError(f"{system}: its controller ({sysdef.task_class.__name__}) has no C "
+                          "rendering yet; only plants with the generic observation export")
     if group not in sysdef.augmentation_groups:
         raise ExportError(f"unknown augmentation group {group!r} for {system}; choose one of "
                           f"{sorted(sysdef.augmentation_groups)}")
