@@ -71,6 +71,9 @@ class System:
     """the batched task (a ``plants.batch_env.BatchedTask`` subclass) for a plant whose task
     needs more than state -> observation, reward and success: filters, a state machine,
     commands, per-episode randomisation (the quadruped). None: ``BatchedTask`` itself"""
+    controller_c: Callable[[str, str], str] | None = None
+    """(augmentation group, C prefix) -> C99 source of the task's controller, the pre- and
+    post-processing that the export wraps around the network, for a task with a ``task_class``"""
     metric_help: Mapping[str, str] = field(default_factory=dict)
     """one line per success metric, for plots and reports"""
 

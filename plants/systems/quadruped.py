@@ -17,13 +17,14 @@ Augmentations (Table 3.2, 88 entries): functions of the noisy q, q_prev and tau 
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import sympy
 
-from plants.augment import Augmentation, numpy_function, select
+from plants.augment import Augmentation, numpy_function, render_c, select
 from plants.batch_env import BatchedTask
 from plants.legged import jacobian, site_position, static_force_sq
 from plants.system import System, TaskParams
@@ -288,6 +289,114 @@ class JumpController:
         return self.q_nom + ACTION_SCALE * self.a_ave  # eq. 2.10's target
 
 
+def _c_floats(values) -> str:
+    return ", ".join(f"{float(np.float32(v))!r}f" for v in np.asarray(values, dtype=np.float64))
+
+
+def controller_c(augmentation_group: str, prefix: str = "jump") -> str:
+    """C99 source of ``JumpController`` for one robot, in single precision: the pre- and
+    post-processing around the network that the export wraps around it. No heap, no globals
+    that hold state (the caller owns ``<prefix>_ctx_t``), bounded loops; libm's sinf/cosf/fmodf.
+
+        void <p>_reset(<p>_ctx_t *c, const float q[12]);
+        void <p>_observe(<p>_ctx_t *c, const float state[51], float obs[<P>_OBS_DIM]);
+        void <p>_targets(<p>_ctx_t *c, const float action[12], float targets[12]);
+    """
+    p, P = prefix, prefix.upper()
+    augs = select(AUGMENTATIONS, AUGMENTATION_GROUPS, augmentation_group)
+    names = [f"in{k}" for k in range(len(AUG_INPUT_NAMES))]
+    r = render_c(AUG_SYMBOLS, names, augs)
+    n_obs = len(OBS_NAMES)
+    used = {int(m) for _, e in r.temporaries + r.outputs for m in re.findall(r"\bin(\d+)\b", e)}
+    loads = [f"    const float in{k} = " + (f"state[{k}];" if k < N_STATE else
+                                             f"c->q_prev[{k - N_STATE}];") for k in sorted(used)]
+    temps = [f"    const float {n} = {e};" for n, e in r.temporaries]
+    outs = [f"    obs[{n_obs + k}] = {e}; /* {a.name} */" for k, ((_, e), a) in
+            enumerate(zip(r.outputs, augs))]
+    step = 2 * np.pi * CONTROL_DT / SKETCH_PERIOD
+    return f"""/* JumpController of plants/systems/quadruped.py in C99 (generated: do not edit). */
+#include <math.h>
+#include <stdint.h>
+
+#define {P}_N_JOINTS 12
+#define {P}_STATE_DIM {N_STATE}
+#define {P}_OBS_DIM {n_obs + len(augs)}
+
+typedef struct {{
+    float phase;
+    int32_t on_ground;
+    float q_nom[12], q_prev[12], a1[12], a2[12], a_ave[12];
+}} {p}_ctx_t;
+
+static const float {p}_q_default[12] = {{{_c_floats(Q_DEFAULT)}}};
+static const float {p}_sketch[12] = {{{_c_floats(SKETCH_AMPLITUDE)}}};
+static const float {p}_obs_scale[{n_obs}] = {{{_c_floats(OBS_SCALES)}}};
+
+void {p}_reset({p}_ctx_t *c, const float q[12]);
+void {p}_observe({p}_ctx_t *c, const float state[{N_STATE}], float obs[{n_obs + len(augs)}]);
+void {p}_targets({p}_ctx_t *c, const float action[12], float targets[12]);
+
+void {p}_reset({p}_ctx_t *c, const float q[12])
+{{
+    int32_t j;
+    c->phase = 0.0f;
+    c->on_ground = 0;
+    for (j = 0; j < 12; ++j) {{
+        c->q_nom[j] = {p}_q_default[j];
+        c->q_prev[j] = q[j];
+        c->a1[j] = 0.0f;
+        c->a2[j] = 0.0f;
+        c->a_ave[j] = 0.0f;
+    }}
+}}
+
+void {p}_observe({p}_ctx_t *c, const float state[{N_STATE}], float obs[{n_obs + len(augs)}])
+{{
+    int32_t j;
+    int32_t k = 0;
+    float s;
+{chr(10).join(loads)}
+{chr(10).join(temps)}
+    /* the state machine of figure 2-3, from the feet's contacts */
+    c->on_ground = (state[{CONTACT0}] > 0.5f || state[{CONTACT0 + 1}] > 0.5f ||
+                    state[{CONTACT0 + 2}] > 0.5f || state[{CONTACT0 + 3}] > 0.5f);
+    c->phase = c->on_ground ? fmodf(c->phase + {float(np.float32(step))!r}f, {float(np.float32(2 * np.pi))!r}f) : 0.0f;
+    s = sinf(c->phase);
+    for (j = 0; j < 12; ++j) {{
+        c->q_nom[j] = c->on_ground ? {p}_q_default[j] + s * {p}_sketch[j] : {p}_q_default[j];
+    }}
+    /* eq. 2.8, scaled (Table 2.8) */
+    for (j = 0; j < {Q0 + 2 * N_J}; ++j) {{
+        obs[k] = state[j] * {p}_obs_scale[k];
+        ++k;
+    }}
+    for (j = 0; j < 12; ++j) {{ obs[k] = c->q_nom[j] * {p}_obs_scale[k]; ++k; }}
+    for (j = 0; j < 12; ++j) {{ obs[k] = c->a1[j] * {p}_obs_scale[k]; ++k; }}
+    for (j = 0; j < 12; ++j) {{ obs[k] = c->a2[j] * {p}_obs_scale[k]; ++k; }}
+    for (j = 0; j < 12; ++j) {{ obs[k] = c->a_ave[j] * {p}_obs_scale[k]; ++k; }}
+    obs[k] = s * {p}_obs_scale[k];
+    obs[k + 1] = cosf(c->phase) * {p}_obs_scale[k + 1];
+    /* Table 3.2, scaled */
+{chr(10).join(outs)}
+    for (j = 0; j < 12; ++j) {{
+        c->q_prev[j] = state[{Q0} + j];
+    }}
+}}
+
+void {p}_targets({p}_ctx_t *c, const float action[12], float targets[12])
+{{
+    int32_t j;
+    for (j = 0; j < 12; ++j) {{
+        const float a = action[j] > 1.0f ? 1.0f : (action[j] < -1.0f ? -1.0f : action[j]);
+        c->a_ave[j] = {float(np.float32(LPF_ALPHA))!r}f * a + {float(np.float32(1 - LPF_ALPHA))!r}f * c->a_ave[j];
+        c->a2[j] = c->a1[j];
+        c->a1[j] = a;
+        targets[j] = c->q_nom[j] + {float(np.float32(ACTION_SCALE))!r}f * c->a_ave[j];
+    }}
+}}
+"""
+
+
 class JumpTask(BatchedTask):
     """The jump task over ``mujoco.batch``: the robot (physics, PD in the motor controllers,
     commands, pushes, friction per episode, contact termination, rewards, the episode-long
@@ -464,6 +573,7 @@ QUADRUPED = System(
             "legs": LEGS, "joints": JOINTS, "obs_names": OBS_NAMES,
             "aug_input_names": AUG_INPUT_NAMES, "aug_symbols": AUG_SYMBOLS},
     task_class=JumpTask,
+    controller_c=controller_c,
     metric_help=METRIC_HELP,
 )
 

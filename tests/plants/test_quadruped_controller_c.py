@@ -1,0 +1,85 @@
+"""The C99 rendering of the jump's controller (``controller_c``: state machine, observation
+assembly, augmentations, filter, PD targets) against the numpy ``JumpController`` that training
+runs, tick by tick over simulated jumps; and it compiles warning-free for host and Cortex-M4F."""
+import subprocess
+
+import numpy as np
+import pytest
+
+from plants.batch_env import make_task
+from plants.systems.quadruped import N_STATE, OBS_NAMES, QUADRUPED, controller_c
+
+N_ROBOTS, N_TICKS = 6, 150
+FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16", "-Wdouble-promotion"]
+
+
+def _harness(tmp_path, group):
+    (tmp_path / "jump.c").write_text(controller_c(group))
+    (tmp_path / "main.c").write_text(f"""#include <stdio.h>
+#include "jump.c"
+int main(void) {{
+    jump_ctx_t c; float q0[12], state[JUMP_STATE_DIM], action[12], obs[JUMP_OBS_DIM], tgt[12];
+    int n, t;
+    while (fread(&n, sizeof n, 1, stdin) == 1 && fread(q0, sizeof q0, 1, stdin) == 1) {{
+        jump_reset(&c, q0);
+        for (t = 0; t < n; ++t) {{
+            if (fread(state, sizeof state, 1, stdin) != 1 || fread(action, sizeof action, 1, stdin) != 1)
+                return 1;
+            jump_observe(&c, state, obs);
+            jump_targets(&c, action, tgt);
+            fwrite(obs, sizeof obs, 1, stdout);
+            fwrite(tgt, sizeof tgt, 1, stdout);
+        }}
+    }}
+    return 0;
+}}
+""")
+    exe = tmp_path / "jump"
+    subprocess.run(["gcc", *FLAGS, str(tmp_path / "main.c"), "-o", str(exe), "-lm"], check=True)
+    return exe
+
+
+@pytest.mark.parametrize("group", ["both", "none"])
+def test_c_controller_equals_the_numpy_controller_over_rollouts(tmp_path, group):
+    """Same measured states and actions in: observations and joint targets agree to float32
+    rounding (relative 1e-5; the force estimate, which divides by det(J)^2, 1e-3)."""
+    task = make_task(QUADRUPED, N_ROBOTS, group, seed=4, nthread=1, noise=False)
+    task.reset()
+    q0 = task._qpos[:, 7:].copy()
+    rng = np.random.default_rng(0)
+    states, actions, obs, targets = [], [], [], []
+    for _ in range(N_TICKS):
+        states.append(task.state().astype(np.float32))
+        obs.append(task.observe())
+        actions.append(rng.uniform(-1.2, 1.2, (N_ROBOTS, 12)).astype(np.float32))
+        task.step(actions[-1].astype(np.float64))
+        targets.append(task._ctrl.copy())
+    assert task.controller.on_ground.any() and task.controller.phase.max() > 0
+    blob = b"".join(
+        np.int32(N_TICKS).tobytes() + q0[i].astype(np.float32).tobytes()
+        + b"".join(states[t][i].tobytes() + actions[t][i].tobytes() for t in range(N_TICKS))
+        for i in range(N_ROBOTS))
+    out = subprocess.run([str(_harness(tmp_path, group))], input=blob, capture_output=True,
+                         check=True).stdout
+    dim = task.observer.dim
+    got = np.frombuffer(out, np.float32).reshape(N_ROBOTS, N_TICKS, dim + 12).astype(np.float64)
+    want_obs = np.stack(obs, 1).astype(np.float64)
+    want_tgt = np.stack(targets, 1)
+    assert N_STATE == 51
+    grf = np.array([i >= len(OBS_NAMES) and a.name.startswith("grf_sq")
+                    for i, a in enumerate([None] * len(OBS_NAMES) + list(task.observer.augmentations))])
+    rel = np.abs(got[..., :dim] - want_obs) / np.maximum(np.abs(want_obs), 1.0)
+    assert rel[..., ~grf].max() < 1e-5, OBS_NAMES[int(np.argmax(rel[..., ~grf].max((0, 1))))] \
+        if np.argmax(rel[..., ~grf].max((0, 1))) < len(OBS_NAMES) else "an augmentation"
+    if grf.any():
+        assert rel[..., grf].max() < 1e-3
+    assert np.abs(got[..., dim:] - want_tgt).max() < 1e-5
+
+
+def test_c_controller_compiles_clean_for_clang_and_the_cortex_m4f(tmp_path):
+    src = tmp_path / "jump.c"
+    src.write_text(controller_c("both"))
+    subprocess.run(["clang", *FLAGS, "-c", str(src), "-o", str(tmp_path / "h.o")], check=True)
+    subprocess.run(["arm-none-eabi-gcc", *FLAGS, *M4F, "-c", str(src), "-o", str(tmp_path / "m.o")],
+                   check=True)
