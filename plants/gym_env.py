@@ -37,7 +37,8 @@ class SystemEnv(gym.Env):
         reward, terminated, truncated, state = self.task.step(np.asarray(action)[None])
         info = {"state": state[0]}
         if truncated[0]:
-            info["success"] = {k: bool(v[0]) for k, v in self.task.system.success(state).items()}
+            final = self.task.final_success(state, np.array([0]))
+            info["success"] = {k: bool(v[0]) for k, v in final.items()}
         return self.task.observe()[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
 

@@ -170,3 +170,25 @@ def test_success_is_episode_long_and_terminated_episodes_fail():
     s = t.pop_stats()
     assert (s.episodes, s.terminated) == (3, 1)
     assert s.successes["accurate_jump"] == 1 and s.successes["height_reached"] == 2
+
+
+def test_the_vec_env_and_gymnasium_wrappers_run_the_jump():
+    """SB3's VecEnv contract (time-outs truncate, terminal observation, auto-reset of the
+    controller) and the single-env gymnasium API, on the jump."""
+    from plants.gym_env import SystemEnv
+    from plants.vec_env import BatchedVecEnv
+
+    env = BatchedVecEnv(make_task(QUAD, 3, "both", episode_steps=3, seed=0, nthread=1))
+    env.reset()
+    for _ in range(3):
+        obs, _, done, infos = env.step(np.full((3, 12), 0.5))
+    assert obs.shape == (3, 173)
+    for info in infos:
+        assert info.get("terminal_observation") is not None and info["terminal_observation"].shape == (173,)
+    assert (env.task.t == 0).all() and (env.task.controller.a1 == 0).all()
+    single = SystemEnv("quadruped", "both", episode_seconds=0.03)
+    single.reset(seed=1)
+    for _ in range(3):
+        o, r, term, trunc, info = single.step(np.zeros(12))
+    assert o.shape == (173,) and (term or trunc)
+    assert term or set(info["success"]) == set(QUAD.success_metrics)
