@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from export import __version__, cgen, eigen
+from export import __version__, cgen, controlled, eigen
 from export.deployable import DeployablePolicy
 from export.network import ExportError, Network
 from export.sources import Source
@@ -112,11 +112,27 @@ def full_policy(source: Source, system: str | None, group: str | None
     sysdef = get_system(system)
     if sysdef.task_class is not None:  # its observation is not "state, previous action, scaled"
         raise ExportError(f"{system}: its controller ({sysdef.task_class.__name__}) has no C "
-                          "rendering yet; only plants with the generic observation export")
+                          "rendering (System.controller_c)")
     if group not in sysdef.augmentation_groups:
         raise ExportError(f"unknown augmentation group {group!r} for {system}; choose one of "
                           f"{sorted(sysdef.augmentation_groups)}")
     return cgen.FullPolicy(sysdef, group)
+
+
+def controlled_system(source: Source, system: str | None, group: str | None
+                      ) -> tuple[System, str] | None:
+    """(system, group) when the system brings its own controller's C (``export.controlled``)."""
+    system = system or source.system
+    group = group or source.augmentation_group
+    if system is None:
+        return None
+    sysdef = get_system(system)
+    if sysdef.controller_c is None:
+        return None
+    if group not in sysdef.augmentation_groups:
+        raise ExportError(f"unknown augmentation group {group!r} for {system}; choose one of "
+                          f"{sorted(sysdef.augmentation_groups)}")
+    return sysdef, group
 
 
 def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options(),
@@ -127,8 +143,11 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
 
     if not options.prefix.isidentifier() or not options.prefix.islower():
         raise ExportError(f"prefix {options.prefix!r} must be a lower-case C identifier")
-    full = full_policy(source, system, augmentation_group)
+    ctl = controlled_system(source, system, augmentation_group)
+    full = None if ctl else full_policy(source, system, augmentation_group)
     files, calls = render(source, full, options)
+    if ctl:  # the system's controller around the bare network
+        files.update(controlled.files(ctl[0], ctl[1], source.network, options.prefix))
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
@@ -137,9 +156,11 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
             (tmp / name).write_text(text)
         manifest = {"generator": f"tinypolicy export {__version__}", "name": source.name,
                     "prefix": options.prefix, "math": options.math, "kind": source.kind,
-                    "full_policy": full is not None,
-                    "system": full.system.name if full else None,
-                    "augmentation_group": full.augmentation_group if full else None,
+                    "full_policy": full is not None,  # policy_step in policy.h
+                    "controller": ctl is not None,  # the system's controller: policy_step.h
+                    "system": full.system.name if full else (ctl[0].name if ctl else None),
+                    "augmentation_group": (full.augmentation_group if full else
+                                           (ctl[1] if ctl else None)),
                     "sizes": source.network.sizes,
                     "checkpoint": source.checkpoint.name,
                     "checkpoint_sha256": source.checkpoint_sha256}

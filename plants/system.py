@@ -71,9 +71,12 @@ class System:
     """the batched task (a ``plants.batch_env.BatchedTask`` subclass) for a plant whose task
     needs more than state -> observation, reward and success: filters, a state machine,
     commands, per-episode randomisation (the quadruped). None: ``BatchedTask`` itself"""
-    controller_c: Callable[[str, str], str] | None = None
-    """(augmentation group, C prefix) -> C99 source of the task's controller, the pre- and
-    post-processing that the export wraps around the network, for a task with a ``task_class``"""
+    controller_c: Callable[[str, str], tuple[str, str]] | None = None
+    """(augmentation group, C prefix p) -> (header, source) in C99 of the task's controller: the
+    pre- and post-processing that the export wraps around the network, for a task with a
+    ``task_class``. The header defines ``p_ctx_t``, ``P_STATE_DIM``, ``P_OBS_DIM`` (the network's
+    input), ``P_ACT_DIM`` (its output), ``P_OUT_DIM`` and declares ``p_reset(ctx, state)``,
+    ``p_observe(ctx, state, obs)`` and ``p_output(ctx, action, out)``"""
     metric_help: Mapping[str, str] = field(default_factory=dict)
     """one line per success metric, for plots and reports"""
 

@@ -293,15 +293,16 @@ def _c_floats(values) -> str:
     return ", ".join(f"{float(np.float32(v))!r}f" for v in np.asarray(values, dtype=np.float64))
 
 
-def controller_c(augmentation_group: str, prefix: str = "jump") -> str:
-    """C99 source of ``JumpController`` for one robot, in single precision: the pre- and
-    post-processing around the network that the export wraps around it. No heap, no globals
-    that hold state (the caller owns ``<prefix>_ctx_t``), bounded loops; libm's sinf/cosf/fmodf.
+def controller_c(augmentation_group: str, prefix: str = "jump") -> tuple[str, str]:
+    """(``<prefix>.h``, ``<prefix>.c``): ``JumpController`` for one robot in C99 single precision,
+    the pre- and post-processing that the export wraps around the network. No heap, no mutable
+    globals (the caller owns ``<prefix>_ctx_t``), bounded loops; libm's sinf/cosf/fmodf.
 
-        void <p>_reset(<p>_ctx_t *c, const float q[12]);
-        void <p>_observe(<p>_ctx_t *c, const float state[51], float obs[<P>_OBS_DIM]);
-        void <p>_targets(<p>_ctx_t *c, const float action[12], float targets[12]);
-    """
+        void <p>_reset(<p>_ctx_t *c, const float state[<P>_STATE_DIM]);      at switch-on
+        void <p>_observe(<p>_ctx_t *c, const float state[...], float obs[<P>_OBS_DIM]);
+        void <p>_output(<p>_ctx_t *c, const float action[<P>_ACT_DIM], float out[<P>_OUT_DIM]);
+
+    ``out`` are the motor controllers' joint position targets (rad)."""
     p, P = prefix, prefix.upper()
     augs = select(AUGMENTATIONS, AUGMENTATION_GROUPS, augmentation_group)
     names = [f"in{k}" for k in range(len(AUG_INPUT_NAMES))]
@@ -314,13 +315,18 @@ def controller_c(augmentation_group: str, prefix: str = "jump") -> str:
     outs = [f"    obs[{n_obs + k}] = {e}; /* {a.name} */" for k, ((_, e), a) in
             enumerate(zip(r.outputs, augs))]
     step = 2 * np.pi * CONTROL_DT / SKETCH_PERIOD
-    return f"""/* JumpController of plants/systems/quadruped.py in C99 (generated: do not edit). */
-#include <math.h>
+    inputs = "\n".join(f" *   state[{k:2d}] {n}" for k, n in enumerate(STATE_NAMES))
+    header = f"""/* JumpController of plants/systems/quadruped.py in C99 (generated: do not edit).
+ * Measured state, SI units:
+{inputs} */
+#ifndef {P}_H
+#define {P}_H
 #include <stdint.h>
 
-#define {P}_N_JOINTS 12
 #define {P}_STATE_DIM {N_STATE}
 #define {P}_OBS_DIM {n_obs + len(augs)}
+#define {P}_ACT_DIM {N_J}
+#define {P}_OUT_DIM {N_J}
 
 typedef struct {{
     float phase;
@@ -328,29 +334,34 @@ typedef struct {{
     float q_nom[12], q_prev[12], a1[12], a2[12], a_ave[12];
 }} {p}_ctx_t;
 
+void {p}_reset({p}_ctx_t *c, const float state[{P}_STATE_DIM]);
+void {p}_observe({p}_ctx_t *c, const float state[{P}_STATE_DIM], float obs[{P}_OBS_DIM]);
+void {p}_output({p}_ctx_t *c, const float action[{P}_ACT_DIM], float out[{P}_OUT_DIM]);
+#endif
+"""
+    source = f"""/* JumpController of plants/systems/quadruped.py in C99 (generated: do not edit). */
+#include <math.h>
+#include "{p}.h"
+
 static const float {p}_q_default[12] = {{{_c_floats(Q_DEFAULT)}}};
 static const float {p}_sketch[12] = {{{_c_floats(SKETCH_AMPLITUDE)}}};
 static const float {p}_obs_scale[{n_obs}] = {{{_c_floats(OBS_SCALES)}}};
 
-void {p}_reset({p}_ctx_t *c, const float q[12]);
-void {p}_observe({p}_ctx_t *c, const float state[{N_STATE}], float obs[{n_obs + len(augs)}]);
-void {p}_targets({p}_ctx_t *c, const float action[12], float targets[12]);
-
-void {p}_reset({p}_ctx_t *c, const float q[12])
+void {p}_reset({p}_ctx_t *c, const float state[{P}_STATE_DIM])
 {{
     int32_t j;
     c->phase = 0.0f;
     c->on_ground = 0;
     for (j = 0; j < 12; ++j) {{
         c->q_nom[j] = {p}_q_default[j];
-        c->q_prev[j] = q[j];
+        c->q_prev[j] = state[{Q0} + j];
         c->a1[j] = 0.0f;
         c->a2[j] = 0.0f;
         c->a_ave[j] = 0.0f;
     }}
 }}
 
-void {p}_observe({p}_ctx_t *c, const float state[{N_STATE}], float obs[{n_obs + len(augs)}])
+void {p}_observe({p}_ctx_t *c, const float state[{P}_STATE_DIM], float obs[{P}_OBS_DIM])
 {{
     int32_t j;
     int32_t k = 0;
@@ -383,7 +394,7 @@ void {p}_observe({p}_ctx_t *c, const float state[{N_STATE}], float obs[{n_obs + 
     }}
 }}
 
-void {p}_targets({p}_ctx_t *c, const float action[12], float targets[12])
+void {p}_output({p}_ctx_t *c, const float action[{P}_ACT_DIM], float out[{P}_OUT_DIM])
 {{
     int32_t j;
     for (j = 0; j < 12; ++j) {{
@@ -391,10 +402,11 @@ void {p}_targets({p}_ctx_t *c, const float action[12], float targets[12])
         c->a_ave[j] = {float(np.float32(LPF_ALPHA))!r}f * a + {float(np.float32(1 - LPF_ALPHA))!r}f * c->a_ave[j];
         c->a2[j] = c->a1[j];
         c->a1[j] = a;
-        targets[j] = c->q_nom[j] + {float(np.float32(ACTION_SCALE))!r}f * c->a_ave[j];
+        out[j] = c->q_nom[j] + {float(np.float32(ACTION_SCALE))!r}f * c->a_ave[j];
     }}
 }}
 """
+    return header, source
 
 
 class JumpTask(BatchedTask):

@@ -15,19 +15,21 @@ M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16", "-
 
 
 def _harness(tmp_path, group):
-    (tmp_path / "jump.c").write_text(controller_c(group))
+    h, c = controller_c(group)
+    (tmp_path / "jump.h").write_text(h)
+    (tmp_path / "jump.c").write_text(c)
     (tmp_path / "main.c").write_text(f"""#include <stdio.h>
 #include "jump.c"
 int main(void) {{
-    jump_ctx_t c; float q0[12], state[JUMP_STATE_DIM], action[12], obs[JUMP_OBS_DIM], tgt[12];
+    jump_ctx_t c; float state0[JUMP_STATE_DIM], state[JUMP_STATE_DIM], action[12], obs[JUMP_OBS_DIM], tgt[12];
     int n, t;
-    while (fread(&n, sizeof n, 1, stdin) == 1 && fread(q0, sizeof q0, 1, stdin) == 1) {{
-        jump_reset(&c, q0);
+    while (fread(&n, sizeof n, 1, stdin) == 1 && fread(state0, sizeof state0, 1, stdin) == 1) {{
+        jump_reset(&c, state0);
         for (t = 0; t < n; ++t) {{
             if (fread(state, sizeof state, 1, stdin) != 1 || fread(action, sizeof action, 1, stdin) != 1)
                 return 1;
             jump_observe(&c, state, obs);
-            jump_targets(&c, action, tgt);
+            jump_output(&c, action, tgt);
             fwrite(obs, sizeof obs, 1, stdout);
             fwrite(tgt, sizeof tgt, 1, stdout);
         }}
@@ -46,7 +48,6 @@ def test_c_controller_equals_the_numpy_controller_over_rollouts(tmp_path, group)
     rounding (relative 1e-5; the force estimate, which divides by det(J)^2, 1e-3)."""
     task = make_task(QUADRUPED, N_ROBOTS, group, seed=4, nthread=1, noise=False)
     task.reset()
-    q0 = task._qpos[:, 7:].copy()
     rng = np.random.default_rng(0)
     states, actions, obs, targets = [], [], [], []
     for _ in range(N_TICKS):
@@ -57,7 +58,7 @@ def test_c_controller_equals_the_numpy_controller_over_rollouts(tmp_path, group)
         targets.append(task._ctrl.copy())
     assert task.controller.on_ground.any() and task.controller.phase.max() > 0
     blob = b"".join(
-        np.int32(N_TICKS).tobytes() + q0[i].astype(np.float32).tobytes()
+        np.int32(N_TICKS).tobytes() + states[0][i].tobytes()
         + b"".join(states[t][i].tobytes() + actions[t][i].tobytes() for t in range(N_TICKS))
         for i in range(N_ROBOTS))
     out = subprocess.run([str(_harness(tmp_path, group))], input=blob, capture_output=True,
@@ -79,7 +80,9 @@ def test_c_controller_equals_the_numpy_controller_over_rollouts(tmp_path, group)
 
 def test_c_controller_compiles_clean_for_clang_and_the_cortex_m4f(tmp_path):
     src = tmp_path / "jump.c"
-    src.write_text(controller_c("both"))
+    h, c = controller_c("both")
+    (tmp_path / "jump.h").write_text(h)
+    src.write_text(c)
     subprocess.run(["clang", *FLAGS, "-c", str(src), "-o", str(tmp_path / "h.o")], check=True)
     subprocess.run(["arm-none-eabi-gcc", *FLAGS, *M4F, "-c", str(src), "-o", str(tmp_path / "m.o")],
                    check=True)

@@ -28,16 +28,16 @@ static int tick(jump_ctx_t *c, const float state[JUMP_STATE_DIM], float targets[
     int rc;
     jump_observe(c, state, obs);
     rc = policy_infer(obs, action); /* 0 on error: the filter then decays to the nominal pose */
-    jump_targets(c, action, targets);
+    jump_output(c, action, targets);
     return rc;
 }
 int main(void)
 {
     jump_ctx_t c;
-    float q0[12], state[JUMP_STATE_DIM], targets[12];
+    float state0[JUMP_STATE_DIM], state[JUMP_STATE_DIM], targets[12];
     int n, t;
-    while (fread(&n, sizeof n, 1, stdin) == 1 && fread(q0, sizeof q0, 1, stdin) == 1) {
-        jump_reset(&c, q0);
+    while (fread(&n, sizeof n, 1, stdin) == 1 && fread(state0, sizeof state0, 1, stdin) == 1) {
+        jump_reset(&c, state0);
         for (t = 0; t < n; ++t) {
             if (fread(state, sizeof state, 1, stdin) != 1 || tick(&c, state, targets) != 0)
                 return 1;
@@ -57,14 +57,15 @@ def test_controller_c_plus_exported_network_equals_numpy_plus_torch(tmp_path):
         mlp[-1].weight.mul_(0.1)  # actions of std ~1: some clipped, most not
     torch.save(mlp, tmp_path / "actor.pt")
     export(load_torch_module(tmp_path / "actor.pt"), tmp_path / "net", cost=False)
-    (tmp_path / "net" / "jump.c").write_text(controller_c("both"))
+    h, c = controller_c("both")
+    (tmp_path / "net" / "jump.h").write_text(h)
+    (tmp_path / "net" / "jump.c").write_text(c)
     (tmp_path / "net" / "main.c").write_text(GLUE)
     exe = tmp_path / "policy"
     subprocess.run(["gcc", *FLAGS, "-I", str(tmp_path / "net"), str(tmp_path / "net" / "main.c"),
                     str(tmp_path / "net" / "policy.c"), "-o", str(exe), "-lm"], check=True)
 
     task.reset()
-    q0 = task._qpos[:, 7:].astype(np.float32)
     states, targets = [], []
     with torch.no_grad():
         for _ in range(N_TICKS):
@@ -74,7 +75,7 @@ def test_controller_c_plus_exported_network_equals_numpy_plus_torch(tmp_path):
             task.step(action)
             targets.append(task._ctrl.copy())
     assert task.controller.on_ground.any()
-    blob = b"".join(np.int32(N_TICKS).tobytes() + q0[i].tobytes()
+    blob = b"".join(np.int32(N_TICKS).tobytes() + states[0][i].tobytes()
                     + b"".join(states[t][i].tobytes() for t in range(N_TICKS))
                     for i in range(N_ROBOTS))
     out = subprocess.run([str(exe)], input=blob, capture_output=True, check=True).stdout
