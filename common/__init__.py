@@ -1,2 +1,3 @@
 """Neutral ground every stage shares: the actor file format, the cost formulas of an MLP and
-the atomic write. Imports nothing of the project."""
+the atomic write (common.atomic), the command-line error boundary (common.cli). Imports
+nothing of the project."""

@@ -1,35 +1,87 @@
 """The actor alone, as the run writes it (``actor.pt``): a plain torch.nn.Sequential of
 Linear layers with the activation between them (the deterministic mean head last), plus what
-is needed to rebuild the observation it expects. Loaded with ``weights_only=True``."""
+is needed to rebuild the observation it expects.
+
+Reading trusts nothing in the file: the zip's CRCs are checked, it is unpickled with
+``weights_only=True``, and the declared sizes and every tensor's shape are checked against a
+size limit before a network is allocated."""
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
-import torch
-from torch import nn
+from common.atomic import atomic_path
+from common.cli import UserError
 
 ACTOR_FORMAT = "tinypolicy.actor"
 ACTOR_VERSION = 1
-ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
+ACTIVATION_NAMES = ("elu", "relu", "tanh")
+MAX_WIDTH = 1024
+"""default limit on the width of any layer (inputs and outputs included); the export's
+``--max-width`` raises it. A 10,000-unit layer takes minutes to generate and emulate."""
+MAX_LAYERS = 16
+"""limit on the number of Linear layers"""
 
 
-class ActorFileError(ValueError):
+class ActorFileError(UserError, ValueError):
     """An actor file that cannot be used, with a message naming the problem."""
 
 
-def build_mlp(sizes: list[int], activation: str) -> nn.Sequential:
+def activations() -> dict:
+    from torch import nn
+
+    return {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
+
+
+def check_sizes(sizes: object, where: str, max_width: int = MAX_WIDTH) -> list[int]:
+    """Layer widths (inputs first) as positive ints within the limits, else ActorFileError;
+    cheap, so it runs before anything is allocated.
+
+    >>> check_sizes([10, 300000000, 1], "a.pt")
+    Traceback (most recent call last):
+    ...
+    common.actor_file.ActorFileError: a.pt: layer width 300000000 over the limit of 1024 (sizes [10, 300000000, 1])
+    """
+    if not isinstance(sizes, (list, tuple)) or not 2 <= len(sizes) <= MAX_LAYERS + 1:
+        raise ActorFileError(f"{where}: sizes must be a list of 2 to {MAX_LAYERS + 1} layer "
+                             f"widths, got {sizes!r:.80}")
+    for n in sizes:
+        if isinstance(n, bool) or not isinstance(n, int) or n <= 0:
+            raise ActorFileError(f"{where}: layer widths must be positive integers, got "
+                                 f"{list(sizes)!r:.80}")
+        if n > max_width:
+            raise ActorFileError(f"{where}: layer width {n} over the limit of {max_width} "
+                                 f"(sizes {list(sizes)})")
+    return list(sizes)
+
+
+def build_mlp(sizes: list[int], activation: str):
     """Linear layers of ``sizes`` (inputs first) with ``activation`` between them, none last."""
-    layers: list[nn.Module] = []
+    from torch import nn
+
+    layers: list = []
     for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
         layers.append(nn.Linear(n_in, n_out))
         if i < len(sizes) - 2:
-            layers.append(ACTIVATIONS[activation]())
+            layers.append(activations()[activation]())
     return nn.Sequential(*layers)
 
 
-def save_actor(path: Path, mlp: nn.Sequential, *, system: str, augmentation_group: str,
-               activation: str, log_std: torch.Tensor, extra: dict | None = None) -> None:
+def _expected_shapes(sizes: list[int]) -> dict[str, tuple[int, ...]]:
+    """state_dict keys of ``build_mlp(sizes)`` (Linear at every other index) and their shapes."""
+    out = {}
+    for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        out[f"{2 * i}.weight"] = (n_out, n_in)
+        out[f"{2 * i}.bias"] = (n_out,)
+    return out
+
+
+def save_actor(path: Path, mlp, *, system: str, augmentation_group: str,
+               activation: str, log_std, extra: dict | None = None) -> None:
     """Write atomically: a reader never sees half a file."""
+    import torch
+    from torch import nn
+
     linears = [m for m in mlp if isinstance(m, nn.Linear)]
     payload = {
         "format": ACTOR_FORMAT,
@@ -42,34 +94,66 @@ def save_actor(path: Path, mlp: nn.Sequential, *, system: str, augmentation_grou
         "log_std": log_std.detach().cpu().clone(),
         "extra": extra or {},
     }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
 
 
-def load_actor(path: Path) -> tuple[nn.Sequential, dict]:
+def check_zip(path: Path, what: str = "torch file") -> None:
+    """Every member's CRC: torch reads a flipped byte without noticing."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+        raise ActorFileError(f"{path}: not a readable {what} (truncated or not a zip: "
+                             f"{type(exc).__name__})") from None
+    if bad is not None:
+        raise ActorFileError(f"{path}: corrupt {what}: member {bad} fails its CRC check")
+
+
+def load_actor(path: Path, max_width: int = MAX_WIDTH) -> tuple[object, dict]:
     """(mlp, metadata); any problem is an ActorFileError naming the file and the problem."""
+    import torch
+
     path = Path(path)
     if not path.is_file():
         raise ActorFileError(f"{path}: no such actor file")
+    check_zip(path, "actor file")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for corrupt files
+    except Exception as exc:  # torch raises many types for corrupt or hostile files
         raise ActorFileError(f"{path}: not a readable torch file ({type(exc).__name__})") from None
     if not isinstance(payload, dict) or payload.get("format") != ACTOR_FORMAT:
         raise ActorFileError(f"{path}: not a {ACTOR_FORMAT} file")
     if payload.get("version") != ACTOR_VERSION:
-        raise ActorFileError(f"{path}: actor format version {payload.get('version')}, "
+        raise ActorFileError(f"{path}: actor format version {payload.get('version')!r:.40}, "
                              f"this toolchain reads {ACTOR_VERSION}; re-save it with this version")
-    if payload.get("activation") not in ACTIVATIONS:
-        raise ActorFileError(f"{path}: unsupported activation {payload.get('activation')!r}")
-    mlp = build_mlp(list(payload["sizes"]), payload["activation"])
-    try:
-        mlp.load_state_dict(payload["state_dict"])
-    except RuntimeError as exc:
-        raise ActorFileError(f"{path}: weights do not match the declared sizes "
-                             f"{payload['sizes']}: {str(exc).splitlines()[0]}") from None
-    for name, t in payload["state_dict"].items():
+    if payload.get("activation") not in ACTIVATION_NAMES:
+        raise ActorFileError(f"{path}: unsupported activation {payload.get('activation')!r:.40}")
+    for key in ("system", "augmentation_group"):
+        if not isinstance(payload.get(key), str):
+            raise ActorFileError(f"{path}: {key} must be a name, got {payload.get(key)!r:.40}")
+    sizes = check_sizes(payload.get("sizes"), str(path), max_width)
+    state = payload.get("state_dict")
+    if not isinstance(state, dict):
+        raise ActorFileError(f"{path}: state_dict is not a dict")
+    expected = _expected_shapes(sizes)
+    if set(state) != set(expected):
+        raise ActorFileError(f"{path}: state_dict keys {sorted(state)[:6]} do not match the "
+                             f"declared sizes {sizes}")
+    for name, shape in expected.items():
+        t = state[name]
+        if not isinstance(t, torch.Tensor) or not t.is_floating_point():
+            raise ActorFileError(f"{path}: {name} is not a float tensor")
+        if tuple(t.shape) != shape:
+            raise ActorFileError(f"{path}: {name} has shape {tuple(t.shape)}, the declared "
+                                 f"sizes {sizes} need {shape}")
         if not torch.isfinite(t).all():
             raise ActorFileError(f"{path}: non-finite values in {name}")
+    log_std = payload.get("log_std")
+    if not isinstance(log_std, torch.Tensor) or tuple(log_std.shape) != (sizes[-1],):
+        raise ActorFileError(f"{path}: log_std is not a tensor of {sizes[-1]} values")
+    if not isinstance(payload.get("extra", {}), dict):
+        raise ActorFileError(f"{path}: extra is not a dict")
+    mlp = build_mlp(sizes, payload["activation"])
+    mlp.load_state_dict({k: v.float() for k, v in state.items()})
     return mlp, payload

@@ -6,7 +6,6 @@ config, so the band does not narrow only because finished runs drop out.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import matplotlib
@@ -15,6 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+
+from common.atomic import atomic_path  # noqa: E402
 
 EVAL_METRICS = {"eval_pole_stable", "eval_pole_vertical", "eval_pole_slow", "eval_cart_centered",
                 "eval_terminated"}
@@ -52,11 +53,10 @@ def band(curves: pd.DataFrame, metric: str, x: str = "env_steps", grid: int = 20
 def _save(fig, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
     fig.tight_layout()
-    fig.savefig(tmp, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from common.atomic import atomic_write
 from reports import experiments as E
 from reports import figures, thesis
 from reports.tables import (PLATEAU_MAX_STABLE, PLATEAU_MAX_TERMINATED, PLATEAU_MIN_EVALS,
@@ -256,10 +257,8 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
           "make report FULL=1   # thesis-like budget; RAY_ADDRESS=... to run it on a cluster",
           "make report-quick    # the smoke version (build/report-quick/)", "```", ""]
     path = out_dir / "REPORT.md"
-    tmp = path.with_name("REPORT.md.tmp")
-    tmp.write_text("\n".join(L))
-    os.replace(tmp, path)
-    (out_dir / "report.json").write_text(json.dumps({
+    atomic_write(path, "\n".join(L))
+    atomic_write(out_dir / "report.json", json.dumps({
         "budget": budget.name, "env_steps_per_trial": budget.env_steps(),
         "env_steps_by_experiment": {k: budget.env_steps(k) for k in keys}, "trials_finished": n_done,
         "trials_planned": len(done), "comparisons": {k: [c.__dict__ for c in comps[k]] for k in keys},

@@ -9,7 +9,7 @@ Layout of a sweep directory (``runs/sweeps/<budget>/`` by default)::
     results.csv, curves.csv        the tables (reports.tables), rebuilt after every sweep
 
 Resuming: a trial whose ``result.json`` exists is skipped; one with a checkpoint (model.zip +
-checkpoint.json) resumes from it (``resume=True``, metrics rows after the checkpoint dropped); one
+its SB3 step count) resumes from it (``resume=True``, metrics rows after the checkpoint dropped); one
 without is started afresh. A trial whose saved ``trial.json`` differs from the current plan (the
 preset was retuned, say) is refused unless ``on_change="rerun"``, which moves the old folder aside.
 A new env-step budget alone is not such a change: a trial that stopped at its target within the
@@ -38,6 +38,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from common.atomic import atomic_write
+from common.cli import UserError
 from reports.experiments import (EXPERIMENT_KEYS, PRESET, Budget, PlanRow, Trial, plan,
                                  unique_trials)
 
@@ -51,15 +53,8 @@ SHIPPED = ("config.json", "metrics.csv", "checkpoint.json", "actor.pt", "model.z
 NOT_IDENTITY = ("runs_dir", "resume", "progress", "tensorboard", "sim_threads", "torch_threads")
 
 
-class SweepError(RuntimeError):
+class SweepError(UserError, RuntimeError):
     """A sweep that cannot go on; the message says why and what to do."""
-
-
-def atomic_write(path: Path, data: str | bytes) -> None:
-    path = Path(path)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    (tmp.write_bytes if isinstance(data, bytes) else tmp.write_text)(data)
-    os.replace(tmp, path)
 
 
 def default_sweep_dir(budget: Budget) -> Path:
@@ -85,34 +80,19 @@ def identity(cfg) -> dict:
 
 
 # -- one trial, in a Ray worker (or in-process) ----------------------------------------------
-def _truncate_metrics(run_dir: Path, env_steps: int) -> None:
-    """Drop metrics rows written after the checkpoint (they are re-trained on resume)."""
-    path = run_dir / "metrics.csv"
-    if not path.is_file():
-        return
-    lines = path.read_text().splitlines(keepends=True)
-    if not lines:
-        return
-    header = lines[0].rstrip("\n").split(",")
-    col = header.index("env_steps")
-    keep = [lines[0]] + [ln for ln in lines[1:]
-                         if ln.strip() and int(float(ln.split(",")[col])) <= env_steps]
-    atomic_write(path, "".join(keep))
-
-
 def prepare(cfg) -> tuple[object, bool]:
-    """Decide fresh start or resume for the trial's folder; returns (cfg to run, resumed)."""
+    """Decide fresh start or resume for the trial's folder; returns (cfg to run, resumed).
+    The Trainer drops the metrics rows past the checkpoint when it resumes."""
+    from training.checkpoint import checkpoint_state
+
     d = cfg.run_dir
     if not d.exists():
         return cfg, False
-    ckpt = d / "checkpoint.json"
-    if (d / "model.zip").is_file() and ckpt.is_file() and (d / "config.json").is_file():
-        state = json.loads(ckpt.read_text())
-        steps = int(state["env_steps"])
-        _truncate_metrics(d, steps)
-        if state.get("steps_to_target") is not None and cfg.target_success is not None:
+    state = checkpoint_state(d)
+    if state is not None and (d / "config.json").is_file():
+        if state["steps_to_target"] is not None and cfg.target_success is not None:
             # it had reached the target when it was cut off: evaluate, do not train on
-            cfg = dataclasses.replace(cfg, max_env_steps=max(steps, 1))
+            cfg = dataclasses.replace(cfg, max_env_steps=max(state["env_steps"], 1))
         return dataclasses.replace(cfg, resume=True), True
     shutil.rmtree(d)  # a start that never reached a checkpoint: nothing worth keeping
     return cfg, False

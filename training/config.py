@@ -5,15 +5,20 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import types
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from plants.systems import SYSTEM_NAMES, get_system, is_known
-from common.actor_file import ACTIVATIONS
+from common.cli import UserError
+from training.presets import PRESETS
+
+PresetName = Literal[tuple(PRESETS)]  # type: ignore[valid-type]
+"""the names in training/presets.py, so that tyro lists and checks them"""
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError, ValueError):
     """A config value that cannot be used; the message names the field and the problem."""
 
 
@@ -28,14 +33,15 @@ class TrainConfig:
     """where run folders are written"""
     system: str = "cartpole"
     """plant and task (plants/systems)"""
-    augmentation_group: str = "both"
-    """observation augmentations: none, dynamics, controls or both"""
+    augmentation_group: str = "both"  # a str, not a Literal: each system declares its own groups
+    """observation augmentations, one of the system's groups (the cartpole's: none, dynamics,
+    controls, both)"""
     actor_hidden: tuple[int, ...] = (14,)
     """hidden layer widths of the actor"""
     critic_hidden: tuple[int, ...] = (64, 64)
     """hidden layer widths of the critic"""
-    activation: str = "elu"
-    """hidden activation of actor and critic: elu, relu or tanh"""
+    activation: Literal["elu", "relu", "tanh"] = "elu"
+    """hidden activation of actor and critic"""
     init_std: float = 1.0
     """initial standard deviation of the Gaussian action noise"""
     n_envs: int = 1024
@@ -99,13 +105,16 @@ class TrainConfig:
     """continue the run named ``name`` from its last checkpoint"""
     progress: bool = True
     """show a progress bar"""
-    preset: str | None = None
+    preset: PresetName | None = None
     """a named recipe applied before the command-line values (see training/presets.py)"""
     tensorboard: bool = True
     """write TensorBoard logs under the run folder"""
 
     def validate(self) -> "TrainConfig":
         """Refuse unusable values with a message naming the field; returns self."""
+        from common.actor_file import ACTIVATION_NAMES, MAX_WIDTH
+        from plants.systems import SYSTEM_NAMES, get_system, is_known
+
         def need(ok: bool, msg: str) -> None:
             if not ok:
                 raise ConfigError(msg)
@@ -115,11 +124,14 @@ class TrainConfig:
         groups = get_system(self.system).augmentation_groups
         need(self.augmentation_group in groups,
              f"augmentation_group: unknown {self.augmentation_group!r}; choose from {list(groups)}")
-        need(self.activation in ACTIVATIONS, f"activation: unknown {self.activation!r}; choose from {list(ACTIVATIONS)}")
+        need(self.activation in ACTIVATION_NAMES,
+             f"activation: unknown {self.activation!r}; choose from {list(ACTIVATION_NAMES)}")
+        need(self.preset is None or self.preset in PRESETS,
+             f"preset: unknown {self.preset!r}; choose from {list(PRESETS)}")
         for fld in ("actor_hidden", "critic_hidden"):
             sizes = getattr(self, fld)
-            need(len(sizes) > 0 and all(int(s) == s and s > 0 for s in sizes),
-                 f"{fld}: layer sizes must be positive integers, got {list(sizes)}")
+            need(len(sizes) > 0 and all(isinstance(s, int) and 0 < s <= MAX_WIDTH for s in sizes),
+                 f"{fld}: layer sizes must be positive integers up to {MAX_WIDTH}, got {list(sizes)}")
         for fld in ("n_envs", "n_steps", "n_epochs", "n_minibatches", "eval_every", "eval_episodes", "screen_episodes",
                     "checkpoint_every", "max_env_steps", "torch_threads"):
             need(getattr(self, fld) >= 1, f"{fld}: must be >= 1, got {getattr(self, fld)}")
@@ -158,12 +170,66 @@ class TrainConfig:
         return json.dumps(d, indent=2, sort_keys=True)
 
     @classmethod
-    def from_json(cls, text: str) -> "TrainConfig":
-        d = json.loads(text)
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
+    def from_json(cls, text: str, where: str = "config") -> "TrainConfig":
+        """Parse and check a saved config; anything wrong is a ConfigError naming ``where``.
+        Fields it lacks take their defaults (an older run); unknown fields are refused."""
+        try:
+            d = json.loads(text)
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{where}: not valid JSON ({exc})") from None
+        if not isinstance(d, dict):
+            raise ConfigError(f"{where}: not a JSON object")
+        hints = typing.get_type_hints(cls)
+        unknown = sorted(set(d) - set(hints))
         if unknown:
-            raise ConfigError(f"unknown config fields {unknown}")
-        d["runs_dir"] = Path(d["runs_dir"])
-        d["actor_hidden"], d["critic_hidden"] = tuple(d["actor_hidden"]), tuple(d["critic_hidden"])
-        return cls(**d).validate()
+            raise ConfigError(f"{where}: unknown config fields {unknown}")
+        for key, value in d.items():
+            if not _conforms(value, hints[key]):
+                raise ConfigError(f"{where}: {key} = {value!r:.60} is not a {_type_name(hints[key])}")
+        if "runs_dir" in d:
+            d["runs_dir"] = Path(d["runs_dir"])
+        for key in ("actor_hidden", "critic_hidden"):
+            if key in d:
+                d[key] = tuple(d[key])
+        try:
+            return cls(**d).validate()
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+
+    @classmethod
+    def load(cls, path: Path) -> "TrainConfig":
+        """A run's ``config.json``."""
+        path = Path(path)
+        try:
+            text = path.read_bytes().decode("utf-8")
+        except UnicodeDecodeError:
+            raise ConfigError(f"{path}: not UTF-8 text") from None
+        return cls.from_json(text, str(path))
+
+
+def _conforms(value: object, tp: object) -> bool:
+    """Whether a JSON value fits a field's type (the types TrainConfig uses)."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        return any(_conforms(value, a) for a in args)
+    if origin is Literal:
+        return value in args
+    if origin is tuple:
+        return isinstance(value, list) and all(_conforms(v, args[0]) for v in value)
+    if tp is type(None):
+        return value is None
+    if tp is bool:
+        return isinstance(value, bool)
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if tp is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if tp in (str, Path):
+        return isinstance(value, str)
+    return False
+
+
+def _type_name(tp: object) -> str:
+    if isinstance(tp, type):
+        return tp.__name__
+    return str(tp).replace("typing.", "").replace("pathlib.", "")

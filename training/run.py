@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import random
+import shutil
 import time
 import zipfile
 from dataclasses import dataclass
@@ -17,24 +17,26 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 
+from common.actor_file import activations, save_actor
+from common.atomic import atomic_path, atomic_write
+from common.cli import UserError
 from plants.batch_env import BatchedTask
 from plants.system import TaskParams
 from plants.systems import get_system
 from plants.vec_env import BatchedVecEnv
-from common.actor_file import ACTIVATIONS, save_actor
 from training.actor import actor_from_sb3
+from training.checkpoint import (CHECKPOINT_ATTR, METRIC_FIELDS, checkpoint_state,
+                                 truncate_metrics)
 from training.config import TrainConfig
 from training.evaluate import EvalResult, evaluate_policy, mlp_policy
 from training.ppo import AdaptivePPO
 
-METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "ep_return", "ep_length", "terminated",
-                 "train_pole_stable", "train_pole_vertical", "train_pole_slow",
-                 "train_cart_centered", "eval_pole_stable", "eval_pole_vertical",
-                 "eval_pole_slow", "eval_cart_centered", "eval_terminated", "eval_episodes", "learning_rate",
-                 "kl", "action_std"]
+__all__ = ["METRIC_FIELDS", "RunError", "RunResult", "Trainer"]
+RUN_FILES = ("model.zip", "actor.pt", "checkpoint.json", "metrics.csv", "curve.png", "tb")
+"""what a run writes besides config.json (removed when a run without a checkpoint restarts)"""
 
 
-class RunError(RuntimeError):
+class RunError(UserError, RuntimeError):
     """A run that cannot start or resume; the message says why and what to do."""
 
 
@@ -49,33 +51,10 @@ class RunResult:
     final_eval: EvalResult | None
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
-
-
-def _drop_rows_after(metrics_csv: Path, env_steps: int) -> None:
-    """Forget the iterations trained after the last checkpoint (they are trained again)."""
-    if not metrics_csv.is_file():
-        return
-    with open(metrics_csv, newline="") as f:
-        rows = list(csv.DictReader(f))
-    kept = [r for r in rows if int(r["env_steps"]) <= env_steps]
-    if len(kept) == len(rows):
-        return
-    tmp = metrics_csv.with_name(metrics_csv.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
-        writer.writeheader()
-        writer.writerows(kept)
-    os.replace(tmp, metrics_csv)
 
 
 class Trainer:
@@ -108,61 +87,78 @@ class Trainer:
             desired_kl=cfg.desired_kl if cfg.schedule == "adaptive" else None,
             seed=cfg.seed, device="cpu", verbose=0,
             policy_kwargs=dict(net_arch=dict(pi=list(cfg.actor_hidden), vf=list(cfg.critic_hidden)),
-                               activation_fn=ACTIVATIONS[cfg.activation],
+                               activation_fn=activations()[cfg.activation],
                                log_std_init=float(np.log(cfg.init_std))))
 
     def _load_model(self, env: BatchedVecEnv) -> AdaptivePPO:
         path = self.run_dir / "model.zip"
-        if not path.is_file():
-            raise RunError(f"{self.run_dir}: no checkpoint model.zip to resume from")
         try:
             with zipfile.ZipFile(path) as z:
                 bad = z.testzip()
             if bad is not None:
-                raise zipfile.BadZipFile(f"member {bad} is damaged")
+                raise zipfile.BadZipFile(f"member {bad} fails its CRC check")
             model = AdaptivePPO.load(path, env=env, device="cpu")
-        except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError) as exc:
+        except Exception as exc:  # SB3 and torch raise many types for a damaged file
             raise RunError(f"{path}: corrupt checkpoint ({type(exc).__name__}: "
                            f"{str(exc).splitlines()[0] if str(exc) else 'unreadable'}); "
                            f"delete the run folder or start a new --name") from None
-        state = json.loads((self.run_dir / "checkpoint.json").read_text())
-        self.wall_before = float(state["wall_s"])
-        _drop_rows_after(self.run_dir / "metrics.csv", int(state["env_steps"]))
-        self.steps_to_target = state.get("steps_to_target")
-        self.wall_to_target = state.get("wall_to_target")
+        state = checkpoint_state(self.run_dir)
+        if state is None or state["env_steps"] != int(model.num_timesteps):
+            raise RunError(f"{path}: corrupt checkpoint (no step count); delete the run folder "
+                           f"or start a new --name")
+        self.wall_before = state["wall_s"]
+        self.steps_to_target = state["steps_to_target"]
+        self.wall_to_target = state["wall_to_target"]
+        truncate_metrics(self.run_dir / "metrics.csv", state["env_steps"])
         return model
 
-    def _prepare_dir(self) -> None:
+    def _prepare_dir(self) -> bool:
+        """Check the folder against the config, write config.json; True: resume a checkpoint.
+
+        A run killed before its first checkpoint holds nothing worth keeping: with or without
+        --resume it starts afresh."""
         cfg = self.cfg
         config_path = self.run_dir / "config.json"
+        has_checkpoint = (self.run_dir / "model.zip").exists()
         if cfg.resume:
             if not config_path.is_file():
-                raise RunError(f"{self.run_dir}: nothing to resume (no config.json)")
-            saved = TrainConfig.from_json(config_path.read_text())
+                raise RunError(f"{self.run_dir}: nothing to resume (no config.json); start it "
+                               f"without --resume")
+            saved = TrainConfig.load(config_path)
             for fld in ("system", "augmentation_group", "actor_hidden", "critic_hidden",
                         "activation", "n_envs", "n_steps"):
                 if getattr(saved, fld) != getattr(cfg, fld):
                     raise RunError(f"--resume: {fld} is {getattr(cfg, fld)} but the run was "
                                    f"trained with {getattr(saved, fld)}")
-        elif config_path.exists():
+        elif has_checkpoint:
             raise RunError(f"{self.run_dir} already exists: pass --resume to continue it, "
                            f"or choose another --name")
+        if not has_checkpoint and config_path.is_file():
+            for name in RUN_FILES:
+                p = self.run_dir / name
+                if p.is_dir() and not p.is_symlink():
+                    shutil.rmtree(p)
+                else:
+                    p.unlink(missing_ok=True)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        _atomic_write(config_path, self.cfg.to_json())
+        atomic_write(config_path, self.cfg.to_json())
+        return has_checkpoint
 
     # -- saving ------------------------------------------------------------------------------
     def save_checkpoint(self, model: AdaptivePPO, wall_s: float) -> None:
-        tmp = self.run_dir / "model.tmp.zip"
-        model.save(tmp)
-        os.replace(tmp, self.run_dir / "model.zip")
+        """model.zip first (it is the checkpoint, with the bookkeeping inside), then the actor
+        and checkpoint.json; each file atomically, so a kill at any moment leaves a usable run."""
+        state = {"wall_s": wall_s, "steps_to_target": self.steps_to_target,
+                 "wall_to_target": self.wall_to_target}
+        setattr(model, CHECKPOINT_ATTR, state)
+        with atomic_path(self.run_dir / "model.zip") as tmp:
+            model.save(tmp)
         save_actor(self.run_dir / "actor.pt", actor_from_sb3(model.policy), system=self.cfg.system,
                    augmentation_group=self.cfg.augmentation_group, activation=self.cfg.activation,
                    log_std=model.policy.log_std,
                    extra={"env_steps": int(model.num_timesteps), "episode_steps": self.episode_steps})
-        _atomic_write(self.run_dir / "checkpoint.json", json.dumps({
-            "env_steps": int(model.num_timesteps), "wall_s": wall_s,
-            "steps_to_target": self.steps_to_target, "wall_to_target": self.wall_to_target,
-        }, indent=2))
+        atomic_write(self.run_dir / "checkpoint.json",
+                     json.dumps({"env_steps": int(model.num_timesteps), **state}, indent=2))
 
     def evaluate(self, model: AdaptivePPO, episodes: int | None = None) -> EvalResult:
         """Deterministic evaluation on fresh initial states (seeded apart from training)."""
@@ -175,10 +171,10 @@ class Trainer:
     def run(self) -> RunResult:
         cfg = self.cfg
         torch.set_num_threads(cfg.torch_threads)
-        self._prepare_dir()
+        resume = self._prepare_dir()
         _seed_everything(cfg.seed)
         task, env = self._make_env()
-        model = self._load_model(env) if cfg.resume else self._new_model(env)
+        model = self._load_model(env) if resume else self._new_model(env)
         if cfg.tensorboard:
             model.set_logger(configure(str(self.run_dir / "tb"), ["tensorboard"]))
         else:
@@ -190,7 +186,7 @@ class Trainer:
         interrupted = False
         try:
             if remaining and not callback.done:
-                model.learn(remaining, callback=callback, reset_num_timesteps=not cfg.resume)
+                model.learn(remaining, callback=callback, reset_num_timesteps=not resume)
         except KeyboardInterrupt:
             interrupted = True
         finally:
@@ -226,9 +222,7 @@ class _MetricsCallback(BaseCallback):
             self.writer.writeheader()
         self.bar = None
         if self.cfg.progress:
-            from tqdm import tqdm
-            self.bar = tqdm(total=self.cfg.max_env_steps, initial=int(model.num_timesteps),
-                            unit="step", unit_scale=True, dynamic_ncols=True, desc=trainer.cfg.run_name)
+            self.bar = _progress_bar(self.cfg, int(model.num_timesteps))
 
     def wall_s(self) -> float:
         return self.trainer.wall_before + time.time() - self.t0
@@ -274,10 +268,15 @@ class _MetricsCallback(BaseCallback):
         self.writer.writerow(row)
         self.csv_file.flush()
         if self.bar is not None:
-            self.bar.update(int(self.model.num_timesteps) - self.bar.n)
             ev = self.trainer.last_eval
+            steps = int(self.model.num_timesteps)
+            if self.cfg.target_success is None:
+                self.bar.update(steps - self.bar.n)
+            elif ev is not None:  # it may fall as well as rise
+                self.bar.n = round(ev.success * 100, 1)
             self.bar.set_postfix_str(
-                f"it {self.iteration} train {rates.get('pole_stable', 0) * 100:.0f}%"
+                f"it {self.iteration} {steps / 1e6:.2f}M/{self.cfg.max_env_steps / 1e6:g}M steps "
+                f"train {rates.get('pole_stable', 0) * 100:.0f}%"
                 + (f" eval {ev.success * 100:.1f}%" if ev else ""))
         if self.iteration % self.cfg.checkpoint_every == 0:
             self.trainer.save_checkpoint(self.model, self.wall_s())
@@ -286,3 +285,16 @@ class _MetricsCallback(BaseCallback):
         if self.bar is not None:
             self.bar.close()
         self.csv_file.close()
+
+
+def _progress_bar(cfg: TrainConfig, steps: int):
+    """Toward what stops the run: the target success of the deterministic evaluation (the step
+    budget is only a cap there, shown beside it), or the step budget when there is no target."""
+    from tqdm import tqdm
+
+    if cfg.target_success is None:
+        return tqdm(total=cfg.max_env_steps, initial=steps, unit="step", unit_scale=True,
+                    dynamic_ncols=True, desc=cfg.run_name)
+    return tqdm(total=round(cfg.target_success * 100, 1), initial=0, dynamic_ncols=True,
+                desc=f"{cfg.run_name} eval success", unit="%",
+                bar_format="{desc}: {n:.1f}/{total:.0f}% |{bar}| {elapsed} {postfix}")

@@ -1,0 +1,66 @@
+"""The error boundary of every command-line entry point.
+
+An expected failure (bad input, a refused request, a file that cannot be read or written) is one
+line on stderr, ``<prog>: error: <file>: <problem>``, and exit status 2; the traceback is shown
+only with ``--debug`` or ``TINYPOLICY_DEBUG=1``. An unexpected exception is a bug: one line
+saying so, exit status 1 (the bad-input tests assert 2, so a missing check shows up there).
+
+    def main(argv=None) -> int:
+        return cli.run("python -m export", _main, argv)
+"""
+from __future__ import annotations
+
+import os
+import sys
+import traceback
+from typing import Callable, Sequence
+
+DEBUG_ENV = "TINYPOLICY_DEBUG"
+DEBUG_FLAG = "--debug"
+DEBUG_HELP = f"show the traceback of an error (or set {DEBUG_ENV}=1)"
+
+
+class UserError(Exception):
+    """An expected failure; its message is one line naming the file (or field) and the problem.
+    Each stage's error class derives from it (ExportError, ConfigError, RunError, ...)."""
+
+
+def one_line(exc: BaseException) -> str:
+    """The message of ``exc`` as one line; an OSError as ``<file>: <reason>``."""
+    if isinstance(exc, OSError) and exc.strerror:
+        names = [str(n) for n in (exc.filename, exc.filename2) if n is not None]
+        text = f"{' -> '.join(names)}: {exc.strerror}" if names else exc.strerror
+    else:
+        text = str(exc) or type(exc).__name__
+    return " ".join(part.strip() for part in text.splitlines() if part.strip())
+
+
+def debug_requested(argv: Sequence[str]) -> bool:
+    return DEBUG_FLAG in argv or os.environ.get(DEBUG_ENV, "") not in ("", "0")
+
+
+def run(prog: str, main: Callable[[list[str]], int], argv: Sequence[str] | None = None,
+        expected: tuple[type[BaseException], ...] = ()) -> int:
+    """Call ``main(argv)`` (``--debug`` taken off argv) inside the boundary; its return value is
+    the exit status. ``expected``: more exception types that count as expected failures."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = debug_requested(argv)
+    argv = [a for a in argv if a != DEBUG_FLAG]
+    try:
+        return main(argv)
+    except KeyboardInterrupt:
+        if debug:
+            traceback.print_exc()
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    except (UserError, OSError, *expected) as exc:
+        if debug:
+            traceback.print_exc()
+        print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # a bug, not bad input: still one line unless asked for more
+        if debug:
+            traceback.print_exc()
+        print(f"{prog}: internal error: {type(exc).__name__}: {one_line(exc)} "
+              f"(rerun with {DEBUG_FLAG} or {DEBUG_ENV}=1 for the traceback)", file=sys.stderr)
+        return 1
