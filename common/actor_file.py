@@ -98,16 +98,18 @@ def save_actor(path: Path, mlp, *, system: str, augmentation_group: str,
         torch.save(payload, tmp)
 
 
-def check_zip(path: Path, what: str = "torch file") -> None:
-    """Every member's CRC: torch reads a flipped byte without noticing."""
+def check_zip(file, what: str = "torch file", where: str | None = None) -> None:
+    """Every member's CRC: torch reads a flipped byte without noticing. ``file``: a path or a
+    file object (``where`` then names it in the message)."""
+    where = where or str(file)
     try:
-        with zipfile.ZipFile(path) as zf:
+        with zipfile.ZipFile(file) as zf:
             bad = zf.testzip()
     except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
-        raise ActorFileError(f"{path}: not a readable {what} (truncated or not a zip: "
+        raise ActorFileError(f"{where}: not a readable {what} (truncated or not a zip: "
                              f"{type(exc).__name__})") from None
     if bad is not None:
-        raise ActorFileError(f"{path}: corrupt {what}: member {bad} fails its CRC check")
+        raise ActorFileError(f"{where}: corrupt {what}: member {bad} fails its CRC check")
 
 
 def load_actor(path: Path, max_width: int = MAX_WIDTH) -> tuple[object, dict]:

@@ -7,7 +7,8 @@
 
 A foreign actor is exported as a bare network (``policy_infer`` and the self-test); with
 ``--system cartpole --augmentation-group both`` the full policy (``policy_step``) is generated
-too. Errors are one line on stderr and exit status 2; no partial output is left behind.
+too. Errors are one line on stderr and exit status 2 (``--debug`` shows the traceback); no
+partial output is left behind.
 """
 from __future__ import annotations
 
@@ -16,10 +17,13 @@ import json
 import sys
 from pathlib import Path
 
+from common import cli
+from common.actor_file import MAX_WIDTH
 from export import cgen
 from export.network import ExportError
 
 DEFAULT_ROOT = Path("build/export")
+PROG = "export"
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -39,44 +43,50 @@ def parse(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("--activation", choices=("elu", "relu", "tanh"),
                     help="hidden activation of an --sb3-zip / --rsl-rl actor when the file does "
                          "not say (rsl_rl default elu, SB3 default tanh)")
+    ap.add_argument("--max-width", type=int, default=MAX_WIDTH,
+                    help=f"refuse a network with a layer wider than this (default {MAX_WIDTH}): "
+                         "generating and emulating grows with the square of the width")
     ap.add_argument("--no-cost", action="store_true", help="skip the ARM builds and emulation")
     ap.add_argument("--quiet", action="store_true", help="do not print the report table")
+    ap.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)
     args = ap.parse_args(argv)
     foreign = [a for a in (args.torch_module, args.sb3_zip, args.rsl_rl) if a is not None]
     if (args.run is None) == (not foreign):
         ap.error("give exactly one of RUN_DIR, --torch-module, --sb3-zip, --rsl-rl")
     if foreign and args.out is None:
         ap.error("--out is required for --torch-module / --sb3-zip / --rsl-rl")
+    if args.max_width < 1:
+        ap.error("--max-width must be >= 1")
     return args
 
 
 def load(args):
     from export import sources
 
+    w = args.max_width
     if args.run is not None:
-        return sources.load_run(args.run)
+        return sources.load_run(args.run, max_width=w)
     if args.torch_module is not None:
-        return sources.load_torch_module(args.torch_module)
+        return sources.load_torch_module(args.torch_module, max_width=w)
     if args.sb3_zip is not None:
-        return sources.load_sb3_zip(args.sb3_zip, activation=args.activation)
-    return sources.load_rsl_rl(args.rsl_rl, activation=args.activation or "elu")
+        return sources.load_sb3_zip(args.sb3_zip, activation=args.activation, max_width=w)
+    return sources.load_rsl_rl(args.rsl_rl, activation=args.activation or "elu", max_width=w)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parse(sys.argv[1:] if argv is None else argv)
-    try:
-        from export.pipeline import export
+def _main(argv: list[str]) -> int:
+    from export.pipeline import check_destination, check_prefix, export
 
-        source = load(args)
-        if (args.system is None) != (args.augmentation_group is None) and args.run is None:
-            raise ExportError("--system and --augmentation-group go together")
-        out = args.out or DEFAULT_ROOT / source.name
-        result = export(source, out, cgen.Options(prefix=args.prefix, math=args.math),
-                        system=args.system, augmentation_group=args.augmentation_group,
-                        cost=not args.no_cost)
-    except ExportError as exc:
-        print(f"export: error: {exc}", file=sys.stderr)
-        return 2
+    args = parse(argv)
+    check_prefix(args.prefix)  # before any work, as every other check of the command line
+    if args.out is not None:
+        check_destination(args.out)
+    if (args.system is None) != (args.augmentation_group is None) and args.run is None:
+        raise ExportError("--system and --augmentation-group go together")
+    source = load(args)
+    out = args.out or DEFAULT_ROOT / source.name
+    result = export(source, out, cgen.Options(prefix=args.prefix, math=args.math),
+                    system=args.system, augmentation_group=args.augmentation_group,
+                    cost=not args.no_cost)
     if not args.quiet:
         report = result.out_dir / "report.md"
         if report.is_file():
@@ -84,6 +94,10 @@ def main(argv: list[str] | None = None) -> int:
         manifest = json.loads((result.out_dir / "export.json").read_text())
         print(f"exported {manifest['name']} -> {result.out_dir}/")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return cli.run(PROG, _main, argv)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from export.network import ExportError
 from export.target import FLASH_BASE, RAM_BASE, RAM_SIZE, Target
 
 STOP = FLASH_BASE + 0x7FF00  # inside the mapped flash, past any image this project makes
@@ -21,6 +22,13 @@ SCRATCH = RAM_BASE + 0x10000  # arguments live here, well away from .data/.bss
 STACK_TOP = RAM_BASE + RAM_SIZE
 STACK_PAINT = 0x4000
 PAINT = 0xA5
+MAX_INSTRUCTIONS = 10_000_000
+"""a call that has not returned after this many instructions is an error, not a measurement"""
+
+
+class EmulationError(ExportError):
+    """A call that did not return normally: it ran into the instruction cap, faulted, or used
+    the whole painted stack (so its high-water mark is not known)."""
 
 
 @dataclass
@@ -65,8 +73,12 @@ class Machine:
     def read_floats(self, addr: int, n: int) -> np.ndarray:
         return np.frombuffer(bytes(self.uc.mem_read(addr, 4 * n)), dtype="<f4").copy()
 
-    def call(self, name: str, *args: int) -> Call:
-        """Call function ``name`` with integer/pointer arguments; count what it executes."""
+    def call(self, name: str, *args: int, max_instructions: int = MAX_INSTRUCTIONS) -> Call:
+        """Call function ``name`` with integer/pointer arguments; count what it executes.
+        Only a call that returned is measured: hitting the cap, a fault or a stack that used the
+        whole painted area raise EmulationError."""
+        import unicorn
+
         a = self.arm
         self.uc.mem_write(STACK_TOP - STACK_PAINT, bytes([PAINT]) * STACK_PAINT)
         for reg, value in zip((a.UC_ARM_REG_R0, a.UC_ARM_REG_R1, a.UC_ARM_REG_R2,
@@ -75,9 +87,23 @@ class Machine:
         self.uc.reg_write(a.UC_ARM_REG_SP, STACK_TOP)
         self.uc.reg_write(a.UC_ARM_REG_LR, STOP | 1)
         self._trace = []
-        self.uc.emu_start(self.symbols[name] | 1, STOP, count=10_000_000)
+        if name not in self.symbols:
+            raise EmulationError(f"{name}: no such function in the image")
+        try:
+            self.uc.emu_start(self.symbols[name] | 1, STOP, count=max_instructions)
+        except unicorn.UcError as exc:
+            raise EmulationError(f"{name} faulted under emulation after {len(self._trace)} "
+                                 f"instructions ({exc})") from None
+        pc = self.uc.reg_read(a.UC_ARM_REG_PC) & ~1
+        if pc != STOP:
+            raise EmulationError(f"{name} did not return within {max_instructions:,} emulated "
+                                 f"instructions (stopped at {pc:#x}): the network is too large "
+                                 f"to measure; lower --max-width or export with --no-cost")
         painted = bytes(self.uc.mem_read(STACK_TOP - STACK_PAINT, STACK_PAINT))
         used = next((STACK_PAINT - i for i, b in enumerate(painted) if b != PAINT), 0)
+        if used >= STACK_PAINT:
+            raise EmulationError(f"{name} used the whole {STACK_PAINT}-byte painted stack: its "
+                                 f"stack depth is not known")
         r0 = self.uc.reg_read(a.UC_ARM_REG_R0)
         s0 = struct.unpack("<f", struct.pack("<I", self.uc.reg_read(a.UC_ARM_REG_S0)))[0] \
             if hasattr(a, "UC_ARM_REG_S0") else float("nan")

@@ -1,20 +1,23 @@
 """One export: Source -> generated files in a fresh directory, renamed into place at the end.
 
 Nothing is left behind on failure: the files are written into a temporary directory beside
-the destination, and only a complete export replaces the destination (``os.replace``).
+the destination, and only a complete export replaces the destination: the old one is renamed
+aside, the new one renamed into place, the old one removed. Temporaries of a killed export
+(named with its pid) are removed by the next export to the same destination.
 """
 from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from common.atomic import remove_stale, temp_name
 from export import __version__, cgen, eigen
 from export.deployable import DeployablePolicy
 from export.network import ExportError, Network
@@ -23,6 +26,51 @@ from plants.system import System
 
 N_VECTORS = 4
 """embedded self-test vectors per kind (kept small: they cost flash)"""
+MAX_PREFIX = 24
+"""C99 guarantees 31 significant characters of an external name; the longest generated suffix
+(``_self_test_tol`` and the like) must fit after the prefix"""
+_C_HEADERS = {  # C99/C11 standard headers: ``<prefix>.h`` would shadow <name.h> under -I
+    "assert", "complex", "ctype", "errno", "fenv", "float", "inttypes", "iso646", "limits",
+    "locale", "math", "setjmp", "signal", "stdalign", "stdarg", "stdatomic", "stdbool",
+    "stddef", "stdint", "stdio", "stdlib", "stdnoreturn", "string", "tgmath", "threads",
+    "time", "uchar", "wchar", "wctype"}
+_CXX_HEADERS = {  # C++ headers the Eigen variant or a user's code may include
+    "algorithm", "array", "atomic", "bitset", "cassert", "cfloat", "chrono", "climits",
+    "cmath", "complex", "cstddef", "cstdint", "cstdio", "cstdlib", "cstring", "deque",
+    "exception", "functional", "iomanip", "ios", "iosfwd", "iostream", "istream", "iterator",
+    "limits", "list", "map", "memory", "new", "numeric", "ostream", "queue", "random",
+    "ratio", "set", "sstream", "stack", "stdexcept", "streambuf", "string", "thread",
+    "tuple", "type_traits", "typeinfo", "unordered_map", "unordered_set", "utility",
+    "valarray", "vector", "eigen"}
+_KEYWORDS = {  # C99 and C++ keywords
+    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else",
+    "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long", "register",
+    "restrict", "return", "short", "signed", "sizeof", "static", "struct", "switch",
+    "typedef", "union", "unsigned", "void", "volatile", "while", "bool", "class", "delete",
+    "friend", "namespace", "new", "operator", "private", "protected", "public", "template",
+    "this", "throw", "try", "catch", "typename", "using", "virtual", "true", "false"}
+
+
+def check_prefix(prefix: str) -> str:
+    """The C prefix of every generated name and file, or ExportError saying why not."""
+    if not re.fullmatch(r"[a-z][a-z0-9_]*", prefix or ""):
+        raise ExportError(f"--prefix {prefix!r}: must be a lower-case C identifier starting with "
+                          f"a letter (a leading underscore is reserved in C)")
+    if "__" in prefix or prefix.endswith("_"):
+        raise ExportError(f"--prefix {prefix!r}: no double or trailing underscore (reserved "
+                          f"in C++ once the generated suffixes are appended)")
+    if len(prefix) > MAX_PREFIX:
+        raise ExportError(f"--prefix {prefix!r}: longer than {MAX_PREFIX} characters")
+    for names, what in ((_C_HEADERS, "a C standard header"), (_CXX_HEADERS, "a C++ header"),
+                        (_KEYWORDS, "a C/C++ keyword")):
+        if prefix in names or (prefix.endswith(("_vectors", "_eigen"))
+                               and prefix.rsplit("_", 1)[0] in names):
+            raise ExportError(f"--prefix {prefix!r}: the name of {what}; the generated "
+                              f"{prefix}.h would shadow or clash with it")
+    if re.match(r"(str|mem|wcs|is|to)[a-z]", prefix):
+        raise ExportError(f"--prefix {prefix!r}: C reserves external names starting with "
+                          f"str, mem, wcs, is or to and a lower-case letter for the library")
+    return prefix
 
 
 def get_system(name: str) -> System:
@@ -122,13 +170,18 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     """Generate everything for ``source`` into ``out_dir`` (replaced only when complete)."""
     from export import report
 
-    if not options.prefix.isidentifier() or not options.prefix.islower():
-        raise ExportError(f"prefix {options.prefix!r} must be a lower-case C identifier")
+    check_prefix(options.prefix)
+    out_dir = Path(out_dir)
+    check_destination(out_dir)
     full = full_policy(source, system, augmentation_group)
     files, calls = render(source, full, options)
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale(out_dir.parent, f".{out_dir.name}")
+        tmp = out_dir.parent / temp_name(f".{out_dir.name}")
+        tmp.mkdir(mode=0o777)  # the umask decides, as for any folder the user makes
+    except OSError as exc:
+        raise ExportError(f"{out_dir}: cannot create the output folder ({exc.strerror})") from None
     try:
         for name, text in files.items():
             (tmp / name).write_text(text)
@@ -144,10 +197,42 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
         result = Exported(tmp, source, full, options, calls)
         if cost:
             report.write(result)
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        os.replace(tmp, out_dir)
-    except BaseException:
+        _replace_dir(tmp, out_dir)
+    except OSError as exc:
+        raise ExportError(f"{out_dir}: cannot write the export ({exc.strerror or exc})") from None
+    finally:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return Exported(out_dir, source, full, options, calls)
+
+
+def check_destination(out_dir: Path) -> None:
+    """Refuse a destination that is not a folder, or a folder that is not an earlier export
+    (replacing it would delete the user's files)."""
+    if out_dir.is_symlink() or (out_dir.exists() and not out_dir.is_dir()):
+        raise ExportError(f"{out_dir}: exists and is not a folder")
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / "export.json").is_file():
+        raise ExportError(f"{out_dir}: a folder that is not an export (no export.json); "
+                          f"refusing to replace it, choose another --out")
+    for parent in out_dir.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ExportError(f"{out_dir}: {parent} is not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise ExportError(f"{out_dir}: {parent} is not writable")
+            break
+
+
+def _replace_dir(new: Path, dest: Path) -> None:
+    """``new`` becomes ``dest``; an old ``dest`` is moved aside first, removed last."""
+    old = None
+    if dest.exists():
+        old = dest.parent / temp_name(f".{dest.name}")
+        os.replace(dest, old)
+    try:
+        os.replace(new, dest)
+    except OSError:
+        if old is not None:
+            os.replace(old, dest)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)

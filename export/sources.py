@@ -15,6 +15,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from common.actor_file import MAX_WIDTH
 from export.network import ExportError, Network, from_sequential, make_network
 
 
@@ -60,8 +61,21 @@ def _need_file(path: Path, what: str) -> Path:
     return path
 
 
+def _check_crc(file, where: str, what: str) -> None:
+    """A zip's CRCs (torch.save writes zips; torch.load reads a flipped byte without noticing).
+    ``file`` is a path or a file object; a file that is not a zip is left to its reader."""
+    from common.actor_file import ActorFileError, check_zip
+
+    if not zipfile.is_zipfile(file):
+        return
+    try:
+        check_zip(file, what, where)
+    except ActorFileError as exc:
+        raise ExportError(str(exc)) from None
+
+
 # -- a training run ---------------------------------------------------------------------------
-def load_run(run_dir: Path) -> Source:
+def load_run(run_dir: Path, max_width: int = MAX_WIDTH) -> Source:
     """``runs/<name>/``: ``config.json`` plus ``actor.pt`` (or, lacking it, ``model.zip``)."""
     from common.actor_file import ActorFileError, load_actor
 
@@ -75,16 +89,18 @@ def load_run(run_dir: Path) -> Source:
         raise ExportError(f"{run_dir}: no config.json (is this a run directory?)") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ExportError(f"{config_path}: not valid JSON ({exc.__class__.__name__})") from None
+    if not isinstance(config, dict):
+        raise ExportError(f"{config_path}: not a JSON object")
     actor_path, model_path = run_dir / "actor.pt", run_dir / "model.zip"
     if actor_path.is_file():
         try:
-            mlp, meta = load_actor(actor_path)
+            mlp, meta = load_actor(actor_path, max_width)
         except ActorFileError as exc:
             raise ExportError(str(exc)) from None
-        network = from_sequential(mlp, str(actor_path))
+        network = from_sequential(mlp, str(actor_path), max_width)
         system, group = meta["system"], meta["augmentation_group"]
     elif model_path.is_file():
-        network = load_sb3_zip(model_path).network
+        network = load_sb3_zip(model_path, max_width=max_width).network
         system, group = config.get("system"), config.get("augmentation_group")
     else:
         raise ExportError(f"{run_dir}: no checkpoint (neither actor.pt nor model.zip)")
@@ -102,10 +118,11 @@ def load_run(run_dir: Path) -> Source:
 _SAFE_MODULES = [nn.Sequential, nn.Linear, nn.ELU, nn.ReLU, nn.Tanh, nn.Identity]
 
 
-def load_torch_module(path: Path, name: str | None = None) -> Source:
+def load_torch_module(path: Path, name: str | None = None, max_width: int = MAX_WIDTH) -> Source:
     """``torch.save(module)`` of a Sequential; unpickled with only the supported classes allowed,
     so a file holding any other class is refused without running its code."""
     path = _need_file(path, "torch module file")
+    _check_crc(path, str(path), "torch file")
     try:
         with torch.serialization.safe_globals(_SAFE_MODULES + [set]):
             module = torch.load(path, map_location="cpu", weights_only=True)
@@ -119,7 +136,12 @@ def load_torch_module(path: Path, name: str | None = None) -> Source:
     if isinstance(module, dict):
         raise ExportError(f"{path}: holds a state dict, not a module; use --rsl-rl for "
                           f"actor state dicts or save the module itself")
-    network = from_sequential(module, str(path))
+    try:
+        network = from_sequential(module, str(path), max_width)
+    except ExportError:
+        raise
+    except Exception as exc:  # allowed classes, hostile contents (attributes of other types)
+        raise ExportError(f"{path}: not a usable torch.nn.Sequential ({type(exc).__name__})") from None
     return _source(name or path.stem, network, path, kind="torch-module")
 
 
@@ -127,42 +149,54 @@ def load_torch_module(path: Path, name: str | None = None) -> Source:
 _SB3_ACTIVATION = re.compile(r"torch\.nn\.modules\.activation\.(\w+)")
 
 
-def load_sb3_zip(path: Path, name: str | None = None, activation: str | None = None) -> Source:
+def load_sb3_zip(path: Path, name: str | None = None, activation: str | None = None,
+                 max_width: int = MAX_WIDTH) -> Source:
     """The actor of an SB3 on-policy ``ActorCriticPolicy`` (PPO/A2C ``MlpPolicy``) from its zip:
     ``mlp_extractor.policy_net`` then ``action_net``, read without importing SB3."""
     path = _need_file(path, "SB3 zip file")
+    _check_crc(path, str(path), "SB3 zip")
     try:
         with zipfile.ZipFile(path) as zf:
             data = json.loads(zf.read("data"))
-            with zf.open("policy.pth") as f:
-                state = torch.load(io.BytesIO(f.read()), map_location="cpu", weights_only=True)
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, OSError, RuntimeError) as exc:
+            pth = zf.read("policy.pth")
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError, RuntimeError) as exc:
         raise ExportError(f"{path}: not a readable SB3 zip ({type(exc).__name__}: "
                           f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+    _check_crc(io.BytesIO(pth), f"{path}:policy.pth", "policy.pth")
+    try:
+        state = torch.load(io.BytesIO(pth), map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for corrupt or hostile pickles
+        raise ExportError(f"{path}: policy.pth is not a readable torch state dict "
+                          f"({type(exc).__name__}; only plain tensors are loaded)") from None
+    if not isinstance(data, dict) or not isinstance(state, dict):
+        raise ExportError(f"{path}: not an SB3 zip (data or policy.pth is not a mapping)")
     if "action_net.weight" not in state:
         raise ExportError(f"{path}: no action_net in policy.pth: only on-policy "
                           f"ActorCriticPolicy actors (PPO, A2C MlpPolicy) are supported")
     if activation is None:
-        kwargs = data.get("policy_kwargs") or {}
+        kwargs = data.get("policy_kwargs")
+        kwargs = kwargs if isinstance(kwargs, dict) else {}
         found = _SB3_ACTIVATION.search(str(kwargs.get("activation_fn", "")))
         activation = found.group(1).lower() if found else "tanh"  # SB3's default is Tanh
     prefix = "mlp_extractor.policy_net."
     indices = sorted({int(k[len(prefix):].split(".")[0]) for k in state
-                      if k.startswith(prefix) and k.endswith(".weight")})
+                      if isinstance(k, str) and re.fullmatch(re.escape(prefix) + r"\d+\.weight", k)})
     layers = [(state[f"{prefix}{i}.weight"], state.get(f"{prefix}{i}.bias"), activation)
               for i in indices]
     layers.append((state["action_net.weight"], state.get("action_net.bias"), "none"))
-    network = make_network(layers, str(path))
+    network = make_network(layers, str(path), max_width)
     return _source(name or path.stem, network, path, kind="sb3-zip")
 
 
 # -- rsl_rl -----------------------------------------------------------------------------------
-def load_rsl_rl(path: Path, name: str | None = None, activation: str = "elu") -> Source:
+def load_rsl_rl(path: Path, name: str | None = None, activation: str = "elu",
+                max_width: int = MAX_WIDTH) -> Source:
     """An rsl_rl ``ActorCritic``: a checkpoint ``{"model_state_dict": ...}`` as its runner saves
     it, or the bare state dict; the actor is ``actor.<i>.weight/bias`` (Linear layers at the
     indices of an nn.Sequential, the activation, rsl_rl's default ELU, between them). The
     checkpoint does not record the activation: pass ``activation`` when it was not ELU."""
     path = _need_file(path, "rsl_rl checkpoint")
+    _check_crc(path, str(path), "torch file")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for corrupt files
@@ -170,14 +204,14 @@ def load_rsl_rl(path: Path, name: str | None = None, activation: str = "elu") ->
     state = payload.get("model_state_dict", payload) if isinstance(payload, dict) else None
     if not isinstance(state, dict):
         raise ExportError(f"{path}: not an rsl_rl checkpoint or state dict")
-    if any("normalizer" in k for k in state) or "obs_norm_state_dict" in payload:
+    if any("normalizer" in str(k) for k in state) or "obs_norm_state_dict" in payload:
         raise ExportError(f"{path}: has an observation normalizer, which this exporter does not "
                           f"fold in yet; export a checkpoint trained without it")
     indices = sorted({int(k.split(".")[1]) for k in state
-                      if re.fullmatch(r"actor\.\d+\.weight", k)})
+                      if isinstance(k, str) and re.fullmatch(r"actor\.\d+\.weight", k)})
     if not indices:
         raise ExportError(f"{path}: no actor.<i>.weight entries (not an rsl_rl ActorCritic)")
     layers = [(state[f"actor.{i}.weight"], state.get(f"actor.{i}.bias"),
                activation if n < len(indices) - 1 else "none") for n, i in enumerate(indices)]
-    network = make_network(layers, str(path))
+    network = make_network(layers, str(path), max_width)
     return _source(name or path.stem, network, path, kind="rsl-rl")

@@ -38,6 +38,9 @@ TARGETS = {
                                               "-mfloat-abi=soft"), "UC_CPU_ARM_CORTEX_M0", False),
 }
 OPT = "-O2"
+BUILD_TIMEOUT_S = 120
+"""a compiler or size run that takes longer is an error (it never does for the networks the
+size limit allows)"""
 
 LINKER_SCRIPT = """/* Minimal image: vector table + code + constants in flash, data and bss in RAM. */
 MEMORY
@@ -124,9 +127,11 @@ class Build:
 
 def _run(cmd: list[str], cwd: Path) -> str:
     try:
-        res = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=120)
+        res = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S)
     except FileNotFoundError:
         raise ExportError(f"{cmd[0]} not found: install the packages in .ci/apt-packages.txt") from None
+    except subprocess.TimeoutExpired:  # a capped build is a failure, not a slow success
+        raise ExportError(f"{' '.join(cmd[:2])}... did not finish within {BUILD_TIMEOUT_S} s") from None
     if res.returncode != 0:
         first = (res.stderr or res.stdout).strip().splitlines()
         raise ExportError(f"{' '.join(cmd[:2])}... failed: {first[0] if first else res.returncode}")
