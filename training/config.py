@@ -14,6 +14,11 @@ from typing import Literal
 from common.cli import UserError
 from training.presets import PRESETS
 
+MAX_BATCH = 131_072
+"""limit on simulations at once (n_envs, evaluation episodes): 8x the thesis's 16,384, and a
+size whose buffers still fit in memory; larger is refused before anything is allocated"""
+MAX_ROLLOUT = 4_194_304
+"""limit on samples per rollout (n_envs x n_steps): 20x the thesis's 16,384 x 12"""
 PresetName = Literal[tuple(PRESETS)]  # type: ignore[valid-type]
 """the names in training/presets.py, so that tyro lists and checks them"""
 
@@ -135,6 +140,12 @@ class TrainConfig:
         for fld in ("n_envs", "n_steps", "n_epochs", "n_minibatches", "eval_every", "eval_episodes", "screen_episodes",
                     "checkpoint_every", "max_env_steps", "torch_threads"):
             need(getattr(self, fld) >= 1, f"{fld}: must be >= 1, got {getattr(self, fld)}")
+        for fld in ("n_envs", "eval_episodes", "screen_episodes"):
+            need(getattr(self, fld) <= MAX_BATCH,
+                 f"{fld}: {getattr(self, fld)} is over the limit of {MAX_BATCH}")
+        need(self.n_envs * self.n_steps <= MAX_ROLLOUT,
+             f"n_envs x n_steps: {self.n_envs * self.n_steps} samples per rollout, over the "
+             f"limit of {MAX_ROLLOUT}")
         need(self.sim_threads >= 0, f"sim_threads: must be >= 0, got {self.sim_threads}")
         need((self.n_envs * self.n_steps) % self.n_minibatches == 0,
              f"n_minibatches: {self.n_minibatches} does not divide the rollout of "

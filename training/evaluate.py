@@ -6,7 +6,6 @@ judged at time-out (terminated episodes fail), as SPEC.md's Table 2.3.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Callable
@@ -53,31 +52,44 @@ def mlp_policy(mlp: torch.nn.Module) -> PolicyFn:
     return act
 
 
-def main(argv: list[str] | None = None) -> int:
+def _main(argv: list[str]) -> int:
+    from common import cli
+    from common.actor_file import load_actor
     from plants.systems import get_system
-    from common.actor_file import ActorFileError, load_actor
+    from training.config import MAX_BATCH, ConfigError, TrainConfig
 
     p = argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
     p.add_argument("run", type=Path, nargs="?", help="run directory (holds actor.pt)")
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seed", type=int, default=12345)
+    p.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)
     args = p.parse_args(argv)
     if args.run is None:
         p.error("no run given and no runs/train-min-* found: train one with `make train-min`")
-    try:
-        mlp, meta = load_actor(args.run / "actor.pt")
-    except ActorFileError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    cfg = json.loads((args.run / "config.json").read_text())
+    if not 1 <= args.episodes <= MAX_BATCH:
+        p.error(f"--episodes must be from 1 to {MAX_BATCH} (one simulation each, all at once)")
+    if not args.run.is_dir():
+        raise ConfigError(f"{args.run}: no such run directory")
+    cfg = TrainConfig.load(args.run / "config.json")
+    mlp, meta = load_actor(args.run / "actor.pt")
+    for key in ("system", "augmentation_group"):
+        if meta[key] != getattr(cfg, key):
+            raise ConfigError(f"{args.run}: config.json says {key}={getattr(cfg, key)!r} but "
+                              f"actor.pt says {meta[key]!r}")
     system = get_system(meta["system"])
-    steps = int(round(cfg["episode_seconds"] / system.control_dt()))
+    steps = int(round(cfg.episode_seconds / system.control_dt()))
     res = evaluate_policy(mlp_policy(mlp), system, meta["augmentation_group"],
                           episodes=args.episodes, seed=args.seed, episode_steps=steps,
-                          task=TaskParams(cfg["coupled_reward"], cfg["sigma_switch"]))
+                          task=TaskParams(cfg.coupled_reward, cfg.sigma_switch))
     print(f"deterministic evaluation of {args.run} on {res.episodes} fresh episodes (seed {args.seed})")
     print(res.table())
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from common import cli
+
+    return cli.run("training.evaluate", _main, argv)
 
 
 if __name__ == "__main__":

@@ -97,7 +97,14 @@ class Trainer:
                 bad = z.testzip()
             if bad is not None:
                 raise zipfile.BadZipFile(f"member {bad} fails its CRC check")
-            model = AdaptivePPO.load(path, env=env, device="cpu")
+            with zipfile.ZipFile(path) as z:
+                data = json.loads(z.read("data"))
+            if not isinstance(data, dict):
+                raise ValueError("data is not a mapping")
+            model = AdaptivePPO.load(path, env=env, device="cpu",
+                                     custom_objects=self._unpickled_objects(data, env))
+        except RunError:
+            raise
         except Exception as exc:  # SB3 and torch raise many types for a damaged file
             raise RunError(f"{path}: corrupt checkpoint ({type(exc).__name__}: "
                            f"{str(exc).splitlines()[0] if str(exc) else 'unreadable'}); "
@@ -112,11 +119,22 @@ class Trainer:
         truncate_metrics(self.run_dir / "metrics.csv", state["env_steps"])
         return model
 
-    def _prepare_dir(self) -> bool:
-        """Check the folder against the config, write config.json; True: resume a checkpoint.
+    def _unpickled_objects(self, data: dict, env: BatchedVecEnv) -> dict:
+        """SB3 keeps some attributes (spaces, schedules, the policy class) cloudpickled in
+        model.zip and would unpickle them on load, running whatever code the file holds. They
+        all follow from the config, so a fresh model supplies them and nothing is unpickled."""
+        keys = [k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v]
+        fresh = self._new_model(env)
+        foreign = [k for k in keys if not hasattr(fresh, k)]
+        if foreign:
+            raise RunError(f"{self.run_dir / 'model.zip'}: holds pickled objects {foreign} this "
+                           f"trainer does not write; refusing to unpickle them")
+        return {k: getattr(fresh, k) for k in keys}
 
-        A run killed before its first checkpoint holds nothing worth keeping: with or without
-        --resume it starts afresh."""
+    def _prepare_dir(self) -> bool:
+        """Check the folder against the config before anything is written; True: resume its
+        checkpoint. A run killed before its first checkpoint holds nothing worth keeping: with
+        or without --resume it starts afresh (``_start_afresh``)."""
         cfg = self.cfg
         config_path = self.run_dir / "config.json"
         has_checkpoint = (self.run_dir / "model.zip").exists()
@@ -133,16 +151,18 @@ class Trainer:
         elif has_checkpoint:
             raise RunError(f"{self.run_dir} already exists: pass --resume to continue it, "
                            f"or choose another --name")
-        if not has_checkpoint and config_path.is_file():
-            for name in RUN_FILES:
-                p = self.run_dir / name
-                if p.is_dir() and not p.is_symlink():
-                    shutil.rmtree(p)
-                else:
-                    p.unlink(missing_ok=True)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write(config_path, self.cfg.to_json())
         return has_checkpoint
+
+    def _start_afresh(self) -> None:
+        """Remove what a run without a checkpoint left (metrics of unsaved iterations)."""
+        if not (self.run_dir / "config.json").is_file():
+            return  # not a run folder: touch nothing in it
+        for name in RUN_FILES:
+            p = self.run_dir / name
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink(missing_ok=True)
 
     # -- saving ------------------------------------------------------------------------------
     def save_checkpoint(self, model: AdaptivePPO, wall_s: float) -> None:
@@ -175,6 +195,10 @@ class Trainer:
         _seed_everything(cfg.seed)
         task, env = self._make_env()
         model = self._load_model(env) if resume else self._new_model(env)
+        if not resume:
+            self._start_afresh()
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write(self.run_dir / "config.json", cfg.to_json())
         if cfg.tensorboard:
             model.set_logger(configure(str(self.run_dir / "tb"), ["tensorboard"]))
         else:

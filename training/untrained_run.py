@@ -8,7 +8,6 @@ every branch.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import torch
@@ -22,6 +21,7 @@ def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) ->
     from plants.vec_env import BatchedVecEnv
     from common.actor_file import save_actor
     from training.actor import actor_from_sb3
+    from training.config import TrainConfig
 
     torch.manual_seed(seed)
     env = BatchedVecEnv(BatchedTask(get_system("cartpole"), 8, augmentation_group=group))
@@ -38,7 +38,8 @@ def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) ->
     model.save(run_dir / "model.zip")
     save_actor(run_dir / "actor.pt", actor_from_sb3(model.policy), system="cartpole",
                augmentation_group=group, activation="elu", log_std=model.policy.log_std)
-    (run_dir / "config.json").write_text(json.dumps(
-        {"system": "cartpole", "augmentation_group": group, "actor_hidden": list(hidden),
-         "activation": "elu", "fixture": True}, indent=2))
+    cfg = TrainConfig(name=run_dir.name, runs_dir=run_dir.parent, augmentation_group=group,
+                      actor_hidden=tuple(hidden), critic_hidden=(64, 64), activation="elu",
+                      seed=seed, progress=False, tensorboard=False)
+    (run_dir / "config.json").write_text(cfg.to_json())
     return run_dir

@@ -66,7 +66,7 @@ def test_corrupt_checkpoint_gets_a_clear_error(tmp_path, capsys):
             args += [flag, str(v)]
     assert main(args) == 2
     err = capsys.readouterr().err
-    assert "corrupt checkpoint" in err and err.count("\n") == 1
+    assert "training: error:" in err and "corrupt checkpoint" in err and err.count("\n") == 1
 
 
 def test_resume_refuses_a_different_architecture(tmp_path):
@@ -110,13 +110,36 @@ def test_interrupt_saves_a_checkpoint_and_resume_drops_unsaved_rows(tmp_path, mo
     d = tmp_path / "tiny"
     assert json.loads((d / "checkpoint.json").read_text())["env_steps"] == 3 * 128
     monkeypatch.setattr(run_mod._MetricsCallback, "_on_rollout_end", original)
-    # pretend the process died after iteration 3's row but before its checkpoint
-    ck = json.loads((d / "checkpoint.json").read_text())
-    ck["env_steps"] = 2 * 128
-    (d / "checkpoint.json").write_text(json.dumps(ck))
+    # pretend the process died after writing rows the checkpoint does not hold (the last one
+    # half written)
+    with open(d / "metrics.csv", "a") as f:
+        f.write("4,512,9.0" + "," * (len(run_mod.METRIC_FIELDS) - 3) + "\n5,640,1")
     Trainer(tiny(tmp_path, max_env_steps=4 * 128, resume=True)).run()
     df = pd.read_csv(d / "metrics.csv")
-    assert df["env_steps"].tolist() == sorted(set(df["env_steps"].tolist()))
+    assert df["env_steps"].tolist() == [128, 256, 384, 512]
+
+
+@pytest.mark.parametrize("resume", [False, True])
+def test_a_run_killed_before_its_first_checkpoint_starts_afresh(tmp_path, resume):
+    """config.json and a few metrics rows, no model.zip: --resume and a plain restart both
+    train it from the start (nothing was saved that could be continued)."""
+    cfg = tiny(tmp_path, max_env_steps=2 * 128)
+    d = cfg.run_dir
+    d.mkdir()
+    (d / "config.json").write_text(cfg.to_json())
+    (d / "metrics.csv").write_text("iteration,env_steps\n1,128\n")
+    res = Trainer(tiny(tmp_path, max_env_steps=2 * 128, resume=resume)).run()
+    assert res.env_steps == 256
+    assert pd.read_csv(d / "metrics.csv")["iteration"].tolist() == [1, 2]
+
+
+def test_resume_ignores_a_broken_checkpoint_json(tmp_path):
+    """model.zip carries the checkpoint's bookkeeping; checkpoint.json is a readable copy."""
+    Trainer(tiny(tmp_path, max_env_steps=2 * 128)).run()
+    (tmp_path / "tiny" / "checkpoint.json").write_text("{broken")
+    assert Trainer(tiny(tmp_path, max_env_steps=3 * 128, resume=True)).run().env_steps == 384
+    (tmp_path / "tiny" / "checkpoint.json").unlink()
+    assert Trainer(tiny(tmp_path, max_env_steps=4 * 128, resume=True)).run().env_steps == 512
 
 
 def test_cli_resume_reuses_the_saved_config(tmp_path):
@@ -128,3 +151,32 @@ def test_cli_resume_reuses_the_saved_config(tmp_path):
                  "--max-env-steps", "256"])
     assert cfg.resume and cfg.n_envs == 16 and cfg.n_steps == 8 and cfg.max_env_steps == 256
     assert Trainer(cfg).run().env_steps == 256
+
+
+@pytest.mark.parametrize("spelling", [["--preset", "train-min"], ["--preset=train-min"]])
+def test_both_preset_spellings_give_the_same_config_json(tmp_path, spelling):
+    """tyro parses --preset, so `--preset=X` is `--preset X` (it once was silently ignored)."""
+    from training.__main__ import parse
+    from training.presets import PRESETS
+
+    cfg = parse([*spelling, "--runs-dir", str(tmp_path), "--name", "p", "--seed", "3"])
+    same = parse(["--preset", "train-min", "--runs-dir", str(tmp_path), "--name", "p",
+                  "--seed", "3"])
+    assert cfg.to_json() == same.to_json()
+    assert cfg.n_envs == PRESETS["train-min"]["n_envs"] and cfg.seed == 3
+
+
+def test_help_is_fast_to_import_and_names_the_module():
+    """--help imports neither torch nor MuJoCo, and its usage line has no absolute path."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from training.__main__ import main\n"
+            "try: main(['--help'])\nexcept SystemExit: pass\n"
+            "print('HEAVY', sorted(m for m in ('torch', 'mujoco', 'stable_baselines3') "
+            "if m in sys.modules))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert "usage: python -m training " in res.stdout
+    assert "HEAVY []" in res.stdout
+    assert "{None,train-min}" in res.stdout and "{elu,relu,tanh}" in res.stdout
