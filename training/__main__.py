@@ -67,7 +67,7 @@ def _main(argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return cli.run(PROG, _main, argv)
+    return cli.run("training", _main, argv)
 
 
 if __name__ == "__main__":
