@@ -37,10 +37,9 @@ def check_sizes(sizes: object, where: str, max_width: int = MAX_WIDTH) -> list[i
     """Layer widths (inputs first) as positive ints within the limits, else ActorFileError;
     cheap, so it runs before anything is allocated.
 
-    >>> check_sizes([10, 300000000, 1], "a.pt")
-    Traceback (most recent call last):
-    ...
-    common.actor_file.ActorFileError: a.pt: layer width 300000000 over the limit of 1024 (sizes [10, 300000000, 1])
+    >>> try: check_sizes([10, 300000000, 1], "a.pt")
+    ... except ActorFileError as exc: print(exc)
+    a.pt: layer width 300000000 over the limit of 1024 (sizes [10, 300000000, 1])
     """
     if not isinstance(sizes, (list, tuple)) or not 2 <= len(sizes) <= MAX_LAYERS + 1:
         raise ActorFileError(f"{where}: sizes must be a list of 2 to {MAX_LAYERS + 1} layer "

@@ -14,6 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from common import cli
 from reports.experiments import BUDGETS, EXPERIMENT_KEYS, plan, unique_trials
 
 
@@ -33,6 +34,7 @@ def parse(argv):
                     help="a finished trial whose config changed since: refuse (default) or rerun")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--no-cost", action="store_true", help="skip the Cortex-M4F cost columns")
+    ap.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)
     args = ap.parse_args(argv)
     if args.full:
         args.budget = "full"
@@ -44,11 +46,11 @@ def parse(argv):
     return args
 
 
-def main(argv: list[str] | None = None) -> int:
+def _main(argv: list[str]) -> int:
     from reports.report import DEFAULT_OUT, write_report
     from reports.sweep import SweepError, default_sweep_dir, run_sweep
 
-    args = parse(sys.argv[1:] if argv is None else argv)
+    args = parse(argv)
     budget = BUDGETS[args.budget]
     sweep_dir = args.sweep_dir or default_sweep_dir(budget)
     if args.command == "plan":
@@ -60,35 +62,45 @@ def main(argv: list[str] | None = None) -> int:
         for t in trials:
             print(f"  {t.name}")
         return 0
+    out = args.out or DEFAULT_OUT
+    if args.command in ("report", "all"):
+        check_out(out)
     errors = {}
     if args.command in ("sweep", "all"):
-        try:
-            s = run_sweep(budget, args.keys, sweep_dir, max_concurrent=args.max_concurrent,
-                          address=args.address, progress=not args.no_progress,
-                          on_change=args.on_change)
-        except SweepError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        except KeyboardInterrupt:
-            return 130
+        s = run_sweep(budget, args.keys, sweep_dir, max_concurrent=args.max_concurrent,
+                      address=args.address, progress=not args.no_progress,
+                      on_change=args.on_change)
         errors = s.errors
         print(f"sweep {sweep_dir}: {len(s.ran)} trial(s) run, {len(s.skipped)} already finished, "
               f"{len(errors)} failed; tables: {sweep_dir}/results.csv, {sweep_dir}/curves.csv")
         for name, err in errors.items():
             print(f"  failed: {name}: {err}", file=sys.stderr)
     if args.command in ("report", "all"):
-        out = args.out or DEFAULT_OUT
         if (args.command == "report" and (out / "REPORT.md").is_file()
                 and not any((sweep_dir / "trials").glob("*/result.json"))):
             # a fresh checkout has the committed report but not the trials it was made from
-            print(f"error: {sweep_dir} holds no finished trial, so a new report would replace "
-                  f"{out / 'REPORT.md'} with an empty one; run the sweep first (`make report`) "
-                  "or pass --sweep-dir / --out", file=sys.stderr)
-            return 2
+            raise SweepError(f"{sweep_dir} holds no finished trial, so a new report would replace "
+                             f"{out / 'REPORT.md'} with an empty one; run the sweep first "
+                             "(`make report`) or pass --sweep-dir / --out")
         path = write_report(sweep_dir, out, budget, args.keys,
                             measure_cost=False if args.no_cost else None)
         print(f"report: {path}")
     return 1 if errors else 0
+
+
+def check_out(out: Path) -> None:
+    """The report folder must be a folder (or creatable as one), before any work is done."""
+    from reports.sweep import SweepError
+
+    for p in (out, *out.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise SweepError(f"{out}: {p} exists and is not a folder")
+            return
+
+
+def main(argv: list[str] | None = None) -> int:
+    return cli.run("reports", _main, argv)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from common.atomic import atomic_write
+
 M4F = "cortex-m4f"
 COST_FIELDS = ("params", "network_computations", "checkpoint_bytes", "actor_bytes",
                "c_weights_bytes", "m4f_flash_bytes", "m4f_instructions_mean",
@@ -45,8 +47,11 @@ def run_cost(run_dir: Path, out_dir: Path, measure: bool) -> dict:
     cache = out_dir.with_name(out_dir.name + ".cost.json")
     stamp = (run_dir / "actor.pt").stat().st_mtime
     if cache.is_file():
-        c = json.loads(cache.read_text())
-        if c.get("actor_mtime") == stamp and c.get("measured") == measure:
+        try:
+            c = json.loads(cache.read_text())
+        except (OSError, ValueError):
+            c = {}  # a damaged cache is measured again
+        if isinstance(c, dict) and c.get("actor_mtime") == stamp and c.get("measured") == measure:
             return c["cost"]
     source = load_run(run_dir)
     export(source, out_dir, cost=measure)
@@ -57,7 +62,7 @@ def run_cost(run_dir: Path, out_dir: Path, measure: bool) -> dict:
         cost = {"params": n["params"], "network_computations": n["network_computations"],
                 "checkpoint_bytes": source.checkpoint_bytes, "actor_bytes": source.actor_bytes,
                 "c_weights_bytes": 4 * n["params"]}
-    cache.write_text(json.dumps({"actor_mtime": stamp, "measured": measure, "cost": cost}))
+    atomic_write(cache, json.dumps({"actor_mtime": stamp, "measured": measure, "cost": cost}))
     return cost
 
 

@@ -11,11 +11,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from common.atomic import atomic_write
+from common.atomic import atomic_path, atomic_write
 from reports import experiments as E
 from reports import figures, thesis
 from reports.tables import (PLATEAU_MAX_STABLE, PLATEAU_MAX_TERMINATED, PLATEAU_MIN_EVALS,
-                            PLATEAU_MIN_FAST, build_tables, summarize)
+                            PLATEAU_MIN_FAST, build_tables, read_trial, summarize,
+                            write_tables)
 
 DEFAULT_OUT = Path("reports/cartpole")
 
@@ -59,7 +60,7 @@ def _extended(sweep_dir: Path, trials) -> list[str]:
     out = []
     for name in trials:
         p = sweep_dir / "trials" / name / "trial.json"
-        if p.is_file() and "extended_from" in json.loads(p.read_text()):
+        if p.is_file() and "extended_from" in read_trial(p):
             out.append(name)
     return out
 
@@ -141,7 +142,9 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
 
     sweep_dir, out_dir = Path(sweep_dir), Path(out_dir)
     rows = E.plan(budget, tuple(keys))
-    results, curves = build_tables(sweep_dir, rows, budget)
+    results, curves = build_tables(sweep_dir, rows, budget, write=False)
+    ext = _extended(sweep_dir, results.drop_duplicates("trial")["trial"])  # reads trial.json
+    write_tables(sweep_dir, results, curves)  # every input read and checked: now write
     out_dir.mkdir(parents=True, exist_ok=True)
     fig_dir = out_dir / "figures"
     measure = budget.cost if measure_cost is None else measure_cost
@@ -156,8 +159,10 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
     done = results.drop_duplicates("trial")
     n_done = int((done["status"] == "done").sum())
     total_wall = float(done["wall_s"].fillna(0).sum())
-    results.to_csv(out_dir / "results.csv", index=False)
-    curves.to_csv(out_dir / "curves.csv.gz", index=False, compression="gzip")
+    with atomic_path(out_dir / "results.csv") as tmp:
+        results.to_csv(tmp, index=False)
+    with atomic_path(out_dir / "curves.csv.gz") as tmp:
+        curves.to_csv(tmp, index=False, compression="gzip")
 
     L: list[str] = []
     L += ["# Cartpole: the thesis's results, reproduced on our MuJoCo cart-pole", "",
@@ -245,7 +250,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
           *([f"- {len(ext)} trial(s) first ran to a smaller env-step budget and were continued "
              "from their last checkpoint when the budget grew (fresh episodes and random stream "
              "from there; `extended_from` in their trial.json): " + ", ".join(ext) + "."]
-            if (ext := _extended(sweep_dir, done["trial"])) else []),
+            if ext else []),
           "- Curves: median over seeds, band from min to max; a run that stopped at its target is "
           "held at its last evaluation.",
           "- Choices the thesis leaves open, made here:", *[f"  - {c}" for c in E.CHOICES],

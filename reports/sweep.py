@@ -40,6 +40,7 @@ from pathlib import Path
 
 from common.atomic import atomic_write
 from common.cli import UserError
+from reports.tables import read_result, read_trial
 from reports.experiments import (EXPERIMENT_KEYS, PRESET, Budget, PlanRow, Trial, plan,
                                  unique_trials)
 
@@ -106,7 +107,7 @@ def execute_trial(cfg_json: str, trial_json: str, ship_files: bool = False) -> d
     cfg = TrainConfig.from_json(cfg_json)
     marker = cfg.run_dir / RESULT
     if marker.is_file():
-        return {**json.loads(marker.read_text()), "skipped": True}
+        return {**read_result(marker), "skipped": True}
     cfg, resumed = prepare(cfg)
     cfg.run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write(cfg.run_dir / TRIAL, trial_json)
@@ -159,8 +160,8 @@ def trial_states(budget: Budget, rows: list[PlanRow], sweep_dir: Path) -> dict[s
                         indent=2, sort_keys=True)
         st = TrialState(t, cfg.run_dir, cfg.to_json(), tj)
         saved, marker = cfg.run_dir / TRIAL, cfg.run_dir / RESULT
-        result = json.loads(marker.read_text()) if marker.is_file() else None
-        old = json.loads(saved.read_text()) if saved.is_file() else None
+        result = read_result(marker) if marker.is_file() else None
+        old = read_trial(saved) if saved.is_file() else None
         if old is not None and old["config"] != identity(cfg):
             st.status = budget_change(old["config"], identity(cfg), result)
             # the budget it first ran to, kept across later extensions
@@ -195,7 +196,7 @@ def budget_change(old: dict, new: dict, result: dict | None) -> str:
 
 
 def _changed_fields(st: TrialState) -> list[str]:
-    old = json.loads((st.run_dir / TRIAL).read_text())["config"]
+    old = read_trial(st.run_dir / TRIAL)["config"]
     new = json.loads(st.trial_json)["config"]
     return sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
 
@@ -256,7 +257,7 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir
             atomic_write(s.run_dir / TRIAL, s.trial_json)
             s.status = "done"
         elif s.status == "extend":
-            old = json.loads((s.run_dir / TRIAL).read_text())["config"]["max_env_steps"]
+            old = read_trial(s.run_dir / TRIAL)["config"]["max_env_steps"]
             os.replace(s.run_dir / RESULT, s.run_dir / f"result.to-{old}.json")
             s.status = "todo"
     summary = SweepSummary(sweep_dir, rows, states,

@@ -9,13 +9,14 @@ of the trial's metrics.csv (training.run.METRIC_FIELDS).
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from common.atomic import atomic_path
+from common.files import BadFile, read_json
 from reports.experiments import THESIS_ITERATION_STEPS, Budget, PlanRow, arch
 
 RESULT_COLUMNS = [
@@ -38,16 +39,44 @@ PLATEAU_MAX_TERMINATED = 0.10
 PLATEAU_MIN_FAST = 0.80
 
 
+NUMBER = (int, float)
+RESULT_KEYS = {"env_steps": int, "wall_s": NUMBER, "reached_target": bool,
+               "final": (dict, type(None))}
+"""what a trial's result.json must hold (reports and the sweep read it)"""
+TRIAL_KEYS = {"config": dict}
+METRICS_COLUMNS = ("iteration", "env_steps", "wall_s", "eval_pole_stable", "terminated")
+
+
+def read_result(path: Path) -> dict:
+    return read_json(path, RESULT_KEYS)
+
+
+def read_trial(path: Path) -> dict:
+    d = read_json(path, TRIAL_KEYS)
+    if not isinstance(d["config"].get("max_env_steps"), int):
+        raise BadFile(f"{path}: config has no integer max_env_steps")
+    return d
+
+
 def read_metrics(run_dir: Path) -> pd.DataFrame | None:
+    """A trial's metrics.csv; None when it has none yet (or an empty one), BadFile when it is
+    not a metrics table."""
     path = Path(run_dir) / "metrics.csv"
     if not path.is_file():
         return None
     try:
         df = pd.read_csv(path)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError):
+    except pd.errors.EmptyDataError:
         return None
+    except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
+        raise BadFile(f"{path}: not a metrics table ({type(exc).__name__})") from None
     if df.empty:
         return None
+    missing = [c for c in METRICS_COLUMNS if c not in df]
+    if missing:
+        raise BadFile(f"{path}: no column {missing[0]!r} (not a metrics.csv of this trainer)")
+    if not all(pd.api.types.is_numeric_dtype(df[c]) for c in METRICS_COLUMNS):
+        raise BadFile(f"{path}: non-numeric values in {list(METRICS_COLUMNS)}")
     # a resumed run may have re-trained iterations (hard kill after the last checkpoint)
     return df.drop_duplicates("iteration", keep="last").sort_values("iteration").reset_index(drop=True)
 
@@ -107,7 +136,7 @@ def trial_row(row: PlanRow, run_dir: Path, budget: Budget) -> tuple[dict, pd.Dat
     if not marker.is_file():
         rec["status"] = "error" if (Path(run_dir) / "error.txt").is_file() else "missing"
         return rec, None
-    res = json.loads(marker.read_text())
+    res = read_result(marker)
     rec["status"] = "done"
     rec.update(env_steps=res["env_steps"], wall_s=res["wall_s"])
     if df is not None:
@@ -159,10 +188,15 @@ def build_tables(sweep_dir: Path, rows: list[PlanRow], budget: Budget,
     results = pd.DataFrame(recs, columns=RESULT_COLUMNS)
     curves_df = pd.concat(curves, ignore_index=True) if curves else pd.DataFrame(columns=KEYS)
     if write:
-        sweep_dir.mkdir(parents=True, exist_ok=True)
-        results.to_csv(sweep_dir / "results.csv", index=False)
-        curves_df.to_csv(sweep_dir / "curves.csv", index=False)
+        write_tables(sweep_dir, results, curves_df)
     return results, curves_df
+
+
+def write_tables(sweep_dir: Path, results: pd.DataFrame, curves: pd.DataFrame) -> None:
+    sweep_dir.mkdir(parents=True, exist_ok=True)
+    for frame, name in ((results, "results.csv"), (curves, "curves.csv")):
+        with atomic_path(sweep_dir / name) as tmp:
+            frame.to_csv(tmp, index=False)
 
 
 def summarize(results: pd.DataFrame, experiment: str, column: str = "steps_to_95") -> pd.DataFrame:

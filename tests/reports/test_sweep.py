@@ -86,22 +86,30 @@ def test_knockouts_reuse_every_learning_speed_seed():
     assert len(plan(BUDGETS["local"], ("knockouts",))) == 4 * 2
 
 
-def test_prepare_resumes_from_a_checkpoint_and_drops_later_rows(tmp_path):
+def _checkpoint(d, steps, steps_to_target):
+    """A model.zip as far as the sweep reads it: SB3's ``data`` with the trainer's bookkeeping."""
+    import zipfile
+
+    from training.checkpoint import CHECKPOINT_ATTR
+
+    with zipfile.ZipFile(d / "model.zip", "w") as z:
+        z.writestr("data", json.dumps({"num_timesteps": steps, CHECKPOINT_ATTR: {
+            "wall_s": 4.0, "steps_to_target": steps_to_target, "wall_to_target": None}}))
+
+
+def test_prepare_resumes_from_a_checkpoint(tmp_path):
+    """(The Trainer drops the metrics rows past the checkpoint: tests/training/test_run.py.)"""
     t = unique_trials(plan(QUICK, ("speed",)))[0]
     cfg = trial_config(t, QUICK, tmp_path)
     d = cfg.run_dir
     write_trial(d, [0.1, 0.2, 0.3, 0.4])
     (d / "result.json").unlink()
     (d / "config.json").write_text(cfg.to_json())
-    (d / "model.zip").write_bytes(b"zip")
-    (d / "checkpoint.json").write_text(json.dumps({"env_steps": 2000, "wall_s": 4.0,
-                                                   "steps_to_target": None}))
+    _checkpoint(d, 2000, None)
     new, resumed = prepare(cfg)
     assert resumed and new.resume and new.max_env_steps == cfg.max_env_steps
-    assert pd.read_csv(d / "metrics.csv")["iteration"].tolist() == [1, 2]
     # reached the target before it was cut off: evaluate only, train no further
-    (d / "checkpoint.json").write_text(json.dumps({"env_steps": 2000, "wall_s": 4.0,
-                                                   "steps_to_target": 2000}))
+    _checkpoint(d, 2000, 2000)
     new, _ = prepare(cfg)
     assert new.max_env_steps == 2000
 
