@@ -57,14 +57,16 @@ CASES = {  # name -> (damage(trial folder), file named, words)
 }
 
 
-@pytest.mark.parametrize("command", ["report", "sweep"])
-@pytest.mark.parametrize("name", list(CASES))
+# the sweep reads a trial's metrics only after training it: no metrics cases for it
+RUNS = [(n, c) for n in CASES for c in ("report", "sweep")
+        if not (c == "sweep" and CASES[n][1] == "metrics.csv")]
+
+
+@pytest.mark.parametrize("name,command", RUNS)
 def test_damaged_trial_is_one_line(name, command, tmp_path, capsys, monkeypatch):
     from reports.__main__ import main
 
     damage, file, words = CASES[name]
-    if command == "sweep" and file == "metrics.csv":
-        pytest.skip("the sweep reads a trial's metrics only after training it")
     monkeypatch.setattr(sweep, "connect", lambda *a, **k: pytest.fail("Ray started"))
     s = _sweep(tmp_path)
     damage(_trial(s))
