@@ -225,10 +225,30 @@ def connect(address: str | None, max_concurrent: int, num_cpus: int | None = Non
             "working_dir": str(ROOT), "env_vars": {"PYTHONPATH": "."},
             "excludes": ["runs/", "build/", ".venv/", ".git/", "*.egg-info/", "reports/*/work/"]})
         return True, True
-    ray.init(num_cpus=num_cpus or max(max_concurrent, 1), include_dashboard=False,
-             log_to_driver=False, configure_logging=False,
-             runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
+    start_local_ray(num_cpus or max(max_concurrent, 1))
     return True, False
+
+
+LOCAL_RAY_SYSTEM_CONFIG = {
+    # a loaded machine (CI runs on the submitting one) is slow, not broken: Ray's own defaults
+    # (60 s to register a worker, 5 s health checks) turned a busy minute into a dead sweep
+    "worker_register_timeout_seconds": 600,
+    "health_check_period_ms": 10_000,
+    "health_check_timeout_ms": 60_000,
+    "health_check_failure_threshold": 30,
+    "gcs_rpc_server_reconnect_timeout_s": 600,
+}
+
+
+def start_local_ray(num_cpus: int) -> None:
+    """Local Ray as small as it goes: ``num_cpus`` worker slots, no dashboard, a 100 MB object
+    store (trials return small dicts), generous timeouts."""
+    import ray
+
+    ray.init(num_cpus=num_cpus, num_gpus=0, include_dashboard=False, log_to_driver=False,
+             configure_logging=False, object_store_memory=100 * 1024 * 1024,
+             runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}},
+             _system_config=LOCAL_RAY_SYSTEM_CONFIG)
 
 
 def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir: Path | None = None,
@@ -276,7 +296,7 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir
                     st = todo.popleft()
                     st.status = "running"
                     running[remote.remote(st.cfg_json, st.trial_json, cluster)] = st
-                ready, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
+                ready, _ = ray.wait(list(running), num_returns=1, timeout=2.0)
                 for ref in ready:
                     st = running.pop(ref)
                     try:

@@ -122,10 +122,11 @@ def test_prepare_starts_afresh_without_a_checkpoint(tmp_path):
     assert not resumed and not cfg.run_dir.exists()
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(1800)  # a hang guard, not a speed test: CI may share the cores
 def test_quick_sweep_on_local_ray(tmp_path, ray_cleanup):
     """Two tiny trials on local Ray (2 CPUs), the table, then a re-run that skips both and a
-    resumed trial after its marker is removed."""
+    resumed trial after its marker is removed. The first sweep starts and stops its own Ray;
+    the later ones share one (started as the sweep starts it), which keeps the test short."""
     import ray
 
     from reports.report import write_report
@@ -133,6 +134,7 @@ def test_quick_sweep_on_local_ray(tmp_path, ray_cleanup):
     s = run_sweep(QUICK, ("speed",), tmp_path, max_concurrent=2, progress=False)
     assert sorted(s.ran) == sorted(t.trial.name for t in s.states.values()) and not s.errors
     assert not ray.is_initialized()  # the sweep shut down the Ray it started
+    sweep.start_local_ray(2)
     df = pd.read_csv(tmp_path / "results.csv")
     assert len(df) == 2 and (df["status"] == "done").all() and (df["env_steps"] == 384).all()
     curves = pd.read_csv(tmp_path / "curves.csv")
