@@ -1,10 +1,13 @@
 # tinypolicy: train tiny augmented control policies, export them to C, fly them in SIL.
-# `make help` lists the targets. The venv is (re)built from pyproject.toml when missing or stale.
+# `make help` lists the targets. The venv is (re)built from pyproject.toml when missing or stale;
+# the Debian packages of .ci/apt-packages.txt are installed (as root) or asked for when missing.
 SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 VENV_STAMP := $(VENV)/.installed
+APT_LIST := .ci/apt-packages.txt
+APT_STAMP := build/.system-packages
 CC ?= cc
 RUN ?= $(shell ls -td runs/train-min* 2>/dev/null | head -1)
 export PYTHONPATH := $(CURDIR)
@@ -16,15 +19,37 @@ help: ## list the targets
 	@awk 'BEGIN {FS = ":.*##"} /^##@/ {printf "\n%s\n", substr($$0, 5)} \
 	     /^[a-zA-Z0-9_-]+:.*##/ {printf "  make %-14s %s\n", $$1, $$2}' $(MAKEFILE_LIST)
 
-demo: $(VENV_STAMP) ## the main job: train-min, then export-c and sil on that run
+demo: $(APT_STAMP) $(VENV_STAMP) ## the main job: train-min, then export-c and sil on that run
 	$(MAKE) train-min
 	$(MAKE) export-c
 	$(MAKE) sil
 
-test: $(VENV_STAMP) ## run the whole test suite (what CI runs)
+test: $(APT_STAMP) $(VENV_STAMP) ## run the whole test suite (what CI runs)
 	$(PY) -m pytest -q
 
 venv: $(VENV_STAMP) ## create .venv from pyproject.toml (automatic for every target)
+
+system-packages: $(APT_STAMP) ## install the Debian packages in .ci/apt-packages.txt (automatic for demo and test)
+
+# Missing packages (and python3-venv when the interpreter lacks ensurepip): as root apt-get
+# installs them; otherwise the one command to run is printed and make stops.
+$(APT_STAMP): $(APT_LIST)
+	@if ! command -v dpkg-query >/dev/null; then \
+	  echo "not a Debian system: install the equivalents of $$(grep -v '^#' $< | xargs)" >&2; \
+	else \
+	  missing=$$(for p in $$(grep -v '^#' $< | xargs); do \
+	    dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q "ok installed" || echo $$p; \
+	  done; $(PYTHON) -c "import ensurepip" 2>/dev/null || echo python3-venv); \
+	  missing=$$(echo $$missing); \
+	  if [ -n "$$missing" ] && [ "$$(id -u)" = 0 ]; then \
+	    echo "installing Debian packages: $$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing \
+	      >/dev/null || exit 1; \
+	  elif [ -n "$$missing" ]; then \
+	    echo "missing Debian packages; run:  sudo apt-get install -y $$missing" >&2; exit 1; \
+	  fi; \
+	fi
+	@mkdir -p $(@D) && touch $@
 
 $(VENV_STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -57,4 +82,4 @@ clean: ## remove build/ (runs/ and .venv are kept)
 -include firmware/firmware.mk
 -include reports/reports.mk
 
-.PHONY: help demo test venv train-min train evaluate baseline bench clean
+.PHONY: help demo test venv system-packages train-min train evaluate baseline bench clean
