@@ -17,6 +17,9 @@ def _wall_axis(ax, steps_m: np.ndarray, wall_s: np.ndarray) -> None:
     minutes = wall_s / 60.0
     top = ax.secondary_xaxis("top", functions=(lambda s: np.interp(s, steps_m, minutes),
                                                lambda m: np.interp(m, minutes, steps_m)))
+    from matplotlib.ticker import MaxNLocator
+
+    top.xaxis.set_major_locator(MaxNLocator(5))
     top.set_xlabel("wall-clock (min)")
 
 
