@@ -180,3 +180,15 @@ def test_help_is_fast_to_import_and_names_the_module():
     assert "usage: python -m training " in res.stdout
     assert "HEAVY []" in res.stdout
     assert "{None,train-min}" in res.stdout and "{elu,relu,tanh}" in res.stdout
+
+
+def test_progress_bar_counts_toward_the_stop_condition(tmp_path):
+    """With a target the run stops at it, not at max_env_steps: the bar counts eval success."""
+    from training.run import _progress_bar
+
+    bar = _progress_bar(tiny(tmp_path, target_success=0.95, max_env_steps=60_000_000), 0)
+    assert bar.total == 95 and bar.unit == "%"
+    bar.close()
+    bar = _progress_bar(tiny(tmp_path, max_env_steps=1000), 0)
+    assert bar.total == 1000
+    bar.close()
