@@ -327,3 +327,26 @@ def test_export_folder_is_world_readable_and_a_killed_export_is_cleaned(run_dir,
     assert main([str(run_dir), "--out", str(tmp_path / "out"), "--no-cost", "--quiet"]) == 0
     assert (tmp_path / "out").stat().st_mode & 0o055 == 0o055
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_export_killed_mid_write_is_cleaned_by_the_next(run_dir, tmp_path):
+    """kill -9 while the cost report builds (its temporary folder beside the destination): the
+    destination is untouched, and the next export removes the temporary."""
+    import signal
+    import time
+
+    from export.__main__ import main
+
+    out = tmp_path / "out"
+    assert main([str(run_dir), "--out", str(out), "--no-cost", "--quiet"]) == 0
+    before = (out / "policy.c").read_text()
+    p = subprocess.Popen([sys.executable, "-m", "export", str(run_dir), "--out", str(out),
+                          "--quiet"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    while p.poll() is None and not list(tmp_path.glob(".out.tmp-*/policy.c")):
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert list(tmp_path.glob(".out.tmp-*")), "the export finished before it could be killed"
+    assert (out / "policy.c").read_text() == before
+    assert main([str(run_dir), "--out", str(out), "--no-cost", "--quiet"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
