@@ -53,6 +53,7 @@ class Fault(enum.IntFlag):
     POLICY = 1 << 4
     SELFTEST = 1 << 5
     BAD_FRAME = 1 << 6
+    CLOCK = 1 << 7
 
 
 class LinkError(ValueError):
@@ -142,9 +143,10 @@ class Codec:
         return [self.frame("SIM_STATE_POS", {"X": raw[0], "THETA": raw[1], "SEQ8": seq8}),
                 self.frame("SIM_STATE_VEL", {"X_DOT": raw[2], "THETA_DOT": raw[3], "SEQ8": seq8})]
 
-    def step_frame(self, seq: int, sim_time_us: int) -> can.Message:
+    def step_frame(self, seq: int, sim_time_us: int, lockstep: bool = False) -> can.Message:
+        """SIM_STEP; with ``lockstep`` its SIM_TIME is the clock of a lockstep firmware."""
         return self.frame("SIM_STEP", {"SEQ": seq & 0xFFFF, "SIM_TIME": sim_time_us & 0xFFFFFFFF,
-                                       "FLAGS": 0})
+                                       "LOCKSTEP": int(lockstep), "RESERVED": 0})
 
     def command_frame(self, command: Command) -> can.Message:
         return self.frame("SIM_COMMAND", {"COMMAND": int(command)})

@@ -110,6 +110,31 @@ static void enter_fault(fw_t *fw, uint8_t latched_bit)
     forget_action(fw);
 }
 
+/* The core's clock (fw_core.h): the host's time, or in lockstep the newest SIM_TIME. */
+static uint32_t clock_us(const fw_t *fw, uint32_t host_now_us)
+{
+    return fw->config.lockstep ? fw->sim_now_us : host_now_us;
+}
+
+/* Lockstep: an intact SIM_STEP moves the clock to its SIM_TIME, forward only (modulo 2^32,
+ * half range); the first one after enable sets it and restarts the watchdog there. */
+static void advance_sim_clock(fw_t *fw, const fw_frame_t *frame)
+{
+    struct tpcan_sim_step_t step;
+
+    (void)tpcan_sim_step_unpack(&step, frame->data, frame->len);
+    if (!fw->config.lockstep || step.lockstep == 0u) {
+        return;
+    }
+    if (!fw->have_sim_time) {
+        fw->have_sim_time = true;
+        fw->sim_now_us = step.sim_time;
+        fw->last_valid_us = step.sim_time;
+    } else if ((uint32_t)(step.sim_time - fw->sim_now_us) < 0x80000000u) {
+        fw->sim_now_us = step.sim_time;
+    }
+}
+
 /* ---------------------------------------------------------------------------------------- */
 /* Messages                                                                                  */
 
@@ -126,6 +151,7 @@ static void on_command(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
             fw->have_pos = false;
             fw->have_vel = false;
             fw->last_valid_us = now_us;
+            fw->have_sim_time = false;
             fw->last_force = FW_SAFE_FORCE_N;
             policy_init(&fw->policy);
         }
@@ -249,7 +275,10 @@ static void on_step(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
     fw->pending = 0u;
     seq8 = (uint8_t)(step.seq & 0xFFu);
     if (fw->mode == FW_MODE_RUNNING) {
-        if (!fw->have_pos || !fw->have_vel || fw->pos_seq8 != seq8 || fw->vel_seq8 != seq8) {
+        if ((step.lockstep != 0u) != fw->config.lockstep) {
+            faults |= FW_FAULT_CLOCK;
+            forget_action(fw);
+        } else if (!fw->have_pos || !fw->have_vel || fw->pos_seq8 != seq8 || fw->vel_seq8 != seq8) {
             faults |= FW_FAULT_MISSING;
             fw->counters.missing_state++;
             forget_action(fw);
@@ -280,7 +309,7 @@ void fw_init(fw_t *fw, const fw_config_t *config, uint32_t now_us)
     memset(fw, 0, sizeof(*fw));
     fw->config = *config;
     fw->mode = FW_MODE_DISABLED;
-    fw->last_valid_us = now_us;
+    fw->last_valid_us = clock_us(fw, now_us);
     policy_init(&fw->policy);
     fw->self_test_error = policy_self_test();
     if (!(fw->self_test_error <= FW_SELF_TEST_TOLERANCE)) {  /* NaN fails too */
@@ -290,6 +319,7 @@ void fw_init(fw_t *fw, const fw_config_t *config, uint32_t now_us)
 
 void fw_tick(fw_t *fw, uint32_t now_us)
 {
+    now_us = clock_us(fw, now_us);
     if (fw->mode != FW_MODE_RUNNING) {
         return;
     }
@@ -306,7 +336,7 @@ uint32_t fw_next_deadline_us(const fw_t *fw, uint32_t now_us, uint32_t cap_us)
     uint32_t elapsed;
     uint32_t left;
 
-    if (fw->mode != FW_MODE_RUNNING) {
+    if (fw->mode != FW_MODE_RUNNING || fw->config.lockstep) {
         return cap_us;
     }
     elapsed = (uint32_t)(now_us - fw->last_valid_us);
@@ -318,11 +348,15 @@ void fw_handle_frame(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
 {
     uint8_t length;
 
-    fw_tick(fw, now_us);  /* a late frame cannot hide an expired watchdog */
     if ((frame->flags & (FW_FRAME_EXTENDED | FW_FRAME_REMOTE)) != 0u) {
+        fw_tick(fw, now_us);
         fw->counters.unknown_id++;
         return;
     }
+    if (frame->id == TPCAN_SIM_STEP_FRAME_ID && frame_intact(frame, TPCAN_SIM_STEP_LENGTH)) {
+        advance_sim_clock(fw, frame);
+    }
+    fw_tick(fw, now_us);  /* a late frame cannot hide an expired watchdog */
     switch (frame->id) {
     case TPCAN_SIM_COMMAND_FRAME_ID: length = TPCAN_SIM_COMMAND_LENGTH; break;
     case TPCAN_SIM_STATE_POS_FRAME_ID: length = TPCAN_SIM_STATE_POS_LENGTH; break;
@@ -337,6 +371,7 @@ void fw_handle_frame(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
         fw->pending |= FW_FAULT_BAD_FRAME;
         return;
     }
+    now_us = clock_us(fw, now_us);
     switch (frame->id) {
     case TPCAN_SIM_COMMAND_FRAME_ID: on_command(fw, frame, now_us); break;
     case TPCAN_SIM_STATE_POS_FRAME_ID: on_state_pos(fw, frame); break;

@@ -8,6 +8,12 @@
  * Modes: DISABLED -> (COMMAND enable) -> RUNNING -> (timeout) -> FAULT, latched until the next
  * COMMAND enable. A failed policy self-test at start is a permanent FAULT.
  *
+ * Clock: every timer of the core (today the state watchdog) counts one clock. In real time (every
+ * board, the default) that is fw_hal_time_us. In lockstep (config.lockstep, only the host port's
+ * --lockstep) the simulator owns time: the clock is SIM_STEP's SIM_TIME, so a stalled host
+ * process cannot trip the watchdog and a simulated gap always trips it at the same step. Each
+ * SIM_STEP's LOCKSTEP flag must match; a step that disagrees gets the safe action and CLOCK.
+ *
  * Safety behaviour (each one is tested in tests/firmware):
  *   - no valid state for timeout_us while RUNNING: safe action (0 N), FAULT with TIMEOUT;
  *   - a step whose state is missing, not available (non-finite) or out of its DBC range:
@@ -48,6 +54,7 @@ typedef enum { FW_MODE_DISABLED = 0, FW_MODE_RUNNING = 1, FW_MODE_FAULT = 2 } fw
 #define FW_FAULT_POLICY 0x10u     /* this step */
 #define FW_FAULT_SELFTEST 0x20u   /* permanent */
 #define FW_FAULT_BAD_FRAME 0x40u  /* since the previous step */
+#define FW_FAULT_CLOCK 0x80u      /* this step: its LOCKSTEP flag does not match config.lockstep */
 #define FW_FAULT_LATCHED (FW_FAULT_TIMEOUT | FW_FAULT_SELFTEST)
 
 /* Commands, as SIM_COMMAND.COMMAND. */
@@ -68,6 +75,7 @@ typedef struct {
 
 typedef struct {
     uint32_t timeout_us;  /* longest time without a valid state while RUNNING */
+    bool lockstep;        /* timers count SIM_STEP's SIM_TIME instead of fw_hal_time_us */
 } fw_config_t;
 
 /* Everything the firmware keeps; the caller owns the storage (static on a board). */
@@ -82,13 +90,16 @@ typedef struct {
     uint8_t pos_seq8, vel_seq8;
     int32_t raw[POLICY_STATE_DIM];  /* raw signal values: x, theta, x_dot, theta_dot */
     uint32_t last_valid_us;  /* time of the last valid state (or of enable) */
+    bool have_sim_time;      /* lockstep: sim_now_us is set (cleared by enable) */
+    uint32_t sim_now_us;     /* lockstep: the clock, the newest SIM_TIME seen */
     float last_force;        /* the last force sent */
     float self_test_error;   /* policy_self_test() at init */
     policy_ctx_t policy;
     fw_counters_t counters;
 } fw_t;
 
-/* Start DISABLED after running the policy self-test (a failure is a permanent FAULT). */
+/* Start DISABLED after running the policy self-test (a failure is a permanent FAULT). In every
+ * call below now_us is fw_hal_time_us(); in lockstep the core ignores it. */
 void fw_init(fw_t *fw, const fw_config_t *config, uint32_t now_us);
 
 /* Consume one received frame; may send FW_ACTION / FW_STATUS through fw_hal_send. */
@@ -102,8 +113,8 @@ void fw_tick(fw_t *fw, uint32_t now_us);
  * fw_tick. Returns the number of frames handled. */
 uint32_t fw_poll(fw_t *fw);
 
-/* Microseconds until fw_tick next has something to do (for a port that sleeps), at most
- * ``cap_us``. */
+/* Microseconds of host time until fw_tick next has something to do (for a port that sleeps), at
+ * most ``cap_us`` (always ``cap_us`` in lockstep: only a frame can advance the clock). */
 uint32_t fw_next_deadline_us(const fw_t *fw, uint32_t now_us, uint32_t cap_us);
 
 /* CRC-8/SAE-J1850 over [id low, id high, data[0..len-1]], as the DBC's comment defines. */

@@ -8,7 +8,9 @@
  *   2 time           delta(2), in units of 256 us        then fw_tick
  *   3 slcan line     n(1) text(n <= 40)                  parsed as the host port does
  *   4 enable / 5 disable                                  sealed SIM_COMMAND
- *   6 step           seq(2) x(3) theta(3) x_dot(3) theta_dot(3)  a whole sealed step
+ *   6 step           seq(2) x(3) theta(3) x_dot(3) theta_dot(3)  a whole sealed step (SIM_TIME
+ *                    the time of op 2, LOCKSTEP as the core's clock)
+ * The first byte's top bit runs the core in lockstep (its clock is then SIM_TIME).
  *   7 policy knobs   clip(1) gain(4)                     make the stand-in policy misbehave
  * After every operation the invariants below are checked; a violation aborts (a finding).
  *   - every FW_ACTION has a right CRC, a finite force within +-4 N, and 0 N unless RUNNING;
@@ -114,6 +116,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     uint32_t ops;
 
     config.timeout_us = FW_DEFAULT_TIMEOUT_US;
+    config.lockstep = size > 0u && (data[0] & 0x80u) != 0u;  /* the first byte picks the clock */
     g_now = 1000u;
     g_n_out = 0u;
     stub_policy_clip = 1;
@@ -193,6 +196,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             memset(f.data, 0, sizeof(f.data));
             f.data[0] = p[0];
             f.data[1] = p[1];
+            f.data[2] = (uint8_t)(g_now & 0xFFu);  /* SIM_TIME = the fuzzer's clock */
+            f.data[3] = (uint8_t)((g_now >> 8) & 0xFFu);
+            f.data[4] = (uint8_t)((g_now >> 16) & 0xFFu);
+            f.data[5] = (uint8_t)((g_now >> 24) & 0xFFu);
+            f.data[6] = config.lockstep ? 1u : 0u;
             seal(&f);
             fw_handle_frame(&fw, &f, g_now);
         } else if (op == 7u && pos + 5u <= size) {

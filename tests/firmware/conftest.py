@@ -52,10 +52,14 @@ class CoreUnderTest:
         self.clip = ctypes.c_int.in_dll(lib, "stub_policy_clip")
         self.self_test_error = ctypes.c_float.in_dll(lib, "stub_policy_self_test_error")
 
-    def init(self, timeout_us: int = 50_000, now_us: int = 0, self_test_error: float = 0.0) -> None:
+    def init(self, timeout_us: int = 50_000, now_us: int = 0, self_test_error: float = 0.0,
+             lockstep: bool = False) -> None:
+        """Restart the core; with ``lockstep`` its clock is SIM_STEP's SIM_TIME."""
         self.gain.value, self.clip.value = 1.0, 1
         self.self_test_error.value = self_test_error
-        self.lib.shim_init(ctypes.c_uint32(timeout_us), ctypes.c_uint32(now_us))
+        self.lockstep = lockstep
+        self.lib.shim_init(ctypes.c_uint32(timeout_us), ctypes.c_uint32(now_us),
+                           ctypes.c_int(int(lockstep)))
 
     def send(self, msg: can.Message, now_us: int, *, flags: int = 0) -> None:
         data = bytes(msg.data)
@@ -97,10 +101,15 @@ class CoreUnderTest:
         self.send(self.codec.command_frame(Command.ENABLE), now_us)
         return self.sent()
 
-    def step(self, seq: int, state, now_us: int) -> list[Decoded]:
-        for msg in self.codec.state_frames(seq, state):
-            self.send(msg, now_us)
-        self.send(self.codec.step_frame(seq, now_us), now_us)
+    def step(self, seq: int, state, now_us: int, *, sim_time_us: int | None = None,
+             lockstep: bool | None = None) -> list[Decoded]:
+        """State frames (none when ``state`` is None) and SIM_STEP, all at host time ``now_us``;
+        SIM_TIME is ``sim_time_us`` (default ``now_us``), LOCKSTEP the core's clock (default)."""
+        if state is not None:
+            for msg in self.codec.state_frames(seq, state):
+                self.send(msg, now_us)
+        self.send(self.codec.step_frame(seq, now_us if sim_time_us is None else sim_time_us,
+                                        self.lockstep if lockstep is None else lockstep), now_us)
         return self.sent()
 
 

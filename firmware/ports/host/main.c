@@ -1,18 +1,29 @@
 /*
  * main.c - the host port of the policy firmware.
  *
- *   firmware --listen 127.0.0.1:PORT [--timeout-ms N] [--once]
+ *   firmware --listen 127.0.0.1:PORT [--timeout-ms N] [--once] [--lockstep] [--verbose]
  *       accept one TCP client at a time and speak slcan with it, as a USB-CAN adapter with the
  *       board behind it would (python-can: interface="slcan", channel="socket://HOST:PORT");
  *       PORT 0 picks a free port. The first line on stdout names the port.
- *   firmware --socketcan IFACE [--timeout-ms N]
+ *   firmware --socketcan IFACE [--timeout-ms N] [--lockstep] [--verbose]
  *       a node on a Linux SocketCAN interface (can0, vcan0).
+ *   --lockstep  the simulator owns time: the watchdog counts SIM_STEP's SIM_TIME (fw_core.h), so
+ *               a stalled simulator or a stalled firmware process changes nothing. Without it the
+ *               watchdog counts CLOCK_MONOTONIC, as on a board.
+ *   --verbose   on stderr: each watchdog expiry, and per client the frame counters, dropped
+ *               transmit frames included.
+ *
+ * Transmission never blocks: the socket is non-blocking and the answers wait in a bounded
+ * queue; when the peer stops reading and the queue is full, whole frames are dropped and
+ * counted (tx_dropped here, tx_error in the core), and the control loop and the watchdog keep
+ * their timing.
  *
  * This file and the three fw_hal_* functions are all that differ from the Cortex-M4F port.
  */
 #define _POSIX_C_SOURCE 200809L
 
 #include <errno.h>
+#include <fcntl.h>
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <arpa/inet.h>
@@ -46,13 +57,19 @@ static struct {
     fw_frame_t rx[RX_QUEUE];       /* frames parsed, not yet given to the core */
     uint32_t rx_head, rx_count;
     uint32_t rx_overflow;
-    char tx[TX_BUFFER];            /* bytes to write to the client */
+    char tx[TX_BUFFER];            /* bytes waiting for the socket, oldest first */
     size_t tx_len;
+    uint32_t tx_dropped;           /* frames and replies dropped because tx[] was full */
     slcan_reader_t reader;
     int verbose;
 } g_link;
 
 static fw_t g_fw;
+
+static const char *clock_name(void)
+{
+    return g_fw.config.lockstep ? "lockstep (simulated time)" : "real time";
+}
 
 /* ---------------------------------------------------------------------------------------- */
 /* HAL                                                                                       */
@@ -76,13 +93,16 @@ int fw_hal_recv(fw_frame_t *frame)
     return 1;
 }
 
-static void tx_append(const char *bytes, size_t n)
+/* Queue whole lines only; when the client stopped reading, drop rather than block. */
+static int tx_append(const char *bytes, size_t n)
 {
     if (g_link.tx_len + n > TX_BUFFER) {
-        return;  /* the client stopped reading; drop rather than block the control loop */
+        g_link.tx_dropped++;
+        return -1;
     }
     memcpy(g_link.tx + g_link.tx_len, bytes, n);
     g_link.tx_len += n;
+    return 0;
 }
 
 int fw_hal_send(const fw_frame_t *frame)
@@ -94,17 +114,16 @@ int fw_hal_send(const fw_frame_t *frame)
         cf.can_id = frame->id | (((frame->flags & FW_FRAME_EXTENDED) != 0u) ? CAN_EFF_FLAG : 0u);
         cf.can_dlc = frame->len;
         memcpy(cf.data, frame->data, frame->len);
-        return (write(g_link.fd, &cf, sizeof(cf)) == (ssize_t)sizeof(cf)) ? 0 : -1;
+        if (write(g_link.fd, &cf, sizeof(cf)) != (ssize_t)sizeof(cf)) {
+            g_link.tx_dropped++;  /* non-blocking: a full queue drops the frame */
+            return -1;
+        }
+        return 0;
     }
 #endif
     {
         char line[SLCAN_MAX_LINE];
-        size_t n = slcan_format(frame, line);
-        if (g_link.tx_len + n > TX_BUFFER) {
-            return -1;
-        }
-        tx_append(line, n);
-        return 0;
+        return tx_append(line, slcan_format(frame, line));
     }
 }
 
@@ -121,23 +140,35 @@ static void rx_push(const fw_frame_t *frame)
     g_link.rx_count++;
 }
 
+/* Write what the socket takes now, keep the rest; -1 when the peer is gone. */
 static int tx_flush(void)
 {
     size_t done = 0u;
+    int rc = 0;
 
     while (done < g_link.tx_len) {
         ssize_t n = write(g_link.fd, g_link.tx + done, g_link.tx_len - done);
         if (n < 0 && errno == EINTR) {
             continue;
         }
+        if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
+            break;
+        }
         if (n <= 0) {
-            g_link.tx_len = 0u;
-            return -1;
+            rc = -1;
+            break;
         }
         done += (size_t)n;
     }
-    g_link.tx_len = 0u;
-    return 0;
+    memmove(g_link.tx, g_link.tx + done, g_link.tx_len - done);
+    g_link.tx_len -= done;
+    return rc;
+}
+
+static int set_nonblocking(int fd)
+{
+    int flags = fcntl(fd, F_GETFL, 0);
+    return (flags < 0 || fcntl(fd, F_SETFL, flags | O_NONBLOCK) != 0) ? -1 : 0;
 }
 
 /* Read what is waiting; returns 0, or -1 when the peer closed the link. */
@@ -181,9 +212,9 @@ static int link_read(void)
                 if (r == SLCAN_FRAME) {
                     rx_push(&frame);
                 } else if (r == SLCAN_COMMAND) {
-                    tx_append(reply, strlen(reply));
+                    (void)tx_append(reply, strlen(reply));
                 } else {
-                    tx_append("\a", 1u);
+                    (void)tx_append("\a", 1u);
                 }
                 slcan_reader_reset(&g_link.reader);
             }
@@ -223,8 +254,8 @@ static int listen_tcp(const char *spec)
         fprintf(stderr, "firmware: cannot listen on %s: %s\n", spec, strerror(errno));
         return -1;
     }
-    printf("firmware: listening on %s:%u (slcan over TCP), self-test error %g\n", host,
-           (unsigned)ntohs(addr.sin_port), (double)g_fw.self_test_error);
+    printf("firmware: listening on %s:%u (slcan over TCP), %s, self-test error %g\n", host,
+           (unsigned)ntohs(addr.sin_port), clock_name(), (double)g_fw.self_test_error);
     fflush(stdout);
     return fd;
 }
@@ -252,32 +283,55 @@ static int open_socketcan(const char *iface)
         fprintf(stderr, "firmware: cannot bind '%s': %s\n", iface, strerror(errno));
         return -1;
     }
-    printf("firmware: on SocketCAN %s, self-test error %g\n", iface, (double)g_fw.self_test_error);
+    if (set_nonblocking(fd) != 0) {
+        fprintf(stderr, "firmware: cannot make the CAN socket non-blocking: %s\n", strerror(errno));
+        return -1;
+    }
+    printf("firmware: on SocketCAN %s, %s, self-test error %g\n", iface, clock_name(),
+           (double)g_fw.self_test_error);
     fflush(stdout);
     return fd;
 }
 #endif
 
+/* --verbose: one line per watchdog expiry, with the core's clock (simulated in lockstep). */
+static void report_timeouts(uint32_t *seen)
+{
+    if (g_fw.counters.timeouts != *seen) {
+        *seen = g_fw.counters.timeouts;
+        if (g_link.verbose) {
+            uint32_t now = g_fw.config.lockstep ? g_fw.sim_now_us : fw_hal_time_us();
+            fprintf(stderr, "firmware: watchdog expired at %lu us (%s), %lu us after the last "
+                    "valid state; %lu frames dropped so far\n", (unsigned long)now, clock_name(),
+                    (unsigned long)(uint32_t)(now - g_fw.last_valid_us),
+                    (unsigned long)g_link.tx_dropped);
+        }
+    }
+}
+
 /* Serve the connected link until it closes. */
 static void serve(void)
 {
     struct pollfd pfd;
+    uint32_t timeouts = g_fw.counters.timeouts;
 
     pfd.fd = g_link.fd;
-    pfd.events = POLLIN;
     for (;;) {
         uint32_t wait_us = fw_next_deadline_us(&g_fw, fw_hal_time_us(), IDLE_WAKE_US);
-        int ready = poll(&pfd, 1, (int)((wait_us + 999u) / 1000u));
+        int ready;
+        pfd.events = (short)(POLLIN | ((g_link.tx_len > 0u) ? POLLOUT : 0));
+        ready = poll(&pfd, 1, (int)((wait_us + 999u) / 1000u));
         if (ready < 0 && errno != EINTR) {
             return;
         }
-        if (ready > 0 && link_read() != 0) {
+        if (ready > 0 && (pfd.revents & (POLLIN | POLLHUP | POLLERR)) != 0 && link_read() != 0) {
             return;
         }
         while (g_link.rx_count > 0u) {
             (void)fw_poll(&g_fw);
         }
         (void)fw_poll(&g_fw);  /* watchdog */
+        report_timeouts(&timeouts);
         if (g_link.kind == LINK_SLCAN_TCP && tx_flush() != 0) {
             return;
         }
@@ -287,7 +341,7 @@ static void serve(void)
 static void usage(void)
 {
     fprintf(stderr, "usage: firmware --listen HOST:PORT | --socketcan IFACE "
-                    "[--timeout-ms N] [--once] [--verbose]\n");
+                    "[--timeout-ms N] [--once] [--lockstep] [--verbose]\n");
 }
 
 int main(int argc, char **argv)
@@ -299,6 +353,7 @@ int main(int argc, char **argv)
     int i;
 
     config.timeout_us = FW_DEFAULT_TIMEOUT_US;
+    config.lockstep = false;
     for (i = 1; i < argc; i++) {
         if (strcmp(argv[i], "--listen") == 0 && i + 1 < argc) {
             listen_spec = argv[++i];
@@ -313,6 +368,8 @@ int main(int argc, char **argv)
             config.timeout_us = (uint32_t)ms * 1000u;
         } else if (strcmp(argv[i], "--once") == 0) {
             once = 1;
+        } else if (strcmp(argv[i], "--lockstep") == 0) {
+            config.lockstep = true;
         } else if (strcmp(argv[i], "--verbose") == 0) {
             g_link.verbose = 1;
         } else {
@@ -356,14 +413,21 @@ int main(int argc, char **argv)
                 continue;
             }
             (void)setsockopt(g_link.fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
+            if (set_nonblocking(g_link.fd) != 0) {
+                close(g_link.fd);
+                continue;
+            }
             slcan_reader_reset(&g_link.reader);
             g_link.rx_count = 0u;
             g_link.tx_len = 0u;
             serve();
             close(g_link.fd);
             if (g_link.verbose) {
-                fprintf(stderr, "firmware: client left; steps %lu, rx overflow %lu\n",
-                        (unsigned long)g_fw.counters.steps, (unsigned long)g_link.rx_overflow);
+                const fw_counters_t *c = &g_fw.counters;
+                fprintf(stderr, "firmware: client left; steps %lu, timeouts %lu, rx overflow %lu, "
+                        "tx dropped %lu, tx errors %lu\n", (unsigned long)c->steps,
+                        (unsigned long)c->timeouts, (unsigned long)g_link.rx_overflow,
+                        (unsigned long)g_link.tx_dropped, (unsigned long)c->tx_error);
             }
             if (once) {
                 return 0;

@@ -9,6 +9,7 @@ int main(void)
     fw_config_t config;
 
     config.timeout_us = FW_DEFAULT_TIMEOUT_US;
+    config.lockstep = false;  /* a board always counts its own clock */
     if (hal_m4_init() != 0) {
         for (;;) {
             /* no CAN: nothing to command; the actuator driver's own watchdog holds 0 N */

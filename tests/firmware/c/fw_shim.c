@@ -34,11 +34,12 @@ uint32_t fw_hal_time_us(void)
     return shim_now;
 }
 
-void shim_init(uint32_t timeout_us, uint32_t now_us)
+void shim_init(uint32_t timeout_us, uint32_t now_us, int lockstep)
 {
     fw_config_t config;
 
     config.timeout_us = timeout_us;
+    config.lockstep = lockstep != 0;
     shim_now = now_us;
     shim_n_out = 0u;
     fw_init(&shim_fw_state, &config, now_us);
