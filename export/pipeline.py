@@ -139,7 +139,10 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
                     "augmentation_group": full.augmentation_group if full else None,
                     "sizes": source.network.sizes,
                     "checkpoint": source.checkpoint.name,
-                    "checkpoint_sha256": source.checkpoint_sha256}
+                    "checkpoint_sha256": source.checkpoint_sha256,
+                    # which run and actor this is, so that the SIL can refuse a foreign export
+                    "run": source.name if source.kind == "run" else None,
+                    "actor_sha256": source.extra_files.get("actor.pt")}
         (tmp / "export.json").write_text(json.dumps(manifest, indent=2) + "\n")
         result = Exported(tmp, source, full, options, calls)
         if cost:

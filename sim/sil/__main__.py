@@ -1,81 +1,121 @@
 """python -m sim.sil: fly a run's policy in MuJoCo as torch, in-process C and firmware over CAN.
 
-    python -m sim.sil runs/<name> --policy-dir build/export/<name> \\
-        --firmware build/firmware/<name>/host/firmware [--episodes 20] [--out build/sil/<name>]
-    ... --bench        also check the issue's targets (exit 1 when one fails)
-    ... --faults       also run the fault-injection scenarios
+    python -m sim.sil runs/<name> [--episodes 20] [--out build/sil/<name>]
+        --policy-dir defaults to build/export/<name>, --firmware to
+        build/firmware/<name>/host/firmware (make firmware RUN=runs/<name> builds both)
+    ... --bench        also check the targets (exit 1 when one fails)
+    ... --faults       also run the fault-injection scenarios of the mode
+    ... --realtime     the firmware counts its own clock (default: lockstep, simulated time)
     ... --no-spawn --interface slcan --channel /dev/ttyACM0@115200 --bitrate 500000
-                       talk to a real board instead of starting the host firmware
+                       talk to a real board instead of starting the host firmware (real time)
 
+Exit status: 0; 1 when the firmware tier's command differs from the C tier's by one bit, any
+tier raised a fault, or (--bench, --faults) a target or a scenario failed; 2 on bad input, with
+one line on stderr (--debug or TINYPOLICY_DEBUG=1 shows the traceback instead).
 ``make sil`` / ``make bench-sil`` run this with RUN's export and host firmware.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
-from sim.sil.harness import TIERS, SilConfig, fault_report, run_sil
-from sim.sil.link import BusSpec, SilTimeout
-from sim.sil.report import check_targets, table
+from sim.sil.harness import TIER_FACTORIES, TIERS, SilConfig, fault_report, run_sil
+from sim.sil.link import BusSpec, SilError
+from sim.sil.report import check_targets, table, verdict
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, rc 2, as every other bad input
+        print(f"sil: {message} (see --help)", file=sys.stderr)
+        sys.exit(2)
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
+    return value
 
 
 def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
-    ap = argparse.ArgumentParser(prog="python -m sim.sil", description=__doc__.splitlines()[0])
+    ap = _Parser(prog="python -m sim.sil", description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path, help="run directory (runs/<name>) with actor.pt")
-    ap.add_argument("--policy-dir", type=Path, required=True, help="the run's C export")
-    ap.add_argument("--firmware", type=Path, help="host firmware binary to start")
-    ap.add_argument("--no-spawn", action="store_true", help="a board is already on the bus")
-    ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--episode-steps", type=int, help="default: the system's episode length")
+    ap.add_argument("--policy-dir", type=Path, help="the run's C export (default: "
+                    "build/export/<run name>)")
+    ap.add_argument("--firmware", type=Path, help="host firmware binary to start (default: "
+                    "build/firmware/<run name>/host/firmware)")
+    ap.add_argument("--no-spawn", action="store_true", help="a board is already on the bus "
+                    "(real time)")
+    ap.add_argument("--realtime", action="store_true", help="the firmware's watchdog counts its "
+                    "own clock, as on a board; the harness waits a short wall-clock deadline")
+    ap.add_argument("--episodes", type=_positive, default=20)
+    ap.add_argument("--episode-steps", type=_positive, help="default: the system's episode length")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tiers", default=",".join(TIERS), help="comma-separated subset of "
-                    + ",".join(TIERS))
+                    + ",".join(TIER_FACTORIES))
     ap.add_argument("--interface", default="slcan", help="python-can interface (slcan, socketcan)")
     ap.add_argument("--channel", help="python-can channel (default: the spawned firmware's)")
-    ap.add_argument("--bitrate", type=int, help="bitrate of a real adapter")
-    ap.add_argument("--timeout-ms", type=int, default=500, help="firmware watchdog in SIL")
-    ap.add_argument("--answer-timeout", type=float, default=1.0, help="seconds per answer")
+    ap.add_argument("--bitrate", type=_positive, help="bitrate of a real adapter")
+    ap.add_argument("--timeout-ms", type=_positive, help="firmware watchdog (default: 50 ms of "
+                    "simulated time in lockstep, 500 ms in real time)")
+    ap.add_argument("--answer-timeout", type=float, help="seconds to wait for one answer "
+                    "(default: 120 in lockstep, 1 in real time)")
     ap.add_argument("--out", type=Path, help="summary.json, can.blf, trajectories.png go here")
     ap.add_argument("--bench", action="store_true", help="check the targets, exit 1 on failure")
     ap.add_argument("--faults", action="store_true", help="run the fault-injection scenarios")
+    ap.add_argument("--debug", action="store_true", help="show tracebacks (or TINYPOLICY_DEBUG=1)")
     a = ap.parse_args(argv)
-    if a.firmware is None and not a.no_spawn and "firmware" in a.tiers:
-        ap.error("give --firmware BIN (make firmware builds it) or --no-spawn with --channel")
-    cfg = SilConfig(run_dir=a.run, policy_dir=a.policy_dir,
-                    firmware=None if a.no_spawn else a.firmware, episodes=a.episodes,
-                    episode_steps=a.episode_steps, seed=a.seed, tiers=tuple(a.tiers.split(",")),
-                    bus=BusSpec(a.interface, a.channel, a.bitrate),
-                    firmware_timeout_ms=a.timeout_ms, answer_timeout_s=a.answer_timeout,
-                    out=a.out)
+    tiers = tuple(t for t in a.tiers.split(",") if t)
+    if not tiers or any(t not in TIER_FACTORIES for t in tiers):
+        ap.error(f"--tiers {a.tiers!r}: choose from {','.join(TIER_FACTORIES)}")
+    if a.timeout_ms is not None and a.timeout_ms > 60000:
+        ap.error(f"--timeout-ms {a.timeout_ms}: at most 60000")
+    if a.answer_timeout is not None and not a.answer_timeout > 0:
+        ap.error(f"--answer-timeout {a.answer_timeout}: must be positive")
+    name = a.run.resolve().name
+    firmware = None
+    if not a.no_spawn and "firmware" in tiers:
+        firmware = a.firmware or Path("build/firmware") / name / "host/firmware"
+    cfg = SilConfig(run_dir=a.run, policy_dir=a.policy_dir or Path("build/export") / name,
+                    firmware=firmware, episodes=a.episodes, episode_steps=a.episode_steps,
+                    seed=a.seed, tiers=tiers, bus=BusSpec(a.interface, a.channel, a.bitrate),
+                    lockstep=not (a.realtime or a.no_spawn), firmware_timeout_ms=a.timeout_ms,
+                    answer_timeout_s=a.answer_timeout, out=a.out)
     return cfg, a
 
 
-def main(argv: list[str] | None = None) -> int:
-    cfg, args = parse(sys.argv[1:] if argv is None else argv)
-    try:
-        runs, rows = run_sil(cfg)
-    except (SilTimeout, FileNotFoundError, RuntimeError, ValueError) as exc:
-        print(f"sil: {exc}", file=sys.stderr)
-        return 2
-    print(f"SIL of {cfg.run_dir} ({cfg.episodes} episodes, seed {cfg.seed}, noise off, state "
-          "quantised as on the CAN link for every tier)")
+def sil(cfg: SilConfig, args: argparse.Namespace) -> int:
+    runs, rows = run_sil(cfg)
+    mode = ("lockstep: the firmware counts simulated time" if cfg.lockstep
+            else "real time: the firmware counts its own clock")
+    print(f"SIL of {cfg.run_dir} ({cfg.episodes} episodes, seed {cfg.seed}, {mode}, watchdog "
+          f"{cfg.timeout_ms()} ms, noise off, state quantised as on the CAN link for every tier)")
     print(table(rows))
     fw = next((r for r in rows if r.name == "firmware"), None)
     if fw is not None:
         lat = fw.latency_us
-        print(f"firmware round trip (3 frames out, 2 back): p50 {lat['p50']:.0f} us, p90 "
-              f"{lat['p90']:.0f} us, p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us")
+        print(f"firmware round trip (3 frames out in one write, 2 back): p50 {lat['p50']:.0f} us, "
+              f"p90 {lat['p90']:.0f} us, p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us")
         print(f"frames: {fw.frames}")
     if cfg.out is not None:
         print(f"wrote {cfg.out}/summary.json, trajectories.png"
               + (", can.blf" if "firmware" in cfg.tiers else ""))
     status = 0
+    fails = verdict(rows)
+    if fails:
+        print("\nFAILED:\n  " + "\n  ".join(fails))
+        status = 1
     if args.faults:
         outcomes = fault_report(cfg)
-        print("\nfault injection (firmware watchdog 50 ms):")
+        print(f"\nfault injection ({'lockstep' if cfg.lockstep else 'real time'}, firmware "
+              "watchdog 50 ms):")
         for o in outcomes:
-            print(f"  {'ok ' if o.ok else 'BAD'} {o.name:20s} expected: {o.expected}\n"
+            print(f"  {'ok ' if o.ok else 'BAD'} {o.name:30s} expected: {o.expected}\n"
                   f"      observed: {o.observed}")
         status |= not all(o.ok for o in outcomes)
     if args.bench:
@@ -83,6 +123,21 @@ def main(argv: list[str] | None = None) -> int:
         print("\ntargets: " + ("all met" if not fails else "FAILED\n  " + "\n  ".join(fails)))
         status |= bool(fails)
     return int(status)
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg, args = parse(sys.argv[1:] if argv is None else argv)
+    debug = args.debug or os.environ.get("TINYPOLICY_DEBUG", "") not in ("", "0")
+    try:
+        return sil(cfg, args)
+    except (SilError, OSError, ValueError) as exc:  # ExportError, ActorFileError are ValueErrors
+        if debug:
+            raise
+        print(f"sil: {' '.join(str(exc).split()) or type(exc).__name__}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sil: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -2,8 +2,11 @@
 
 Each scenario enables the firmware, runs a good step, injects one fault on the CAN link, and
 checks the firmware's observable answer (FW_ACTION force and fault bits, FW_STATUS counters).
-``run_scenarios`` returns one row per scenario; tests/sil asserts every row, and
-``python -m sim.sil ... --faults`` prints them.
+The watchdog scenarios depend on the mode: in real time wall-clock silence trips it; in
+lockstep wall-clock pauses change nothing and simulated time without valid state (missing state
+frames, missing SIM_STEPs) trips it at the same step every run. ``run_scenarios`` returns one
+row per scenario of the tier's mode; tests/sil asserts every row, and ``python -m sim.sil ...
+--faults`` prints them.
 """
 from __future__ import annotations
 
@@ -39,25 +42,30 @@ class Injector:
         self.tier, self.link, self.codec = tier, tier.link, tier.link.codec
         self.timeout_s = timeout_s
         self.quiet_s = timeout_s * QUIET_FRACTION
+        self.dt_us = tier.dt_us
+
+    def steps_within_timeout(self) -> int:
+        """How many steps may be lost before the next one is still inside the timeout (in
+        lockstep each lost step is one control period of simulated time; in real time 3)."""
+        if not self.tier.lockstep:
+            return 3
+        return int(self.timeout_s * 1e6 / self.dt_us + 1e-6) - 1
 
     def frames(self, state=STATE) -> list[can.Message]:
-        self.tier.seq = (self.tier.seq + 1) & 0xFFFF
-        return self.codec.state_frames(self.tier.seq, state) + [
-            self.codec.step_frame(self.tier.seq, 0)]
+        """The next step's frames (state frames only when ``state`` is not None): SEQ and, in
+        lockstep, simulated time advance by one step whether or not they are sent."""
+        return self.tier.step_frames(state)
 
     def send(self, frames: list[can.Message]) -> None:
-        for f in frames:
-            self.link.send(f)
+        self.link.send_many(frames)
 
     def answer(self, seq: int | None = None, timeout_s: float = 1.0):
         """(action signals, status signals) for seq, or (None, None) when none came in time."""
         seq = self.tier.seq if seq is None else seq
         try:
-            action = self.link.wait_for("FW_ACTION", seq, timeout_s=timeout_s)
-            status = self.link.wait_for("FW_STATUS", seq, timeout_s=timeout_s)
+            return self.tier.answer(seq, timeout_s)
         except SilTimeout:
             return None, None
-        return action.signals, status.signals
 
     def good_step(self):
         self.send(self.frames())
@@ -107,11 +115,57 @@ def scenarios(inj: Injector) -> list[tuple[str, str, Callable[[], tuple[str, boo
         b, s = inj.good_step()
         return f"dropped step: {_fmt(a, None)}; next: {_fmt(b, s)}", a is None and b["FAULTS"] == 0
 
-    def drop_k(k=3):
+    def drop_k():
+        k = inj.steps_within_timeout()
         for _ in range(k):
             inj.frames()  # the steps are lost entirely, within the timeout
         b, s = inj.good_step()
-        return _fmt(b, s), b["FAULTS"] == 0 and s["MODE"] == Mode.RUNNING
+        return f"{k} steps lost: {_fmt(b, s)}", b["FAULTS"] == 0 and s["MODE"] == Mode.RUNNING
+
+    def sim_gap(with_state_missing: bool):
+        """Lockstep: simulated time runs on without a valid state; the watchdog must trip at
+        the first SIM_STEP more than the timeout after the last valid one, in two runs alike."""
+        trips = []
+        for _ in range(2):
+            inj.restart()
+            valid_at = inj.tier.step_index - 1
+            for n in range(1, 20):
+                frames = inj.frames(None)
+                if not with_state_missing and n % 2:
+                    continue  # this SIM_STEP is lost: only every second one arrives
+                inj.send(frames)
+                a, s = inj.answer()
+                if a is not None and a["FAULTS"] & Fault.TIMEOUT:
+                    trips.append((n, a, s))
+                    break
+        t = lambda k: int(round(k * inj.dt_us))  # noqa: E731 - SIM_TIME of step k, as sent
+        want = next(n for n in range(1, 20) if (with_state_missing or n % 2 == 0)
+                    and t(valid_at + n) - t(valid_at) > round(inj.timeout_s * 1e6))
+        n, a, s = trips[-1] if trips else (None, None, None)
+        ok = ([t[0] for t in trips] == [want, want] and a["FORCE"] == 0
+              and s["MODE"] == Mode.FAULT)
+        return (f"tripped {[t[0] for t in trips]} steps ({inj.dt_us / 1e3:.2f} ms each) after the "
+                f"last valid state at step {valid_at}; expected {want} both times: {_fmt(a, s)}",
+                ok)
+
+    def wall_stall():
+        frames = inj.frames()
+        time.sleep(inj.timeout_s * 4)  # a stopped simulator: no simulated time passes
+        inj.send(frames)
+        a, s = inj.answer()
+        return _fmt(a, s), a is not None and a["FAULTS"] == 0
+
+    def clock_mismatch():
+        inj.tier.lockstep = not inj.tier.lockstep
+        try:
+            frames = inj.frames()
+        finally:
+            inj.tier.lockstep = not inj.tier.lockstep
+        inj.send(frames)
+        a, s = inj.answer()
+        b, _ = inj.good_step()
+        return (f"{_fmt(a, s)}; next: {_fmt(b, None)}",
+                a["FORCE"] == 0 and a["FAULTS"] == Fault.CLOCK and b["FAULTS"] == 0)
 
     def drop_all():
         time.sleep(inj.timeout_s * 2)
@@ -202,14 +256,29 @@ def scenarios(inj: Injector) -> list[tuple[str, str, Callable[[], tuple[str, boo
         return (f"{_fmt(a, s)}, UNKNOWN_ID +{s['UNKNOWN_ID'] - before}",
                 a["FAULTS"] == 0 and s["UNKNOWN_ID"] - before == 2)
 
+    if inj.tier.lockstep:
+        watchdog = [
+            ("missing state, simulated gap", "0 N + TIMEOUT at the first step past the timeout in "
+             "simulated time, the same step in two runs", lambda: sim_gap(True)),
+            ("missing SIM_STEPs, simulated gap", "as above with every second SIM_STEP lost",
+             lambda: sim_gap(False)),
+            ("wall-clock stall", "4x the timeout of host time between two steps: normal answer",
+             wall_stall),
+            ("real-time step", "a step without the LOCKSTEP flag: 0 N + CLOCK, then normal",
+             clock_mismatch)]
+    else:
+        watchdog = [
+            ("drop all", "after the timeout: 0 N + TIMEOUT, FAULT latched through disable, "
+                         "cleared by enable", drop_all),
+            ("delay < timeout", "normal answer", delay_short),
+            ("delay > timeout", "0 N + TIMEOUT (latched)", delay_long),
+            ("lockstep step", "a step with the LOCKSTEP flag: 0 N + CLOCK, then normal",
+             clock_mismatch)]
     return [
         ("drop one frame", "safe action (0 N) + MISSING for that step, then normal", drop_one),
         ("drop the step frame", "no answer for that SEQ, next step normal", drop_step_frame),
-        ("drop k=3 steps", "within the timeout: next step normal, no fault", drop_k),
-        ("drop all", "after the timeout: 0 N + TIMEOUT, FAULT latched through disable, "
-                     "cleared by enable", drop_all),
-        ("delay < timeout", "normal answer", delay_short),
-        ("delay > timeout", "0 N + TIMEOUT (latched)", delay_long),
+        ("drop steps within the timeout", "next step normal, no fault", drop_k),
+        *watchdog,
         ("duplicate", "one answer, the copy counted in REJECTED_SEQ", duplicate),
         ("reorder", "step before its state: 0 N + MISSING; swapped state frames fine; stale "
                     "step ignored and counted", reorder),

@@ -1,16 +1,40 @@
-"""Set up the three tiers for a run, fly them on identical seeded initial states, summarise."""
+"""Set up the tiers for a run, fly them on identical seeded initial states, summarise.
+
+Two modes. **Lockstep** (default with a spawned host firmware): the simulator owns time; each
+SIM_STEP carries the episode's simulated time and the LOCKSTEP flag, the firmware's watchdog
+counts that time, and the harness waits for every answer with a long deadline, so a stalled
+process (either side) only makes the run slower, never different. **Real time** (``--realtime``,
+or ``--no-spawn`` with a board on the bus): the firmware counts its own clock, as a board does,
+and the harness waits a short wall-clock deadline.
+
+A tier is an object with ``name``, ``reset()``, ``act(sensor, state_q) -> Answer``, ``close()``
+and optionally ``end_episode()``; ``TIER_FACTORIES`` maps a name to its constructor, so another
+tier (the PIL) is one more entry.
+"""
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from sim.sil import loop, report
-from sim.sil.link import BusSpec, FirmwareProcess, Link
+from sim.sil.link import BusSpec, FirmwareProcess, Link, SilError
 from sim.sil.tiers import CTier, FirmwareTier, TorchTier, load_c_policy, load_torch_policy
 from plants.systems import get_system
 
 TIERS = ("torch", "c", "firmware")
+"""the default tiers, in table order"""
+LOCKSTEP_TIMEOUT_MS = 50
+"""the firmware's watchdog in lockstep: the board's (FW_DEFAULT_TIMEOUT_US), in simulated time"""
+REALTIME_TIMEOUT_MS = 500
+"""the watchdog in real-time SIL: a pause of the simulator (not of a plant) can exceed a
+board's 50 ms on a shared machine; the 50 ms watchdog is tested by the fault scenarios"""
+LOCKSTEP_ANSWER_S = 120.0
+"""lockstep: how long the harness waits for one answer before it names what it waited for"""
+REALTIME_ANSWER_S = 1.0
 
 
 @dataclass
@@ -26,34 +50,108 @@ class SilConfig:
     seed: int = 0
     tiers: tuple[str, ...] = TIERS
     bus: BusSpec = field(default_factory=BusSpec)
-    firmware_timeout_ms: int = 500
-    """the firmware's state watchdog in SIL. Lockstep runs at 10-100x real time on a shared
-    machine, where a pause of the *simulator* (not of the plant) can exceed the 50 ms a real
-    board would use; the watchdog itself is tested with 50 ms (tests/sil, tests/firmware)."""
-    answer_timeout_s: float = 1.0
-    """wall-clock limit for each answer of the firmware before the harness fails loudly"""
+    lockstep: bool = True
+    """False: real time (--realtime, and always with --no-spawn)"""
+    firmware_timeout_ms: int | None = None
+    """the firmware's state watchdog; None: LOCKSTEP_TIMEOUT_MS or REALTIME_TIMEOUT_MS"""
+    answer_timeout_s: float | None = None
+    """wall-clock limit for each answer; None: LOCKSTEP_ANSWER_S or REALTIME_ANSWER_S"""
     out: Path | None = None
     """folder for summary.json, the CAN log (can.blf) and trajectories.png"""
+    on_step: Callable[[str, int, int], None] | None = None
+    """called with (tier, episode, step) before each step (the disturbed-run test's hook)"""
+
+    def timeout_ms(self) -> int:
+        if self.firmware_timeout_ms is not None:
+            return self.firmware_timeout_ms
+        return LOCKSTEP_TIMEOUT_MS if self.lockstep else REALTIME_TIMEOUT_MS
+
+    def answer_s(self) -> float:
+        if self.answer_timeout_s is not None:
+            return self.answer_timeout_s
+        return LOCKSTEP_ANSWER_S if self.lockstep else REALTIME_ANSWER_S
 
 
-def open_firmware_tier(cfg: SilConfig, log_path: Path | None) -> FirmwareTier:
+def check_policy_dir(run_dir: Path, policy_dir: Path) -> dict:
+    """export.json of ``policy_dir`` if it is the full-policy export of this run's actor.pt;
+    SilError (one line) otherwise."""
+    run_dir, policy_dir = Path(run_dir), Path(policy_dir)
+    fix = f"export it with: python -m export {run_dir} --out {policy_dir}"
+    try:
+        manifest = json.loads((policy_dir / "export.json").read_text())
+    except FileNotFoundError:
+        raise SilError(f"{policy_dir}: no export.json (not an export directory); {fix}") from None
+    except (OSError, ValueError) as exc:
+        raise SilError(f"{policy_dir}/export.json: unreadable ({type(exc).__name__}); {fix}"
+                       ) from None
+    if not isinstance(manifest, dict) or not {"prefix", "sizes", "full_policy"} <= set(manifest):
+        raise SilError(f"{policy_dir}/export.json: not an export manifest; {fix}")
+    if not manifest["full_policy"]:
+        raise SilError(f"{policy_dir}: a bare-network export; the SIL flies the full deployable "
+                       f"policy: {fix}")
+    if manifest.get("run") != run_dir.name or not manifest.get("actor_sha256"):
+        said = (f"was exported from run {manifest['run']!r}" if manifest.get("run")
+                else "does not record its run and actor (an older or non-run export)")
+        raise SilError(f"{policy_dir} {said}, not from {run_dir.name!r}; {fix}")
+    actor = run_dir / "actor.pt"
+    try:
+        digest = hashlib.sha256(actor.read_bytes()).hexdigest()
+    except OSError as exc:
+        raise SilError(f"{actor}: cannot read the run's actor ({exc.strerror})") from None
+    if digest != manifest["actor_sha256"]:
+        raise SilError(f"{policy_dir} was exported from another actor.pt of {run_dir.name!r} "
+                       f"(sha256 {manifest['actor_sha256'][:12]}, the run's is {digest[:12]}); "
+                       f"{fix}")
+    return manifest
+
+
+def open_firmware_tier(cfg: SilConfig, log_path: Path | None, *, system=None) -> FirmwareTier:
     process = None
     if cfg.firmware is not None:
-        process = FirmwareProcess(cfg.firmware, timeout_ms=cfg.firmware_timeout_ms,
+        process = FirmwareProcess(cfg.firmware, timeout_ms=cfg.timeout_ms(),
                                   socketcan=cfg.bus.channel if cfg.bus.interface == "socketcan"
-                                  else None)
+                                  else None, lockstep=cfg.lockstep)
     try:
-        link = Link.open(cfg.bus, process, log_path=log_path,
-                         answer_timeout_s=cfg.answer_timeout_s)
+        link = Link.open(cfg.bus, process, log_path=log_path, answer_timeout_s=cfg.answer_s())
     except Exception:
         if process is not None:
             process.close()
         raise
-    return FirmwareTier(link, process=process)
+    dt = system.control_dt() if system is not None else 1 / 60
+    return FirmwareTier(link, process=process, lockstep=cfg.lockstep, control_dt=dt)
+
+
+TIER_FACTORIES: dict[str, Callable] = {
+    "torch": lambda cfg, ctx: TorchTier(ctx["torch_policy"]),
+    "c": lambda cfg, ctx: CTier(load_c_policy(cfg.policy_dir)),
+    "firmware": lambda cfg, ctx: open_firmware_tier(
+        cfg, cfg.out / "can.blf" if cfg.out else None, system=ctx["system"]),
+}
+"""tier name -> factory(cfg, context with torch_policy, cpolicy, system)"""
+
+
+def _tier_extra(tier) -> dict:
+    """What a tier adds to its summary row (the firmware: frame counters)."""
+    link = getattr(tier, "link", None)
+    if link is None:
+        return {}
+    return {"frames": {"sent": dict(link.stats.sent), "received": dict(link.stats.received),
+                       "rejected": dict(link.stats.rejected),
+                       "firmware_status": link.last_status}}
+
+
+def write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def run_sil(cfg: SilConfig):
     """(runs, summaries); writes summary.json, can.blf and trajectories.png into cfg.out."""
+    unknown = [t for t in cfg.tiers if t not in TIER_FACTORIES]
+    if unknown:
+        raise SilError(f"unknown tier {unknown[0]!r}; choose from {', '.join(TIER_FACTORIES)}")
+    check_policy_dir(cfg.run_dir, cfg.policy_dir)
     torch_policy = load_torch_policy(cfg.run_dir)
     system = torch_policy.system
     cpolicy = load_c_policy(cfg.policy_dir)
@@ -61,36 +159,28 @@ def run_sil(cfg: SilConfig):
     initials = loop.initial_states(system, cfg.episodes, cfg.seed)
     if cfg.out is not None:
         cfg.out.mkdir(parents=True, exist_ok=True)
+    ctx = {"torch_policy": torch_policy, "cpolicy": cpolicy, "system": system}
     runs: dict[str, loop.TierRun] = {}
     for name in cfg.tiers:
-        if name == "torch":
-            tier = TorchTier(torch_policy)
-        elif name == "c":
-            tier = CTier(load_c_policy(cfg.policy_dir))
-        elif name == "firmware":
-            tier = open_firmware_tier(cfg, cfg.out / "can.blf" if cfg.out else None)
-        else:
-            raise ValueError(f"unknown tier {name!r}; choose from {TIERS}")
+        tier = TIER_FACTORIES[name](cfg, ctx)
         try:
-            runs[name] = loop.run_tier(tier, system, initials, steps)
-            if name == "firmware":
-                runs[name].extra["frames"] = {
-                    "sent": dict(tier.link.stats.sent), "received": dict(tier.link.stats.received),
-                    "rejected": dict(tier.link.stats.rejected),
-                    "firmware_status": tier.link.last_status}
+            runs[name] = loop.run_tier(tier, system, initials, steps, cfg.on_step)
+            runs[name].extra.update(_tier_extra(tier))
         finally:
             tier.close()
-    rows = report.summarize(runs, system, torch_policy, cpolicy)
+    rows, diffs = report.summarize(runs, system, torch_policy, cpolicy)
     if cfg.out is not None:
-        (cfg.out / "summary.json").write_text(json.dumps(
-            {"run": str(cfg.run_dir), "episodes": cfg.episodes, "episode_steps": steps,
-             "seed": cfg.seed, "tiers": [asdict(r) for r in rows]}, indent=2, default=float) + "\n")
-        report.plot_episode(runs, system, 0, cfg.out / "trajectories.png")
+        write_atomic(cfg.out / "summary.json", json.dumps(
+            {"run": str(cfg.run_dir), "mode": "lockstep" if cfg.lockstep else "real time",
+             "firmware_timeout_ms": cfg.timeout_ms(), "episodes": cfg.episodes,
+             "episode_steps": steps, "seed": cfg.seed, "timing_fields": list(report.TIMING_FIELDS),
+             "tiers": [asdict(r) for r in rows]}, indent=2, default=float) + "\n")
+        report.plot_worst(runs, rows, diffs, system, cfg.out / "trajectories.png")
     return runs, rows
 
 
 def fault_report(cfg: SilConfig, timeout_ms: int = 50):
-    """Run the fault-injection scenarios against a firmware with the given watchdog."""
+    """Run the fault-injection scenarios of cfg's mode against a firmware with this watchdog."""
     from sim.sil.faults import run_scenarios
 
     cfg = SilConfig(**{**cfg.__dict__, "firmware_timeout_ms": timeout_ms})
@@ -101,4 +191,5 @@ def fault_report(cfg: SilConfig, timeout_ms: int = 50):
         tier.close()
 
 
-__all__ = ["SilConfig", "run_sil", "fault_report", "get_system"]
+__all__ = ["SilConfig", "run_sil", "fault_report", "check_policy_dir", "get_system",
+           "TIER_FACTORIES"]

@@ -10,20 +10,31 @@ path as ``slcan`` on ``/dev/ttyACM0``. Where SocketCAN exists the bus is ``socke
 """
 from __future__ import annotations
 
+import select
 import socket
 import subprocess
+import tempfile
 import time
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
+import serial
 
 from firmware.codec import Codec, Decoded, LinkError
 
 
-class SilTimeout(RuntimeError):
+class SilError(RuntimeError):
+    """A SIL run cannot go on; the message is one line naming what and where."""
+
+
+class SilTimeout(SilError):
     """The controller under test did not answer within the wall-clock limit."""
+
+
+class LinkDown(SilError):
+    """The CAN link failed: the bus could not be opened, or the peer went away."""
 
 
 @dataclass
@@ -45,21 +56,45 @@ class LinkStats:
 
 
 class FirmwareProcess:
-    """The host firmware, started on a free loopback port (or on a SocketCAN interface)."""
+    """The host firmware, started on a free loopback port (or on a SocketCAN interface), in
+    lockstep (its watchdog counts SIM_STEP's simulated time) or in real time. Its stderr
+    (--verbose: watchdog expiries, frame counters) goes to a file, read by ``stderr_text``."""
 
-    def __init__(self, binary: Path, *, timeout_ms: int, socketcan: str | None = None):
+    def __init__(self, binary: Path, *, timeout_ms: int, socketcan: str | None = None,
+                 lockstep: bool = True):
         binary = Path(binary)
         if not binary.is_file():
-            raise FileNotFoundError(f"{binary}: no firmware binary; build it with make firmware")
-        args = [str(binary), "--timeout-ms", str(timeout_ms), "--once"]
+            raise SilError(f"{binary}: no firmware binary; build it with make firmware RUN=...")
+        args = [str(binary), "--timeout-ms", str(timeout_ms), "--once", "--verbose"]
+        args += ["--lockstep"] if lockstep else []
         args += ["--socketcan", socketcan] if socketcan else ["--listen", "127.0.0.1:0"]
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
+        self.binary, self.lockstep = binary, lockstep
+        self.stderr = tempfile.TemporaryFile("w+")
+        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=self.stderr, text=True)
         self.banner = self.proc.stdout.readline().strip()
         if not self.banner.startswith("firmware:"):
-            err = self.proc.stderr.read().strip() if self.proc.poll() is not None else ""
-            raise RuntimeError(f"{binary} did not start: {err or self.banner!r}")
+            self.proc.wait(5) if self.proc.poll() is None else None
+            err = self.stderr_text().strip().splitlines()
+            self.close()
+            raise SilError(f"{binary} did not start: {err[-1] if err else self.banner!r}")
         self.port = int(self.banner.split("127.0.0.1:")[1].split()[0]) if not socketcan else None
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def stderr_text(self) -> str:
+        self.stderr.flush()
+        self.stderr.seek(0)
+        return self.stderr.read()
+
+    def exit_note(self) -> str:
+        """'' while it runs, else how it ended (for an error message)."""
+        rc = self.proc.poll()
+        if rc is None:
+            return ""
+        how = f"killed by signal {-rc}" if rc < 0 else f"exited with status {rc}"
+        return f"the firmware (pid {self.proc.pid}) {how}"
 
     def close(self) -> None:
         if self.proc.poll() is None:
@@ -69,8 +104,8 @@ class FirmwareProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(5)
-        for stream in (self.proc.stdout, self.proc.stderr):
-            stream.close()
+        self.proc.stdout.close()
+        self.stderr.close()
 
 
 class Link:
@@ -90,30 +125,50 @@ class Link:
         if channel is None and firmware is not None:
             channel = f"socket://127.0.0.1:{firmware.port}" if spec.interface == "slcan" else "vcan0"
         if channel is None:
-            raise ValueError("no CAN channel: give --channel or a firmware binary to start")
+            raise SilError("no CAN channel: give --channel or a firmware binary to start")
         options = {"sleep_after_open": 0} if spec.interface == "slcan" else {}
         if spec.bitrate:
             options["bitrate"] = spec.bitrate
-        bus = can.Bus(interface=spec.interface, channel=channel, **options)
+        try:
+            bus = can.Bus(interface=spec.interface, channel=channel, **options)
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            raise LinkDown(f"cannot open the CAN bus (interface {spec.interface}, channel "
+                           f"{channel}): {_one_line(exc)}") from None
         port = getattr(getattr(bus, "serialPortOrig", None), "_socket", None)
         if isinstance(port, socket.socket):
             # pyserial's socket:// leaves Nagle on; three small frames per step would then wait
             # for delayed ACKs. A serial adapter has no such buffering.
             port.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            bus.serialPortOrig = _BufferedSocketPort(bus.serialPortOrig)
         return cls(bus, **kwargs)
 
     def send(self, msg: can.Message) -> None:
-        msg.timestamp = time.time()
-        self.bus.send(msg)
-        self.stats.sent[self.codec.by_id[msg.arbitration_id].name
-                        if msg.arbitration_id in self.codec.by_id else "other"] += 1
-        if self.logger:
-            msg.is_rx = False
-            self.logger.on_message_received(msg)
+        self.send_many([msg])
+
+    def send_many(self, msgs: list[can.Message]) -> None:
+        """Send frames in order; over slcan in one write (the lines python-can's slcan ``send``
+        writes, joined), elsewhere one ``bus.send`` each."""
+        now = time.time()
+        port = getattr(self.bus, "serialPortOrig", None)
+        with _link_errors("send"):
+            if isinstance(self.bus, _SlcanBus) and port is not None and len(msgs) > 1:
+                port.write(b"".join(slcan_line(m) for m in msgs))
+                port.flush()
+            else:
+                for msg in msgs:
+                    self.bus.send(msg)
+        for msg in msgs:
+            msg.timestamp = now
+            self.stats.sent[self.codec.by_id[msg.arbitration_id].name
+                            if msg.arbitration_id in self.codec.by_id else "other"] += 1
+            if self.logger:
+                msg.is_rx = False
+                self.logger.on_message_received(msg)
 
     def receive(self, timeout_s: float) -> Decoded | None:
         """One decoded frame, or None when nothing usable arrived within ``timeout_s``."""
-        msg = self.bus.recv(timeout_s)
+        with _link_errors("receive"):
+            msg = self.bus.recv(timeout_s)
         return None if msg is None else self._decode(msg)
 
     def _decode(self, msg: can.Message) -> Decoded | None:
@@ -131,7 +186,8 @@ class Link:
 
     def wait_for(self, name: str, seq: int | None = None, timeout_s: float | None = None,
                  what: str = "") -> Decoded:
-        """The next frame ``name`` (with SEQ ``seq``); SilTimeout after the wall-clock limit."""
+        """The next frame ``name`` (with SEQ ``seq``); SilTimeout after the wall-clock limit,
+        naming the frame, the SEQ and ``what`` it was waited for."""
         limit = self.answer_timeout_s if timeout_s is None else timeout_s
         deadline = time.monotonic() + limit
         while True:
@@ -147,12 +203,94 @@ class Link:
     def drain(self, quiet_s: float = 0.02) -> list[Decoded]:
         """Everything that arrives until the bus is quiet for ``quiet_s``."""
         frames = []
-        while (msg := self.bus.recv(quiet_s)) is not None:
+        while True:
+            with _link_errors("receive"):
+                msg = self.bus.recv(quiet_s)
+            if msg is None:
+                return frames
             if (frame := self._decode(msg)) is not None:
                 frames.append(frame)
-        return frames
 
     def close(self) -> None:
         if self.logger:
             self.logger.stop()
-        self.bus.shutdown()
+        try:
+            self.bus.shutdown()
+        except (can.CanError, OSError):
+            pass  # the peer is gone already: nothing left to close politely
+
+
+try:
+    from can.interfaces.slcan import slcanBus as _SlcanBus
+except ImportError:  # pragma: no cover - python-can always ships slcan
+    _SlcanBus = ()
+
+
+class _BufferedSocketPort:
+    """pyserial's ``socket://`` port with reads served from one ``recv`` of what is waiting.
+
+    python-can's slcan reads a line byte by byte, and pyserial's socket port spends a select and
+    a recv on each byte (88 system calls for a step's two answers); here one recv fetches them.
+    The bytes and python-can's parsing of them are unchanged."""
+
+    def __init__(self, port):
+        object.__setattr__(self, "_port", port)
+        object.__setattr__(self, "_buf", bytearray())
+
+    def __getattr__(self, name):
+        return getattr(self._port, name)
+
+    def __setattr__(self, name, value):  # python-can sets write_timeout on the port
+        setattr(self._port, name, value)
+
+    def _fill(self, timeout: float | None) -> None:
+        sock = self._port._socket
+        ready, _, _ = select.select([sock], [], [], timeout)
+        if ready:
+            data = sock.recv(65536)
+            if not data:
+                raise serial.SerialException("socket disconnected")
+            self._buf.extend(data)
+
+    @property
+    def in_waiting(self) -> int:
+        if not self._buf:
+            self._fill(0)
+        return len(self._buf)
+
+    def read(self, size: int = 1) -> bytes:
+        if not self._buf:
+            self._fill(self._port.timeout)
+        out = bytes(self._buf[:size])
+        del self._buf[:size]
+        return out
+
+    def reset_input_buffer(self) -> None:
+        self._buf.clear()
+        self._port.reset_input_buffer()
+
+
+def slcan_line(msg: can.Message) -> bytes:
+    """The slcan line python-can's ``slcanBus.send`` writes for a classic data frame."""
+    head = f"T{msg.arbitration_id:08X}" if msg.is_extended_id else f"t{msg.arbitration_id:03X}"
+    return f"{head}{msg.dlc:d}{bytes(msg.data).hex().upper()}\r".encode()
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) < 300 else text[:297] + "..."
+
+
+class _link_errors:
+    """Turn python-can / pyserial / socket errors of a bus call into one-line LinkDown."""
+
+    def __init__(self, what: str):
+        self.what = what
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if exc is not None and isinstance(exc, (can.CanError, OSError)):
+            raise LinkDown(f"CAN link lost on {self.what}: {_one_line(exc)}") from None
+        return False

@@ -19,6 +19,7 @@ import numpy as np
 
 from firmware.codec import quantize_state
 from plants.system import System, wrap_angle
+from sim.sil.link import SilError
 
 
 def initial_states(system: System, n: int, seed: int) -> np.ndarray:
@@ -95,10 +96,13 @@ class TierRun:
         return sum(e.steps for e in self.episodes)
 
 
-def run_episode(tier, plant: Plant, initial: np.ndarray, episode_steps: int) -> Episode:
+def run_episode(tier, plant: Plant, initial: np.ndarray, episode_steps: int, episode: int = 0,
+                on_step=None) -> Episode:
+    """One episode; ``on_step(tier name, episode, step)`` runs before each step's action (the
+    disturbed-run test stops processes there). A SilError names tier, episode and step."""
     system = plant.system
     plant.reset(initial)
-    tier.reset()
+    _named(tier.reset, f"{tier.name} tier, episode {episode}, enable")
     n = system.n_state
     states = np.empty((episode_steps + 1, n))
     inputs = np.empty((episode_steps, n), dtype=np.float32)
@@ -110,8 +114,10 @@ def run_episode(tier, plant: Plant, initial: np.ndarray, episode_steps: int) -> 
     for t in range(episode_steps):
         sensor = plant.sensor()
         q = quantize_state(sensor)
+        if on_step is not None:
+            on_step(tier.name, episode, t)
         t0 = time.perf_counter_ns()
-        answer = tier.act(sensor, q)
+        answer = _named(tier.act, f"{tier.name} tier, episode {episode}, step {t}", sensor, q)
         latency[t] = time.perf_counter_ns() - t0
         inputs[t], commands[t], faults[t] = q, answer.command, answer.faults
         plant.step(float(answer.command))
@@ -122,19 +128,28 @@ def run_episode(tier, plant: Plant, initial: np.ndarray, episode_steps: int) -> 
             break
     steps = t + 1
     if hasattr(tier, "end_episode"):
-        tier.end_episode()
+        _named(tier.end_episode, f"{tier.name} tier, episode {episode}, disable")
     success = ({k: False for k in system.success_metrics} if terminated else
                {k: bool(v[0]) for k, v in system.success(states[steps][None]).items()})
     return Episode(initial, states[: steps + 1], inputs[:steps], commands[:steps],
                    faults[:steps], latency[:steps], terminated, success)
 
 
-def run_tier(tier, system: System, initials: np.ndarray, episode_steps: int) -> TierRun:
+def _named(call, where: str, *args):
+    """call(*args); a SilError is raised again with ``where`` in front of its message."""
+    try:
+        return call(*args)
+    except SilError as exc:
+        raise type(exc)(f"{where}: {exc}") from None
+
+
+def run_tier(tier, system: System, initials: np.ndarray, episode_steps: int,
+             on_step=None) -> TierRun:
     plant = Plant(system)
     run = TierRun(tier.name)
     t0 = time.perf_counter()
-    for initial in initials:
-        run.episodes.append(run_episode(tier, plant, initial, episode_steps))
+    for i, initial in enumerate(initials):
+        run.episodes.append(run_episode(tier, plant, initial, episode_steps, i, on_step))
     run.wall_s = time.perf_counter() - t0
     return run
 
@@ -156,28 +171,35 @@ def loop_rate(run: TierRun, control_dt: float) -> dict[str, float]:
     return {"steps_per_s": rate, "x_real_time": rate * control_dt}
 
 
-def torch_action_diff(run: TierRun, policy, action_scale: float) -> float:
-    """Worst |tier action - torch action| over every step, torch evaluated on the observation the
-    tier's loop produced (its quantised state and its own previous action), in one batch."""
-    worst = 0.0
+def torch_actions(run: TierRun, policy) -> list[np.ndarray]:
+    """Per episode, torch's action (in [-1, 1]) on the observations the tier's loop produced
+    (its quantised state and its own previous action), one batch per episode."""
+    scale = float(policy.system.action_scale[0])
+    out = []
     for e in run.episodes:
-        prev = e.prev_actions(action_scale)[:, None]
-        action, _, _ = policy.rollout_step(e.inputs, prev)
-        worst = max(worst, float(np.abs(action[:, 0] - e.commands / np.float32(action_scale)).max()))
-    return worst
+        action, _, _ = policy.rollout_step(e.inputs, e.prev_actions(scale)[:, None])
+        out.append(np.asarray(action[:, 0], dtype=np.float32))
+    return out
 
 
-def c_mismatches(run: TierRun, cpolicy) -> int:
-    """Steps where the tier's command differs in any bit from the in-process C fed the same
-    decoded values (a fresh context per episode, stepped in order)."""
-    bad = 0
+def c_commands(run: TierRun, cpolicy) -> list[np.ndarray]:
+    """Per episode, the in-process C's command fed the same decoded values as the tier (a fresh
+    context per episode, stepped in order)."""
+    out = []
     for e in run.episodes:
         cpolicy.reset()
-        for q, cmd in zip(e.inputs, e.commands):
-            _, ref = cpolicy.step(q)
-            ref = np.float32(np.asarray(ref, dtype=np.float32).reshape(-1)[0])
-            bad += ref.tobytes() != np.float32(cmd).tobytes()
-    return bad
+        ref = np.empty(e.steps, dtype=np.float32)
+        for i, q in enumerate(e.inputs):
+            _, cmd = cpolicy.step(q)
+            ref[i] = np.asarray(cmd, dtype=np.float32).reshape(-1)[0]
+        out.append(ref)
+    return out
+
+
+def bit_mismatch_steps(commands: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Steps where two float32 command arrays differ in any bit."""
+    return np.flatnonzero(commands.astype(np.float32).view(np.uint32)
+                          != reference.astype(np.float32).view(np.uint32))
 
 
 def divergence(run: TierRun, reference: TierRun, tol: float = 1e-3) -> dict[str, float]:

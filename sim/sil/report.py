@@ -1,18 +1,48 @@
-"""Summaries of a SIL run: one row per tier, the targets of ``make bench``, and a PNG of one
-episode's trajectories side by side."""
+"""Summaries of a SIL run: one row per tier with per-episode results (faults, bit differences to
+the C tier, digests of the commands and states), the verdict of a normal run, the targets of
+``make bench-sil``, and a PNG of each tier's worst episode."""
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
 
+from firmware.codec import Fault
 from sim.sil import loop
 
 PARITY_ATOL = 1e-5
 """C (and firmware) action vs torch action on the same observation, in action units"""
 SUCCESS_SPREAD = 0.01
 """largest difference of any success rate between two tiers (1 percentage point)"""
-MIN_X_REAL_TIME = {"firmware": 10.0, "c": 100.0}
+MIN_X_REAL_TIME = {"firmware": 50.0, "c": 100.0}
+
+
+REFERENCE_TIERS = ("torch", "c")
+"""the in-process references; every other tier (firmware, pil, ...) runs the same generated C
+elsewhere and must reproduce the C tier bit for bit"""
+TIMING_FIELDS = ("steps_per_s", "x_real_time", "latency_us")
+"""the fields of a tier's summary that depend on the machine; everything else is a function of
+the code, the policy and the seed"""
+
+
+@dataclass
+class EpisodeSummary:
+    steps: int
+    terminated: bool
+    success: dict[str, bool]
+    fault_steps: int
+    """steps whose answer carried a fault bit (firmware) or a policy error code (in process)"""
+    first_fault_step: int | None
+    first_fault_bits: int
+    action_diff_to_torch: float
+    c_bit_mismatches: int | None
+    """steps whose command differs from the in-process C's in any bit (not for torch and c)"""
+    first_c_mismatch_step: int | None
+    commands_sha256: str
+    """sha256 of the float32 commands: equal digests, bit-identical actions"""
+    states_sha256: str
+    """sha256 of the float64 MuJoCo states"""
 
 
 @dataclass
@@ -29,25 +59,88 @@ class TierSummary:
     c_bit_mismatches: int | None
     divergence: dict[str, float] | None
     frames: dict | None
+    fault_steps: int
+    episodes_with_faults: int
+    per_episode: list[EpisodeSummary]
 
 
-def summarize(runs: dict[str, loop.TierRun], system, torch_policy, cpolicy) -> list[TierSummary]:
-    scale = float(system.action_scale[0])
+def _sha(a: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+
+
+def summarize_episodes(run: loop.TierRun, torch_ref: list[np.ndarray],
+                       c_ref: list[np.ndarray] | None, scale: float) -> list[EpisodeSummary]:
     out = []
+    for i, e in enumerate(run.episodes):
+        faulty = np.flatnonzero(e.faults != 0)
+        diff = np.abs(e.commands / np.float32(scale) - torch_ref[i])
+        bad = None if c_ref is None else loop.bit_mismatch_steps(e.commands, c_ref[i])
+        out.append(EpisodeSummary(
+            steps=e.steps, terminated=bool(e.terminated), success=dict(e.success),
+            fault_steps=len(faulty), first_fault_step=int(faulty[0]) if len(faulty) else None,
+            first_fault_bits=int(e.faults[faulty[0]]) if len(faulty) else 0,
+            action_diff_to_torch=float(diff.max()) if len(diff) else 0.0,
+            c_bit_mismatches=None if bad is None else len(bad),
+            first_c_mismatch_step=None if bad is None or not len(bad) else int(bad[0]),
+            commands_sha256=_sha(e.commands.astype(np.float32)),
+            states_sha256=_sha(e.states.astype(np.float64))))
+    return out
+
+
+def summarize(runs: dict[str, loop.TierRun], system, torch_policy, cpolicy
+              ) -> tuple[list[TierSummary], dict]:
+    """One row per tier, and per tier the per-step action differences (for the plot)."""
+    scale = float(system.action_scale[0])
+    out, diffs = [], {}
     for name, run in runs.items():
         rate = loop.loop_rate(run, system.control_dt())
+        torch_ref = loop.torch_actions(run, torch_policy)
+        c_ref = loop.c_commands(run, cpolicy)
+        per = summarize_episodes(run, torch_ref, None if name in REFERENCE_TIERS else c_ref,
+                                 scale)
+        diffs[name] = [(np.abs(e.commands / np.float32(scale) - t),
+                        np.abs(e.commands - c) / np.float32(scale))
+                       for e, t, c in zip(run.episodes, torch_ref, c_ref)]
+        mismatches = [p.c_bit_mismatches for p in per if p.c_bit_mismatches is not None]
         out.append(TierSummary(
             name=name, episodes=len(run.episodes), steps=run.steps,
             success=loop.success_rates(run), terminated=sum(e.terminated for e in run.episodes),
             steps_per_s=rate["steps_per_s"], x_real_time=rate["x_real_time"],
             latency_us=loop.latency_us(run),
-            action_diff_to_torch=loop.torch_action_diff(run, torch_policy, scale),
-            c_bit_mismatches=(loop.c_mismatches(run, cpolicy)
-                              if cpolicy is not None and name == "firmware" else None),
+            action_diff_to_torch=max((p.action_diff_to_torch for p in per), default=0.0),
+            c_bit_mismatches=sum(mismatches) if name not in REFERENCE_TIERS else None,
             divergence=loop.divergence(run, runs["torch"]) if "torch" in runs and name != "torch"
             else None,
-            frames=run.extra.get("frames")))
-    return out
+            frames=run.extra.get("frames"),
+            fault_steps=sum(p.fault_steps for p in per),
+            episodes_with_faults=sum(p.fault_steps > 0 for p in per), per_episode=per))
+    return out, diffs
+
+
+def verdict(rows: list[TierSummary]) -> list[str]:
+    """What makes a normal SIL run fail, each naming the tier, the episode and the step: a
+    command differing from the C tier's by even one bit, or any fault raised."""
+    fails = []
+    for r in rows:
+        bad = [(i, p) for i, p in enumerate(r.per_episode) if p.c_bit_mismatches]
+        if bad:
+            i, p = bad[0]
+            fails.append(f"{r.name}: the command differs from the C tier's in episode {i} at step "
+                         f"{p.first_c_mismatch_step} ({r.c_bit_mismatches} steps in "
+                         f"{len(bad)} episodes differ by at least one bit)")
+        faulty = [(i, p) for i, p in enumerate(r.per_episode) if p.fault_steps]
+        if faulty:
+            i, p = faulty[0]
+            fails.append(f"{r.name}: fault {fault_text(r.name, p.first_fault_bits)} in episode {i} "
+                         f"at step {p.first_fault_step} ({r.fault_steps} steps with faults in "
+                         f"{len(faulty)} episodes)")
+    return fails
+
+
+def fault_text(tier: str, bits: int) -> str:
+    if tier in REFERENCE_TIERS:
+        return f"policy error code {bits}"
+    return "|".join(f.name for f in Fault if bits & f) + f" (0x{bits:02X})"
 
 
 def check_targets(rows: list[TierSummary], *, rates: bool = True) -> list[str]:
@@ -58,9 +151,6 @@ def check_targets(rows: list[TierSummary], *, rates: bool = True) -> list[str]:
         if r.name != "torch" and r.action_diff_to_torch > PARITY_ATOL:
             fails.append(f"{r.name}: action differs from torch by {r.action_diff_to_torch:.3g} "
                          f"> {PARITY_ATOL:g} on its own observations")
-    if "firmware" in by and by["firmware"].c_bit_mismatches:
-        fails.append(f"firmware: {by['firmware'].c_bit_mismatches} steps differ from the "
-                     "in-process C fed the same decoded values")
     names = list(by)
     for metric in rows[0].success:
         values = [by[n].success[metric] for n in names]
@@ -76,7 +166,7 @@ def check_targets(rows: list[TierSummary], *, rates: bool = True) -> list[str]:
 
 def table(rows: list[TierSummary]) -> str:
     head = ("tier", "episodes", "stable", "vertical", "slow", "centered", "term.", "steps/s",
-            "x real", "lat p50 us", "p99 us", "max|da| vs torch", "C bit diffs", "max|ds| vs torch")
+            "x real", "lat p50 us", "p99 us", "max|da| vs torch", "C bit diffs", "fault steps", "max|ds| vs torch")
     lines = [head]
     for r in rows:
         s = r.success
@@ -86,6 +176,7 @@ def table(rows: list[TierSummary]) -> str:
                       f"{r.latency_us['p50']:.1f}", f"{r.latency_us['p99']:.1f}",
                       f"{r.action_diff_to_torch:.2e}",
                       "-" if r.c_bit_mismatches is None else str(r.c_bit_mismatches),
+                      str(r.fault_steps),
                       "-" if r.divergence is None else f"{r.divergence['max_state_diff']:.2e}"))
     widths = [max(len(row[i]) for row in lines) for i in range(len(head))]
     fmt = lambda row: "  ".join(c.rjust(w) if i else c.ljust(w)  # noqa: E731
@@ -94,27 +185,54 @@ def table(rows: list[TierSummary]) -> str:
                      [fmt(r) for r in lines[1:]])
 
 
-def plot_episode(runs: dict[str, loop.TierRun], system, episode: int, path) -> None:
-    """Cart position, pole angle (wrapped) and force of one episode, one column per tier."""
+def worst_episode(row: TierSummary) -> tuple[int, str]:
+    """The episode of a tier most worth looking at, and why: a failed one first, then one with
+    faults, then one differing from C, else the largest action difference to torch."""
+    def key(item):
+        i, p = item
+        return (p.terminated or not all(p.success.values()), p.fault_steps > 0,
+                bool(p.c_bit_mismatches), p.action_diff_to_torch)
+    i, p = max(enumerate(row.per_episode), key=key)
+    why = ("failed" if p.terminated or not all(p.success.values()) else
+           f"{p.fault_steps} fault steps" if p.fault_steps else
+           f"{p.c_bit_mismatches} steps differ from C" if p.c_bit_mismatches else
+           f"largest |da| vs torch {p.action_diff_to_torch:.2e}")
+    return i, why
+
+
+def plot_worst(runs: dict[str, loop.TierRun], rows: list[TierSummary], diffs: dict, system,
+               path) -> None:
+    """Per tier (one column each) its worst episode: cart position, pole angle (wrapped),
+    force, and the action difference to torch and to the in-process C over time."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     dt = system.control_dt()
-    fig, axes = plt.subplots(3, len(runs), figsize=(4.2 * len(runs), 7), sharex=True,
-                             sharey="row", squeeze=False)
-    for col, (name, run) in enumerate(runs.items()):
-        e = run.episodes[episode]
+    fig, axes = plt.subplots(4, len(runs), figsize=(4.2 * len(runs), 9), sharex=True,
+                             squeeze=False)
+    for col, row in enumerate(rows):
+        i, why = worst_episode(row)
+        e = runs[row.name].episodes[i]
         t = np.arange(len(e.states)) * dt
         axes[0, col].plot(t, e.states[:, 0])
         axes[1, col].plot(t, (e.states[:, 1] + np.pi) % (2 * np.pi) - np.pi)
         axes[2, col].step(t[:-1], e.commands, where="post")
-        axes[0, col].set_title(f"{name}{' (terminated)' if e.terminated else ''}")
-        axes[2, col].set_xlabel("time [s]")
-    for row, label in enumerate(("x [m]", "theta [rad]", "force [N]")):
-        axes[row, 0].set_ylabel(label)
-    fig.suptitle(f"SIL episode {episode}: the same initial state in each tier")
+        bad = np.flatnonzero(e.faults != 0)
+        if len(bad):
+            axes[2, col].plot(t[bad], e.commands[bad], "rx", ms=4, label="fault")
+            axes[2, col].legend(loc="upper right", fontsize=7)
+        to_torch, to_c = diffs[row.name][i]
+        axes[3, col].step(t[:-1], to_torch, where="post", label="vs torch")
+        axes[3, col].step(t[:-1], to_c, where="post", ls="--", label="vs C")
+        axes[3, col].set_yscale("symlog", linthresh=1e-7)
+        axes[3, col].legend(loc="upper right", fontsize=7)
+        axes[0, col].set_title(f"{row.name}: episode {i}\n({why})", fontsize=9)
+        axes[3, col].set_xlabel("time [s]")
+    for r, label in enumerate(("x [m]", "theta [rad]", "force [N]", "|da| (action units)")):
+        axes[r, 0].set_ylabel(label)
+    fig.suptitle("SIL: the worst episode of each tier")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

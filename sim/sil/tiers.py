@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware.codec import Command, Mode
-from sim.sil.link import Link, SilTimeout
+from sim.sil.link import Link, LinkDown, SilError, SilTimeout
 
 
 @dataclass
@@ -66,46 +66,81 @@ class CTier:
 
 
 class FirmwareTier:
-    """The firmware over CAN: state frames and a step frame out, the action with that SEQ back."""
+    """The firmware over CAN: state frames and a step frame out (one write), the action and the
+    status with that SEQ back.
+
+    In lockstep SIM_STEP carries the episode's simulated time (the firmware's clock) and the
+    harness waits for each answer as long as ``link.answer_timeout_s`` (long: a stopped process
+    only delays the run); in real time SIM_TIME is informational and the wait is short."""
 
     name = "firmware"
 
-    def __init__(self, link: Link, *, process=None):
-        self.link, self.process = link, process
+    def __init__(self, link: Link, *, process=None, lockstep: bool = True,
+                 control_dt: float = 1 / 60):
+        self.link, self.process, self.lockstep = link, process, lockstep
+        self.dt_us = control_dt * 1e6
         self.seq = 0
+        self.step_index = 0
+        """steps since the last enable: SIM_TIME = step_index * control period"""
+
+    def _guard(self, call, *args, **kwargs):
+        """Run a link call; a firmware process that died is named instead of the link error."""
+        try:
+            return call(*args, **kwargs)
+        except SilError as exc:
+            note = self.process.exit_note() if self.process is not None else ""
+            if note:
+                raise LinkDown(f"{note}: {exc}") from None
+            raise
 
     def _mode_command(self, command: Command, want: set[int]) -> dict:
-        self.link.send(self.link.codec.command_frame(command))
+        self._guard(self.link.send, self.link.codec.command_frame(command))
         deadline = time.monotonic() + self.link.answer_timeout_s
         while True:
-            status = self.link.wait_for("FW_STATUS", timeout_s=max(deadline - time.monotonic(), 1e-3),
-                                        what=f" after {command.name}")
+            status = self._guard(self.link.wait_for, "FW_STATUS",
+                                 timeout_s=max(deadline - time.monotonic(), 1e-3),
+                                 what=f" after {command.name}")
             if status.signals["MODE"] in want:
                 return status.signals
 
     def reset(self) -> None:
         status = self._mode_command(Command.ENABLE, {Mode.RUNNING, Mode.FAULT})
         if status["MODE"] != Mode.RUNNING:
-            raise RuntimeError(f"firmware refuses to run: mode FAULT, faults 0x{status['FAULTS']:02X} "
-                               "(0x20: the policy self-test failed)")
+            raise SilError(f"firmware refuses to run: mode FAULT, faults 0x{status['FAULTS']:02X} "
+                           "(0x20: the policy self-test failed)")
+        self.step_index = 0
 
     def end_episode(self) -> None:
-        """Disable between episodes, so that the watchdog does not count the simulator's pause."""
+        """Disable between episodes (in real time the watchdog would count the pause)."""
         self._mode_command(Command.DISABLE, {Mode.DISABLED, Mode.FAULT})
 
-    def send_step(self, sensor: np.ndarray) -> int:
+    def sim_time_us(self) -> int:
+        return int(round(self.step_index * self.dt_us))
+
+    def step_frames(self, sensor: np.ndarray | None) -> list:
+        """The frames of the next step (no state frames when ``sensor`` is None); advances SEQ
+        and the simulated clock whether or not they are sent."""
         self.seq = (self.seq + 1) & 0xFFFF
         codec = self.link.codec
-        for msg in codec.state_frames(self.seq, sensor):
-            self.link.send(msg)
-        self.link.send(codec.step_frame(self.seq, 0))
-        return self.seq
+        msgs = [] if sensor is None else codec.state_frames(self.seq, sensor)
+        msgs.append(codec.step_frame(self.seq, self.sim_time_us(), self.lockstep))
+        self.step_index += 1
+        return msgs
+
+    def answer(self, seq: int, timeout_s: float | None = None) -> tuple[dict, dict]:
+        """(FW_ACTION, FW_STATUS) signals for ``seq``."""
+        sent_at = int(round((self.step_index - 1) * self.dt_us))
+        what = (f" (lockstep, the step at SIM_TIME {sent_at} us: is the firmware process stopped "
+                "or stuck?)" if self.lockstep else " (real time: is the firmware running?)")
+        action = self._guard(self.link.wait_for, "FW_ACTION", seq, timeout_s, what)
+        status = self._guard(self.link.wait_for, "FW_STATUS", seq, timeout_s, what)
+        return action.signals, status.signals
 
     def act(self, sensor: np.ndarray, state_q: np.ndarray) -> Answer:
-        seq = self.send_step(sensor)
-        action = self.link.wait_for("FW_ACTION", seq, what=" (is the firmware running?)")
-        self.link.wait_for("FW_STATUS", seq)
-        return Answer(np.float32(action.signals["FORCE"]), int(action.signals["FAULTS"]))
+        msgs = self.step_frames(sensor)
+        self._guard(self.link.send_many, msgs)
+        action, _ = self.answer(self.seq)
+        return Answer(np.float32(action["FORCE"]), int(action["FAULTS"]))
 
     def close(self) -> None:
         self.link.close()

@@ -11,7 +11,7 @@ import pytest
 
 from sim.sil.harness import SilConfig, open_firmware_tier, run_sil
 from sim.sil.link import SilTimeout
-from sim.sil.report import check_targets
+from sim.sil.report import check_targets, verdict
 
 EPISODES, STEPS = 4, 150
 
@@ -31,6 +31,7 @@ def test_tiers_agree(sil):
     (check_targets without the loop-rate targets, which are wall-clock)."""
     _, rows, _ = sil
     assert check_targets(list(rows.values()), rates=False) == []
+    assert verdict(list(rows.values())) == []
     assert rows["firmware"].c_bit_mismatches == 0
 
 
