@@ -58,7 +58,7 @@ class SilConfig:
     """wall-clock limit for each answer; None: LOCKSTEP_ANSWER_S or REALTIME_ANSWER_S"""
     out: Path | None = None
     """folder for summary.json, the CAN log (can.blf) and trajectories.png"""
-    on_step: Callable[[str, int, int], None] | None = None
+    on_step: Callable[[object, int, int], None] | None = None
     """called with (tier, episode, step) before each step (the disturbed-run test's hook)"""
 
     def timeout_ms(self) -> int:

@@ -98,7 +98,7 @@ class TierRun:
 
 def run_episode(tier, plant: Plant, initial: np.ndarray, episode_steps: int, episode: int = 0,
                 on_step=None) -> Episode:
-    """One episode; ``on_step(tier name, episode, step)`` runs before each step's action (the
+    """One episode; ``on_step(tier, episode, step)`` runs before each step's action (the
     disturbed-run test stops processes there). A SilError names tier, episode and step."""
     system = plant.system
     plant.reset(initial)
@@ -115,7 +115,7 @@ def run_episode(tier, plant: Plant, initial: np.ndarray, episode_steps: int, epi
         sensor = plant.sensor()
         q = quantize_state(sensor)
         if on_step is not None:
-            on_step(tier.name, episode, t)
+            on_step(tier, episode, t)
         t0 = time.perf_counter_ns()
         answer = _named(tier.act, f"{tier.name} tier, episode {episode}, step {t}", sensor, q)
         latency[t] = time.perf_counter_ns() - t0
