@@ -16,7 +16,9 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import asdict, dataclass, field
+import shutil
+import tempfile
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -76,6 +78,8 @@ def check_policy_dir(run_dir: Path, policy_dir: Path) -> dict:
     """export.json of ``policy_dir`` if it is the full-policy export of this run's actor.pt;
     SilError (one line) otherwise."""
     run_dir, policy_dir = Path(run_dir), Path(policy_dir)
+    if not run_dir.is_dir():
+        raise SilError(f"{run_dir}: no such run directory")
     fix = f"export it with: python -m export {run_dir} --out {policy_dir}"
     try:
         manifest = json.loads((policy_dir / "export.json").read_text())
@@ -89,10 +93,12 @@ def check_policy_dir(run_dir: Path, policy_dir: Path) -> dict:
     if not manifest["full_policy"]:
         raise SilError(f"{policy_dir}: a bare-network export; the SIL flies the full deployable "
                        f"policy: {fix}")
-    if manifest.get("run") != run_dir.name or not manifest.get("actor_sha256"):
-        said = (f"was exported from run {manifest['run']!r}" if manifest.get("run")
-                else "does not record its run and actor (an older or non-run export)")
-        raise SilError(f"{policy_dir} {said}, not from {run_dir.name!r}; {fix}")
+    if not manifest.get("run") or not manifest.get("actor_sha256"):
+        raise SilError(f"{policy_dir}: export.json does not record its run and actor (an older "
+                       f"or non-run export); {fix}")
+    if manifest["run"] != run_dir.name:
+        raise SilError(f"{policy_dir} was exported from run {manifest['run']!r}, not from "
+                       f"{run_dir.name!r}; {fix}")
     actor = run_dir / "actor.pt"
     try:
         digest = hashlib.sha256(actor.read_bytes()).hexdigest()
@@ -140,14 +146,9 @@ def _tier_extra(tier) -> dict:
                        "firmware_status": link.last_status}}
 
 
-def write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def run_sil(cfg: SilConfig):
-    """(runs, summaries); writes summary.json, can.blf and trajectories.png into cfg.out."""
+    """(runs, summaries); writes summary.json, can.blf and trajectories.png into cfg.out, which
+    appears (or is replaced) only when the run completes."""
     unknown = [t for t in cfg.tiers if t not in TIER_FACTORIES]
     if unknown:
         raise SilError(f"unknown tier {unknown[0]!r}; choose from {', '.join(TIER_FACTORIES)}")
@@ -157,8 +158,24 @@ def run_sil(cfg: SilConfig):
     cpolicy = load_c_policy(cfg.policy_dir)
     steps = cfg.episode_steps or int(round(system.default_episode_seconds / system.control_dt()))
     initials = loop.initial_states(system, cfg.episodes, cfg.seed)
-    if cfg.out is not None:
-        cfg.out.mkdir(parents=True, exist_ok=True)
+    final = cfg.out
+    if final is not None:  # write into a fresh folder beside it, which replaces it when complete
+        final.parent.mkdir(parents=True, exist_ok=True)
+        cfg = replace(cfg, out=Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent)))
+        cfg.out.chmod(0o755)
+    try:
+        runs, rows = _fly(cfg, torch_policy, cpolicy, system, initials, steps)
+        if final is not None:
+            if final.exists():
+                shutil.rmtree(final)
+            os.replace(cfg.out, final)
+    finally:
+        if final is not None and cfg.out.exists():
+            shutil.rmtree(cfg.out, ignore_errors=True)
+    return runs, rows
+
+
+def _fly(cfg: SilConfig, torch_policy, cpolicy, system, initials, steps):
     ctx = {"torch_policy": torch_policy, "cpolicy": cpolicy, "system": system}
     runs: dict[str, loop.TierRun] = {}
     for name in cfg.tiers:
@@ -170,7 +187,7 @@ def run_sil(cfg: SilConfig):
             tier.close()
     rows, diffs = report.summarize(runs, system, torch_policy, cpolicy)
     if cfg.out is not None:
-        write_atomic(cfg.out / "summary.json", json.dumps(
+        (cfg.out / "summary.json").write_text(json.dumps(
             {"run": str(cfg.run_dir), "mode": "lockstep" if cfg.lockstep else "real time",
              "firmware_timeout_ms": cfg.timeout_ms(), "episodes": cfg.episodes,
              "episode_steps": steps, "seed": cfg.seed, "timing_fields": list(report.TIMING_FIELDS),

@@ -1,0 +1,142 @@
+"""python -m sim.sil's error boundary (issue 10): every bad input gives one line on stderr and
+rc 2, no traceback, no output folder; --debug (or TINYPOLICY_DEBUG=1) shows the traceback; the
+policy dir must be this run's export of this actor.pt; a firmware killed mid-episode is named."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sim.sil.__main__ import main
+from tests.firmware.conftest import ROOT
+
+
+def run_main(capsys, argv) -> tuple[int, str]:
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse
+        rc = exc.code
+    return rc, capsys.readouterr().err
+
+
+def edited_export(sil_export: Path, tmp_path: Path, **changes) -> Path:
+    """A copy of the export with export.json changed (a key set to None is removed; changes
+    == {"replace": X} writes X as the whole manifest)."""
+    out = tmp_path / "export"
+    shutil.copytree(sil_export, out)
+    manifest = json.loads((out / "export.json").read_text())
+    if "replace" in changes:
+        manifest = changes["replace"]
+    else:
+        for k, v in changes.items():
+            manifest.pop(k) if v is None else manifest.__setitem__(k, v)
+    (out / "export.json").write_text(json.dumps(manifest))
+    return out
+
+
+def other_run(sil_run_dir: Path, tmp_path: Path, name: str = "another-run") -> Path:
+    run = tmp_path / name
+    run.mkdir()
+    for f in ("actor.pt", "config.json"):
+        shutil.copy(sil_run_dir / f, run / f)
+    return run
+
+
+CASES = {
+    "episode-steps 0": lambda r, e, f, t: ([r, "--policy-dir", e, "--episode-steps", "0"],
+                                          "--episode-steps"),
+    "episodes 0": lambda r, e, f, t: ([r, "--policy-dir", e, "--episodes", "0"], "--episodes"),
+    "unknown tier": lambda r, e, f, t: ([r, "--policy-dir", e, "--tiers", "c,gpu"], "--tiers"),
+    "no run": lambda r, e, f, t: ([t / "nope", "--policy-dir", e, "--firmware", f],
+                                  "no such run directory"),
+    "default policy dir missing": lambda r, e, f, t: ([other_run(r, t, "never-exported")],
+                                                      "build/export/never-exported"),
+    "export.json is {}": lambda r, e, f, t: ([r, "--policy-dir", edited_export(e, t, replace={}),
+                                              "--firmware", f], "not an export manifest"),
+    "export.json is a list": lambda r, e, f, t: (
+        [r, "--policy-dir", edited_export(e, t, replace=[1]), "--firmware", f],
+        "not an export manifest"),
+    "bare-network export": lambda r, e, f, t: (
+        [r, "--policy-dir", edited_export(e, t, full_policy=False, system=None), "--firmware", f],
+        "bare-network export"),
+    "export of another run": lambda r, e, f, t: (
+        [other_run(r, t), "--policy-dir", e, "--firmware", f], "not from 'another-run'"),
+    "export of another actor": lambda r, e, f, t: (
+        [r, "--policy-dir", edited_export(e, t, actor_sha256="0" * 64), "--firmware", f],
+        "another actor.pt"),
+    "export without actor hash": lambda r, e, f, t: (
+        [r, "--policy-dir", edited_export(e, t, actor_sha256=None), "--firmware", f],
+        "does not record its run and actor"),
+    "no firmware binary": lambda r, e, f, t: (
+        [r, "--policy-dir", e, "--firmware", t / "firmware", "--tiers", "firmware"],
+        "no firmware binary"),
+    "closed TCP port": lambda r, e, f, t: (
+        [r, "--policy-dir", e, "--no-spawn", "--channel", "socket://127.0.0.1:1", "--tiers",
+         "firmware"], "cannot open the CAN bus"),
+    "no such serial device": lambda r, e, f, t: (
+        [r, "--policy-dir", e, "--no-spawn", "--channel", "/dev/nonexistent", "--tiers",
+         "firmware"], "cannot open the CAN bus"),
+    "socketcan without the interface": lambda r, e, f, t: (
+        [r, "--policy-dir", e, "--no-spawn", "--interface", "socketcan", "--channel",
+         "vcan-none", "--tiers", "firmware"], "cannot open the CAN bus"),
+    "spawned firmware without the interface": lambda r, e, f, t: (
+        [r, "--policy-dir", e, "--firmware", f, "--interface", "socketcan", "--channel",
+         "vcan-none", "--tiers", "firmware"], "did not start"),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_bad_input_gives_one_line(capsys, sil_run_dir, sil_export, sil_firmware, tmp_path,
+                                  monkeypatch, case):
+    """rc 2, exactly one stderr line that names the problem, and no output folder."""
+    monkeypatch.delenv("TINYPOLICY_DEBUG", raising=False)
+    argv, says = CASES[case](sil_run_dir, sil_export, sil_firmware, tmp_path)
+    out = tmp_path / "out"
+    rc, err = run_main(capsys, [*argv, "--out", out, "--episodes", "1", "--episode-steps", "5"]
+                       if "--episode" not in " ".join(map(str, argv)) else [*argv, "--out", out])
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("sil: "), err
+    assert says in lines[0]
+    assert not out.exists()
+
+
+def test_debug_shows_the_traceback(sil_run_dir, sil_export, tmp_path):
+    """TINYPOLICY_DEBUG=1 re-raises the one-line error as a traceback (rc 1)."""
+    proc = subprocess.run([sys.executable, "-m", "sim.sil", str(other_run(sil_run_dir, tmp_path)),
+                           "--policy-dir", str(sil_export)], cwd=ROOT, capture_output=True,
+                          text=True, env={**os.environ, "PYTHONPATH": str(ROOT),
+                                          "TINYPOLICY_DEBUG": "1"})
+    assert proc.returncode == 1 and "Traceback" in proc.stderr and "SilError" in proc.stderr
+
+
+def test_firmware_killed_mid_run_is_named(sil_run_dir, sil_export, sil_firmware, tmp_path):
+    """kill -9 of the spawned firmware during a long run: rc 2 and one line naming the firmware's
+    end, the tier, the episode and the step (not a python-can traceback)."""
+    proc = subprocess.Popen([sys.executable, "-m", "sim.sil", str(sil_run_dir), "--policy-dir",
+                             str(sil_export), "--firmware", str(sil_firmware), "--tiers",
+                             "firmware", "--episodes", "10000"], cwd=ROOT, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    firmware = None
+    for _ in range(600):
+        pids = children.read_text().split() if children.exists() else []
+        firmware = next((int(p) for p in pids
+                         if Path(f"/proc/{p}/exe").resolve() == sil_firmware.resolve()), None)
+        if firmware is not None:
+            break
+        time.sleep(0.1)
+    assert firmware is not None, "the SIL never started its firmware"
+    time.sleep(1.0)  # let it fly a few episodes; any moment is a valid moment to die
+    os.kill(firmware, signal.SIGKILL)
+    out, err = proc.communicate(timeout=300)
+    lines = err.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, err
+    assert "killed by signal 9" in lines[0] and "firmware tier, episode" in lines[0], lines[0]
