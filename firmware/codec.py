@@ -60,17 +60,28 @@ class LinkError(ValueError):
     """A frame that the simulator cannot use; the message is one line naming frame and problem."""
 
 
+def _crc8_bitwise(data: bytes) -> int:
+    crc = 0xFF
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+_CRC8_TABLE = bytes(_crc8_bitwise(bytes([i ^ 0xFF])) ^ 0xFF for i in range(256))
+"""one step of the bitwise CRC per byte value: the SIL encodes and checks 5 frames a step"""
+
+
 def crc8_j1850(data: bytes) -> int:
-    """CRC-8/SAE-J1850: poly 0x1D, init 0xFF, xorout 0xFF, not reflected.
+    """CRC-8/SAE-J1850: poly 0x1D, init 0xFF, xorout 0xFF, not reflected (table-driven).
 
     >>> hex(crc8_j1850(b"123456789"))  # the catalogued check value of CRC-8/SAE-J1850
     '0x4b'
     """
     crc = 0xFF
     for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        crc = _CRC8_TABLE[crc ^ byte]
     return crc ^ 0xFF
 
 

@@ -47,6 +47,7 @@
 
 #define RX_QUEUE 256u
 #define TX_BUFFER 4096u
+#define KERNEL_TX_BUFFER 16384u  /* SO_SNDBUF of a TCP client (Linux doubles it) */
 #define IDLE_WAKE_US 100000u
 
 typedef enum { LINK_SLCAN_TCP, LINK_SOCKETCAN } link_kind_t;
@@ -408,11 +409,15 @@ int main(int argc, char **argv)
         g_link.kind = LINK_SLCAN_TCP;
         for (;;) {
             int one = 1;
+            int sndbuf = (int)KERNEL_TX_BUFFER;
             g_link.fd = accept(server, NULL, NULL);
             if (g_link.fd < 0) {
                 continue;
             }
             (void)setsockopt(g_link.fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
+            /* A small kernel send buffer keeps the whole transmit path bounded, as a serial
+             * adapter's is: answers a peer has not read for long are dropped, not delivered stale. */
+            (void)setsockopt(g_link.fd, SOL_SOCKET, SO_SNDBUF, &sndbuf, sizeof(sndbuf));
             if (set_nonblocking(g_link.fd) != 0) {
                 close(g_link.fd);
                 continue;
