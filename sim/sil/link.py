@@ -22,6 +22,8 @@ from pathlib import Path
 import can
 import serial
 
+from can.interfaces.slcan import slcanBus as _SlcanBus
+
 from firmware.codec import Codec, Decoded, LinkError
 
 
@@ -130,7 +132,10 @@ class Link:
         if spec.bitrate:
             options["bitrate"] = spec.bitrate
         try:
-            bus = can.Bus(interface=spec.interface, channel=channel, **options)
+            if spec.interface == "slcan":  # the same class can.Bus picks, reading line-wise
+                bus = _SlcanLineBus(channel=channel, **options)
+            else:
+                bus = can.Bus(interface=spec.interface, channel=channel, **options)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
             raise LinkDown(f"cannot open the CAN bus (interface {spec.interface}, channel "
                            f"{channel}): {_one_line(exc)}") from None
@@ -139,7 +144,6 @@ class Link:
             # pyserial's socket:// leaves Nagle on; three small frames per step would then wait
             # for delayed ACKs. A serial adapter has no such buffering.
             port.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            bus.serialPortOrig = _BufferedSocketPort(bus.serialPortOrig)
         return cls(bus, **kwargs)
 
     def send(self, msg: can.Message) -> None:
@@ -220,54 +224,42 @@ class Link:
             pass  # the peer is gone already: nothing left to close politely
 
 
-try:
-    from can.interfaces.slcan import slcanBus as _SlcanBus
-except ImportError:  # pragma: no cover - python-can always ships slcan
-    _SlcanBus = ()
+class _SlcanLineBus(_SlcanBus):
+    """python-can's slcan bus, reading whole lines per system call.
 
+    ``slcanBus._read`` takes a line byte by byte, and over ``socket://`` pyserial spends a select
+    and a recv on each byte (88 system calls for a step's two answers). This ``_read`` keeps its
+    contract (the next line up to and including its '\\r' or '\\a', or None after the timeout)
+    but fetches what is waiting in one recv; the parsing (``_recv_internal``) is python-can's."""
 
-class _BufferedSocketPort:
-    """pyserial's ``socket://`` port with reads served from one ``recv`` of what is waiting.
+    def _take_line(self) -> str | None:
+        ends = [i for i in (self._buffer.find(b"\r"), self._buffer.find(b"\a")) if i >= 0]
+        if not ends:
+            return None
+        line = self._buffer[: min(ends) + 1].decode()
+        del self._buffer[: min(ends) + 1]
+        return line
 
-    python-can's slcan reads a line byte by byte, and pyserial's socket port spends a select and
-    a recv on each byte (88 system calls for a step's two answers); here one recv fetches them.
-    The bytes and python-can's parsing of them are unchanged."""
-
-    def __init__(self, port):
-        object.__setattr__(self, "_port", port)
-        object.__setattr__(self, "_buf", bytearray())
-
-    def __getattr__(self, name):
-        return getattr(self._port, name)
-
-    def __setattr__(self, name, value):  # python-can sets write_timeout on the port
-        setattr(self._port, name, value)
-
-    def _fill(self, timeout: float | None) -> None:
-        sock = self._port._socket
-        ready, _, _ = select.select([sock], [], [], timeout)
-        if ready:
-            data = sock.recv(65536)
-            if not data:
-                raise serial.SerialException("socket disconnected")
-            self._buf.extend(data)
-
-    @property
-    def in_waiting(self) -> int:
-        if not self._buf:
-            self._fill(0)
-        return len(self._buf)
-
-    def read(self, size: int = 1) -> bytes:
-        if not self._buf:
-            self._fill(self._port.timeout)
-        out = bytes(self._buf[:size])
-        del self._buf[:size]
-        return out
-
-    def reset_input_buffer(self) -> None:
-        self._buf.clear()
-        self._port.reset_input_buffer()
+    def _read(self, timeout: float | None) -> str | None:
+        port = self.serialPortOrig
+        sock = getattr(port, "_socket", None)
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with can.interfaces.slcan.error_check("Could not read from serial device"):
+            while (line := self._take_line()) is None:
+                left = None if deadline is None else max(deadline - time.monotonic(), 0.0)
+                if isinstance(sock, socket.socket):
+                    if not select.select([sock], [], [], left)[0]:
+                        return None
+                    data = sock.recv(65536)
+                    if not data:
+                        raise serial.SerialException("socket disconnected")
+                else:
+                    port.timeout = left
+                    data = port.read(max(1, port.in_waiting))
+                    if not data:
+                        return None
+                self._buffer.extend(data)
+        return line
 
 
 def slcan_line(msg: can.Message) -> bytes:
