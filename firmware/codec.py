@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import enum
 import math
+import struct
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -110,17 +111,61 @@ def quantize_state(state: np.ndarray) -> np.ndarray:
     return np.where(raw == STATE_RAW_NA, np.nan, raw * STATE_SCALE).astype(np.float32)
 
 
+def _raw_one(v: float) -> int:
+    """quantize_raw of one value."""
+    if not math.isfinite(v):
+        return STATE_RAW_NA
+    raw = round(v / STATE_SCALE)  # Python rounds half to even, as np.rint and cantools
+    return max(-STATE_RAW_MAX, min(STATE_RAW_MAX, raw))
+
+
 def _quantize_one(v: float) -> float:
     if not math.isfinite(v):
         return math.nan
-    raw = round(v / STATE_SCALE)  # Python rounds half to even, as np.rint and cantools
-    return max(-STATE_RAW_MAX, min(STATE_RAW_MAX, raw)) * STATE_SCALE
+    return _raw_one(v) * STATE_SCALE
 
 
 @dataclass(frozen=True)
 class Decoded:
     name: str
     signals: dict
+
+
+class _Layout:
+    """Pack and unpack one message's raw signal values as cantools does, without its per-call
+    checks: the SIL encodes three frames and decodes two every step. Little-endian signals
+    only (the link's DBC has no other); tests/firmware compares it with cantools."""
+
+    def __init__(self, message):
+        self.length = message.length
+        self.signals = []
+        for sig in message.signals:
+            if sig.byte_order != "little_endian":
+                raise LinkError(f"{message.name}.{sig.name}: only little-endian signals")
+            identity = sig.scale == 1 and sig.offset == 0
+            self.signals.append((sig.name, sig.start, sig.length, (1 << sig.length) - 1,
+                                 sig.is_signed, sig.is_float, identity, sig.scale, sig.offset))
+
+    def encode(self, raw: dict) -> bytes:
+        word = 0
+        for name, start, length, mask, _signed, is_float, *_ in self.signals:
+            value = raw[name]
+            if is_float:
+                value = int.from_bytes(struct.pack("<f", value), "little")
+            word |= (int(value) & mask) << start
+        return word.to_bytes(self.length, "little")
+
+    def decode(self, data: bytes) -> dict:
+        word = int.from_bytes(data, "little")
+        out = {}
+        for name, start, length, mask, signed, is_float, identity, scale, offset in self.signals:
+            value = (word >> start) & mask
+            if is_float:
+                value = struct.unpack("<f", value.to_bytes(4, "little"))[0]
+            elif signed and value >> (length - 1):
+                value -= 1 << length
+            out[name] = value if identity else value * scale + offset
+        return out
 
 
 class Codec:
@@ -131,6 +176,7 @@ class Codec:
         self.msg = {m.name: m for m in self.db.messages}
         self.by_id = {m.frame_id: m for m in self.db.messages}
         self.ids = {m.name: m.frame_id for m in self.db.messages}
+        self.layout = {m.name: _Layout(m) for m in self.db.messages}
         for message, signal in STATE_SIGNALS:
             if self.msg[message].get_signal_by_name(signal).scale != STATE_SCALE:
                 raise LinkError(f"{dbc_path}: {message}.{signal} scale is not 2^-16")
@@ -141,7 +187,7 @@ class Codec:
         message = self.msg[name]
         if name in PROTECTED:
             signals = {**signals, "CRC": 0}
-        data = bytearray(message.encode(signals, scaling=False, strict=False))
+        data = bytearray(self.layout[name].encode(signals))
         if name in PROTECTED:
             data[-1] = crc8(message.frame_id, bytes(data[:-1])) ^ (0 if crc_ok else 0x5A)
         return can.Message(arbitration_id=message.frame_id, data=bytes(data),
@@ -149,7 +195,7 @@ class Codec:
 
     def state_frames(self, seq: int, state: np.ndarray) -> list[can.Message]:
         """SIM_STATE_POS and SIM_STATE_VEL of a measured state (physical units, float64)."""
-        raw = [int(r) for r in quantize_raw(state)]
+        raw = [_raw_one(v) for v in np.asarray(state, dtype=np.float64).tolist()]
         seq8 = seq & 0xFF
         return [self.frame("SIM_STATE_POS", {"X": raw[0], "THETA": raw[1], "SEQ8": seq8}),
                 self.frame("SIM_STATE_VEL", {"X_DOT": raw[2], "THETA_DOT": raw[3], "SEQ8": seq8})]
@@ -179,8 +225,7 @@ class Codec:
             if data[-1] != want:
                 raise LinkError(f"frame 0x{message.frame_id:03X} {message.name}: CRC 0x{data[-1]:02X}, "
                                 f"expected 0x{want:02X} (corrupted frame)")
-        signals = message.decode(data, decode_choices=False)
-        return Decoded(message.name, dict(signals))
+        return Decoded(message.name, self.layout[message.name].decode(data))
 
 
 @lru_cache(maxsize=4)

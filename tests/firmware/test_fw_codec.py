@@ -156,3 +156,24 @@ def test_quantize_vector_path_equals_array_path():
     batched = quantize_state(rows)
     for row, want in zip(rows, batched):
         np.testing.assert_array_equal(quantize_state(row), want)
+
+
+@pytest.mark.parametrize("name", [m.name for m in CODEC.db.messages])
+def test_python_layout_matches_cantools(name):
+    """The codec's own packer (the SIL's hot path) gives cantools' bytes for 300 random raw
+    values per message, and its unpacker cantools' physical values, bit for bit."""
+    message = CODEC.msg[name]
+    layout = CODEC.layout[name]
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        raw = {s.name: random_raw(s, rng) for s in message.signals}
+        data = message.encode(raw, scaling=False, strict=False)
+        assert layout.encode(raw) == data
+        want = message.decode(data, decode_choices=False)
+        got = layout.decode(data)
+        assert got.keys() == want.keys()
+        for k in want:
+            assert type(got[k]) is type(want[k]) and np.array_equal(got[k], want[k]), (k, got, want)
+    random_bytes = bytes(rng.integers(0, 256, message.length, dtype=np.uint8))
+    assert layout.decode(random_bytes) == pytest.approx(
+        message.decode(random_bytes, decode_choices=False), rel=0, abs=0, nan_ok=True)
