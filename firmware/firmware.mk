@@ -60,11 +60,11 @@ fuzz: ## fuzz the frame decoder, slcan parser and state machine (libFuzzer, ASan
 	$(FUZZ_OUT)/fuzz_core -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/ $(FUZZ_OUT)/corpus firmware/fuzz/seeds
 
-sil: firmware ## fly RUN's policy in MuJoCo: torch, in-process C and firmware over CAN (SIL_EPISODES=20)
+sil: firmware ## fly RUN's policy in MuJoCo in lockstep: torch, in-process C, firmware over CAN (SIL_EPISODES=20, SIL_ARGS=--realtime)
 	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --firmware $(FW_OUT)/host/firmware \
 		--episodes $(SIL_EPISODES) --out build/sil/$(notdir $(RUN)) $(SIL_ARGS)
 
-bench-sil: firmware ## SIL targets over 100 episodes (parity, 1 pp success, loop rates), then a 5-minute fuzz
+bench-sil: firmware ## SIL targets over 100 episodes (parity, 1 pp success, firmware vs C loop rates in one run), then a 5-minute fuzz
 	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --firmware $(FW_OUT)/host/firmware \
 		--episodes 100 --bench --out build/sil/$(notdir $(RUN))-bench $(SIL_ARGS)
 	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=300
