@@ -59,8 +59,9 @@ class Injector:
     def send(self, frames: list[can.Message]) -> None:
         self.link.send_many(frames)
 
-    def answer(self, seq: int | None = None, timeout_s: float = 1.0):
-        """(action signals, status signals) for seq, or (None, None) when none came in time."""
+    def answer(self, seq: int | None = None, timeout_s: float | None = None):
+        """(action signals, status signals) for seq, or (None, None) when none came within
+        ``timeout_s`` (default: the link's answer deadline, long in lockstep)."""
         seq = self.tier.seq if seq is None else seq
         try:
             return self.tier.answer(seq, timeout_s)
@@ -169,7 +170,7 @@ def scenarios(inj: Injector) -> list[tuple[str, str, Callable[[], tuple[str, boo
 
     def drop_all():
         time.sleep(inj.timeout_s * 2)
-        watchdog = inj.link.wait_for("FW_ACTION", timeout_s=1.0).signals
+        watchdog = inj.link.wait_for("FW_ACTION").signals
         b, s = inj.good_step()
         latched = b["FORCE"] == 0 and b["FAULTS"] & Fault.TIMEOUT and s["MODE"] == Mode.FAULT
         inj.link.send(codec.command_frame(Command.DISABLE))

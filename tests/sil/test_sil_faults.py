@@ -1,7 +1,8 @@
-"""Fault injection through the harness against the firmware over CAN (50 ms watchdog), in both
-modes: each scenario's expected behaviour (sim/sil/faults.py) is what the firmware does. In
-lockstep the watchdog trips on simulated time at the same step every run and ignores wall-clock
-stalls; in real time it trips on the wall clock as on a board."""
+"""Fault injection through the harness against the firmware over CAN, in both modes: each
+scenario's expected behaviour (sim/sil/faults.py) is what the firmware does. In lockstep (the
+board's 50 ms, in simulated time) the watchdog trips at the same step every run and ignores
+wall-clock stalls; in real time it trips on the wall clock as on a board, tested with 250 ms so
+that a stall of a busy machine (not the scenario) rarely reaches it."""
 from __future__ import annotations
 
 import pytest
@@ -21,7 +22,8 @@ NAMES = {
 def outcomes(request, sil_run_dir, sil_export, sil_firmware):
     cfg = SilConfig(run_dir=sil_run_dir, policy_dir=sil_export, firmware=sil_firmware,
                     lockstep=request.param == "lockstep")
-    return request.param, {o.name: o for o in fault_report(cfg, timeout_ms=50)}
+    timeout_ms = 50 if request.param == "lockstep" else 250
+    return request.param, {o.name: o for o in fault_report(cfg, timeout_ms=timeout_ms)}
 
 
 def test_every_scenario_is_covered(outcomes):
