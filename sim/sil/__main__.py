@@ -93,8 +93,9 @@ def sil(cfg: SilConfig, args: argparse.Namespace) -> int:
     runs, rows = run_sil(cfg)
     mode = ("lockstep: the firmware counts simulated time" if cfg.lockstep
             else "real time: the firmware counts its own clock")
+    watchdog = f"{cfg.timeout_ms()} ms" if cfg.firmware is not None else "the board's own"
     print(f"SIL of {cfg.run_dir} ({cfg.episodes} episodes, seed {cfg.seed}, {mode}, watchdog "
-          f"{cfg.timeout_ms()} ms, noise off, state quantised as on the CAN link for every tier)")
+          f"{watchdog}, noise off, state quantised as on the CAN link for every tier)")
     print(table(rows))
     fw = next((r for r in rows if r.name == "firmware"), None)
     if fw is not None:
