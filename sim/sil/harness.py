@@ -189,7 +189,8 @@ def _fly(cfg: SilConfig, torch_policy, cpolicy, system, initials, steps):
     if cfg.out is not None:
         (cfg.out / "summary.json").write_text(json.dumps(
             {"run": str(cfg.run_dir), "mode": "lockstep" if cfg.lockstep else "real time",
-             "firmware_timeout_ms": cfg.timeout_ms(), "episodes": cfg.episodes,
+             "firmware_timeout_ms": cfg.timeout_ms() if cfg.firmware is not None else None,
+             "episodes": cfg.episodes,
              "episode_steps": steps, "seed": cfg.seed, "timing_fields": list(report.TIMING_FIELDS),
              "tiers": [asdict(r) for r in rows]}, indent=2, default=float) + "\n")
         report.plot_worst(runs, rows, diffs, system, cfg.out / "trajectories.png")
