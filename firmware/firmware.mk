@@ -77,5 +77,8 @@ fw-shim: fw-policy
 fw-policy:
 	@test -n "$(POLICY_DIR)" || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }
 	@test -f $(POLICY_DIR)/policy.c || $(PY) -m export $(RUN) --out $(POLICY_DIR)
+	@# an export older than the run and actor hash in export.json (which the SIL checks): redo it
+	@test -z "$(RUN)" || grep -qs '"actor_sha256": "' $(POLICY_DIR)/export.json || \
+		$(PY) -m export $(RUN) --out $(POLICY_DIR)
 
 .PHONY: firmware firmware-m4 fuzz sil bench-sil fw-shim fw-policy
