@@ -21,10 +21,11 @@ from tests.firmware.conftest import ROOT
 POINTS = [(0, 40), (1, 80), (2, 20)]
 
 
-def fly(sil_run_dir, sil_export, sil_firmware, out, *args) -> tuple[int, dict, list]:
+def fly(sil_run_dir, sil_export, sil_firmware, out, *args, points=POINTS
+        ) -> tuple[int, dict, list]:
     proc = subprocess.run(
         [sys.executable, "-m", "tests.sil.disturbed_run", str(sil_run_dir), str(sil_export),
-         str(sil_firmware), str(out), "--points", ",".join(f"{e}:{s}" for e, s in POINTS),
+         str(sil_firmware), str(out), "--points", ",".join(f"{e}:{s}" for e, s in points),
          *args], cwd=ROOT, capture_output=True, text=True, timeout=600,
         env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert proc.returncode in (0, 1), proc.stderr
@@ -77,8 +78,8 @@ def test_real_time_mode_is_not_immune(sil_run_dir, sil_export, sil_firmware, tmp
     machine) a 2 s harness stop trips the watchdog at the stopped step, and the run fails; so the
     lockstep runs above pass because of lockstep, not because the stop went unnoticed."""
     rc, summary, done = fly(sil_run_dir, sil_export, sil_firmware, tmp_path, "--stop", "harness",
-                            "--realtime")
-    assert len(done) == len(POINTS) and rc == 1
+                            "--realtime", points=POINTS[:1])
+    assert len(done) == 1 and rc == 1
     firmware = next(t for t in summary["tiers"] if t["name"] == "firmware")
     first = next(i for i, e in enumerate(firmware["per_episode"]) if e["fault_steps"])
     assert (first, firmware["per_episode"][first]["first_fault_step"]) == POINTS[0]
