@@ -88,7 +88,11 @@ def check_policy_dir(run_dir: Path, policy_dir: Path) -> dict:
     except (OSError, ValueError) as exc:
         raise SilError(f"{policy_dir}/export.json: unreadable ({type(exc).__name__}); {fix}"
                        ) from None
-    if not isinstance(manifest, dict) or not {"prefix", "sizes", "full_policy"} <= set(manifest):
+    if not (isinstance(manifest, dict) and isinstance(manifest.get("prefix"), str)
+            and manifest["prefix"].isidentifier() and isinstance(manifest.get("sizes"), list)
+            and len(manifest["sizes"]) >= 2
+            and all(isinstance(n, int) and n > 0 for n in manifest["sizes"])
+            and isinstance(manifest.get("full_policy"), bool)):
         raise SilError(f"{policy_dir}/export.json: not an export manifest; {fix}")
     if not manifest["full_policy"]:
         raise SilError(f"{policy_dir}: a bare-network export; the SIL flies the full deployable "

@@ -3,7 +3,7 @@
 One episode: reset the plant to a seeded initial state; each control step read the sensor state
 (angle wrapped, quantised as on the CAN link), ask the tier for a force (the firmware tier
 sends the frames and blocks for the answer with the same SEQ, failing after a wall-clock
-limit), then step physics ``control_substeps`` times. The episode ends on termination
+limit: long in lockstep, where only the simulator's clock counts), then step physics ``control_substeps`` times. The episode ends on termination
 (|x| > 3 m or a non-finite state: a failure) or after ``episode_steps`` (success judged on the
 final state, SPEC.md). Observation noise is off in SIL: the harness checks that the three
 implementations compute the same thing on the same inputs; noise would only be one more

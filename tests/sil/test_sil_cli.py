@@ -63,6 +63,9 @@ CASES = {
     "export.json is a list": lambda r, e, f, t: (
         [r, "--policy-dir", edited_export(e, t, replace=[1]), "--firmware", f],
         "not an export manifest"),
+    "export.json with a wrong prefix type": lambda r, e, f, t: (
+        [r, "--policy-dir", edited_export(e, t, prefix=5), "--firmware", f],
+        "not an export manifest"),
     "bare-network export": lambda r, e, f, t: (
         [r, "--policy-dir", edited_export(e, t, full_policy=False, system=None), "--firmware", f],
         "bare-network export"),
