@@ -143,3 +143,18 @@ def test_static_force_estimate_matches_mujoco_contact_forces_when_standing():
 @pytest.mark.parametrize("group, n", [("none", 0), ("kinematics", 48), ("contact", 64), ("both", 88)])
 def test_groups_have_the_sizes_of_table_3_2(group, n):
     assert len(QUADRUPED.augmentation_groups[group]) == n
+
+
+def test_torch_rendering_equals_numpy():
+    import torch
+
+    from plants.augment import torch_function
+
+    rng = np.random.default_rng(5)
+    state = np.zeros((200, N_IN))
+    state[:, Q0:Q0 + 12] = rng.uniform(-2.5, 2.5, (200, 12))
+    state[:, QP0:QP0 + 12] = rng.uniform(-2.5, 2.5, (200, 12))
+    state[:, TAU0:TAU0 + 12] = rng.uniform(-18, 18, (200, 12))
+    want = UNSCALED(state) * 1.0
+    got = torch_function(AUG_SYMBOLS, BOTH)(torch.tensor(state)).numpy()
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
