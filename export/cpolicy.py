@@ -125,7 +125,9 @@ class CPolicy:
 
     # -- building ----------------------------------------------------------------------------
     @classmethod
-    def build(cls, export_dir: Path, cc: str = HOST_CC, opt: str = "-O2") -> "CPolicy":
+    def build(cls, export_dir: Path, cc: str = HOST_CC, opt: str = "-O2",
+              defines: tuple[str, ...] = ()) -> "CPolicy":
+        """``defines``: -D flags for policy.c, e.g. POLICY_FUSED_MADD (an FMA target's math)."""
         export_dir = Path(export_dir)
         try:
             manifest = json.loads((export_dir / "export.json").read_text())
@@ -135,7 +137,7 @@ class CPolicy:
         shim = SHIM + (SHIM_FULL if manifest["full_policy"] else "")
         shim = shim.replace("PFXU_", p.upper() + "_").replace("PFX", p)
         sources = [(export_dir / f).read_bytes() for f in (f"{p}.c", f"{p}.h", f"{p}_vectors.h")]
-        cmd = [cc, opt, "-fPIC", "-shared", *WARNINGS]
+        cmd = [cc, opt, "-fPIC", "-shared", *WARNINGS, *(f"-D{d}" for d in defines)]
         key = hashlib.sha256(b"\0".join(sources + [shim.encode(), " ".join(cmd).encode()]))
         out = CACHE / key.hexdigest()[:16]
         lib_path = out / f"lib{p}.so"
@@ -145,7 +147,7 @@ class CPolicy:
             for f, text in zip((f"{p}.c", f"{p}.h", f"{p}_vectors.h"), sources):
                 (tmp / f).write_bytes(text)
             (tmp / "shim.c").write_text(shim)
-            res = subprocess.run(cmd + [f"{p}.c", "shim.c", "-o", f"lib{p}.so"], cwd=tmp,
+            res = subprocess.run(cmd + [f"{p}.c", "shim.c", "-o", f"lib{p}.so", "-lm"], cwd=tmp,
                                  capture_output=True, text=True)
             if res.returncode != 0:
                 raise ExportError(f"host build of {export_dir} failed: "

@@ -64,6 +64,11 @@ sil: firmware ## fly RUN's policy in MuJoCo: torch, in-process C and firmware ov
 	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --firmware $(FW_OUT)/host/firmware \
 		--episodes $(SIL_EPISODES) --out build/sil/$(notdir $(RUN)) $(SIL_ARGS)
 
+pil: firmware-m4 ## processor in the loop: RUN's Cortex-M4F firmware.elf under unicorn vs the C tier (SIL_EPISODES=20)
+	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --tiers c,pil \
+		--pil-elf $(FW_OUT)/m4/firmware.elf --episodes $(SIL_EPISODES) \
+		--out build/sil/$(notdir $(RUN))-pil $(SIL_ARGS)
+
 bench-sil: firmware ## SIL targets over 100 episodes (parity, 1 pp success, loop rates), then a 5-minute fuzz
 	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --firmware $(FW_OUT)/host/firmware \
 		--episodes 100 --bench --out build/sil/$(notdir $(RUN))-bench $(SIL_ARGS)
@@ -78,4 +83,4 @@ fw-policy:
 	@test -n "$(POLICY_DIR)" || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }
 	@test -f $(POLICY_DIR)/policy.c || $(PY) -m export $(RUN) --out $(POLICY_DIR)
 
-.PHONY: firmware firmware-m4 fuzz sil bench-sil fw-shim fw-policy
+.PHONY: firmware firmware-m4 fuzz sil pil bench-sil fw-shim fw-policy

@@ -6,6 +6,8 @@
     ... --faults       also run the fault-injection scenarios
     ... --no-spawn --interface slcan --channel /dev/ttyACM0@115200 --bitrate 500000
                        talk to a real board instead of starting the host firmware
+    ... --tiers c,pil --pil-elf build/firmware/<name>/m4/firmware.elf
+                       processor in the loop: the Cortex-M4F ELF under emulation (make pil)
 
 ``make sil`` / ``make bench-sil`` run this with RUN's export and host firmware.
 """
@@ -15,7 +17,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from sim.sil.harness import TIERS, SilConfig, fault_report, run_sil
+from sim.sil.harness import ALL_TIERS, TIERS, SilConfig, fault_report, run_sil
 from sim.sil.link import BusSpec, SilTimeout
 from sim.sil.report import check_targets, table
 
@@ -30,7 +32,8 @@ def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
     ap.add_argument("--episode-steps", type=int, help="default: the system's episode length")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tiers", default=",".join(TIERS), help="comma-separated subset of "
-                    + ",".join(TIERS))
+                    + ",".join(ALL_TIERS))
+    ap.add_argument("--pil-elf", type=Path, help="Cortex-M4F firmware.elf for the pil tier")
     ap.add_argument("--interface", default="slcan", help="python-can interface (slcan, socketcan)")
     ap.add_argument("--channel", help="python-can channel (default: the spawned firmware's)")
     ap.add_argument("--bitrate", type=int, help="bitrate of a real adapter")
@@ -47,7 +50,7 @@ def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
                     episode_steps=a.episode_steps, seed=a.seed, tiers=tuple(a.tiers.split(",")),
                     bus=BusSpec(a.interface, a.channel, a.bitrate),
                     firmware_timeout_ms=a.timeout_ms, answer_timeout_s=a.answer_timeout,
-                    out=a.out)
+                    out=a.out, pil_elf=a.pil_elf)
     return cfg, a
 
 
@@ -55,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg, args = parse(sys.argv[1:] if argv is None else argv)
     try:
         runs, rows = run_sil(cfg)
-    except (SilTimeout, FileNotFoundError, RuntimeError, ValueError) as exc:
+    except (SilTimeout, FileNotFoundError, RuntimeError, ValueError, OSError) as exc:
         print(f"sil: {exc}", file=sys.stderr)
         return 2
     print(f"SIL of {cfg.run_dir} ({cfg.episodes} episodes, seed {cfg.seed}, noise off, state "
@@ -67,10 +70,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"firmware round trip (3 frames out, 2 back): p50 {lat['p50']:.0f} us, p90 "
               f"{lat['p90']:.0f} us, p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us")
         print(f"frames: {fw.frames}")
+    pil = next((r for r in rows if r.name == "pil"), None)
+    if pil is not None:
+        from sim.sil.pil import report_lines
+
+        print("\n".join(report_lines(pil.pil, cfg.policy_dir)))
     if cfg.out is not None:
         print(f"wrote {cfg.out}/summary.json, trajectories.png"
               + (", can.blf" if "firmware" in cfg.tiers else ""))
     status = 0
+    if pil is not None and pil.c_bit_mismatches:
+        print(f"pil: {pil.c_bit_mismatches} steps differ from the in-process C", file=sys.stderr)
+        status = 1
     if args.faults:
         outcomes = fault_report(cfg)
         print("\nfault injection (firmware watchdog 50 ms):")

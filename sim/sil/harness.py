@@ -11,6 +11,9 @@ from sim.sil.tiers import CTier, FirmwareTier, TorchTier, load_c_policy, load_to
 from plants.systems import get_system
 
 TIERS = ("torch", "c", "firmware")
+"""the tiers a plain run flies"""
+ALL_TIERS = TIERS + ("pil",)
+"""pil: the Cortex-M4F ELF under emulation (sim/sil/pil.py, make pil)"""
 
 
 @dataclass
@@ -34,6 +37,8 @@ class SilConfig:
     """wall-clock limit for each answer of the firmware before the harness fails loudly"""
     out: Path | None = None
     """folder for summary.json, the CAN log (can.blf) and trajectories.png"""
+    pil_elf: Path | None = None
+    """the Cortex-M4F firmware.elf the pil tier runs (make firmware-m4 builds it)"""
 
 
 def open_firmware_tier(cfg: SilConfig, log_path: Path | None) -> FirmwareTier:
@@ -62,6 +67,8 @@ def run_sil(cfg: SilConfig):
     if cfg.out is not None:
         cfg.out.mkdir(parents=True, exist_ok=True)
     runs: dict[str, loop.TierRun] = {}
+    references = {}
+    """a tier's bit reference where it is not the plain in-process C"""
     for name in cfg.tiers:
         if name == "torch":
             tier = TorchTier(torch_policy)
@@ -69,8 +76,15 @@ def run_sil(cfg: SilConfig):
             tier = CTier(load_c_policy(cfg.policy_dir))
         elif name == "firmware":
             tier = open_firmware_tier(cfg, cfg.out / "can.blf" if cfg.out else None)
+        elif name == "pil":
+            from sim.sil.pil import PilTier, fma_reference
+
+            if cfg.pil_elf is None:
+                raise ValueError("the pil tier needs --pil-elf (make firmware-m4 builds it)")
+            references["pil"] = fma_reference(cfg.policy_dir)
+            tier = PilTier(cfg.pil_elf, system.control_dt())
         else:
-            raise ValueError(f"unknown tier {name!r}; choose from {TIERS}")
+            raise ValueError(f"unknown tier {name!r}; choose from {ALL_TIERS}")
         try:
             runs[name] = loop.run_tier(tier, system, initials, steps)
             if name == "firmware":
@@ -78,9 +92,14 @@ def run_sil(cfg: SilConfig):
                     "sent": dict(tier.link.stats.sent), "received": dict(tier.link.stats.received),
                     "rejected": dict(tier.link.stats.rejected),
                     "firmware_status": tier.link.last_status}
+            if name == "pil":
+                runs[name].extra["pil"] = tier.summary()
         finally:
             tier.close()
-    rows = report.summarize(runs, system, torch_policy, cpolicy)
+    if "pil" in runs:
+        runs["pil"].extra["pil"]["c_bit_mismatches_plain_host_c"] = loop.c_mismatches(
+            runs["pil"], cpolicy)
+    rows = report.summarize(runs, system, torch_policy, cpolicy, references)
     if cfg.out is not None:
         (cfg.out / "summary.json").write_text(json.dumps(
             {"run": str(cfg.run_dir), "episodes": cfg.episodes, "episode_steps": steps,

@@ -12,7 +12,9 @@ PARITY_ATOL = 1e-5
 """C (and firmware) action vs torch action on the same observation, in action units"""
 SUCCESS_SPREAD = 0.01
 """largest difference of any success rate between two tiers (1 percentage point)"""
-MIN_X_REAL_TIME = {"firmware": 10.0, "c": 100.0}
+MIN_X_REAL_TIME = {"firmware": 10.0, "c": 100.0, "pil": 10.0}
+BIT_EXACT_TIERS = ("firmware", "pil")
+"""tiers whose every command must equal the in-process C's bit for bit"""
 
 
 @dataclass
@@ -29,9 +31,15 @@ class TierSummary:
     c_bit_mismatches: int | None
     divergence: dict[str, float] | None
     frames: dict | None
+    pil: dict | None = None
+    """the pil tier's per-step instructions, cycle estimate and stack depth"""
 
 
-def summarize(runs: dict[str, loop.TierRun], system, torch_policy, cpolicy) -> list[TierSummary]:
+def summarize(runs: dict[str, loop.TierRun], system, torch_policy, cpolicy,
+              references: dict | None = None) -> list[TierSummary]:
+    """``references``: a tier's own bit reference where it is not ``cpolicy`` (pil: the C
+    built with the target's fused multiply-add)."""
+    references = references or {}
     scale = float(system.action_scale[0])
     out = []
     for name, run in runs.items():
@@ -42,11 +50,11 @@ def summarize(runs: dict[str, loop.TierRun], system, torch_policy, cpolicy) -> l
             steps_per_s=rate["steps_per_s"], x_real_time=rate["x_real_time"],
             latency_us=loop.latency_us(run),
             action_diff_to_torch=loop.torch_action_diff(run, torch_policy, scale),
-            c_bit_mismatches=(loop.c_mismatches(run, cpolicy)
-                              if cpolicy is not None and name == "firmware" else None),
+            c_bit_mismatches=(loop.c_mismatches(run, references.get(name, cpolicy))
+                              if cpolicy is not None and name in BIT_EXACT_TIERS else None),
             divergence=loop.divergence(run, runs["torch"]) if "torch" in runs and name != "torch"
             else None,
-            frames=run.extra.get("frames")))
+            frames=run.extra.get("frames"), pil=run.extra.get("pil")))
     return out
 
 
@@ -58,9 +66,10 @@ def check_targets(rows: list[TierSummary], *, rates: bool = True) -> list[str]:
         if r.name != "torch" and r.action_diff_to_torch > PARITY_ATOL:
             fails.append(f"{r.name}: action differs from torch by {r.action_diff_to_torch:.3g} "
                          f"> {PARITY_ATOL:g} on its own observations")
-    if "firmware" in by and by["firmware"].c_bit_mismatches:
-        fails.append(f"firmware: {by['firmware'].c_bit_mismatches} steps differ from the "
-                     "in-process C fed the same decoded values")
+    for name in BIT_EXACT_TIERS:
+        if name in by and by[name].c_bit_mismatches:
+            fails.append(f"{name}: {by[name].c_bit_mismatches} steps differ from the "
+                         "in-process C fed the same decoded values")
     names = list(by)
     for metric in rows[0].success:
         values = [by[n].success[metric] for n in names]

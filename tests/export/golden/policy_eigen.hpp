@@ -30,8 +30,12 @@ typedef union {
 
 /* a * b + c, fused where the FPU has it (one instruction, one rounding). GCC needs the builtin
  * (ISO C modes turn contraction off); clang contracts under the pragma (its builtin would call
- * libm's fmaf on bare metal). Without an FMA unit it is a plain multiply-add. */
-#if defined(__clang__)
+ * libm's fmaf on bare metal). Without an FMA unit it is a plain multiply-add. Define
+ * POLICY_FUSED_MADD to fuse on any compiler and target (libm's fmaf where there is no FMA unit):
+ * a host build that computes bit for bit what an FMA target computes (the SIL's pil tier). */
+#if defined(POLICY_FUSED_MADD)
+#define policy_MADD(a, b, c) __builtin_fmaf((a), (b), (c))
+#elif defined(__clang__)
 #pragma STDC FP_CONTRACT ON
 #define policy_MADD(a, b, c) ((a) * (b) + (c))
 #elif defined(__GNUC__) && defined(__ARM_FEATURE_FMA)

@@ -1,0 +1,502 @@
+"""Processor in the loop: the Cortex-M4F ``firmware.elf`` of ``make firmware-m4`` under unicorn.
+
+The image runs unmodified from its reset vector: startup.c copies .data, zeroes .bss and
+enables the FPU, hal_m4.c brings up the clocks, pins and bxCAN1, and main.c polls the firmware
+core. What the board adds is modelled here, register by register (RM0090): bxCAN1
+(sim/sil/bxcan.py), RCC and GPIOB as register files whose reset values the HAL reads back,
+and the Cortex-M4 system registers the firmware touches (CPACR, DEMCR, DWT_CTRL/CYCCNT).
+Any other peripheral access faults: nothing outside the model can be used silently.
+
+Time: the core clock is 16 MHz (the HSI after reset, which the firmware keeps). CYCCNT counts
+one cycle per executed instruction (a lower bound: the per-step cycle *estimate* below is the
+better figure) plus the simulated time that passes between control steps, during which the
+board would spin in its poll loop; the emulator skips that idle loop instead of running it.
+So the firmware's clock is simulated time, never the host's.
+
+One control step: the harness's SIM_STATE_POS, SIM_STATE_VEL and SIM_STEP frames arrive in
+receive FIFO 0 (exactly its depth of three), the CPU runs until ``fw_poll`` returns to
+``main``, and the bus takes what the firmware put in the transmit mailboxes. Per step the tier
+records executed instructions of that whole pass (frame handling, policy, answer; counted per
+translated block, not per instruction), cycles as an estimate (export.target.cycle_estimate's
+Cortex-M4 timings, per block) and the stack depth below the top of RAM's stack (painted).
+"""
+from __future__ import annotations
+
+import bisect
+import ctypes
+import hashlib
+import os
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from export.cpolicy import HOST_CC, REPO
+from export.target import TARGETS, cycle_estimate, disassembly
+from firmware.codec import Codec, Command, Mode
+from sim.sil.bxcan import BxCan, BxCanError, Frame
+from sim.sil.tiers import Answer
+
+CPU_HZ = 16_000_000
+FLASH = (0x08000000, 1024 * 1024)
+RAM = (0x20000000, 128 * 1024)
+CAN1 = 0x40006400
+RCC, GPIOB = 0x40023800, 0x40020400
+RCC_APB1ENR_CAN1 = 1 << 25
+RCC_RESET = {0x00: 0x00000083, 0x08: 0x24003010, 0x30: 0x00100000, 0x70: 0x0E000000}
+"""CR, PLLCFGR, AHB1ENR, BDCR-less: the reset values RM0090 6.3 gives (others 0)"""
+GPIOB_RESET = {0x00: 0x00000280, 0x08: 0x000000C0, 0x0C: 0x00000100}
+"""MODER, OSPEEDR, PUPDR of port B after reset (RM0090 8.4: PB3/PB4 are the debug pins)"""
+CPACR, DEMCR = 0xE000ED88, 0xE000EDFC
+DWT_CTRL, DWT_CYCCNT = 0xE0001000, 0xE0001004
+SLICE_LIMIT = 2_000_000
+"""blocks one slice may run before the PIL gives up (boot runs the policy self-test)"""
+PAINT = 0xA5
+M4 = TARGETS["cortex-m4f"]
+CACHE = REPO / "build" / "pil"
+
+
+class PilError(RuntimeError):
+    """The firmware under emulation did something the board model cannot follow."""
+
+
+class _Registers:
+    """A peripheral without behaviour the firmware depends on: stored registers, reset values."""
+
+    def __init__(self, name: str, reset: dict[int, int]):
+        self.name, self.regs = name, dict(reset)
+
+    def read(self, off: int) -> int:
+        return self.regs.get(off, 0)
+
+    def write(self, off: int, value: int) -> None:
+        self.regs[off] = value & 0xFFFFFFFF
+
+
+@dataclass
+class StepStats:
+    instructions: list[int] = field(default_factory=list)
+    cycles_low: list[int] = field(default_factory=list)
+    cycles_high: list[int] = field(default_factory=list)
+    stack_bytes: list[int] = field(default_factory=list)
+
+    def add(self, n: int, low: int, high: int, stack: int) -> None:
+        self.instructions.append(n)
+        self.cycles_low.append(low)
+        self.cycles_high.append(high)
+        self.stack_bytes.append(stack)
+
+    def summary(self) -> dict:
+        if not self.instructions:
+            return {}
+        ins = np.asarray(self.instructions)
+        return {"steps": len(ins), "instructions": {"min": int(ins.min()), "mean": float(ins.mean()),
+                                                    "max": int(ins.max())},
+                "cycles_estimate": {"low_min": int(min(self.cycles_low)),
+                                    "high_max": int(max(self.cycles_high))},
+                "stack_bytes_max": int(max(self.stack_bytes))}
+
+
+class _Trace(ctypes.Structure):
+    """pil_trace.c's counters and the tables they are summed from."""
+
+    _i64p = ctypes.POINTER(ctypes.c_int64)
+    _fields_ = [("base", ctypes.c_uint32), ("n_half", ctypes.c_uint32),
+                ("cum_n", _i64p), ("cum_lo", _i64p), ("cum_hi", _i64p), ("pen_lo", _i64p),
+                ("pen_hi", _i64p), ("insns", ctypes.c_uint64), ("s_blocks", ctypes.c_uint64),
+                ("s_insns", ctypes.c_uint64), ("s_lo", ctypes.c_uint64), ("s_hi", ctypes.c_uint64),
+                ("block_limit", ctypes.c_uint64), ("prev_end", ctypes.c_uint32),
+                ("outside", ctypes.c_uint32), ("stop", ctypes.c_void_p)]
+
+    @classmethod
+    def attach(cls, uc, base: int, tables: dict[str, np.ndarray]) -> "_Trace":
+        from unicorn import UC_HOOK_BLOCK
+        from unicorn.unicorn_py3.unicorn import uclib
+
+        t = cls()
+        t.tables = {k: np.ascontiguousarray(v, dtype=np.int64) for k, v in tables.items()}
+        for k, v in t.tables.items():
+            setattr(t, k, v.ctypes.data_as(cls._i64p))
+        t.base, t.n_half = base, len(t.tables["cum_n"]) - 1
+        t.block_limit = SLICE_LIMIT
+        t.stop = ctypes.cast(uclib.uc_emu_stop, ctypes.c_void_p).value
+        t.lib, t.handle = _trace_lib(), ctypes.c_size_t()
+        hook = ctypes.cast(t.lib.pil_block_hook, ctypes.c_void_p)
+        status = uclib.uc_hook_add(uc._uch, ctypes.byref(t.handle), UC_HOOK_BLOCK, hook,
+                                   ctypes.cast(ctypes.pointer(t), ctypes.c_void_p), 1, 0)
+        if status != 0:
+            raise PilError(f"unicorn refused the block hook (error {status})")
+        return t
+
+    def start_slice(self) -> None:
+        self.s_blocks = self.s_insns = self.s_lo = self.s_hi = 0
+        self.prev_end = self.outside = 0
+
+
+def _trace_lib() -> ctypes.CDLL:
+    """pil_trace.c as a shared library, built once per source and compiler command."""
+    src = Path(__file__).with_name("pil_trace.c")
+    cmd = [HOST_CC, "-O2", "-fPIC", "-shared", "-std=c99", "-Wall", "-Wextra", "-Wpedantic",
+           "-Werror"]
+    key = hashlib.sha256(src.read_bytes() + " ".join(cmd).encode()).hexdigest()[:16]
+    lib = CACHE / key / "libpiltrace.so"
+    if not lib.is_file():
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        tmp = lib.with_suffix(f".{os.getpid()}.tmp")
+        res = subprocess.run(cmd + [str(src), "-o", str(tmp)], capture_output=True, text=True)
+        if res.returncode != 0:
+            raise PilError(f"building {src.name} failed: "
+                           f"{(res.stderr or res.stdout).strip().splitlines()[0]}")
+        os.replace(tmp, lib)
+    return ctypes.CDLL(str(lib))
+
+
+class Board:
+    """An STM32F405 running ``elf``: flash, RAM, the modelled peripherals, the clock."""
+
+    def __init__(self, elf: Path):
+        import unicorn
+        from elftools.elf.elffile import ELFFile
+        from unicorn import arm_const
+
+        self.elf = Path(elf).resolve()
+        if not self.elf.is_file():
+            raise FileNotFoundError(f"{elf}: no firmware ELF; build it with make firmware-m4")
+        self.uc = unicorn.Uc(unicorn.UC_ARCH_ARM, unicorn.UC_MODE_THUMB | unicorn.UC_MODE_MCLASS)
+        self.uc.ctl_set_cpu_model(getattr(arm_const, M4.unicorn_cpu))
+        self.arm = arm_const
+        self.uc.mem_map(*FLASH, unicorn.UC_PROT_READ | unicorn.UC_PROT_EXEC)
+        self.uc.mem_map(*RAM)
+        self.symbols: dict[str, int] = {}
+        with open(self.elf, "rb") as f:
+            ef = ELFFile(f)
+            for seg in ef.iter_segments():
+                if seg["p_type"] == "PT_LOAD" and seg["p_filesz"]:  # .data's load image too
+                    self.uc.mem_write(seg["p_paddr"], seg.data())
+            for sym in ef.get_section_by_name(".symtab").iter_symbols():
+                if sym.name:
+                    self.symbols[sym.name] = sym["st_value"]
+        self.can = BxCan(apb1_hz=CPU_HZ)
+        self.rcc = _Registers("RCC", RCC_RESET)
+        self.gpiob = _Registers("GPIOB", GPIOB_RESET)
+        self.scs = _Registers("SCS", {})
+        self.dwt_ctrl, self._cyc_base, self._cyc_frozen = 0x40000000, 0, 0
+        self._map(CAN1, 0x400, self._can_read, self._can_write)
+        self._map(RCC, 0x400, self.rcc.read, self.rcc.write)
+        self._map(GPIOB, 0x400, self.gpiob.read, self.gpiob.write)
+        self._map(0xE000E000, 0x1000, self.scs.read, self.scs.write)
+        self._map(0xE0001000, 0x1000, self._dwt_read, self._dwt_write)
+
+        self.dis = disassembly(self.elf)
+        self._addrs = sorted(a for a in self.dis if FLASH[0] <= a < FLASH[0] + FLASH[1])
+        self.idle_cycles = 0
+        self._trace = _Trace.attach(self.uc, FLASH[0], self._tables())
+        self.stack_top = self.symbols["_estack"]
+        self.stack_bottom = self.symbols.get("_sstack", self.stack_top - 0x1000)
+        self.poll_return = self._call_return("main", "fw_poll")
+        self._loop_branch, self.loop_head = self._loop_back(self.poll_return)
+
+    # -- memory map ----------------------------------------------------------------------------
+    def _map(self, base: int, size: int, read, write) -> None:
+        """MMIO for [base, base + size); unicorn maps whole 4 KiB pages, so peripherals that
+        share a page are dispatched by address and the rest of the page faults."""
+        page = base & ~0xFFF
+        handlers = getattr(self, "_pages", None)
+        if handlers is None:
+            handlers = self._pages = {}
+        if page not in handlers:
+            handlers[page] = []
+            self.uc.mmio_map(page, 0x1000, self._mmio_read, page, self._mmio_write, page)
+        handlers[page].append((base - page, size, read, write))
+
+    def _lookup(self, page: int, off: int):
+        for start, size, read, write in self._pages[page]:
+            if start <= off < start + size:
+                return off - start, read, write
+        raise PilError(f"access to unmodelled peripheral address 0x{page + off:08X} at pc "
+                       f"0x{self.uc.reg_read(self.arm.UC_ARM_REG_PC):08X}")
+
+    def _mmio_read(self, uc, off, size, page):
+        reg, read, _ = self._lookup(page, off)
+        return (read(reg & ~3) >> (8 * (reg & 3))) & ((1 << (8 * size)) - 1)
+
+    def _mmio_write(self, uc, off, size, value, page):
+        reg, _, write = self._lookup(page, off)
+        if size != 4 or reg & 3:
+            raise PilError(f"{size}-byte write to 0x{page + off:08X}: only word accesses modelled")
+        write(reg, value)
+
+    def _can_read(self, off: int) -> int:
+        return self.can.read(off) if self._can_clocked() else 0
+
+    def _can_write(self, off: int, value: int) -> None:
+        if self._can_clocked():  # an unclocked peripheral ignores writes
+            self.can.write(off, value)
+
+    def _can_clocked(self) -> bool:
+        return bool(self.rcc.read(0x40) & RCC_APB1ENR_CAN1)
+
+    # -- clock ----------------------------------------------------------------------------------
+    def cycles(self) -> int:
+        """Core cycles since reset: idle (simulated) time plus one per executed instruction."""
+        return self.idle_cycles + self._trace.insns
+
+    def _cyccnt_running(self) -> bool:
+        return bool(self.scs.read(DEMCR - 0xE000E000) & (1 << 24)) and bool(self.dwt_ctrl & 1)
+
+    def _dwt_read(self, off: int) -> int:
+        if off == DWT_CTRL - 0xE0001000:
+            return self.dwt_ctrl
+        if off == DWT_CYCCNT - 0xE0001000:
+            return ((self.cycles() - self._cyc_base) if self._cyccnt_running()
+                    else self._cyc_frozen) & 0xFFFFFFFF
+        return 0
+
+    def _dwt_write(self, off: int, value: int) -> None:
+        if off == DWT_CTRL - 0xE0001000:
+            if self._cyccnt_running() and not value & 1:
+                self._cyc_frozen = self._dwt_read(4)
+            elif not self._cyccnt_running() and value & 1:
+                self._cyc_base = self.cycles() - self._cyc_frozen
+            self.dwt_ctrl = (self.dwt_ctrl & ~1) | (value & 1)
+        elif off == DWT_CYCCNT - 0xE0001000:
+            self._cyc_frozen = value
+            self._cyc_base = self.cycles() - value
+
+    # -- execution -----------------------------------------------------------------------------
+    def _tables(self) -> dict[str, np.ndarray]:
+        """Per-halfword prefix sums over the image, so that a block's instruction count and
+        cycle estimate are two lookups (pil_trace.c): instruction starts, and each
+        instruction's cycles from export.target.cycle_estimate, alone and the extra of a taken
+        branch (keyed by the address where the instruction ends)."""
+        n = (self._addrs[-1] + 4 - FLASH[0]) // 2 + 1
+        starts, lo, hi = np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64)
+        pen_lo, pen_hi = np.zeros(n + 1, np.int64), np.zeros(n + 1, np.int64)
+        for a, nxt in zip(self._addrs, self._addrs[1:] + [self._addrs[-1] + 4]):
+            i = (a - FLASH[0]) // 2
+            b_lo, b_hi = cycle_estimate([a], self.dis, M4)
+            t_lo, t_hi = cycle_estimate([a, a], self.dis, M4)  # [a, a]: a taken branch to a
+            starts[i], lo[i], hi[i] = 1, b_lo, b_hi
+            e = (nxt - FLASH[0]) // 2
+            pen_lo[e], pen_hi[e] = t_lo - 2 * b_lo, t_hi - 2 * b_hi
+        cum = lambda v: np.concatenate([[0], np.cumsum(v)])  # noqa: E731
+        return {"cum_n": cum(starts), "cum_lo": cum(lo), "cum_hi": cum(hi), "pen_lo": pen_lo,
+                "pen_hi": pen_hi}
+
+    def _call_return(self, caller: str, callee: str) -> int:
+        """The address after ``bl callee`` in ``caller``: where one pass of the loop ends."""
+        start = self.symbols[caller] & ~1
+        for addr in self._addrs[bisect.bisect_left(self._addrs, start):]:
+            mnem, ops = self.dis[addr]
+            if mnem.startswith("bl") and f"<{callee}>" in ops:
+                return addr + 4
+            if addr > start + 0x400:
+                break
+        raise PilError(f"{self.elf}: no call of {callee} in {caller}")
+
+    def _loop_back(self, addr: int) -> tuple[tuple[int, int], int]:
+        """The unconditional branch at ``addr`` that closes the main loop: (its block, its
+        target). unicorn cannot start at its own stop address, so a pass begins by taking this
+        branch in Python (counted like any executed block)."""
+        mnem, ops = self.dis[addr]
+        nxt = self._addrs[bisect.bisect_right(self._addrs, addr)]
+        if mnem.split(".")[0] != "b":
+            raise PilError(f"{self.elf}: main loop not recognised ({mnem} {ops} after fw_poll)")
+        return (addr, nxt - addr), int(ops.split()[0], 16)
+
+    def run(self, begin: int) -> tuple[int, int, int, int]:
+        """Run from ``begin`` until the main loop's ``fw_poll`` returns; (instructions,
+        cycles low, cycles high, stack bytes) of that slice."""
+        sp = self.uc.reg_read(self.arm.UC_ARM_REG_SP)
+        self.uc.mem_write(self.stack_bottom, bytes([PAINT]) * (sp - self.stack_bottom))
+        t = self._trace
+        t.start_slice()
+        if begin == self.poll_return:  # the loop's branch back, taken here (see _loop_back)
+            (addr, size), begin = self._loop_branch, self.loop_head
+            i, j = (addr - FLASH[0]) // 2, (addr + size - FLASH[0]) // 2
+            tab = t.tables
+            t.s_insns, t.prev_end = int(tab["cum_n"][j] - tab["cum_n"][i]), addr + size
+            t.s_lo, t.s_hi = int(tab["cum_lo"][j] - tab["cum_lo"][i]), int(tab["cum_hi"][j] - tab["cum_hi"][i])
+            t.insns += t.s_insns
+        try:
+            self.uc.emu_start(begin | 1, self.poll_return)
+        except BxCanError as exc:
+            raise PilError(f"{exc} (pc 0x{self.uc.reg_read(self.arm.UC_ARM_REG_PC):08X})") from None
+        except PilError:
+            raise
+        except Exception as exc:  # a unicorn fault: unmapped access, invalid instruction
+            raise PilError(f"firmware fault at pc 0x{self.uc.reg_read(self.arm.UC_ARM_REG_PC):08X}"
+                           f": {exc}") from None
+        pc = self.uc.reg_read(self.arm.UC_ARM_REG_PC)
+        if t.outside:
+            raise PilError(f"firmware executed outside its flash image at 0x{t.outside:08X}")
+        if pc != self.poll_return:
+            raise PilError(f"firmware did not return to the poll loop within {SLICE_LIMIT} "
+                           f"blocks (pc 0x{pc:08X})")
+        low, high = t.s_lo, t.s_hi
+        if t.prev_end != self.poll_return:  # the return into main is a taken branch
+            e = (t.prev_end - FLASH[0]) // 2
+            low, high = low + int(t.tables["pen_lo"][e]), high + int(t.tables["pen_hi"][e])
+        painted = bytes(self.uc.mem_read(self.stack_bottom, sp - self.stack_bottom))
+        lowest = self.stack_bottom + len(painted) - len(painted.lstrip(bytes([PAINT])))
+        return int(t.s_insns), int(low), int(high), self.stack_top - lowest
+
+    @property
+    def reset_pc(self) -> int:
+        return int.from_bytes(self.uc.mem_read(FLASH[0] + 4, 4), "little") & ~1
+
+    def boot(self) -> tuple[int, int, int, int]:
+        """Reset: SP and PC from the vector table (flash is aliased at 0 when BOOT0 is low),
+        then run until the main loop's first pass is done."""
+        sp = int.from_bytes(self.uc.mem_read(FLASH[0], 4), "little")
+        self.uc.reg_write(self.arm.UC_ARM_REG_SP, sp)
+        result = self.run(self.reset_pc)
+        self._check_bring_up()
+        return result
+
+    def _check_bring_up(self) -> None:
+        """What the board needs from the startup code and HAL before a frame can flow."""
+        problems = []
+        if (self.scs.read(CPACR - 0xE000E000) >> 20) & 0xF != 0xF:
+            problems.append("FPU not enabled (CPACR CP10/CP11)")
+        if not self._can_clocked():
+            problems.append("CAN1 clock off (RCC_APB1ENR.CAN1EN)")
+        moder, afrh = self.gpiob.read(0x00), self.gpiob.read(0x24)
+        if (moder >> 16) & 0xF != 0xA or afrh & 0xFF != 0x99:
+            problems.append("PB8/PB9 not on AF9 (CAN1_RX/TX)")
+        if not self.can.on_bus():
+            problems.append(f"bxCAN not in normal mode ({self.can.mode})")
+        if problems:
+            raise PilError(f"{self.elf}: board bring-up incomplete: " + "; ".join(problems))
+
+    def step(self, frames: list[Frame], idle_s: float) -> tuple[list[Frame], tuple]:
+        """``idle_s`` of simulated time pass, the frames arrive, the firmware runs one pass of
+        its loop; (frames it sent, slice figures)."""
+        self.idle_cycles += int(round(idle_s * CPU_HZ))
+        for frame in frames:
+            self.can.receive(frame)
+        figures = self.run(self.poll_return)
+        return self.can.transmit(), figures
+
+
+class PilTier:
+    """The firmware ELF under emulation, spoken to in CAN frames like the firmware tier."""
+
+    name = "pil"
+
+    def __init__(self, elf: Path, control_dt: float):
+        self.board = Board(elf)
+        self.codec = Codec()
+        self.dt = control_dt
+        self.seq = 0
+        self.sim_time_s = 0.0
+        self.stats = StepStats()
+        self.boot = self.board.boot()
+        self.frames_out: list = []
+
+    def _exchange(self, messages, idle_s: float) -> list:
+        frames = [Frame(m.arbitration_id, bytes(m.data), m.is_extended_id) for m in messages]
+        out, figures = self.board.step(frames, idle_s)
+        decoded = [self.codec.decode(_message(f)) for f in out]
+        return decoded, figures
+
+    def _mode_command(self, command: Command, want: set[int]) -> dict:
+        decoded, _ = self._exchange([self.codec.command_frame(command)], 0.0)
+        status = next((d.signals for d in decoded if d.name == "FW_STATUS"), None)
+        if status is None or status["MODE"] not in want:
+            raise PilError(f"firmware under emulation answered {command.name} with "
+                           f"{status or 'nothing'}")
+        return status
+
+    def reset(self) -> None:
+        status = self._mode_command(Command.ENABLE, {Mode.RUNNING, Mode.FAULT})
+        if status["MODE"] != Mode.RUNNING:
+            raise PilError(f"firmware refuses to run: mode FAULT, faults 0x{status['FAULTS']:02X}"
+                           " (0x20: the policy self-test failed)")
+
+    def end_episode(self) -> None:
+        self._mode_command(Command.DISABLE, {Mode.DISABLED, Mode.FAULT})
+
+    def act(self, sensor: np.ndarray, state_q: np.ndarray) -> Answer:
+        self.seq = (self.seq + 1) & 0xFFFF
+        self.sim_time_s += self.dt
+        msgs = self.codec.state_frames(self.seq, sensor) + [
+            self.codec.step_frame(self.seq, int(round(self.sim_time_s * 1e6)))]
+        decoded, figures = self._exchange(msgs, self.dt)
+        self.stats.add(*figures)
+        action = next((d for d in decoded if d.name == "FW_ACTION" and d.signals["SEQ"] == self.seq),
+                      None)
+        status = next((d for d in decoded if d.name == "FW_STATUS" and d.signals["SEQ"] == self.seq),
+                      None)
+        if action is None or status is None:
+            raise PilError(f"no FW_ACTION and FW_STATUS for SEQ {self.seq} from the emulated "
+                           f"firmware (got {[d.name for d in decoded]})")
+        return Answer(np.float32(action.signals["FORCE"]), int(action.signals["FAULTS"]))
+
+    def summary(self) -> dict:
+        b = self.board
+        return {"elf": str(b.elf), "boot_instructions": self.boot[0],
+                "bitrate": b.can.bitrate, "sample_point": b.can.sample_point,
+                "frames_sent": b.can.sent, "frames_dropped": dict(b.can.dropped),
+                **self.stats.summary()}
+
+    def close(self) -> None:
+        pass
+
+
+def _message(frame: Frame):
+    import can
+
+    return can.Message(arbitration_id=frame.id, data=frame.data, is_extended_id=frame.extended,
+                       is_remote_frame=frame.remote, dlc=frame.length)
+
+
+def policy_instructions(policy_dir: Path) -> dict | None:
+    """policy_step's own instruction count from the export's cost report (report.json of
+    ``python -m export RUN --out DIR``), None when it was exported without one."""
+    import json
+
+    try:
+        report = json.loads((Path(policy_dir) / "report.json").read_text())
+        return report["targets"][M4.name]["instructions_per_step"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def report_lines(summary: dict, policy_dir: Path) -> list[str]:
+    """What ``make pil`` prints under the table."""
+    ins, cyc = summary["instructions"], summary["cycles_estimate"]
+    own = policy_instructions(policy_dir)
+    own_text = (f"min {own['min']}, mean {own['mean']:.0f}, max {own['max']} (export report, "
+                f"{own['inputs']} states)" if own else "not in the export report (exported "
+                "with --no-cost?)")
+    return [f"pil: {Path(summary['elf']).name} under unicorn (Cortex-M4), bxCAN at "
+            f"{summary['bitrate'] / 1000:.0f} kbit/s, sample point {summary['sample_point']:.1%}, "
+            f"boot {summary['boot_instructions']} instructions",
+            f"  instructions per firmware step (3 frames in, policy, 2 frames out), "
+            f"{summary['steps']} steps: min {ins['min']}, mean {ins['mean']:.0f}, max {ins['max']}",
+            f"  policy_step alone: {own_text}",
+            f"  cycles per firmware step, ESTIMATE (TRM timings, zero wait states): "
+            f"{cyc['low_min']} to {cyc['high_max']}",
+            f"  worst stack depth seen: {summary['stack_bytes_max']} B; frames sent "
+            f"{summary['frames_sent']}, dropped {summary['frames_dropped']}",
+            "  C bit diffs of pil: against the in-process C with fused multiply-adds "
+            "(POLICY_FUSED_MADD: fmaf, as the M4F's VFMA); the plain host C (no FMA) differs "
+            f"in {summary.get('c_bit_mismatches_plain_host_c', '?')} steps"]
+
+
+def fma_reference(policy_dir: Path):
+    """The in-process C built to compute as the Cortex-M4F does: every multiply-add fused
+    (VFMA there, fmaf here), the policy's <PREFIX>_FUSED_MADD switch (export/fastmath.py)."""
+    import json
+
+    from export.cpolicy import CPolicy
+
+    policy_dir = Path(policy_dir)
+    prefix = json.loads((policy_dir / "export.json").read_text())["prefix"]
+    macro = f"{prefix.upper()}_FUSED_MADD"
+    if macro not in (policy_dir / f"{prefix}.c").read_text():
+        raise ValueError(f"{policy_dir}: exported before {macro} existed; export it again "
+                         "(python -m export RUN --out DIR)")
+    return CPolicy.build(policy_dir, defines=(macro,))
