@@ -94,6 +94,7 @@ def run_sil(cfg: SilConfig):
                     "firmware_status": tier.link.last_status}
             if name == "pil":
                 runs[name].extra["pil"] = tier.summary()
+                runs[name].extra["pil_steps"] = tier.stats  # per step, not in summary.json
         finally:
             tier.close()
     if "pil" in runs:

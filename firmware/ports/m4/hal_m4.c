@@ -157,6 +157,6 @@ int fw_hal_recv(fw_frame_t *frame)
     }
     unpack_word(CAN_RDL0R, &frame->data[0]);
     unpack_word(CAN_RDH0R, &frame->data[4]);
-    CAN_RF0R |= 1u << 5;  /* RFOM0: release the FIFO entry */
+    CAN_RF0R = 1u << 5;  /* RFOM0: release the entry (a |= would clear FULL0/FOVR0: rc_w1) */
     return 1;
 }

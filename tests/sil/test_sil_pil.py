@@ -1,0 +1,87 @@
+"""The pil tier: the Cortex-M4F firmware.elf of make firmware-m4, unmodified, under unicorn with
+the bxCAN register model, flown in the SIL loop against the in-process C."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from firmware.codec import Codec, Fault, Mode
+from plants.systems import get_system
+from sim.sil.harness import SilConfig, run_sil
+from sim.sil.pil import PilTier, _message
+from tests.firmware.conftest import make
+
+
+@pytest.fixture(scope="module")
+def pil_elf(sil_export, tmp_path_factory):
+    if shutil.which("arm-none-eabi-gcc") is None:
+        pytest.skip("arm-none-eabi-gcc not installed")
+    build = tmp_path_factory.mktemp("pil_fw")
+    make("firmware-m4", POLICY_DIR=str(sil_export), FW_BUILD=str(build))
+    return build / sil_export.name / "m4/firmware.elf"
+
+
+def test_pil_flies_bit_identical_to_c(sil_run_dir, sil_export, pil_elf, tmp_path):
+    """Three short episodes: every pil command equals the in-process C (with the M4F's fused
+    multiply-adds) bit for bit, no fault; each step's figures are plausible: a firmware step
+    (three CRC-checked frames, the policy, two answers) runs policy_step's own instructions
+    (counted on the same ELF by export.emulate, same state) plus a frame-handling share of
+    2,000 to 8,000 (about 4,000: the bitwise CRC-8 of five frames), the cycle estimate is at
+    least one cycle per instruction, the deepest stack seen lies within GCC's static worst
+    case, and exactly the answers the protocol asks for left the mailboxes."""
+    episodes, steps = 3, 120
+    cfg = SilConfig(run_dir=sil_run_dir, policy_dir=sil_export, episodes=episodes,
+                    episode_steps=steps, tiers=("c", "pil"), pil_elf=pil_elf, out=tmp_path)
+    runs, rows = run_sil(cfg)
+    pil = next(r for r in rows if r.name == "pil")
+    assert pil.c_bit_mismatches == 0
+    assert all(not e.faults.any() for e in runs["pil"].episodes)
+    s = pil.pil
+    assert s["steps"] == pil.steps
+    per_step = runs["pil"].extra["pil_steps"].instructions
+    episode = runs["pil"].episodes[0]
+    scale = float(get_system("cartpole").action_scale[0])
+    own = policy_step_instructions(pil_elf, episode.inputs[:20], episode.prev_actions(scale)[:20])
+    overhead = np.asarray(per_step[: len(own)]) - own
+    assert 2_000 < overhead.min() and overhead.max() < 8_000, overhead
+    assert s["cycles_estimate"]["low_min"] >= s["instructions"]["min"]
+    bound = json.loads((pil_elf.parent / "report.json").read_text())["stack_worst_bytes"]
+    assert 0 < s["stack_bytes_max"] <= bound
+    assert s["frames_dropped"] == {"not_accepted": 0, "overrun": 0, "not_on_bus": 0}
+    assert s["frames_sent"] == 2 * pil.steps + 2 * episodes  # per step 2, enable/disable 1 each
+    assert s["bitrate"] == 500_000
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [t["name"] for t in summary["tiers"]] == ["c", "pil"]
+
+
+def policy_step_instructions(elf, states, prev_actions) -> np.ndarray:
+    """policy_step alone on the firmware ELF (export.emulate, the export report's method)."""
+    from export.emulate import SCRATCH, Machine
+    from export.target import TARGETS
+
+    m = Machine(elf, TARGETS["cortex-m4f"])
+    counts = []
+    for state, prev in zip(states, prev_actions):
+        m.write_floats(SCRATCH, [prev])
+        m.write_floats(SCRATCH + 0x40, state)
+        counts.append(m.call("policy_step", SCRATCH, SCRATCH + 0x40, SCRATCH + 0x80).instructions)
+    return np.asarray(counts)
+
+
+def test_pil_watchdog_counts_simulated_time(pil_elf):
+    """The firmware's clock is simulated time: after enable, 49 ms without a state pass
+    quietly; 2 ms more and the 50 ms watchdog sends the safe action with TIMEOUT and goes to
+    FAULT, at the same simulated instant on every run."""
+    tier = PilTier(pil_elf, 1 / 60)
+    tier.reset()
+    codec = Codec()
+    sent, _ = tier.board.step([], 0.049)
+    assert sent == []
+    sent, _ = tier.board.step([], 0.002)
+    decoded = {d.name: d.signals for d in (codec.decode(_message(f)) for f in sent)}
+    assert decoded["FW_ACTION"]["FAULTS"] & Fault.TIMEOUT
+    assert np.float32(decoded["FW_ACTION"]["FORCE"]) == 0.0
+    assert decoded["FW_STATUS"]["MODE"] == Mode.FAULT
