@@ -100,6 +100,8 @@ class BxCan:
         self.dropped = {"not_accepted": 0, "overrun": 0, "not_on_bus": 0}
         """frames from the bus that reached no FIFO, by reason"""
         self.sent = 0
+        self._matches: dict[tuple, tuple[int, int] | None] = {}
+        """_match per (id, extended, remote), emptied by any filter register write"""
         self._reset_core()
 
     def _reset_core(self) -> None:
@@ -133,7 +135,10 @@ class BxCan:
         if not self.on_bus() or self.fmr & FINIT:
             self.dropped["not_on_bus"] += 1
             return False
-        match = self._match(frame)
+        key = (frame.id, frame.extended, frame.remote)
+        if key not in self._matches:
+            self._matches[key] = self._match(frame)
+        match = self._matches[key]
         if match is None:
             self.dropped["not_accepted"] += 1
             return False
@@ -258,7 +263,13 @@ class BxCan:
                 self.btr = value & 0xC37F03FF
         elif TX_BASE <= off < TX_BASE + 0x10 * N_MAILBOXES:
             self._write_mailbox(*divmod(off - TX_BASE, 0x10), value)
-        elif off == FMR:
+        elif off >= FMR:
+            self._matches.clear()
+            self._write_filters(off, value)
+        # ESR's writable LEC field and reserved offsets: nothing the model depends on
+
+    def _write_filters(self, off: int, value: int) -> None:
+        if off == FMR:
             self.fmr = (self.fmr & ~0x3F01) | (value & 0x3F01)
         elif off in (FM1R, FS1R, FFA1R, FA1R):
             v = value & 0x0FFFFFFF
@@ -275,7 +286,6 @@ class BxCan:
             # RM0090: a bank's registers change only while it is inactive or in filter init
             if not (self.fa1r >> bank) & 1 or self.fmr & FINIT:
                 self.filters[bank][reg // 4] = value
-        # ESR's writable LEC field and reserved offsets: nothing the model depends on
 
     def _write_mcr(self, value: int) -> None:
         if value & RESET:

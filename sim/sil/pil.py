@@ -182,6 +182,9 @@ class Board:
         self.gpiob = _Registers("GPIOB", GPIOB_RESET)
         self.scs = _Registers("SCS", {})
         self.dwt_ctrl, self._cyc_base, self._cyc_frozen = 0x40000000, 0, 0
+        self._pages: dict[int, list] = {}
+        self._callbacks: list = []
+        self._error: Exception | None = None
         self._map(CAN1, 0x400, self._can_read, self._can_write)
         self._map(RCC, 0x400, self.rcc.read, self.rcc.write)
         self._map(GPIOB, 0x400, self.gpiob.read, self.gpiob.write)
@@ -200,32 +203,56 @@ class Board:
     # -- memory map ----------------------------------------------------------------------------
     def _map(self, base: int, size: int, read, write) -> None:
         """MMIO for [base, base + size); unicorn maps whole 4 KiB pages, so peripherals that
-        share a page are dispatched by address and the rest of the page faults."""
+        share a page are dispatched by address and the rest of the page faults. The callbacks
+        are registered with unicorn's C API directly: the binding's wrappers would double the
+        cost of the ~30 register accesses of each control step."""
+        from unicorn.unicorn_py3.unicorn import MMIO_READ_CFUNC, MMIO_WRITE_CFUNC, uclib
+
         page = base & ~0xFFF
-        handlers = getattr(self, "_pages", None)
-        if handlers is None:
-            handlers = self._pages = {}
-        if page not in handlers:
-            handlers[page] = []
-            self.uc.mmio_map(page, 0x1000, self._mmio_read, page, self._mmio_write, page)
-        handlers[page].append((base - page, size, read, write))
+        if page in self._pages:
+            self._pages[page].append((base - page, size, read, write))
+            return
+        handlers = self._pages[page] = [(base - page, size, read, write)]
 
-    def _lookup(self, page: int, off: int):
-        for start, size, read, write in self._pages[page]:
-            if start <= off < start + size:
-                return off - start, read, write
-        raise PilError(f"access to unmodelled peripheral address 0x{page + off:08X} at pc "
-                       f"0x{self.uc.reg_read(self.arm.UC_ARM_REG_PC):08X}")
+        def find(off: int):
+            for start, n, rd, wr in handlers:
+                if start <= off < start + n:
+                    return off - start, rd, wr
+            raise PilError(f"access to unmodelled peripheral address 0x{page + off:08X} at pc "
+                           f"0x{self.uc.reg_read(self.arm.UC_ARM_REG_PC):08X}")
 
-    def _mmio_read(self, uc, off, size, page):
-        reg, read, _ = self._lookup(page, off)
-        return (read(reg & ~3) >> (8 * (reg & 3))) & ((1 << (8 * size)) - 1)
+        def on_read(_uch, off, size, _ud):
+            try:
+                reg, rd, _ = find(off)
+                return (rd(reg & ~3) >> (8 * (reg & 3))) & ((1 << (8 * size)) - 1)
+            except Exception as exc:  # noqa: BLE001 - handed to run(), which raises it
+                self._fail(exc)
+                return 0
 
-    def _mmio_write(self, uc, off, size, value, page):
-        reg, _, write = self._lookup(page, off)
-        if size != 4 or reg & 3:
-            raise PilError(f"{size}-byte write to 0x{page + off:08X}: only word accesses modelled")
-        write(reg, value)
+        def on_write(_uch, off, size, value, _ud):
+            try:
+                reg, _, wr = find(off)
+                if size != 4 or reg & 3:
+                    raise PilError(f"{size}-byte write to 0x{page + off:08X}: only word accesses "
+                                   "are modelled")
+                wr(reg, value)
+            except Exception as exc:  # noqa: BLE001
+                self._fail(exc)
+
+        callbacks = (MMIO_READ_CFUNC(on_read), MMIO_WRITE_CFUNC(on_write))
+        self._callbacks.append(callbacks)  # alive as long as the board
+        status = uclib.uc_mmio_map(self.uc._uch, page, 0x1000, callbacks[0], None, callbacks[1],
+                                   None)
+        if status != 0:
+            raise PilError(f"unicorn refused to map 0x{page:08X} (error {status})")
+
+    def _fail(self, exc: Exception) -> None:
+        """An error inside a callback: keep the first, stop the CPU; run() raises it."""
+        from unicorn.unicorn_py3.unicorn import uclib
+
+        if self._error is None:
+            self._error = exc
+        uclib.uc_emu_stop(self.uc._uch)
 
     def _can_read(self, off: int) -> int:
         return self.can.read(off) if self._can_clocked() else 0
@@ -235,7 +262,7 @@ class Board:
             self.can.write(off, value)
 
     def _can_clocked(self) -> bool:
-        return bool(self.rcc.read(0x40) & RCC_APB1ENR_CAN1)
+        return bool(self.rcc.regs.get(0x40, 0) & RCC_APB1ENR_CAN1)
 
     # -- clock ----------------------------------------------------------------------------------
     def cycles(self) -> int:
@@ -319,16 +346,18 @@ class Board:
             t.s_insns, t.prev_end = int(tab["cum_n"][j] - tab["cum_n"][i]), addr + size
             t.s_lo, t.s_hi = int(tab["cum_lo"][j] - tab["cum_lo"][i]), int(tab["cum_hi"][j] - tab["cum_hi"][i])
             t.insns += t.s_insns
+        self._error = None
         try:
             self.uc.emu_start(begin | 1, self.poll_return)
-        except BxCanError as exc:
-            raise PilError(f"{exc} (pc 0x{self.uc.reg_read(self.arm.UC_ARM_REG_PC):08X})") from None
-        except PilError:
-            raise
         except Exception as exc:  # a unicorn fault: unmapped access, invalid instruction
-            raise PilError(f"firmware fault at pc 0x{self.uc.reg_read(self.arm.UC_ARM_REG_PC):08X}"
-                           f": {exc}") from None
+            if self._error is None:
+                raise PilError(f"firmware fault at pc "
+                               f"0x{self.uc.reg_read(self.arm.UC_ARM_REG_PC):08X}: {exc}") from None
         pc = self.uc.reg_read(self.arm.UC_ARM_REG_PC)
+        if isinstance(self._error, BxCanError):
+            raise PilError(f"{self._error} (pc 0x{pc:08X})")
+        if self._error is not None:
+            raise self._error
         if t.outside:
             raise PilError(f"firmware executed outside its flash image at 0x{t.outside:08X}")
         if pc != self.poll_return:
