@@ -36,6 +36,7 @@ from export.cpolicy import HOST_CC, REPO
 from export.target import TARGETS, cycle_estimate, disassembly
 from firmware.codec import Codec, Command, Mode
 from sim.sil.bxcan import BxCan, BxCanError, Frame
+from sim.sil.link import SilError
 from sim.sil.tiers import Answer
 
 CPU_HZ = 16_000_000
@@ -57,7 +58,7 @@ M4 = TARGETS["cortex-m4f"]
 CACHE = REPO / "build" / "pil"
 
 
-class PilError(RuntimeError):
+class PilError(SilError):
     """The firmware under emulation did something the board model cannot follow."""
 
 
@@ -439,6 +440,7 @@ class PilTier:
         return status
 
     def reset(self) -> None:
+        self.sim_time_s = 0.0  # SIM_TIME counts from enable, as the firmware tier's
         status = self._mode_command(Command.ENABLE, {Mode.RUNNING, Mode.FAULT})
         if status["MODE"] != Mode.RUNNING:
             raise PilError(f"firmware refuses to run: mode FAULT, faults 0x{status['FAULTS']:02X}"
@@ -451,7 +453,7 @@ class PilTier:
         self.seq = (self.seq + 1) & 0xFFFF
         self.sim_time_s += self.dt
         msgs = self.codec.state_frames(self.seq, sensor) + [
-            self.codec.step_frame(self.seq, int(round(self.sim_time_s * 1e6)))]
+            self.codec.step_frame(self.seq, int(round(self.sim_time_s * 1e6)), lockstep=False)]
         decoded, figures = self._exchange(msgs, self.dt)
         self.stats.add(*figures)
         action = next((d for d in decoded if d.name == "FW_ACTION" and d.signals["SEQ"] == self.seq),
@@ -526,6 +528,6 @@ def fma_reference(policy_dir: Path):
     prefix = json.loads((policy_dir / "export.json").read_text())["prefix"]
     macro = f"{prefix.upper()}_FUSED_MADD"
     if macro not in (policy_dir / f"{prefix}.c").read_text():
-        raise ValueError(f"{policy_dir}: exported before {macro} existed; export it again "
+        raise SilError(f"{policy_dir}: exported before {macro} existed; export it again "
                          "(python -m export RUN --out DIR)")
     return CPolicy.build(policy_dir, defines=(macro,))
