@@ -169,15 +169,7 @@ class Board:
         self.arm = arm_const
         self.uc.mem_map(*FLASH, unicorn.UC_PROT_READ | unicorn.UC_PROT_EXEC)
         self.uc.mem_map(*RAM)
-        self.symbols: dict[str, int] = {}
-        with open(self.elf, "rb") as f:
-            ef = ELFFile(f)
-            for seg in ef.iter_segments():
-                if seg["p_type"] == "PT_LOAD" and seg["p_filesz"]:  # .data's load image too
-                    self.uc.mem_write(seg["p_paddr"], seg.data())
-            for sym in ef.get_section_by_name(".symtab").iter_symbols():
-                if sym.name:
-                    self.symbols[sym.name] = sym["st_value"]
+        self.symbols = self._load(ELFFile)
         self.can = BxCan(apb1_hz=CPU_HZ)
         self.rcc = _Registers("RCC", RCC_RESET)
         self.gpiob = _Registers("GPIOB", GPIOB_RESET)
@@ -200,6 +192,36 @@ class Board:
         self.stack_bottom = self.symbols.get("_sstack", self.stack_top - 0x1000)
         self.poll_return = self._call_return("main", "fw_poll")
         self._loop_branch, self.loop_head = self._loop_back(self.poll_return)
+
+    def _load(self, elf_file) -> dict[str, int]:
+        """Write the image's load segments (.data's load image too) into flash; its symbols.
+        Anything but an ARM ELF of this port (startup, main, fw_poll) is one line of error."""
+        from elftools.common.exceptions import ELFError
+
+        symbols: dict[str, int] = {}
+        try:
+            with open(self.elf, "rb") as f:
+                ef = elf_file(f)
+                if ef["e_machine"] != "EM_ARM":
+                    raise PilError(f"{self.elf}: a {ef['e_machine']} ELF, not the Cortex-M4F "
+                                   "build (make firmware-m4)")
+                for seg in ef.iter_segments():
+                    if seg["p_type"] == "PT_LOAD" and seg["p_filesz"]:
+                        if not FLASH[0] <= seg["p_paddr"] < FLASH[0] + FLASH[1]:
+                            raise PilError(f"{self.elf}: a segment loads at "
+                                           f"0x{seg['p_paddr']:08X}, outside the flash")
+                        self.uc.mem_write(seg["p_paddr"], seg.data())
+                symtab = ef.get_section_by_name(".symtab")
+                for sym in symtab.iter_symbols() if symtab is not None else ():
+                    if sym.name:
+                        symbols[sym.name] = sym["st_value"]
+        except (ELFError, ValueError) as exc:
+            raise PilError(f"{self.elf}: not a readable ELF ({exc})") from None
+        missing = [n for n in ("_estack", "main", "fw_poll") if n not in symbols]
+        if missing:
+            raise PilError(f"{self.elf}: no {', '.join(missing)} symbol: not the firmware "
+                           "of firmware/ports/m4 (make firmware-m4), or stripped")
+        return symbols
 
     # -- memory map ----------------------------------------------------------------------------
     def _map(self, base: int, size: int, read, write) -> None:
