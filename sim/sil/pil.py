@@ -16,9 +16,12 @@ So the firmware's clock is simulated time, never the host's.
 One control step: the harness's SIM_STATE_POS, SIM_STATE_VEL and SIM_STEP frames arrive in
 receive FIFO 0 (exactly its depth of three), the CPU runs until ``fw_poll`` returns to
 ``main``, and the bus takes what the firmware put in the transmit mailboxes. Per step the tier
-records executed instructions of that whole pass (frame handling, policy, answer; counted per
-translated block, not per instruction), cycles as an estimate (export.target.cycle_estimate's
-Cortex-M4 timings, per block) and the stack depth below the top of RAM's stack (painted).
+records executed instructions of that whole pass (frame handling, policy, answer), cycles as an
+estimate (export.target.cycle_estimate's Cortex-M4 timings) and the stack depth below the top
+of the stack (painted before, read after). Both counts are summed per translated block by a C
+block hook (sim/sil/pil_trace.c), not by a Python call per instruction: the instructions of an
+IT block that fail their condition count too, as the M4 issues them (unicorn's per-instruction
+hook, which the export report uses, skips them).
 """
 from __future__ import annotations
 
@@ -45,8 +48,8 @@ RAM = (0x20000000, 128 * 1024)
 CAN1 = 0x40006400
 RCC, GPIOB = 0x40023800, 0x40020400
 RCC_APB1ENR_CAN1 = 1 << 25
-RCC_RESET = {0x00: 0x00000083, 0x08: 0x24003010, 0x30: 0x00100000, 0x70: 0x0E000000}
-"""CR, PLLCFGR, AHB1ENR, BDCR-less: the reset values RM0090 6.3 gives (others 0)"""
+RCC_RESET = {0x00: 0x00000083, 0x04: 0x24003010, 0x30: 0x00100000, 0x74: 0x0E000000}
+"""CR (HSI on and ready), PLLCFGR, AHB1ENR, CSR: the reset values of RM0090 6.3 (others 0)"""
 GPIOB_RESET = {0x00: 0x00000280, 0x08: 0x000000C0, 0x0C: 0x00000100}
 """MODER, OSPEEDR, PUPDR of port B after reset (RM0090 8.4: PB3/PB4 are the debug pins)"""
 CPACR, DEMCR = 0xE000ED88, 0xE000EDFC
@@ -65,8 +68,8 @@ class PilError(SilError):
 class _Registers:
     """A peripheral without behaviour the firmware depends on: stored registers, reset values."""
 
-    def __init__(self, name: str, reset: dict[int, int]):
-        self.name, self.regs = name, dict(reset)
+    def __init__(self, reset: dict[int, int]):
+        self.regs = dict(reset)
 
     def read(self, off: int) -> int:
         return self.regs.get(off, 0)
@@ -75,8 +78,23 @@ class _Registers:
         self.regs[off] = value & 0xFFFFFFFF
 
 
+class _SystemControl(_Registers):
+    """0xE000E000-0xE000EFFF (SysTick, NVIC, SCB): stored, but nothing here raises an
+    exception, so enabling the SysTick or an NVIC interrupt is refused rather than ignored."""
+
+    def write(self, off: int, value: int) -> None:
+        if off == 0x010 and value & 1:
+            raise PilError("SysTick enabled: exceptions are not modelled (the firmware polls)")
+        if 0x100 <= off < 0x120 and value:
+            raise PilError(f"NVIC_ISER{(off - 0x100) // 4} = 0x{value:08X}: interrupts are not "
+                           "modelled (the firmware polls)")
+        super().write(off, value)
+
+
 @dataclass
 class StepStats:
+    """Per control step: instructions, cycle estimate (low, high), stack depth in bytes."""
+
     instructions: list[int] = field(default_factory=list)
     cycles_low: list[int] = field(default_factory=list)
     cycles_high: list[int] = field(default_factory=list)
@@ -171,9 +189,9 @@ class Board:
         self.uc.mem_map(*RAM)
         self.symbols = self._load(ELFFile)
         self.can = BxCan(apb1_hz=CPU_HZ)
-        self.rcc = _Registers("RCC", RCC_RESET)
-        self.gpiob = _Registers("GPIOB", GPIOB_RESET)
-        self.scs = _Registers("SCS", {})
+        self.rcc = _Registers(RCC_RESET)
+        self.gpiob = _Registers(GPIOB_RESET)
+        self.scs = _SystemControl({})
         self.dwt_ctrl, self._cyc_base, self._cyc_frozen = 0x40000000, 0, 0
         self._pages: dict[int, list] = {}
         self._callbacks: list = []
