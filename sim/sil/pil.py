@@ -341,7 +341,8 @@ class Board:
         n = (self._addrs[-1] + 4 - FLASH[0]) // 2 + 1
         starts, lo, hi = np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64)
         pen_lo, pen_hi = np.zeros(n + 1, np.int64), np.zeros(n + 1, np.int64)
-        for a, nxt in zip(self._addrs, self._addrs[1:] + [self._addrs[-1] + 4]):
+        last = self._addrs[-1] + self._insn_size(self._addrs[-1])
+        for a, nxt in zip(self._addrs, self._addrs[1:] + [last]):
             i = (a - FLASH[0]) // 2
             b_lo, b_hi = cycle_estimate([a], self.dis, M4)
             t_lo, t_hi = cycle_estimate([a, a], self.dis, M4)  # [a, a]: a taken branch to a
@@ -368,10 +369,15 @@ class Board:
         target). unicorn cannot start at its own stop address, so a pass begins by taking this
         branch in Python (counted like any executed block)."""
         mnem, ops = self.dis[addr]
-        nxt = self._addrs[bisect.bisect_right(self._addrs, addr)]
         if mnem.split(".")[0] != "b":
             raise PilError(f"{self.elf}: main loop not recognised ({mnem} {ops} after fw_poll)")
-        return (addr, nxt - addr), int(ops.split()[0], 16)
+        return (addr, self._insn_size(addr)), int(ops.split()[0], 16)
+
+    def _insn_size(self, addr: int) -> int:
+        """2 or 4: a Thumb-2 instruction is 32 bits when its first halfword starts 0b111 and
+        not 0b11100 (ARMv7-M ARM A5.1)."""
+        first = int.from_bytes(self.uc.mem_read(addr, 2), "little")
+        return 4 if first >> 13 == 0b111 and (first >> 11) & 0b11 else 2
 
     def run(self, begin: int) -> tuple[int, int, int, int]:
         """Run from ``begin`` until the main loop's ``fw_poll`` returns; (instructions,

@@ -85,3 +85,65 @@ def test_pil_watchdog_counts_simulated_time(pil_elf):
     assert decoded["FW_ACTION"]["FAULTS"] & Fault.TIMEOUT
     assert np.float32(decoded["FW_ACTION"]["FORCE"]) == 0.0
     assert decoded["FW_STATUS"]["MODE"] == Mode.FAULT
+
+
+TINY_FIRMWARE = r"""
+/* A stand-in with the port's shape (main polling fw_poll), for the board model's refusals. */
+extern unsigned int _estack;
+void Reset_Handler(void);
+__attribute__((noinline)) int main(void);  /* separate files in the port: never inlined */
+__attribute__((noinline)) unsigned int fw_poll(void);
+__attribute__((section(".isr_vector"), used)) static void (*const vectors[2])(void) = {
+    (void (*)(void))&_estack, Reset_Handler};
+volatile unsigned int sink;
+
+__attribute__((noinline)) unsigned int fw_poll(void)
+{
+#if defined(TOUCH_CAN2)
+    sink = *(volatile unsigned int *)0x40006800u; /* bxCAN2: not modelled */
+#elif defined(SPIN)
+    while (sink != 1u) { /* never true at run time, but not a provable noreturn */
+        sink = 2u;
+    }
+#endif
+    return sink;
+}
+
+int main(void)
+{
+    for (;;) {
+        (void)fw_poll();
+    }
+}
+
+void Reset_Handler(void)
+{
+    (void)main();
+}
+"""
+
+
+@pytest.mark.parametrize("variant, message", [
+    ("TOUCH_CAN2", "unmodelled peripheral address 0x40006800"),
+    ("SPIN", "did not return to the poll loop"),
+    ("NOTHING", "board bring-up incomplete: FPU not enabled"),
+])
+def test_board_refuses_what_it_does_not_model(tmp_path, variant, message):
+    """A firmware that touches an unmodelled peripheral, never returns to its poll loop, or
+    skips the bring-up (FPU, CAN clock, pins, bxCAN normal mode) stops the PIL with one line
+    naming it, instead of flying on a board that is not there."""
+    if shutil.which("arm-none-eabi-gcc") is None:
+        pytest.skip("arm-none-eabi-gcc not installed")
+    from tests.firmware.conftest import ROOT
+    import subprocess
+
+    from sim.sil.pil import Board, PilError
+
+    (tmp_path / "tiny.c").write_text(TINY_FIRMWARE)
+    elf = tmp_path / "tiny.elf"
+    subprocess.run(["arm-none-eabi-gcc", "-mcpu=cortex-m4", "-mthumb", "-O2", f"-D{variant}",
+                    "-nostartfiles", "-nostdlib", "-T",
+                    str(ROOT / "firmware/ports/m4/stm32f405.ld"), str(tmp_path / "tiny.c"),
+                    "-o", str(elf)], check=True, capture_output=True)
+    with pytest.raises(PilError, match=message):
+        Board(elf).boot()
