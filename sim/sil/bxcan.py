@@ -212,6 +212,8 @@ class BxCan:
 
     # -- what the CPU sees ---------------------------------------------------------------------
     def read(self, off: int) -> int:
+        if RX_BASE <= off < RX_BASE + 0x20:  # the most read: a frame's four registers
+            return self._rx_read(*divmod(off - RX_BASE, 0x10))
         if off == MCR:
             return self.mcr
         if off == MSR:
@@ -231,8 +233,6 @@ class BxCan:
         if TX_BASE <= off < TX_BASE + 0x10 * N_MAILBOXES:
             n, reg = divmod(off - TX_BASE, 0x10)
             return self.tx[n][reg // 4]
-        if RX_BASE <= off < RX_BASE + 0x20:
-            return self._rx_read(*divmod(off - RX_BASE, 0x10))
         if off in (FMR, FM1R, FS1R, FFA1R, FA1R):
             return {FMR: self.fmr, FM1R: self.fm1r, FS1R: self.fs1r, FFA1R: self.ffa1r,
                     FA1R: self.fa1r}[off]

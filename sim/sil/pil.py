@@ -264,6 +264,10 @@ class Board:
 
         def on_read(_uch, off, size, _ud):
             try:
+                if size == 4 and not off & 3:  # the usual case, one call less
+                    start, n, rd, _ = handlers[0]
+                    if start <= off < start + n:
+                        return rd(off - start)
                 reg, rd, _ = find(off)
                 return (rd(reg & ~3) >> (8 * (reg & 3))) & ((1 << (8 * size)) - 1)
             except Exception as exc:  # noqa: BLE001 - handed to run(), which raises it
@@ -296,7 +300,7 @@ class Board:
         uclib.uc_emu_stop(self.uc._uch)
 
     def _can_read(self, off: int) -> int:
-        return self.can.read(off) if self._can_clocked() else 0
+        return self.can.read(off) if self.rcc.regs.get(0x40, 0) & RCC_APB1ENR_CAN1 else 0
 
     def _can_write(self, off: int, value: int) -> None:
         if self._can_clocked():  # an unclocked peripheral ignores writes
