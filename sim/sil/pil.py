@@ -300,7 +300,7 @@ class Board:
         uclib.uc_emu_stop(self.uc._uch)
 
     def _can_read(self, off: int) -> int:
-        return self.can.read(off) if self.rcc.regs.get(0x40, 0) & RCC_APB1ENR_CAN1 else 0
+        return self.can.read(off) if self._can_clocked() else 0
 
     def _can_write(self, off: int, value: int) -> None:
         if self._can_clocked():  # an unclocked peripheral ignores writes
