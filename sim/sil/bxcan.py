@@ -259,7 +259,8 @@ class BxCan:
         elif off == BTR:
             if self.mode == "init":  # RM0090: write-protected outside initialisation mode
                 if value & (LBKM | SILM):
-                    raise BxCanError(f"CAN_BTR = 0x{value:08X}: loop-back / silent mode not modelled")
+                    raise BxCanError(f"CAN_BTR = 0x{value:08X}: loop-back / silent mode not "
+                                     "modelled")
                 self.btr = value & 0xC37F03FF
         elif TX_BASE <= off < TX_BASE + 0x10 * N_MAILBOXES:
             self._write_mailbox(*divmod(off - TX_BASE, 0x10), value)

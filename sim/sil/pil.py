@@ -110,8 +110,9 @@ class StepStats:
         if not self.instructions:
             return {}
         ins = np.asarray(self.instructions)
-        return {"steps": len(ins), "instructions": {"min": int(ins.min()), "mean": float(ins.mean()),
-                                                    "max": int(ins.max())},
+        return {"steps": len(ins),
+                "instructions": {"min": int(ins.min()), "mean": float(ins.mean()),
+                                 "max": int(ins.max())},
                 "cycles_estimate": {"low_min": int(min(self.cycles_low)),
                                     "high_max": int(max(self.cycles_high))},
                 "stack_bytes_max": int(max(self.stack_bytes))}
@@ -395,7 +396,8 @@ class Board:
             i, j = (addr - FLASH[0]) // 2, (addr + size - FLASH[0]) // 2
             tab = t.tables
             t.s_insns, t.prev_end = int(tab["cum_n"][j] - tab["cum_n"][i]), addr + size
-            t.s_lo, t.s_hi = int(tab["cum_lo"][j] - tab["cum_lo"][i]), int(tab["cum_hi"][j] - tab["cum_hi"][i])
+            t.s_lo = int(tab["cum_lo"][j] - tab["cum_lo"][i])
+            t.s_hi = int(tab["cum_hi"][j] - tab["cum_hi"][i])
             t.insns += t.s_insns
         self._error = None
         try:
@@ -506,14 +508,12 @@ class PilTier:
             self.codec.step_frame(self.seq, int(round(self.sim_time_s * 1e6)), lockstep=False)]
         decoded, figures = self._exchange(msgs, self.dt)
         self.stats.add(*figures)
-        action = next((d for d in decoded if d.name == "FW_ACTION" and d.signals["SEQ"] == self.seq),
-                      None)
-        status = next((d for d in decoded if d.name == "FW_STATUS" and d.signals["SEQ"] == self.seq),
-                      None)
+        mine = {d.name: d.signals for d in decoded if d.signals.get("SEQ") == self.seq}
+        action, status = mine.get("FW_ACTION"), mine.get("FW_STATUS")
         if action is None or status is None:
             raise PilError(f"no FW_ACTION and FW_STATUS for SEQ {self.seq} from the emulated "
                            f"firmware (got {[d.name for d in decoded]})")
-        return Answer(np.float32(action.signals["FORCE"]), int(action.signals["FAULTS"]))
+        return Answer(np.float32(action["FORCE"]), int(action["FAULTS"]))
 
     def summary(self) -> dict:
         b = self.board
