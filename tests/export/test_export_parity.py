@@ -106,3 +106,36 @@ def test_eigen_arm_build_has_no_heap(exported, tmp_path):
 
 
 
+
+
+def test_fused_madd_host_build_equals_m4f_elf(exported, inputs, tmp_path):
+    """-DPOLICY_FUSED_MADD makes the host C compute what the Cortex-M4F computes (its VFMA
+    fuses every multiply-add): policy_act of the M4F ELF under unicorn and of that host build
+    agree bit for bit, status and action, on 400 of the parity inputs edge cases included (the
+    pil tier's bit reference rests on this)."""
+    import shutil
+
+    from export.cpolicy import CPolicy
+    from export.emulate import SCRATCH, Machine
+    from export.target import TARGETS, build
+
+    if shutil.which("arm-none-eabi-gcc") is None:
+        pytest.skip("arm-none-eabi-gcc not installed")
+    state, prev = inputs
+    idx = np.concatenate([np.arange(300), np.arange(len(state) - 100, len(state))])
+    fused = CPolicy.build(exported.out_dir, defines=("POLICY_FUSED_MADD",))
+    rc, want = fused.act(state[idx], prev[idx])
+    m4 = build(exported.out_dir, tmp_path, TARGETS["cortex-m4f"], "policy", True)
+    m = Machine(m4.boot_elf, TARGETS["cortex-m4f"])
+    got, got_rc = [], []
+    for i in idx:
+        m.write_floats(SCRATCH + 0x100, state[i])
+        m.write_floats(SCRATCH + 0x180, prev[i])
+        call = m.call("policy_act", SCRATCH + 0x100, SCRATCH + 0x180, SCRATCH + 0x200)
+        got.append(m.read_floats(SCRATCH + 0x200, 1))
+        got_rc.append(Machine.signed(call.r0))
+    got = np.array(got, dtype=np.float32)
+    assert np.array_equal(np.asarray(got_rc), np.asarray(rc).ravel())
+    same = got.view(np.uint32) == np.asarray(want, np.float32).reshape(got.shape).view(np.uint32)
+    first = state[idx][~same.ravel()][:1]
+    assert same.all(), f"{(~same).sum()} of {len(idx)} differ, first at state {first}"
