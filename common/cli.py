@@ -48,6 +48,9 @@ def run(prog: str, main: Callable[[list[str]], int], argv: Sequence[str] | None 
     argv = [a for a in argv if a != DEBUG_FLAG]
     try:
         return main(argv)
+    except BrokenPipeError:  # stdout closed early (`| head`): not an error of the input
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except KeyboardInterrupt:
         if debug:
             traceback.print_exc()

@@ -208,7 +208,9 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
 def check_destination(out_dir: Path) -> None:
     """Refuse a destination that is not a folder, or a folder that is not an earlier export
     (replacing it would delete the user's files)."""
-    if out_dir.is_symlink() or (out_dir.exists() and not out_dir.is_dir()):
+    if out_dir.is_symlink():
+        raise ExportError(f"{out_dir}: is a symlink; give the folder it points to")
+    if out_dir.exists() and not out_dir.is_dir():
         raise ExportError(f"{out_dir}: exists and is not a folder")
     if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / "export.json").is_file():
         raise ExportError(f"{out_dir}: a folder that is not an export (no export.json); "
