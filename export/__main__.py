@@ -19,8 +19,8 @@ from pathlib import Path
 
 from common import cli
 from common.actor_file import MAX_WIDTH
-from export import cgen
-from export.network import ExportError
+from export.errors import ExportError
+from export.names import check_prefix
 
 DEFAULT_ROOT = Path("build/export")
 PROG = "export"
@@ -74,14 +74,15 @@ def load(args):
 
 
 def _main(argv: list[str]) -> int:
-    from export.pipeline import check_destination, check_prefix, export
-
     args = parse(argv)
-    check_prefix(args.prefix)  # before any work, as every other check of the command line
-    if args.out is not None:
-        check_destination(args.out)
+    check_prefix(args.prefix)  # before anything heavy is even imported
     if (args.system is None) != (args.augmentation_group is None) and args.run is None:
         raise ExportError("--system and --augmentation-group go together")
+    from export import cgen
+    from export.pipeline import check_destination, export
+
+    if args.out is not None:
+        check_destination(args.out)
     source = load(args)
     out = args.out or DEFAULT_ROOT / source.name
     result = export(source, out, cgen.Options(prefix=args.prefix, math=args.math),

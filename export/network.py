@@ -14,15 +14,11 @@ import torch
 from torch import nn
 
 from common.actor_file import MAX_LAYERS, MAX_WIDTH
-from common.cli import UserError
+from export.errors import ExportError
 
 ACTIVATIONS = ("elu", "relu", "tanh", "none")
 """what may follow a Linear layer; "none" is the identity (the mean head)"""
 _MODULE_ACTIVATIONS = {nn.ELU: "elu", nn.ReLU: "relu", nn.Tanh: "tanh", nn.Identity: "none"}
-
-
-class ExportError(UserError, ValueError):
-    """A problem with the export's input; the message is one line that names it."""
 
 
 @dataclass(frozen=True)
