@@ -179,7 +179,10 @@ def test_help_is_fast_to_import_and_names_the_module():
                          timeout=120)
     assert "usage: python -m training " in res.stdout
     assert "HEAVY []" in res.stdout
-    assert "{None,train-min}" in res.stdout and "{elu,relu,tanh}" in res.stdout
+    import re
+
+    assert re.search(r"--preset \{None,[^}]*train-min", res.stdout), res.stdout
+    assert "--activation {elu,relu,tanh}" in res.stdout
 
 
 def test_progress_bar_counts_toward_the_stop_condition(tmp_path):
