@@ -20,7 +20,7 @@ def files(system: System, group: str, net: Network, prefix: str) -> dict[str, st
     if f"#define {C}_OBS_DIM {net.n_in}\n" not in header:
         raise ExportError(f"the network takes {net.n_in} inputs but the {system.name} controller "
                           f"with augmentation group {group!r} assembles a different number")
-    step_h = f"""/* One control tick of the {system.name} policy (augmentation group "{group}"), generated. */
+    step_h = f"""/* One control tick of the {system.name} policy ("{group}" augmentations), generated. */
 #ifndef {P}_STEP_H
 #define {P}_STEP_H
 #include "{c}.h"
@@ -40,7 +40,8 @@ int {p}_step({c}_ctx_t *ctx, const float state[{C}_STATE_DIM], float out[{C}_OUT
 #include "{p}.h"
 #include "{p}_step.h"
 
-typedef char {p}_step_dims_agree[({C}_OBS_DIM == {P}_IN_DIM && {C}_ACT_DIM == {P}_OUT_DIM) ? 1 : -1];
+typedef char {p}_step_dims_agree[
+    ({C}_OBS_DIM == {P}_IN_DIM && {C}_ACT_DIM == {P}_OUT_DIM) ? 1 : -1];
 
 void {p}_step_reset({c}_ctx_t *ctx, const float state[{C}_STATE_DIM])
 {{

@@ -61,7 +61,8 @@ def site_position(model: mujoco.MjModel, site: str, base: str,
                 raise ValueError(f"joint {name!r} on the chain of {site!r} is not a named hinge")
             anchor = sympy.Matrix([_num(v) for v in model.jnt_pos[j]])
             p = anchor + _axis_rotation(model.jnt_axis[j], joint_symbols[name]) * (p - anchor)
-        p = sympy.Matrix([_num(v) for v in model.body_pos[body]]) + _quat_matrix(model.body_quat[body]) * p
+        offset = sympy.Matrix([_num(v) for v in model.body_pos[body]])
+        p = offset + _quat_matrix(model.body_quat[body]) * p
         body = int(model.body_parentid[body])
     return p
 

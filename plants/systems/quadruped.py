@@ -121,7 +121,8 @@ def _augmentations() -> dict[str, Augmentation]:
         fk_prev += [Augmentation(f"foot_prev_{leg}_{a}", pos_prev[k], 0.609)
                     for k, a in enumerate("xyz")]
         grf.append(Augmentation(f"grf_sq_{leg}", static_force_sq(jl, _TAU[3 * i:3 * i + 3]), 1e-3))
-        jac += [Augmentation(f"jac_{leg}_{r}{c}", jl[r, c], 1.0) for r in range(3) for c in range(3)]
+        jac += [Augmentation(f"jac_{leg}_{r}{c}", jl[r, c], 1.0)
+                for r in range(3) for c in range(3)]
     return {a.name: a for a in augs + fk + fk_prev + grf + jac}
 
 
@@ -314,7 +315,9 @@ def controller_c(augmentation_group: str, prefix: str = "jump") -> tuple[str, st
     temps = [f"    const float {n} = {e};" for n, e in r.temporaries]
     outs = [f"    obs[{n_obs + k}] = {e}; /* {a.name} */" for k, ((_, e), a) in
             enumerate(zip(r.outputs, augs))]
-    step = 2 * np.pi * CONTROL_DT / SKETCH_PERIOD
+    step, two_pi = (float(np.float32(v))
+                    for v in (2 * np.pi * CONTROL_DT / SKETCH_PERIOD, 2 * np.pi))
+    alpha, beta = float(np.float32(LPF_ALPHA)), float(np.float32(1 - LPF_ALPHA))
     inputs = "\n".join(f" *   state[{k:2d}] {n}" for k, n in enumerate(STATE_NAMES))
     header = f"""/* JumpController of plants/systems/quadruped.py in C99 (generated: do not edit).
  * Measured state, SI units:
@@ -339,7 +342,7 @@ void {p}_observe({p}_ctx_t *c, const float state[{P}_STATE_DIM], float obs[{P}_O
 void {p}_output({p}_ctx_t *c, const float action[{P}_ACT_DIM], float out[{P}_OUT_DIM]);
 #endif
 """
-    source = f"""/* JumpController of plants/systems/quadruped.py in C99 (generated: do not edit). */
+    source = f"""/* JumpController of plants/systems/quadruped.py in C99 (generated). */
 #include <math.h>
 #include "{p}.h"
 
@@ -371,7 +374,7 @@ void {p}_observe({p}_ctx_t *c, const float state[{P}_STATE_DIM], float obs[{P}_O
     /* the state machine of figure 2-3, from the feet's contacts */
     c->on_ground = (state[{CONTACT0}] > 0.5f || state[{CONTACT0 + 1}] > 0.5f ||
                     state[{CONTACT0 + 2}] > 0.5f || state[{CONTACT0 + 3}] > 0.5f);
-    c->phase = c->on_ground ? fmodf(c->phase + {float(np.float32(step))!r}f, {float(np.float32(2 * np.pi))!r}f) : 0.0f;
+    c->phase = c->on_ground ? fmodf(c->phase + {step!r}f, {two_pi!r}f) : 0.0f;
     s = sinf(c->phase);
     for (j = 0; j < 12; ++j) {{
         c->q_nom[j] = c->on_ground ? {p}_q_default[j] + s * {p}_sketch[j] : {p}_q_default[j];
@@ -399,7 +402,7 @@ void {p}_output({p}_ctx_t *c, const float action[{P}_ACT_DIM], float out[{P}_OUT
     int32_t j;
     for (j = 0; j < 12; ++j) {{
         const float a = action[j] > 1.0f ? 1.0f : (action[j] < -1.0f ? -1.0f : action[j]);
-        c->a_ave[j] = {float(np.float32(LPF_ALPHA))!r}f * a + {float(np.float32(1 - LPF_ALPHA))!r}f * c->a_ave[j];
+        c->a_ave[j] = {alpha!r}f * a + {beta!r}f * c->a_ave[j];
         c->a2[j] = c->a1[j];
         c->a1[j] = a;
         out[j] = c->q_nom[j] + {float(np.float32(ACTION_SCALE))!r}f * c->a_ave[j];

@@ -184,7 +184,7 @@ def test_the_vec_env_and_gymnasium_wrappers_run_the_jump():
         obs, _, done, infos = env.step(np.full((3, 12), 0.5))
     assert obs.shape == (3, 173)
     for info in infos:
-        assert info.get("terminal_observation") is not None and info["terminal_observation"].shape == (173,)
+        assert info["terminal_observation"].shape == (173,)
     assert (env.task.t == 0).all() and (env.task.controller.a1 == 0).all()
     single = SystemEnv("quadruped", "both", episode_seconds=0.03)
     single.reset(seed=1)

@@ -11,7 +11,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from common.actor_file import load_actor
 from export.cpolicy import CPolicy
