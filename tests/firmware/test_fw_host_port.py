@@ -35,8 +35,9 @@ def host_firmware(fw_build):
 
 def test_tx_never_blocks_and_watchdog_fires_on_time(host_firmware):
     """Stop reading for 3 s while flooding steps without state: the watchdog report (>= 50 ms
-    after the last valid state) arrives during the stall, frames are dropped and counted, and
-    what does arrive afterwards is whole, intact frames, with TIMEOUT latched."""
+    after the last valid state) arrives during the stall, frames are dropped and counted, what
+    was queued arrives afterwards as whole, intact frames, and the next step shows TIMEOUT
+    latched."""
     codec = Codec()
     proc = subprocess.Popen([str(host_firmware), "--listen", "127.0.0.1:0", "--timeout-ms",
                              str(TIMEOUT_MS), "--once", "--verbose"], stdout=subprocess.PIPE,
@@ -50,13 +51,14 @@ def test_tx_never_blocks_and_watchdog_fires_on_time(host_firmware):
                        + b"".join(slcan_line(m) for m in codec.state_frames(1, [0.1, 0, 0, 0]))
                        + slcan_line(codec.step_frame(1, 0)))
         client.setblocking(False)
-        stderr_lines, seq, start = [], 2, time.monotonic()
+        stderr_lines, seq, pending, start = [], 2, b"", time.monotonic()
         while time.monotonic() - start < STALL_S:  # never read the socket in here
-            burst = b"".join(slcan_line(codec.step_frame(s & 0xFFFF, 0))
-                             for s in range(seq, seq + 50))
+            if not pending:
+                pending = b"".join(slcan_line(codec.step_frame(s & 0xFFFF, 0))
+                                   for s in range(seq, seq + 50))
+                seq += 50
             try:
-                sent = client.send(burst)
-                seq += sent // len(slcan_line(codec.step_frame(0, 0)))
+                pending = pending[client.send(pending):]  # a line may go out in two parts
             except BlockingIOError:
                 pass
             if select.select([proc.stderr], [], [], 0.001)[0]:
@@ -64,10 +66,19 @@ def test_tx_never_blocks_and_watchdog_fires_on_time(host_firmware):
         during = "".join(stderr_lines)
         client.setblocking(True)
         client.settimeout(0.5)
+        client.sendall(pending)
         data = b""
         try:
             while chunk := client.recv(65536):
                 data += chunk
+        except TimeoutError:
+            pass
+        # what was queued before the queue filled is old; a new step shows the latched fault
+        client.sendall(slcan_line(codec.step_frame(seq & 0xFFFF, 0)))
+        after = b""
+        try:
+            while (chunk := client.recv(65536)) and after.count(b"\r") < 2:
+                after += chunk
         except TimeoutError:
             pass
         client.close()
@@ -85,5 +96,7 @@ def test_tx_never_blocks_and_watchdog_fires_on_time(host_firmware):
                                        data=bytes.fromhex(line[5:].decode()),
                                        is_extended_id=False)) for line in lines]
     assert all(line[:1] == b"t" and len(line) == 5 + 2 * int(line[4:5]) for line in lines)
-    actions = [f.signals for f in frames if f.name == "FW_ACTION"]
-    assert actions and actions[-1]["FAULTS"] & Fault.TIMEOUT and actions[-1]["FORCE"] == 0.0
+    assert [f for f in frames if f.name == "FW_ACTION"], "nothing of the queue arrived"
+    last = codec.decode(can.Message(arbitration_id=0x180, data=bytes.fromhex(
+        after.split(b"\r")[0][5:].decode()), is_extended_id=False)).signals
+    assert last["SEQ"] == seq & 0xFFFF and last["FAULTS"] & Fault.TIMEOUT and last["FORCE"] == 0.0

@@ -129,10 +129,15 @@ def test_firmware_killed_mid_run_is_named(sil_run_dir, sil_export, sil_firmware,
                             env={**os.environ, "PYTHONPATH": str(ROOT)})
     children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
     firmware = None
+    def is_firmware(pid: str) -> bool:
+        try:  # other children (the C tier's compiler) come and go
+            return Path(f"/proc/{pid}/exe").resolve(strict=True) == sil_firmware.resolve()
+        except OSError:
+            return False
+
     for _ in range(600):
         pids = children.read_text().split() if children.exists() else []
-        firmware = next((int(p) for p in pids
-                         if Path(f"/proc/{p}/exe").resolve() == sil_firmware.resolve()), None)
+        firmware = next((int(p) for p in pids if is_firmware(p)), None)
         if firmware is not None:
             break
         time.sleep(0.1)
