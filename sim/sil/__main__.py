@@ -8,8 +8,10 @@
     ... --realtime     the firmware counts its own clock (default: lockstep, simulated time)
     ... --no-spawn --interface slcan --channel /dev/ttyACM0@115200 --bitrate 500000
                        talk to a real board instead of starting the host firmware (real time)
+    ... --tiers c,pil --pil-elf build/firmware/<name>/m4/firmware.elf
+                       processor in the loop: the Cortex-M4F ELF under emulation (make pil)
 
-Exit status: 0; 1 when the firmware tier's command differs from the C tier's by one bit, any
+Exit status: 0; 1 when the firmware (or pil) tier's command differs from the C tier's by one bit, any
 tier raised a fault, or (--bench, --faults) a target or a scenario failed; 2 on bad input, with
 one line on stderr (--debug or TINYPOLICY_DEBUG=1 shows the traceback instead).
 ``make sil`` / ``make bench-sil`` run this with RUN's export and host firmware.
@@ -58,6 +60,8 @@ def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tiers", default=",".join(TIERS), help="comma-separated subset of "
                     + ",".join(TIER_FACTORIES))
+    ap.add_argument("--pil-elf", type=Path, help="Cortex-M4F firmware.elf for the pil tier "
+                    "(default: build/firmware/<run name>/m4/firmware.elf)")
     ap.add_argument("--interface", default="slcan", help="python-can interface (slcan, socketcan)")
     ap.add_argument("--channel", help="python-can channel (default: the spawned firmware's)")
     ap.add_argument("--bitrate", type=_positive, help="bitrate of a real adapter")
@@ -85,7 +89,8 @@ def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
                     firmware=firmware, episodes=a.episodes, episode_steps=a.episode_steps,
                     seed=a.seed, tiers=tiers, bus=BusSpec(a.interface, a.channel, a.bitrate),
                     lockstep=not (a.realtime or a.no_spawn), firmware_timeout_ms=a.timeout_ms,
-                    answer_timeout_s=a.answer_timeout, out=a.out)
+                    answer_timeout_s=a.answer_timeout, out=a.out,
+                    pil_elf=a.pil_elf or Path("build/firmware") / name / "m4/firmware.elf")
     return cfg, a
 
 
@@ -103,6 +108,11 @@ def sil(cfg: SilConfig, args: argparse.Namespace) -> int:
         print(f"firmware round trip (3 frames out in one write, 2 back): p50 {lat['p50']:.0f} us, "
               f"p90 {lat['p90']:.0f} us, p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us")
         print(f"frames: {fw.frames}")
+    pil = next((r for r in rows if r.name == "pil"), None)
+    if pil is not None:
+        from sim.sil.pil import report_lines
+
+        print("\n".join(report_lines(pil.pil, cfg.policy_dir)))
     if cfg.out is not None:
         print(f"wrote {cfg.out}/summary.json, trajectories.png"
               + (", can.blf" if "firmware" in cfg.tiers else ""))

@@ -62,6 +62,8 @@ class SilConfig:
     """folder for summary.json, the CAN log (can.blf) and trajectories.png"""
     on_step: Callable[[object, int, int], None] | None = None
     """called with (tier, episode, step) before each step (the disturbed-run test's hook)"""
+    pil_elf: Path | None = None
+    """the Cortex-M4F firmware.elf the pil tier runs (make firmware-m4 builds it)"""
 
     def timeout_ms(self) -> int:
         if self.firmware_timeout_ms is not None:
@@ -131,17 +133,32 @@ def open_firmware_tier(cfg: SilConfig, log_path: Path | None, *, system=None) ->
     return FirmwareTier(link, process=process, lockstep=cfg.lockstep, control_dt=dt)
 
 
+def open_pil_tier(cfg: SilConfig, ctx: dict):
+    """The Cortex-M4F ELF under emulation (sim/sil/pil.py); its bit reference is the C built
+    with the M4F's fused multiply-adds, recorded in ``ctx["references"]``."""
+    from sim.sil.pil import PilTier, fma_reference
+
+    if cfg.pil_elf is None:
+        raise SilError("the pil tier needs --pil-elf (make firmware-m4 builds firmware.elf)")
+    ctx["references"]["pil"] = fma_reference(cfg.policy_dir)
+    return PilTier(cfg.pil_elf, ctx["system"].control_dt())
+
+
 TIER_FACTORIES: dict[str, Callable] = {
     "torch": lambda cfg, ctx: TorchTier(ctx["torch_policy"]),
     "c": lambda cfg, ctx: CTier(load_c_policy(cfg.policy_dir)),
     "firmware": lambda cfg, ctx: open_firmware_tier(
         cfg, cfg.out / "can.blf" if cfg.out else None, system=ctx["system"]),
+    "pil": open_pil_tier,
 }
 """tier name -> factory(cfg, context with torch_policy, cpolicy, system)"""
 
 
 def _tier_extra(tier) -> dict:
-    """What a tier adds to its summary row (the firmware: frame counters)."""
+    """What a tier adds to its summary row (the firmware: frame counters; the pil: per-step
+    instructions, cycles and stack, whose per-step lists stay out of summary.json)."""
+    if hasattr(tier, "stats"):
+        return {"pil": tier.summary(), "pil_steps": tier.stats}
     link = getattr(tier, "link", None)
     if link is None:
         return {}
@@ -180,7 +197,7 @@ def run_sil(cfg: SilConfig):
 
 
 def _fly(cfg: SilConfig, torch_policy, cpolicy, system, initials, steps):
-    ctx = {"torch_policy": torch_policy, "cpolicy": cpolicy, "system": system}
+    ctx = {"torch_policy": torch_policy, "cpolicy": cpolicy, "system": system, "references": {}}
     runs: dict[str, loop.TierRun] = {}
     for name in cfg.tiers:
         tier = TIER_FACTORIES[name](cfg, ctx)
@@ -189,7 +206,11 @@ def _fly(cfg: SilConfig, torch_policy, cpolicy, system, initials, steps):
             runs[name].extra.update(_tier_extra(tier))
         finally:
             tier.close()
-    rows, diffs = report.summarize(runs, system, torch_policy, cpolicy)
+    if "pil" in runs:  # how far the plain host C (no FMA) is from the M4F, for the record
+        runs["pil"].extra["pil"]["c_bit_mismatches_plain_host_c"] = sum(
+            len(loop.bit_mismatch_steps(e.commands, ref))
+            for e, ref in zip(runs["pil"].episodes, loop.c_commands(runs["pil"], cpolicy)))
+    rows, diffs = report.summarize(runs, system, torch_policy, cpolicy, ctx["references"])
     if cfg.out is not None:
         (cfg.out / "summary.json").write_text(json.dumps(
             {"run": str(cfg.run_dir), "mode": "lockstep" if cfg.lockstep else "real time",
@@ -214,4 +235,4 @@ def fault_report(cfg: SilConfig, timeout_ms: int = 50):
 
 
 __all__ = ["SilConfig", "run_sil", "fault_report", "check_policy_dir", "get_system",
-           "TIER_FACTORIES"]
+           "TIER_FACTORIES", "open_pil_tier"]

@@ -15,7 +15,7 @@ PARITY_ATOL = 1e-5
 """C (and firmware) action vs torch action on the same observation, in action units"""
 SUCCESS_SPREAD = 0.01
 """largest difference of any success rate between two tiers (1 percentage point)"""
-MIN_X_REAL_TIME = {"firmware": 50.0, "c": 100.0}
+MIN_X_REAL_TIME = {"firmware": 50.0, "c": 100.0, "pil": 10.0}
 
 
 REFERENCE_TIERS = ("torch", "c")
@@ -62,6 +62,8 @@ class TierSummary:
     fault_steps: int
     episodes_with_faults: int
     per_episode: list[EpisodeSummary]
+    pil: dict | None = None
+    """the pil tier's per-step instructions, cycle estimate and stack depth (sim/sil/pil.py)"""
 
 
 def _sha(a: np.ndarray) -> str:
@@ -87,15 +89,18 @@ def summarize_episodes(run: loop.TierRun, torch_ref: list[np.ndarray],
     return out
 
 
-def summarize(runs: dict[str, loop.TierRun], system, torch_policy, cpolicy
-              ) -> tuple[list[TierSummary], dict]:
-    """One row per tier, and per tier the per-step action differences (for the plot)."""
+def summarize(runs: dict[str, loop.TierRun], system, torch_policy, cpolicy,
+              references: dict | None = None) -> tuple[list[TierSummary], dict]:
+    """One row per tier, and per tier the per-step action differences (for the plot).
+    ``references``: a tier's own bit reference where it is not ``cpolicy`` (pil: the C built
+    with the M4F's fused multiply-adds)."""
+    references = references or {}
     scale = float(system.action_scale[0])
     out, diffs = [], {}
     for name, run in runs.items():
         rate = loop.loop_rate(run, system.control_dt())
         torch_ref = loop.torch_actions(run, torch_policy)
-        c_ref = loop.c_commands(run, cpolicy)
+        c_ref = loop.c_commands(run, references.get(name, cpolicy))
         per = summarize_episodes(run, torch_ref, None if name in REFERENCE_TIERS else c_ref,
                                  scale)
         diffs[name] = [(np.abs(e.commands / np.float32(scale) - t),
@@ -113,7 +118,8 @@ def summarize(runs: dict[str, loop.TierRun], system, torch_policy, cpolicy
             else None,
             frames=run.extra.get("frames"),
             fault_steps=sum(p.fault_steps for p in per),
-            episodes_with_faults=sum(p.fault_steps > 0 for p in per), per_episode=per))
+            episodes_with_faults=sum(p.fault_steps > 0 for p in per), per_episode=per,
+            pil=run.extra.get("pil")))
     return out, diffs
 
 
