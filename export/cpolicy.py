@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from export.cgen import c_files
 from export.network import ExportError
 from export.target import WARNINGS
 
@@ -134,7 +135,8 @@ class CPolicy:
         p = manifest["prefix"]
         shim = SHIM + (SHIM_FULL if manifest["full_policy"] else "")
         shim = shim.replace("PFXU_", p.upper() + "_").replace("PFX", p)
-        sources = [(export_dir / f).read_bytes() for f in (f"{p}.c", f"{p}.h", f"{p}_vectors.h")]
+        names = c_files(p)
+        sources = [(export_dir / f).read_bytes() for f in names]
         cmd = [cc, opt, "-fPIC", "-shared", *WARNINGS]
         key = hashlib.sha256(b"\0".join(sources + [shim.encode(), " ".join(cmd).encode()]))
         out = CACHE / key.hexdigest()[:16]
@@ -142,7 +144,7 @@ class CPolicy:
         if not lib_path.is_file():
             out.parent.mkdir(parents=True, exist_ok=True)
             tmp = Path(tempfile.mkdtemp(dir=out.parent))
-            for f, text in zip((f"{p}.c", f"{p}.h", f"{p}_vectors.h"), sources):
+            for f, text in zip(names, sources):
                 (tmp / f).write_bytes(text)
             (tmp / "shim.c").write_text(shim)
             res = subprocess.run(cmd + [f"{p}.c", "shim.c", "-o", f"lib{p}.so"], cwd=tmp,

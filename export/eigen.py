@@ -2,12 +2,13 @@
 the semantics of policy.c (same wrap, same approximations, same error handling).
 
 Fixed sizes everywhere, so nothing allocates: build with ``-DEIGEN_NO_MALLOC`` to have Eigen
-assert that (the tests and the bench do, on the host and with arm-none-eabi-g++). The helper
-math is the C text of ``export.fastmath``, made ``inline`` in a namespace (GCC and Clang define
-union type punning in C++ too). Needs C++17 (hex-float literals).
+assert that (the tests and the bench do, on the host and with arm-none-eabi-g++). The math is
+the shared runtime, ``tinypolicy_runtime.h`` (GCC and Clang define union type punning in C++
+too); the file's shape is ``export/templates/policy_eigen*.hpp.in``. Needs C++17 (hex floats).
 """
 from __future__ import annotations
 
+from common.targets import SELF_TEST_TOL
 from export import cgen, fastmath
 from export.network import Network
 
@@ -17,49 +18,17 @@ def _matrix(rows: int, cols: int) -> str:
     return f"Eigen::Matrix<float, {rows}, {cols}, {order}>"
 
 
-def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner: cgen.Banner,
-           opt: cgen.Options) -> str:
-    p = opt.prefix
-    ns = f"{p}_eigen"
-    guard = f"{p.upper()}_EIGEN_HPP"
-    acts = cgen.activations(net)
-    aug, calls = ("", {})
-    if full is not None:
-        aug, calls = cgen._augment_code(p, full, opt.math)
-    needed = cgen.needed_helpers(full, acts, calls, opt.math)
-    helpers = fastmath.c_source(p, needed).replace("static float", "static inline float")
-    helpers = helpers.replace("static void", "static inline void")
-    if opt.math == "libm":
-        helpers += (f"\n#define {p}_sinf std::sin\n#define {p}_cosf std::cos\n"
-                    f"#define {p}_expm1f std::expm1\n#define {p}_tanhf std::tanh\n")
-    acts_text = "".join(cgen._activation_fn(p, a, opt.math) for a in acts).replace(
-        "static float", "static inline float")
-    out = [banner.text(f"{p}_eigen.hpp"), f"#ifndef {guard}\n#define {guard}\n\n",
-           "#include <Eigen/Core>\n#include <stdint.h>\n",
-           "#include <cmath>\n" if opt.math == "libm" else "", "\n",
-           f"namespace {ns} {{\n\n",
-           f"constexpr int kInDim = {net.n_in};\nconstexpr int kOutDim = {net.n_out};\n"]
-    if full is not None:
-        out.append(f"constexpr int kStateDim = {full.system.n_state};\n")
-    out += ["constexpr int kOk = 0;\nconstexpr int kErrNonFinite = -1;\nconstexpr int kErrRange = -2;\n",
-            f"using InVec = Eigen::Matrix<float, {net.n_in}, 1>;\n",
-            f"using OutVec = Eigen::Matrix<float, {net.n_out}, 1>;\n"]
-    if full is not None:
-        out.append(f"using StateVec = Eigen::Matrix<float, {full.system.n_state}, 1>;\n")
-    out.append("\nnamespace detail {\n" + helpers + acts_text + "\n")
-    out.append("/* Weights, bit-exact, row-major [out][in] as torch.nn.Linear.weight. */\n")
-    for i, layer in enumerate(net.layers):
-        out.append(f"static const float w{i}[{layer.n_out * layer.n_in}] = {{\n"
-                   f"{cgen.c_array(layer.weight.ravel())}\n}};\n")
-        out.append(f"static const float b{i}[{layer.n_out}] = {{\n{cgen.c_array(layer.bias)}\n}};\n")
-    for name, arr in (("tv_in", vec.infer_in), ("tv_out", vec.infer_out), ("tv_state", vec.state),
-                      ("tv_prev", vec.prev_action), ("tv_command", vec.command)):
-        if arr is not None:
-            out.append(f"static const float {name}[{arr.size}] = {{\n{cgen.c_array(arr.ravel())}\n}};\n")
-    out.append("}  // namespace detail\n\n")
-    # network
-    body = ["/* Forward pass without checks. */\n",
-            "inline OutVec network(const InVec &in)\n{\n"]
+def _act_lambda(act: str, math: str) -> str:
+    """The activation as a C++ expression of ``v`` (the runtime's, or std:: under libm)."""
+    if math == "libm" and act == "elu":
+        return "(v <= 0x0p+0f) ? std::expm1(v) : v"  # NaN passes through, as torch's ELU
+    if math == "libm" and act == "tanh":
+        return "std::tanh(v)"
+    return cgen.act_expr(act, math, "v", "TP_ELU_K_C")
+
+
+def _network(net: Network, math: str) -> str:
+    body = []
     src = "in"
     for i, layer in enumerate(net.layers):
         mat = _matrix(layer.n_out, layer.n_in)
@@ -68,114 +37,51 @@ def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner
                     f"    const Eigen::Map<const {vecty}> B{i}(detail::b{i});\n")
         expr = f"W{i} * {src} + B{i}"
         if layer.activation != "none":
-            expr = (f"({expr}).unaryExpr([](float v) {{ return detail::{p}_act_{layer.activation}"
-                    f"(v); }})")
+            expr = (f"({expr}).unaryExpr(\n        [](float v) {{ return "
+                    f"{_act_lambda(layer.activation, math)}; }})")
         body.append(f"    const {vecty} h{i} = {expr};\n")
         src = f"h{i}"
-    body.append(f"    return {src};\n}}\n\n")
-    out += body
-    out.append("""/* out = the network's mean head; kOk, or an error code with out = 0. */
-inline int infer(const InVec &in, OutVec &out)
-{
-    if (!in.allFinite()) {
-        out.setZero();
-        return kErrNonFinite;
-    }
-    out = network(in);
-    if (!out.allFinite()) {
-        out.setZero();
-        return kErrRange;
-    }
-    return kOk;
-}
-""")
-    if full is not None:
-        scale = ", ".join(cgen.c_float(v) for v in full.system.action_scale)
-        aug_cpp = aug.replace(f"{p}_wrap_angle(", f"detail::{p}_wrap_angle(")
-        for n in fastmath.PROVIDES + ("sincosf",):
-            aug_cpp = aug_cpp.replace(f"{p}_{n}(", f"detail::{p}_{n}(")
-        out.append(f"""
-/* Caller-owned controller state: the last action applied (0 after an error). */
-struct Ctx {{
-    OutVec prev_action = OutVec::Zero();
-}};
+    body.append(f"    return {src};\n")
+    return "".join(body)
 
-inline void init(Ctx &ctx)
-{{
-    ctx.prev_action.setZero();
-}}
 
-inline OutVec action_scale()
-{{
-    OutVec s;
-    s << {scale};
-    return s;
-}}
-
-/* Same as policy_act(): action in [-1, 1] from the raw state and the previous action. */
-inline int act(const StateVec &state, const OutVec &prev_action, OutVec &action)
-{{
-    InVec nn_in;
-    if (!state.allFinite() || !prev_action.allFinite()) {{
-        action.setZero();
-        return kErrNonFinite;
-    }}
-    {{
-{aug_cpp.rstrip()}
-    }}
-    action = network(nn_in);
-    if (!action.allFinite()) {{
-        action.setZero();
-        return kErrRange;
-    }}
-    action = action.cwiseMax(-1.0f).cwiseMin(1.0f);
-    return kOk;
-}}
-
-/* Same as policy_step(): raw state -> clipped command; updates ctx.prev_action. */
-inline int step(Ctx &ctx, const StateVec &state, OutVec &command)
-{{
-    OutVec action;
-    const int rc = act(state, ctx.prev_action, action);
-    ctx.prev_action = action;
-    command = action.cwiseProduct(action_scale());
-    return rc;
-}}
-""")
-    n_vec = len(vec.infer_in)
-    st = ""
-    if full is not None:
-        st = f"""
-    for (int v = 0; v < {len(vec.state)}; ++v) {{
-        OutVec a;
-        if (act(Eigen::Map<const StateVec>(detail::tv_state + v * kStateDim),
-                Eigen::Map<const OutVec>(detail::tv_prev + v * kOutDim), a) != kOk) {{
-            return 3e38f;
-        }}
-        const OutVec want = Eigen::Map<const OutVec>(detail::tv_command + v * kOutDim);
-        worst = std::max(worst, (a.cwiseProduct(action_scale()) - want).cwiseAbs().maxCoeff());
-    }}"""
-    out.append(f"""
-/* Worst absolute difference over the embedded test vectors (3e38 on an error). */
-inline float self_test()
-{{
-    float worst = 0.0f;
-    for (int v = 0; v < {n_vec}; ++v) {{
-        OutVec y;
-        if (infer(Eigen::Map<const InVec>(detail::tv_in + v * kInDim), y) != kOk) {{
-            return 3e38f;
-        }}
-        const OutVec want = Eigen::Map<const OutVec>(detail::tv_out + v * kOutDim);
-        worst = std::max(worst, (y - want).cwiseAbs().maxCoeff());
-    }}{st}
-    return worst;
-}}
-
-}}  // namespace {ns}
-
-#endif  // {guard}
-""")
+def _arrays(net: Network, vec: cgen.Vectors) -> str:
+    out = []
+    for i, layer in enumerate(net.layers):
+        out.append(f"static const float w{i}[{layer.n_out * layer.n_in}] = {{\n"
+                   f"{cgen.c_array(layer.weight.ravel())}\n}};\n")
+        out.append(f"static const float b{i}[{layer.n_out}] = {{\n"
+                   f"{cgen.c_array(layer.bias)}\n}};\n")
+    for name, arr in (("tv_in", vec.infer_in), ("tv_out", vec.infer_out), ("tv_state", vec.state),
+                      ("tv_prev", vec.prev_action), ("tv_command", vec.command)):
+        if arr is not None:
+            out.append(f"static const float {name}[{arr.size}] = {{\n"
+                       f"{cgen.c_array(arr.ravel())}\n}};\n")
     return "".join(out)
+
+
+def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner: cgen.Banner,
+           opt: cgen.Options) -> str:
+    p, P = opt.prefix, opt.prefix.upper()
+    state_dim = state_vec = full_functions = self_test_act = ""
+    if full is not None:
+        s, sec = full.system, cgen.sections(full, opt.math)
+        state_dim = f"constexpr int kStateDim = {s.n_state};  /**< raw measured state */\n"
+        state_vec = (f"using StateVec = Eigen::Matrix<float, {s.n_state}, 1>; "
+                     f"/**< a raw measured state */\n")
+        full_functions = cgen.template("policy_eigen_full.hpp.in").substitute(
+            p=p, action_scale=", ".join(cgen.c_float(v) for v in s.action_scale),
+            pre_title=sec.title, pre=sec.pre.rstrip(), post=sec.post,
+            n_state_vectors=len(vec.state))
+        self_test_act = "\n    worst = self_test_act(worst);"
+    return cgen.template("policy_eigen.hpp.in").substitute(
+        banner=banner.text(f"{p}_eigen.hpp"), p=p, P=P, name=banner.name,
+        libm_include="#include <cmath>\n" if opt.math == "libm" else "",
+        runtime_version=fastmath.runtime_version(), n_in=net.n_in, n_out=net.n_out,
+        state_dim=state_dim, state_vec=state_vec,
+        self_test_failed=cgen.c_float(cgen.SELF_TEST_FAILED), weights=_arrays(net, vec),
+        network=_network(net, opt.math), full_functions=full_functions,
+        n_vectors=len(vec.infer_in), self_test_act=self_test_act)
 
 
 EIGEN_INCLUDE = "/usr/include/eigen3"
@@ -236,7 +142,8 @@ def build_driver(export_dir, workdir, cxx: str = "g++"):
     m = json.loads((export_dir / "export.json").read_text())
     p, full = m["prefix"], m["full_policy"]
     workdir.mkdir(parents=True, exist_ok=True)
-    shutil.copy(export_dir / f"{p}_eigen.hpp", workdir)
+    for f in (f"{p}_eigen.hpp", fastmath.RUNTIME_NAME):
+        shutil.copy(export_dir / f, workdir)
     n_in, n_out = m["sizes"][0], m["sizes"][-1]
     row_in = "kStateDim + kOutDim" if full else "kInDim"
     src = DRIVER.replace("PFX", p).replace("ROW_IN", f"({row_in})").replace(
@@ -286,16 +193,17 @@ def arm_compile(export_dir, workdir) -> dict:
 
     export_dir, workdir = Path(export_dir), Path(workdir)
     m = json.loads((export_dir / "export.json").read_text())
-    p = m["prefix"]
+    p, tol = m["prefix"], cgen.c_float(SELF_TEST_TOL)
     workdir.mkdir(parents=True, exist_ok=True)
-    shutil.copy(export_dir / f"{p}_eigen.hpp", workdir)
+    for f in (f"{p}_eigen.hpp", fastmath.RUNTIME_NAME):
+        shutil.copy(export_dir / f, workdir)
     call = (f"{p}_eigen::Ctx ctx;\n    {p}_eigen::StateVec s = {p}_eigen::StateVec::Map(in);\n"
             f"    {p}_eigen::OutVec c;\n    int rc = {p}_eigen::step(ctx, s, c);\n"
-            f"    out[0] = c[0];\n    return rc + ({p}_eigen::self_test() > 1e-5f);")
+            f"    out[0] = c[0];\n    return rc + ({p}_eigen::self_test() > {tol});")
     if not m["full_policy"]:
         call = (f"{p}_eigen::OutVec y;\n    int rc = {p}_eigen::infer("
                 f"{p}_eigen::InVec::Map(in), y);\n    out[0] = y[0];\n"
-                f"    return rc + ({p}_eigen::self_test() > 1e-5f);")
+                f"    return rc + ({p}_eigen::self_test() > {tol});")
     (workdir / "use.cpp").write_text(f'#include "{p}_eigen.hpp"\n'
                                      f'extern "C" int eigen_step(const float *in, float *out);\n'
                                      f'int eigen_step(const float *in, float *out)\n{{\n    {call}\n}}\n')

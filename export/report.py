@@ -140,9 +140,9 @@ def target_costs(result, workdir: Path) -> dict:
             routs.append(m.read_floats(res, result.source.network.n_out))
         st = m.call(f"{p}_self_test")
         portable = None
-        if target.hard_float:  # the same code in plain C: no VLDM, no asm (fastmath.py)
+        if target.hard_float:  # the same code in plain C: no VLDM, no asm (the runtime's TP_NO_VLDM)
             pb = build(result.out_dir, workdir / f"{name}-no-vldm", target, p, full,
-                       (f"{p.upper()}_NO_VLDM",))
+                       ("TP_NO_VLDM",))
             pm = Machine(pb.elf, target)
             pcounts, same = [], True
             if full:
@@ -158,7 +158,7 @@ def target_costs(result, workdir: Path) -> dict:
                 pcounts.append(call.instructions)
                 got = pm.read_floats(res, result.source.network.n_out)
                 same = same and bool(np.array_equal(got.view(np.uint32), y.view(np.uint32)))
-            portable = {"define": f"{p.upper()}_NO_VLDM", "min": int(min(pcounts)),
+            portable = {"define": "TP_NO_VLDM", "min": int(min(pcounts)),
                         "mean": float(np.mean(pcounts)), "max": int(max(pcounts)),
                         "bit_identical_outputs": same}
         out[name] = {

@@ -14,6 +14,7 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
+from export.cgen import c_files
 from export.network import ExportError
 
 ARM_GCC = "arm-none-eabi-gcc"
@@ -136,9 +137,9 @@ def _run(cmd: list[str], cwd: Path) -> str:
 def build(export_dir: Path, workdir: Path, target: Target, prefix: str, full: bool,
           defines: tuple[str, ...] = ()) -> Build:
     """Compile the policy and link the three images for ``target`` in ``workdir``
-    (``defines``: extra -D flags for the policy object, e.g. POLICY_NO_VLDM)."""
+    (``defines``: extra -D flags for the policy object, e.g. TP_NO_VLDM)."""
     workdir.mkdir(parents=True, exist_ok=True)
-    for f in (f"{prefix}.c", f"{prefix}.h", f"{prefix}_vectors.h"):
+    for f in c_files(prefix):
         shutil.copy(export_dir / f, workdir / f)
     (workdir / "link.ld").write_text(LINKER_SCRIPT)
     (workdir / "harness.c").write_text(harness_source(prefix, full))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from export import cgen
+from export import cgen, fastmath
 from export.network import make_network
 from export.pipeline import full_policy, render
 from export.sources import Source
@@ -37,15 +37,34 @@ def render_tiny(**kw):
 
 
 def test_golden_tiny_cartpole_policy():
-    """A 10-3-1 ELU cartpole policy renders byte for byte as the committed golden files
-    (regenerate with UPDATE_GOLDEN=1 after an intended change, and review the diff)."""
+    """A 10-3-1 ELU cartpole policy renders byte for byte as the committed golden files, the
+    model files and the shared runtime (regenerate with UPDATE_GOLDEN=1 after an intended
+    change, and review the diff). A changed runtime must carry a new TP_RUNTIME_VERSION."""
     files = render_tiny()
+    runtime, golden_runtime = files[fastmath.RUNTIME_NAME], GOLDEN / fastmath.RUNTIME_NAME
+    if golden_runtime.is_file() and golden_runtime.read_text() != runtime:
+        assert fastmath.runtime_version(runtime) != fastmath.runtime_version(
+            golden_runtime.read_text()), "the runtime changed: bump TP_RUNTIME_VERSION"
     if os.environ.get("UPDATE_GOLDEN"):
         GOLDEN.mkdir(exist_ok=True)
         for name, text in files.items():
             (GOLDEN / name).write_text(text)
     for name, text in files.items():
         assert (GOLDEN / name).read_text() == text, f"{name} differs from tests/export/golden"
+
+
+def test_exports_differ_only_in_model_files():
+    """Exports of different networks, systems, math modes and prefixes all carry the same
+    runtime (the committed export/runtime/ header, byte for byte); each model file includes it
+    and checks its version."""
+    version = fastmath.runtime_version()
+    for name, files in _variants():
+        assert files[fastmath.RUNTIME_NAME] == fastmath.runtime_text(), name
+        c_file = next(f for f in files if f.endswith(".c"))
+        assert f'#include "{fastmath.RUNTIME_NAME}"' in files[c_file], name
+        assert f"#if TP_RUNTIME_VERSION != {version}\n#error" in files[c_file], name
+    model = {n for n in render_tiny() if n != fastmath.RUNTIME_NAME}
+    assert model == {"policy.h", "policy.c", "policy_vectors.h", "policy_eigen.hpp"}
 
 
 def test_generation_is_deterministic():
@@ -119,7 +138,7 @@ def test_compiles_clean_everywhere(tmp_path, name, files):
     flags = WARNINGS + ["-Wvla", "-O2", "-c", c_file, "-o", "out.o"]
     clang_m4f = ["clang", "--target=thumbv7em-none-eabihf", *M4F, "-ffreestanding"]
     for cmd in (["gcc"], ["clang"], ["arm-none-eabi-gcc", *M4F], ["arm-none-eabi-gcc", *M0P],
-                ["arm-none-eabi-gcc", *M4F, "-D" + c_file[:-2].upper() + "_NO_VLDM"],
+                ["arm-none-eabi-gcc", *M4F, "-DTP_NO_VLDM"],
                 *([] if "libm" in name else [clang_m4f])):  # freestanding clang has no math.h
         res = subprocess.run(cmd + flags, cwd=tmp_path, capture_output=True, text=True)
         assert res.returncode == 0, f"{cmd[0]}: {res.stderr[:2000]}"
@@ -131,10 +150,11 @@ def test_header_contract():
     """policy.h declares the contract API with its macros and types."""
     h = render_tiny()["policy.h"]
     for decl in ("#define POLICY_STATE_DIM 4u", "#define POLICY_IN_DIM 10u",
-                 "#define POLICY_OUT_DIM 1u", "#define POLICY_OK 0", "#define POLICY_ERR_NONFINITE (-1)",
+                 "#define POLICY_OUT_DIM 1u", "#define POLICY_OK 0", "#define POLICY_ERR_INPUT_NONFINITE (-1)",
+                 "#define POLICY_ERR_OUTPUT_NONFINITE (-2)",
                  "} policy_ctx_t;", "void policy_init(policy_ctx_t *ctx);",
-                 "int policy_step(policy_ctx_t *ctx, const float state[POLICY_STATE_DIM], "
-                 "float command[POLICY_OUT_DIM]);",
+                 "int policy_step(policy_ctx_t *ctx, const float state[POLICY_STATE_DIM],\n"
+                 "    float command[POLICY_OUT_DIM]);",
                  "int policy_infer(const float in[POLICY_IN_DIM], float out[POLICY_OUT_DIM]);",
                  "float policy_self_test(void);", "extern \"C\""):
         assert decl in h, decl

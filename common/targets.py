@@ -1,0 +1,59 @@
+"""Every target and tolerance the project promises, in one place.
+
+Read by the export (the generated ``POLICY_SELF_TEST_TOL``, which the firmware checks at boot),
+the benches (``make bench``, ``make bench-export``: non-zero exit when one is missed), the SIL
+report and the tests; README.md quotes them. Change a number here, nowhere else.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+PARITY_ATOL = 1e-5
+"""largest |C - torch| (and Eigen, the emulated M4F ELF, the firmware) on one action, in action
+units, over the parity inputs"""
+
+SELF_TEST_TOL = 1e-5
+"""largest worst difference of the boot self-test (embedded vectors) that counts as a pass"""
+
+PARITY_MIN_INPUTS = 10_000
+"""parity inputs the export bench must run (random, rollout and edge cases together)"""
+
+
+@dataclass(frozen=True)
+class McuBudget:
+    """What one control step may cost on a microcontroller target."""
+
+    max_instructions: int
+    """executed instructions per step, the worst of the measured states"""
+    max_flash_bytes: int
+    """the policy module's flash (text + data), without the boot self-test"""
+    max_stack_bytes: int
+    """the stack bound of one step from the call graph"""
+
+
+M4F_BUDGET = McuBudget(max_instructions=600, max_flash_bytes=2048, max_stack_bytes=256)
+"""Cortex-M4F (the firmware's board): a step within 600 instructions, the module within 2 KiB"""
+
+SIL_SUCCESS_SPREAD = 0.01
+"""largest difference of any success rate between two SIL tiers (1 percentage point)"""
+SIL_MIN_X_REAL_TIME = {"firmware": 10.0, "c": 100.0}
+"""slowest acceptable SIL loop, as a multiple of real time, per tier"""
+
+ENV_THROUGHPUT_MIN_RATIO = 0.5
+"""batched MuJoCo env steps/s over the plain MuJoCo loop's that ``make bench`` accepts"""
+
+
+def check(name: str, value: float, limit: float) -> tuple[bool, str]:
+    """(passed, "name value <= limit OK/NOT OK") for an upper-bound target.
+
+    >>> check("flash", 1712, M4F_BUDGET.max_flash_bytes)
+    (True, 'flash 1712 <= 2048 OK')
+    >>> check("parity", 2e-5, PARITY_ATOL)[0]
+    False
+    """
+    ok = bool(value <= limit)
+    return ok, f"{name} {_num(value)} <= {_num(limit)} {'OK' if ok else 'NOT OK'}"
+
+
+def _num(v: float) -> str:
+    return str(v) if isinstance(v, int) else f"{v:.3g}"
