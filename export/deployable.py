@@ -29,9 +29,9 @@ PI_F32 = float(np.float32(np.pi))
 TWO_PI_F32 = float(np.float32(2 * np.pi))
 
 OK = 0
-ERR_NONFINITE = -1
+ERR_INPUT_NONFINITE = -1
 """an input (state or previous action) is NaN or Inf"""
-ERR_RANGE = -2
+ERR_OUTPUT_NONFINITE = -2
 """finite input, but the network's output is not finite (overflow)"""
 
 
@@ -68,7 +68,7 @@ class DeployablePolicy(nn.Module):
         return torch.cat([raw * self.obs_scales, self.augment(measured)], dim=-1)
 
     def forward_with_status(self, state: torch.Tensor, prev_action: torch.Tensor):
-        """(action, command, status) with status OK, ERR_NONFINITE or ERR_RANGE per row."""
+        """(action, command, status) with status OK, ERR_INPUT_NONFINITE or ERR_OUTPUT_NONFINITE per row."""
         state = state.to(torch.float32)
         prev_action = prev_action.to(torch.float32)
         finite_in = torch.isfinite(state).all(-1) & torch.isfinite(prev_action).all(-1)
@@ -79,7 +79,8 @@ class DeployablePolicy(nn.Module):
         finite_out = torch.isfinite(mean).all(-1)
         ok = finite_in & finite_out
         action = torch.where(ok[:, None], mean.clamp(-1.0, 1.0), torch.zeros_like(mean))
-        status = torch.where(finite_in, torch.where(finite_out, OK, ERR_RANGE), ERR_NONFINITE)
+        status = torch.where(finite_in, torch.where(finite_out, OK, ERR_OUTPUT_NONFINITE),
+                             ERR_INPUT_NONFINITE)
         return action, action * self.action_scale, status
 
     def forward(self, state: torch.Tensor, prev_action: torch.Tensor):

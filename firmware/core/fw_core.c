@@ -283,7 +283,7 @@ void fw_init(fw_t *fw, const fw_config_t *config, uint32_t now_us)
     fw->last_valid_us = now_us;
     policy_init(&fw->policy);
     fw->self_test_error = policy_self_test();
-    if (!(fw->self_test_error <= FW_SELF_TEST_TOLERANCE)) {  /* NaN fails too */
+    if (!(fw->self_test_error <= POLICY_SELF_TEST_TOL)) {  /* the export's own; NaN fails too */
         enter_fault(fw, FW_FAULT_SELFTEST);
     }
 }

@@ -34,7 +34,6 @@ extern "C" {
 #define FW_FORCE_LIMIT_N 4.0f
 #define FW_SAFE_FORCE_N 0.0f
 #define FW_DEFAULT_TIMEOUT_US 50000u  /* three control periods at 60 Hz */
-#define FW_SELF_TEST_TOLERANCE 1e-4f  /* worst |C - torch| over the embedded vectors */
 #define FW_MAX_FRAMES_PER_POLL 32u    /* bound on the receive loop of fw_poll */
 
 /* Modes, as FW_STATUS.MODE. */

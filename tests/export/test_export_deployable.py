@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from export.deployable import ERR_NONFINITE, ERR_RANGE, OK, wrap_angle_f32
+from export.deployable import ERR_INPUT_NONFINITE, ERR_OUTPUT_NONFINITE, OK, wrap_angle_f32
 from plants.observation import Observer
 from plants.systems import get_system
 
@@ -44,11 +44,13 @@ def test_wrap_matches_float64_and_range():
 
 
 def test_nonfinite_and_overflow_give_zero(deployable):
-    """NaN/Inf inputs give status ERR_NONFINITE and action 0; a finite input that overflows the
-    network (theta_dot^3 = inf) gives ERR_RANGE and action 0; never NaN out."""
+    """NaN/Inf inputs give status ERR_INPUT_NONFINITE and action 0; a finite input that
+    overflows the network (theta_dot^3 = inf) gives ERR_OUTPUT_NONFINITE and action 0; never
+    NaN out."""
     state = np.array([[np.nan, 0, 0, 0], [0, np.inf, 0, 0], [0, 0, 0, 1e13], [0, 0, 0, 0]],
                      np.float32)
     prev = np.array([[0], [0], [0], [np.nan]], np.float32)
     action, command, status = deployable.rollout_step(state, prev)
-    assert list(status) == [ERR_NONFINITE, ERR_NONFINITE, ERR_RANGE, ERR_NONFINITE]
+    assert list(status) == [ERR_INPUT_NONFINITE, ERR_INPUT_NONFINITE, ERR_OUTPUT_NONFINITE,
+                            ERR_INPUT_NONFINITE]
     assert np.all(action == 0) and np.all(command == 0)

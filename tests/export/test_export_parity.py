@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from export import eigen
-from export.deployable import ERR_NONFINITE, OK
+from export.deployable import ERR_INPUT_NONFINITE, OK
 from export.pipeline import input_ranges
 from plants.systems import get_system
 
@@ -65,7 +65,7 @@ def test_infer_matches_torch(cpolicy, deployable):
 
 def test_step_semantics(cpolicy, deployable):
     """policy_step: command = clipped action * 4 N, prev_action feeds back the clipped action;
-    a NaN state returns ERR_NONFINITE, command 0, and resets prev_action to 0 (what was
+    a NaN state returns ERR_INPUT_NONFINITE, command 0, and resets prev_action to 0 (what was
     applied); init sets prev_action to 0."""
     cpolicy.reset()
     prev = np.zeros((1, 1), np.float32)
@@ -76,7 +76,7 @@ def test_step_semantics(cpolicy, deployable):
         assert np.allclose(cpolicy.prev_action, cmd / 4.0, atol=1e-7)
         prev = a
     rc, cmd = cpolicy.step([np.nan, 0, 0, 0])
-    assert rc == ERR_NONFINITE and cmd[0] == 0 and cpolicy.prev_action[0] == 0
+    assert rc == ERR_INPUT_NONFINITE and cmd[0] == 0 and cpolicy.prev_action[0] == 0
     cpolicy.step([0.1, 0.1, 0.1, 0.1])
     cpolicy.reset()
     assert cpolicy.prev_action[0] == 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from common.targets import SELF_TEST_TOL
 from firmware.codec import STATE_RAW_NA, Command, Fault, Mode
 
 GOOD = np.array([0.25, 0.125, 0.5, -0.25])
@@ -271,11 +272,21 @@ def test_failed_self_test_is_permanent(core):
     assert core.mode == Mode.FAULT
 
 
+def test_self_test_tolerance_is_the_exports(core):
+    """The firmware accepts a self-test result up to the policy's own POLICY_SELF_TEST_TOL
+    (common/targets.py SELF_TEST_TOL), not a looser tolerance of its own."""
+    core.init(self_test_error=SELF_TEST_TOL * 0.5)
+    assert core.mode == Mode.DISABLED
+    core.init(self_test_error=SELF_TEST_TOL * 2)
+    assert core.mode == Mode.FAULT
+
+
 def test_c_crc_matches_python(core):
     """fw_crc8 in C equals firmware.codec.crc8 for every id and random payloads."""
     import ctypes
 
-    from firmware.codec import crc8
+    from common.targets import SELF_TEST_TOL
+from firmware.codec import crc8
 
     rng = np.random.default_rng(1)
     for can_id in (0x10, 0x100, 0x101, 0x102, 0x180, 0x7FF):
@@ -288,6 +299,7 @@ def test_c_crc_matches_python(core):
 
 def test_na_raw_value_is_what_python_sends():
     """NaN in the simulator is sent as the raw "not available" value the DBC names (-2^23)."""
-    from firmware.codec import quantize_raw
+    from common.targets import SELF_TEST_TOL
+from firmware.codec import quantize_raw
 
     assert quantize_raw(np.array([np.nan, np.inf, -np.inf]))[0] == STATE_RAW_NA

@@ -22,7 +22,7 @@ int policy_step(policy_ctx_t *ctx, const float state[POLICY_STATE_DIM],
         if (!isfinite(state[i])) {
             command[0] = 0.0f;
             ctx->prev_action[0] = 0.0f;
-            return POLICY_ERR_NONFINITE;
+            return POLICY_ERR_INPUT_NONFINITE;
         }
     }
     u = stub_policy_gain * (state[0] + 2.0f * state[1] + 0.1f * state[2] + 0.2f * state[3]) +

@@ -15,7 +15,8 @@ extern "C" {
 #define POLICY_IN_DIM 5u
 #define POLICY_OUT_DIM 1u
 #define POLICY_OK 0
-#define POLICY_ERR_NONFINITE (-1)
+#define POLICY_ERR_INPUT_NONFINITE (-1)
+#define POLICY_SELF_TEST_TOL 0x1.4f8b58p-17f /* 1e-5, as common/targets.py SELF_TEST_TOL */
 
 typedef struct {
     float prev_action[POLICY_OUT_DIM];
