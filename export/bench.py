@@ -2,6 +2,8 @@
 
     python -m export.bench [--run runs/<name>]    (default: a fixture actor, no training needed)
 
+Exits 1 when a target of common/targets.py is missed (each printed OK / NOT OK).
+
 Parity: >= 1e4 inputs (seeded random within the declared ranges, states recorded from
 rollouts of the batched cartpole under the policy, edge cases) through the C (ctypes), the
 Eigen driver and, for a subset, the M4F ELF under unicorn; worst absolute error and ULPs.
@@ -20,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from common import targets
 from export.cpolicy import CPolicy
 from export.deployable import DeployablePolicy, rollout_states
 from export.pipeline import edge_states, export, input_ranges
@@ -198,10 +201,9 @@ def main(argv=None) -> int:
     m4, m0 = result["cost"]["cortex-m4f"], result["cost"]["cortex-m0plus"]
     pa = par["all"]
     print(f"export bench ({result['run']}), {par['n_inputs']} parity inputs")
-    print(f"  parity C vs torch:      max abs {pa['c']['max_abs']:.3g}, {pa['c']['max_ulps']} ulp "
-          f"(target <= 1e-5) {'OK' if pa['c']['max_abs'] <= 1e-5 else 'NOT OK'}")
+    print(f"  parity C vs torch:      max abs {pa['c']['max_abs']:.3g}, {pa['c']['max_ulps']} ulp")
     print(f"  parity Eigen vs torch:  max abs {pa['eigen']['max_abs']:.3g}, "
-          f"{pa['eigen']['max_ulps']} ulp {'OK' if pa['eigen']['max_abs'] <= 1e-5 else 'NOT OK'}")
+          f"{pa['eigen']['max_ulps']} ulp")
     st = par["groups"]["stress"]
     print(f"  (stress, {st['c']['n']} inputs within the declared +-3 scaled units, not a target: "
           f"C {st['c']['max_abs']:.3g}, Eigen {st['eigen']['max_abs']:.3g})")
@@ -215,15 +217,48 @@ def main(argv=None) -> int:
               f"{t['stack_bound_bytes']['bytes']} B bound / {t['stack_measured_bytes']} B "
               f"measured; cycles ESTIMATE {t['cycles_per_step_estimate']['low']}-"
               f"{t['cycles_per_step_estimate']['high']}")
-    print(f"  targets (M4F): <= 600 instructions {'OK' if m4['instructions_per_step']['max'] <= 600 else 'NOT OK'}, "
-          f"<= 2048 B flash {'OK' if m4['policy_module']['flash'] <= 2048 else 'NOT OK'}, "
-          f"<= 256 B stack {'OK' if m4['stack_bound_bytes']['bytes'] <= 256 else 'NOT OK'}")
     print(f"  host latency per step (1 thread): C {lat['c_seconds'] * 1e9:.0f} ns, torch eager "
           f"{lat['torch_eager_seconds'] * 1e6:.1f} us ({lat['torch_over_c']:.0f}x C), "
           f"onnxruntime {lat['onnxruntime_seconds'] * 1e6:.1f} us "
           f"({lat['onnxruntime_over_c']:.0f}x C; {lat['onnxruntime_model']})")
     print(f"  written to {args.out}")
-    return 0
+    checks = target_checks(result)
+    print("targets (common/targets.py):")
+    for _, line in checks:
+        print(f"  {line}")
+    missed = [line for ok, line in checks if not ok]
+    if missed:
+        print(f"export bench: {len(missed)} target(s) missed", file=sys.stderr)
+    return 1 if missed else 0
+
+
+def target_checks(result: dict) -> list[tuple[bool, str]]:
+    """(passed, line) for every target the export promises (common/targets.py)."""
+    par, m4 = result["parity"], result["cost"]["cortex-m4f"]
+    budget = targets.M4F_BUDGET
+    mismatches = sum(g[f"status_mismatch_{k}"] for g in par["groups"].values()
+                     for k in ("c", "eigen"))
+    plain = m4["instructions_per_step"]["plain_c_loads"]
+    return [
+        (par["n_inputs"] >= targets.PARITY_MIN_INPUTS,
+         f"parity inputs {par['n_inputs']} >= {targets.PARITY_MIN_INPUTS} "
+         f"{'OK' if par['n_inputs'] >= targets.PARITY_MIN_INPUTS else 'NOT OK'}"),
+        targets.check("parity C max abs", par["all"]["c"]["max_abs"], targets.PARITY_ATOL),
+        targets.check("parity Eigen max abs", par["all"]["eigen"]["max_abs"], targets.PARITY_ATOL),
+        targets.check("parity M4F ELF max abs", par["cortex_m4f_emulated"]["max_abs"],
+                      targets.PARITY_ATOL),
+        targets.check("status mismatches (C, Eigen vs torch)", mismatches, 0),
+        targets.check("M4F self-test on target", m4["self_test_on_target"],
+                      targets.SELF_TEST_TOL),
+        targets.check("M4F instructions/step (max)", m4["instructions_per_step"]["max"],
+                      budget.max_instructions),
+        targets.check("M4F policy flash B", m4["policy_module"]["flash"], budget.max_flash_bytes),
+        targets.check("M4F stack bound B", m4["stack_bound_bytes"]["bytes"],
+                      budget.max_stack_bytes),
+        (bool(plain["bit_identical_outputs"]),
+         f"M4F -D{plain['define']} outputs bit-identical "
+         f"{'OK' if plain['bit_identical_outputs'] else 'NOT OK'}"),
+    ]
 
 
 if __name__ == "__main__":

@@ -37,23 +37,6 @@ void cpolicy_infer_batch(const float *in, float *out, int *rc, unsigned int n)
         rc[i] = PFX_infer(in + i * PFXU_IN_DIM, out + i * PFXU_OUT_DIM);
     }
 }
-
-/* Seconds per call of PFX_infer over n calls cycling through m inputs. */
-double cpolicy_time_infer(const float *in, unsigned int m, unsigned int n)
-{
-    struct timespec t0, t1;
-    float out[PFXU_OUT_DIM];
-    volatile float sink = 0.0f;
-    unsigned int i;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
-    for (i = 0u; i < n; ++i) {
-        (void)PFX_infer(in + (i % m) * PFXU_IN_DIM, out);
-        sink += out[0];
-    }
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    (void)sink;
-    return ((double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec)) / n;
-}
 """
 
 SHIM_FULL = r"""
@@ -110,8 +93,6 @@ class CPolicy:
         self._self_test = getattr(lib, f"{p}_self_test")
         self._self_test.argtypes, self._self_test.restype = [], ctypes.c_float
         lib.cpolicy_infer_batch.argtypes = [_F, _F, _I, ctypes.c_uint]
-        lib.cpolicy_time_infer.argtypes = [_F, ctypes.c_uint, ctypes.c_uint]
-        lib.cpolicy_time_infer.restype = ctypes.c_double
         if self.full:
             # policy_ctx_t is exactly float prev_action[OUT_DIM]
             self._ctx = (ctypes.c_float * self.n_out)()
@@ -202,10 +183,6 @@ class CPolicy:
         """Host latency of policy_step measured by a compiled C loop (no ctypes per call)."""
         s = np.ascontiguousarray(states, dtype=np.float32)
         return float(self.lib.cpolicy_time_step(_fp(s), len(s), n))
-
-    def seconds_per_infer(self, x: np.ndarray, n: int) -> float:
-        x = np.ascontiguousarray(x, dtype=np.float32)
-        return float(self.lib.cpolicy_time_infer(_fp(x), len(x), n))
 
 
 def _state_dim(header: Path, prefix: str) -> int:

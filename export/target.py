@@ -16,6 +16,7 @@ from pathlib import Path
 
 from export.cgen import c_files
 from export.network import ExportError
+from export.stack import external_calls, read_callgraph, worst_stack
 
 ARM_GCC = "arm-none-eabi-gcc"
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Wconversion",
@@ -225,28 +226,11 @@ def section_sizes(path: Path) -> dict[str, int]:
 
 
 def stack_bound(build: Build, entry: str) -> dict:
-    """Worst stack depth from ``entry`` over the call graph GCC wrote (-fcallgraph-info=su).
+    """Worst stack depth from ``entry`` over the call graph GCC wrote (-fcallgraph-info=su),
+    by the project's one analyser (export.stack).
 
     Calls leaving the module (libm, libgcc) have no recorded frame: they are listed, and the
     emulator's measured high-water mark covers them."""
-    ci = next(build.workdir.glob("*.ci")).read_text()
-    frames: dict[str, int] = {}
-    for title, label in re.findall(r'node: \{ title: "([^"]+)" label: "([^"]*)"', ci):
-        m = re.search(r"(\d+) bytes", label)
-        frames[title] = int(m.group(1)) if m else -1
-    edges: dict[str, list[str]] = {}
-    for src, dst in re.findall(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"', ci):
-        edges.setdefault(src, []).append(dst)
-    external: set[str] = set()
-
-    def depth(fn: str, seen: tuple[str, ...]) -> int:
-        if fn in seen:
-            raise ExportError(f"recursion through {fn} in the generated code")
-        own = frames.get(fn, -1)
-        if own < 0:
-            external.add(fn.split(":")[-1])
-            return 0
-        return own + max((depth(c, seen + (fn,)) for c in edges.get(fn, [])), default=0)
-
-    key = next((t for t in frames if t == entry or t.endswith(":" + entry)), entry)
-    return {"bytes": depth(key, ()), "external_calls": sorted(external)}
+    funcs = read_callgraph(build.workdir)
+    depth, _ = worst_stack(funcs, entry)
+    return {"bytes": depth, "external_calls": external_calls(funcs, entry)}

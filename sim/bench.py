@@ -1,7 +1,9 @@
 """Environment throughput with the policy in the loop, as a ratio against raw ``mujoco.batch``
 stepping of the same model (2 physics steps per control step), measured in the same run.
 
-    python -m sim.bench [--envs 1024] [--seconds 5]
+    python -m sim.bench [--envs 1024] [--seconds 6]
+
+Exits 1 when the ratio misses its target (common/targets.py).
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from plants.batch_env import BatchedTask
 from plants.systems import get_system
 from plants.vec_env import BatchedVecEnv
 from common.actor_file import build_mlp
+from common.targets import ENV_THROUGHPUT_MIN_RATIO
 
 
 def _rate(fn, seconds: float, per_call: int) -> float:
@@ -29,7 +32,7 @@ def _rate(fn, seconds: float, per_call: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def measure(n_envs: int = 1024, seconds: float = 5.0, nthread: int = 0) -> dict[str, float]:
+def measure(n_envs: int = 1024, seconds: float = 6.0, nthread: int = 0) -> dict[str, float]:
     torch.set_num_threads(1)
     system = get_system("cartpole")
     model = mujoco.MjModel.from_xml_path(str(system.mjcf_path))
@@ -72,8 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| raw mujoco.batch, 2 physics steps per control step | {r['raw_control_steps_per_s']:,.0f} control steps/s "
           f"({r['raw_physics_steps_per_s']:,.0f} physics steps/s) |")
     print(f"| VecEnv + observation/reward/reset + torch actor | {r['env_with_policy_steps_per_s']:,.0f} control steps/s |")
-    print(f"| **ratio** (target >= 0.5) | **{r['ratio']:.2f}** |")
-    return 0
+    ok = r["ratio"] >= ENV_THROUGHPUT_MIN_RATIO
+    print(f"| **ratio** (target >= {ENV_THROUGHPUT_MIN_RATIO}) | **{r['ratio']:.2f}** "
+          f"{'OK' if ok else 'NOT OK'} |")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -7,7 +7,6 @@ import shutil
 
 import pytest
 
-from firmware.m4_report import Function, ReportError, worst_stack
 from tests.firmware.conftest import STUB_POLICY, make
 
 
@@ -36,16 +35,3 @@ def test_m4_has_no_heap_and_bounded_stack(m4_report):
     assert 0 < m4_report["stack_worst_bytes"] <= m4_report["stack_limit_bytes"] == 4096
     assert m4_report["stack_worst_path"][:2] == ["Reset_Handler", "main"]
     assert 0 < m4_report["flash_bytes"] < 64 * 1024
-
-
-def test_stack_analysis_refuses_recursion_and_indirect_calls():
-    """worst_stack sums frames along the deepest path, and refuses recursion and indirect calls."""
-    graph = {"a": Function(8, {"b", "c"}), "b": Function(16, {"d"}), "c": Function(100),
-             "d": Function(200)}
-    # a -> b -> d = 8 + 16 + 200 = 224 beats a -> c = 108
-    assert worst_stack(graph, "a") == (224, ["a", "b", "d"])
-    graph["d"].callees = {"a"}
-    with pytest.raises(ReportError, match="recursion"):
-        worst_stack(graph, "a")
-    with pytest.raises(ReportError, match="indirect"):
-        worst_stack({"a": Function(8, {"<indirect>"})}, "a")
