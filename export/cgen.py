@@ -62,7 +62,7 @@ def decimal_to_float32(text: str) -> np.float32:
     """The float32 a C compiler makes of the decimal literal ``text`` (correctly rounded, ties to
     even, with no double rounding through float64).
 
-    >>> decimal_to_float32("0.0045") == np.float32(0.0045)
+    >>> bool(decimal_to_float32("0.0045") == np.float32(0.0045))
     True
     """
     exact = Fraction(text)

@@ -60,7 +60,7 @@ def runtime_text() -> str:
 def runtime_version(text: str | None = None) -> int:
     """``TP_RUNTIME_VERSION`` of the runtime header (of ``text`` if given).
 
-    >>> runtime_version("#define TP_RUNTIME_VERSION 7\n")
+    >>> runtime_version("#define TP_RUNTIME_VERSION 7")
     7
     """
     m = re.search(r"^#define TP_RUNTIME_VERSION (\d+)$", runtime_text() if text is None else text,

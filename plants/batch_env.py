@@ -31,7 +31,7 @@ class EpisodeStats:
 
 
 class BatchedTask:
-    """``n_envs`` simulations of one system's task with auto-reset."""
+    """``n_envs`` simulations of one system's task (the caller resets finished episodes)."""
 
     def __init__(self, system: System, n_envs: int, augmentation_group: str = "both",
                  episode_steps: int | None = None, task: TaskParams = TaskParams(),
@@ -87,10 +87,11 @@ class BatchedTask:
 
     # -- stepping --------------------------------------------------------------------------
     def step(self, action: np.ndarray):
-        """Apply actions in [-1, 1]; returns (next obs, reward, terminated, truncated, final state).
+        """Apply actions in [-1, 1] for one control step; returns (reward, terminated, truncated,
+        state), each per simulation, ``state`` the measured state after the step.
 
-        Finished simulations are reset; ``final state`` holds their last state and the
-        observation of it is returned by ``observe_states``."""
+        Finished episodes are counted in ``stats`` but not reset here: the caller observes them
+        and resets them (``reset(ids)``, as ``plants.vec_env`` does)."""
         action = np.clip(np.asarray(action, dtype=np.float64).reshape(self.n_envs, -1), -1.0, 1.0)
         self._ctrl[:] = action * self.system.action_scale
         self.batch.step(nstep=self.system.control_substeps)

@@ -59,11 +59,6 @@ def base_config() -> TrainConfig:
     return TrainConfig(**PRESETS[PRESET], preset=PRESET)
 
 
-def rollout_steps() -> int:
-    cfg = base_config()
-    return cfg.n_envs * cfg.n_steps
-
-
 @dataclass(frozen=True)
 class Budget:
     """How big a sweep is. ``max_env_steps`` None: 5000 of our iterations (the thesis's Table 3.3

@@ -1,4 +1,5 @@
-"""The C approximations of sin, cos, expm1, tanh and the angle wrap against double precision."""
+"""The runtime's C approximations (tinypolicy_runtime.h) of sin, cos, expm1, tanh, ELU and the
+angle wrap against double precision."""
 from __future__ import annotations
 
 import subprocess
@@ -8,11 +9,12 @@ import pytest
 import torch
 
 from export.deployable import wrap_angle_f32
-from export.fastmath import c_source
+from export.fastmath import RUNTIME_NAME, RUNTIME_PATH
 from export.target import WARNINGS
 
 DRIVER = r"""
 #include <stdio.h>
+#include "tinypolicy_runtime.h"
 int main(int argc, char **argv)
 {
     FILE *f = fopen(argv[1], "rb");
@@ -20,11 +22,11 @@ int main(int argc, char **argv)
     float x, y[6];
     (void)argc;
     while (fread(&x, 4, 1, f) == 1) {
-        t_sincosf(x, &y[0], &y[1]);
-        y[2] = x <= 0.0f ? t_expm1f(x) : 0.0f;
-        y[3] = t_tanhf(x);
-        y[4] = t_wrap_angle(x);
-        y[5] = t_elu(x, t_ELU_K_C);
+        tp_sincosf(x, &y[0], &y[1]);
+        y[2] = x <= 0.0f ? tp_expm1f(x) : 0.0f;
+        y[3] = tp_tanhf(x);
+        y[4] = tp_wrap_angle(x);
+        y[5] = tp_elu(x, TP_ELU_K_C);
         fwrite(y, 4, 6, g);
     }
     fclose(f);
@@ -37,8 +39,8 @@ int main(int argc, char **argv)
 @pytest.fixture(scope="module")
 def evaluate(tmp_path_factory):
     d = tmp_path_factory.mktemp("fastmath")
-    src = ("#include <stdint.h>\n" + c_source("t", {"wrap_angle", "sincosf", "tanhf", "elu_neg"}) + DRIVER)
-    (d / "t.c").write_text(src)
+    (d / RUNTIME_NAME).write_text(RUNTIME_PATH.read_text())
+    (d / "t.c").write_text(DRIVER)
     subprocess.run(["cc", "-O2", *WARNINGS, "t.c", "-o", "t"], cwd=d, check=True)
 
     def run(x: np.ndarray) -> np.ndarray:
