@@ -21,8 +21,11 @@ demo: $(VENV_STAMP) ## the main job: train-min, then export-c and sil on that ru
 	$(MAKE) export-c
 	$(MAKE) sil
 
-test: $(VENV_STAMP) ## run the whole test suite (what CI runs)
+test: $(VENV_STAMP) ## run the whole test suite (what CI runs; trains the end-to-end policy once)
 	$(PY) -m pytest -q
+
+test-fast: $(VENV_STAMP) ## the edit-test loop: no training, no slow builds (-m "not slow and not e2e"), < 2 min
+	$(PY) -m pytest -q -m "not slow and not e2e" --timeout=120
 
 venv: $(VENV_STAMP) ## create .venv from pyproject.toml (automatic for every target)
 
@@ -57,4 +60,4 @@ clean: ## remove build/ (runs/ and .venv are kept)
 -include firmware/firmware.mk
 -include reports/reports.mk
 
-.PHONY: help demo test venv train-min train evaluate baseline bench clean
+.PHONY: help demo test test-fast venv train-min train evaluate baseline bench clean

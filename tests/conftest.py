@@ -20,6 +20,19 @@ E2E_MAX_ENV_STEPS = 12_000_000
 """budget of the end-to-end run: about 5x what the 2x64 actor needed"""
 
 
+E2E_FIXTURES = {"e2e_result", "e2e_run_dir", "sil_run_dir"}
+"""a test that asks for one of these (directly or through another fixture) trains or flies the
+end-to-end policy"""
+
+
+def pytest_collection_modifyitems(items):
+    """Mark e2e every test that needs the end-to-end run, so that ``-m "not e2e"`` (make
+    test-fast) never trains, whoever writes the next SIL test."""
+    for item in items:
+        if E2E_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.e2e)
+
+
 @pytest.fixture(scope="session")
 def e2e_result(tmp_path_factory) -> RunResult:
     cfg = TrainConfig(**{**PRESETS["train-min"], "actor_hidden": E2E_ACTOR}, preset="train-min",

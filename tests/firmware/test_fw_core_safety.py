@@ -285,8 +285,7 @@ def test_c_crc_matches_python(core):
     """fw_crc8 in C equals firmware.codec.crc8 for every id and random payloads."""
     import ctypes
 
-    from common.targets import SELF_TEST_TOL
-from firmware.codec import crc8
+    from firmware.codec import crc8
 
     rng = np.random.default_rng(1)
     for can_id in (0x10, 0x100, 0x101, 0x102, 0x180, 0x7FF):
@@ -299,7 +298,6 @@ from firmware.codec import crc8
 
 def test_na_raw_value_is_what_python_sends():
     """NaN in the simulator is sent as the raw "not available" value the DBC names (-2^23)."""
-    from common.targets import SELF_TEST_TOL
-from firmware.codec import quantize_raw
+    from firmware.codec import quantize_raw
 
     assert quantize_raw(np.array([np.nan, np.inf, -np.inf]))[0] == STATE_RAW_NA
