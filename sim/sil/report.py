@@ -6,13 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.targets import PARITY_ATOL, SIL_MIN_X_REAL_TIME, SIL_SUCCESS_SPREAD
 from sim.sil import loop
-
-PARITY_ATOL = 1e-5
-"""C (and firmware) action vs torch action on the same observation, in action units"""
-SUCCESS_SPREAD = 0.01
-"""largest difference of any success rate between two tiers (1 percentage point)"""
-MIN_X_REAL_TIME = {"firmware": 10.0, "c": 100.0}
 
 
 @dataclass
@@ -64,11 +59,11 @@ def check_targets(rows: list[TierSummary], *, rates: bool = True) -> list[str]:
     names = list(by)
     for metric in rows[0].success:
         values = [by[n].success[metric] for n in names]
-        if max(values) - min(values) > SUCCESS_SPREAD + 1e-12:
+        if max(values) - min(values) > SIL_SUCCESS_SPREAD + 1e-12:
             fails.append(f"{metric}: success rates {dict(zip(names, values))} spread more than "
-                         f"{SUCCESS_SPREAD:.0%}")
+                         f"{SIL_SUCCESS_SPREAD:.0%}")
     if rates:
-        for name, need in MIN_X_REAL_TIME.items():
+        for name, need in SIL_MIN_X_REAL_TIME.items():
             if name in by and by[name].x_real_time < need:
                 fails.append(f"{name}: {by[name].x_real_time:.1f}x real time < {need:g}x")
     return fails

@@ -9,6 +9,8 @@ import pytest
 import torch
 from torch import nn
 
+from common.targets import PARITY_ATOL, SELF_TEST_TOL
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -86,11 +88,11 @@ def test_foreign_actor_exports(tmp_path, run_dir, kind):
     assert "int policy_infer(const float in[POLICY_IN_DIM], float out[POLICY_OUT_DIM]);" in header
     assert ("int policy_step(" in header) == (kind == "sb3-zip")
     c = CPolicy.build(out)
-    assert c.self_test() < 1e-5
+    assert c.self_test() <= SELF_TEST_TOL
     if kind != "sb3-zip":
         x = torch.randn(64, 10)
         rc, y = c.infer(x.numpy())
-        assert (rc == 0).all() and abs(y - mlp(x).detach().numpy()).max() < 1e-5
+        assert (rc == 0).all() and abs(y - mlp(x).detach().numpy()).max() <= PARITY_ATOL
 
 
 def test_run_export_via_cli_prints_table(tmp_path, run_dir):

@@ -1,4 +1,5 @@
-"""The generated C and Eigen code against the deployable torch module (tolerance 1e-5)."""
+"""The generated C and Eigen code against the deployable torch module (common/targets.py
+PARITY_ATOL)."""
 from __future__ import annotations
 
 import re
@@ -6,14 +7,13 @@ import re
 import numpy as np
 import pytest
 
+from common.targets import PARITY_ATOL as TOL
 from export import eigen
 from export.deployable import ERR_INPUT_NONFINITE, OK
 from export.pipeline import input_ranges
 from plants.systems import get_system
 
 from conftest import edge_states
-
-TOL = 1e-5
 
 
 def ulps(a: np.ndarray, b: np.ndarray) -> np.ndarray:

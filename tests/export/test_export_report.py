@@ -5,6 +5,8 @@ import json
 
 import numpy as np
 
+from common.targets import M4F_BUDGET, PARITY_ATOL, SELF_TEST_TOL
+
 
 def test_report_counts(exported):
     """report.json carries the thesis count (eq. 3.5: 10*14 + 2*14 + 14*1 = 182), parameters
@@ -20,27 +22,28 @@ def test_report_counts(exported):
 
 def test_targets_run_and_agree(exported, cpolicy):
     """For the M4F and M0+ builds: the emulated self-test passes, the emulated commands equal
-    the host C commands (1e-5), the stack bound covers the measured stack on M4F (no external
+    the host C commands (PARITY_ATOL), the stack bound covers the measured stack on M4F (no external
     calls), and sizes and instruction counts are present and plausible."""
     from export.report import representative_inputs
 
     r = json.loads((exported.out_dir / "report.json").read_text())
     states = representative_inputs(exported)
     for name, t in r["targets"].items():
-        assert t["self_test_on_target"] < 1e-5, name
+        assert t["self_test_on_target"] <= SELF_TEST_TOL, name
         cpolicy.reset()
         host = np.array([cpolicy.step(s)[1] for s in states])
-        assert np.abs(np.array(t["outputs"]) - host).max() <= 1e-5, name
+        assert np.abs(np.array(t["outputs"]) - host).max() <= PARITY_ATOL, name
         assert t["policy_module"]["flash"] > 676  # at least the weights
         assert t["minimal_image"]["text"] >= t["policy_module"]["text"]
         ips = t["instructions_per_step"]
         assert 100 < ips["min"] <= ips["mean"] <= ips["max"]
         assert t["cycles_per_step_estimate"]["low"] <= t["cycles_per_step_estimate"]["high"]
     m4 = r["targets"]["cortex-m4f"]
-    # The issue's M4F budget for the 1x14 cartpole step (with the augmentation math), and the
+    # The M4F budget for the 1x14 cartpole step (with the augmentation math), and the
     # plain-C-load build (no VLDM) computing bit for bit the same commands.
-    assert m4["instructions_per_step"]["max"] <= 600
-    assert m4["policy_module"]["flash"] <= 2048 and m4["stack_bound_bytes"]["bytes"] <= 256
+    assert m4["instructions_per_step"]["max"] <= M4F_BUDGET.max_instructions
+    assert m4["policy_module"]["flash"] <= M4F_BUDGET.max_flash_bytes
+    assert m4["stack_bound_bytes"]["bytes"] <= M4F_BUDGET.max_stack_bytes
     plain = m4["instructions_per_step"]["plain_c_loads"]
     assert plain["bit_identical_outputs"] and plain["min"] > m4["instructions_per_step"]["min"]
     assert r["targets"]["cortex-m0plus"]["instructions_per_step"]["plain_c_loads"] is None
