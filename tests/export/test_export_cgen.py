@@ -122,6 +122,7 @@ def _variants():
     yield "bare-wide-fused", render(tiny_source(sizes=(10, 32, 1)), None, cgen.Options())[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,files", list(_variants()), ids=lambda v: v if isinstance(v, str) else "")
 def test_compiles_clean_everywhere(tmp_path, name, files):
     """gcc, clang and arm-none-eabi-gcc (M4F with and without the VLDM loads, M0+), and clang

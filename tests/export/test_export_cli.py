@@ -47,6 +47,7 @@ def _bad_inputs(tmp: Path, run_dir: Path) -> dict[str, tuple[list[str], str]]:
     return cases
 
 
+@pytest.mark.slow
 def test_bad_input_one_line_no_partial_output(tmp_path, run_dir, capsys):
     """Each bad input exits non-zero with one stderr line naming the problem, and leaves neither
     the output directory nor a temporary one behind (in-process main(), as the CLI runs it)."""
@@ -63,6 +64,7 @@ def test_bad_input_one_line_no_partial_output(tmp_path, run_dir, capsys):
         assert not list((tmp_path / "out").glob(".*")) if (tmp_path / "out").exists() else True
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["torch-module", "sb3-zip", "rsl-rl"])
 def test_foreign_actor_exports(tmp_path, run_dir, kind):
     """A plain Sequential, the SB3 zip and an rsl_rl checkpoint export to policy_infer (bare,
@@ -95,6 +97,7 @@ def test_foreign_actor_exports(tmp_path, run_dir, kind):
         assert (rc == 0).all() and abs(y - mlp(x).detach().numpy()).max() <= PARITY_ATOL
 
 
+@pytest.mark.slow
 def test_run_export_via_cli_prints_table(tmp_path, run_dir):
     """python -m export RUN --out DIR writes the files and prints the report table."""
     out = tmp_path / "e"

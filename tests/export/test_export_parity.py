@@ -15,6 +15,8 @@ from plants.systems import get_system
 
 from conftest import edge_states
 
+pytestmark = pytest.mark.slow  # the fixture run exported with its ARM cost report
+
 
 def ulps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance in units in the last place between float32 arrays."""

@@ -4,8 +4,11 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from common.targets import M4F_BUDGET, PARITY_ATOL, SELF_TEST_TOL
+
+pytestmark = pytest.mark.slow  # the fixture run exported with its ARM cost report
 
 
 def test_report_counts(exported):

@@ -13,6 +13,7 @@ from tests.firmware.conftest import ROOT
 FUZZ_SECONDS = 20
 
 
+@pytest.mark.slow
 def test_fuzz_finds_nothing(fw_build):
     """libFuzzer runs FUZZ_SECONDS from the committed seeds without a crash, sanitizer report or
     invariant violation, and executes a meaningful number of inputs."""

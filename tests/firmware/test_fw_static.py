@@ -10,6 +10,7 @@ import pytest
 from tests.firmware.conftest import STUB_POLICY, make
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cc", ["gcc", "clang"])
 def test_host_builds_warning_free(fw_build, cc):
     """The host firmware and the test shim build with -Wall -Wextra -Wpedantic -Werror on gcc and clang."""
@@ -28,6 +29,7 @@ def m4_report(fw_build):
     return json.loads((fw_build / "m4/stub_policy/m4/report.json").read_text())
 
 
+@pytest.mark.slow
 def test_m4_has_no_heap_and_bounded_stack(m4_report):
     """The Cortex-M4F ELF (built -Werror) has no malloc/free/calloc/realloc/_sbrk, and its
     worst-case stack from -fstack-usage, exception frame included, fits the 4 KiB reserved."""

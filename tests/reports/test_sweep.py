@@ -115,6 +115,7 @@ def test_prepare_starts_afresh_without_a_checkpoint(tmp_path):
 
 
 @pytest.mark.timeout(240)
+@pytest.mark.slow
 def test_quick_sweep_on_local_ray(tmp_path, ray_cleanup):
     """Two tiny trials on local Ray (2 CPUs), the table, then a re-run that skips both and a
     resumed trial after its marker is removed."""

@@ -2,6 +2,7 @@
 import math
 
 import pandas as pd
+import pytest
 
 from reports import figures
 from reports.experiments import BUDGETS, plan, unique_trials
@@ -74,6 +75,7 @@ def test_band_holds_a_stopped_run_at_its_last_value():
     assert len(wall) == 5
 
 
+@pytest.mark.slow
 def test_figures_and_report_from_synthetic_runs(tmp_path):
     rows = make_sweep(tmp_path)
     out = tmp_path / "report"
