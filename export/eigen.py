@@ -60,15 +60,25 @@ def _arrays(net: Network, vec: cgen.Vectors) -> str:
     return "".join(out)
 
 
+def _aligned(rows: list[tuple[str, str]]) -> str:
+    """Declarations with their /**< doc */ comments in one column."""
+    width = max(len(d) for d, _ in rows)
+    return "".join(f"{d:<{width}} /**< {c} */\n" for d, c in rows)
+
+
 def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner: cgen.Banner,
            opt: cgen.Options) -> str:
     p, P = opt.prefix, opt.prefix.upper()
-    state_dim = state_vec = full_functions = self_test_act = ""
+    full_functions = self_test_act = ""
+    consts = [(f"constexpr int kInDim = {net.n_in};", "network inputs"),
+              (f"constexpr int kOutDim = {net.n_out};", "network outputs (actions)")]
+    types = [(f"using InVec = Eigen::Matrix<float, {net.n_in}, 1>;", "a network input"),
+             (f"using OutVec = Eigen::Matrix<float, {net.n_out}, 1>;", "a network output")]
     if full is not None:
         s, sec = full.system, cgen.sections(full, opt.math)
-        state_dim = f"constexpr int kStateDim = {s.n_state};  /**< raw measured state */\n"
-        state_vec = (f"using StateVec = Eigen::Matrix<float, {s.n_state}, 1>; "
-                     f"/**< a raw measured state */\n")
+        consts.append((f"constexpr int kStateDim = {s.n_state};", "raw measured state"))
+        types.append((f"using StateVec = Eigen::Matrix<float, {s.n_state}, 1>;",
+                      "a raw measured state"))
         full_functions = cgen.template("policy_eigen_full.hpp.in").substitute(
             p=p, action_scale=", ".join(cgen.c_float(v) for v in s.action_scale),
             pre_title=sec.title, pre=sec.pre.rstrip(), post=sec.post,
@@ -77,9 +87,12 @@ def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner
     return cgen.template("policy_eigen.hpp.in").substitute(
         banner=banner.text(f"{p}_eigen.hpp"), p=p, P=P, name=banner.name,
         libm_include="#include <cmath>\n" if opt.math == "libm" else "",
-        runtime_version=fastmath.runtime_version(), n_in=net.n_in, n_out=net.n_out,
-        state_dim=state_dim, state_vec=state_vec,
-        self_test_failed=cgen.c_float(cgen.SELF_TEST_FAILED), weights=_arrays(net, vec),
+        runtime_version=fastmath.runtime_version(), constants=_aligned(consts + [
+            ("constexpr int kOk = 0;", "success"),
+            ("constexpr int kErrInputNonFinite = -1;", "an input is NaN or +-Inf: output 0"),
+            ("constexpr int kErrOutputNonFinite = -2;", "the network output is not finite: 0"),
+            (f"constexpr float kSelfTestFailed = {cgen.c_float(cgen.SELF_TEST_FAILED)};",
+             "self_test() after a failed vector")] + types), weights=_arrays(net, vec),
         network=_network(net, opt.math), full_functions=full_functions,
         n_vectors=len(vec.infer_in), self_test_act=self_test_act)
 

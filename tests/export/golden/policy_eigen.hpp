@@ -26,16 +26,16 @@
 /** @brief The tiny policy (the C API's names without the prefix). */
 namespace policy_eigen {
 
-constexpr int kInDim = 10;   /**< network inputs */
-constexpr int kOutDim = 1; /**< network outputs (actions) */
-constexpr int kStateDim = 4;  /**< raw measured state */
-constexpr int kOk = 0;                  /**< success */
-constexpr int kErrInputNonFinite = -1;  /**< an input is NaN or +-Inf: output 0 */
-constexpr int kErrOutputNonFinite = -2; /**< the network output is not finite: output 0 */
+constexpr int kInDim = 10;                          /**< network inputs */
+constexpr int kOutDim = 1;                          /**< network outputs (actions) */
+constexpr int kStateDim = 4;                        /**< raw measured state */
+constexpr int kOk = 0;                              /**< success */
+constexpr int kErrInputNonFinite = -1;              /**< an input is NaN or +-Inf: output 0 */
+constexpr int kErrOutputNonFinite = -2;             /**< the network output is not finite: 0 */
 constexpr float kSelfTestFailed = 0x1.c363ccp+127f; /**< self_test() after a failed vector */
-using InVec = Eigen::Matrix<float, 10, 1>;   /**< a network input */
-using OutVec = Eigen::Matrix<float, 1, 1>; /**< a network output */
-using StateVec = Eigen::Matrix<float, 4, 1>; /**< a raw measured state */
+using InVec = Eigen::Matrix<float, 10, 1>;          /**< a network input */
+using OutVec = Eigen::Matrix<float, 1, 1>;          /**< a network output */
+using StateVec = Eigen::Matrix<float, 4, 1>;        /**< a raw measured state */
 
 /** @brief The weights and test vectors. */
 namespace detail {
