@@ -190,13 +190,13 @@ class Sections:
     post: str = ""
 
 
-def act_expr(act: str, math: str, v: str, k: str = "TP_ELU_K") -> str:
+def act_expr(p: str, act: str, math: str, v: str, k: str = "TP_ELU_K") -> str:
     """The activation ``act`` applied to the C expression ``v`` (``k``: ELU's constants, from
     registers (TP_ELU_K, after TP_ELU_K_LOAD) or from memory (TP_ELU_K_C))."""
     if act == "none":
         return v
     if act == "elu":
-        return f"tp_elu({v}, {k})" if math == "fast" else f"{{p}}_act_elu({v})"
+        return f"tp_elu({v}, {k})" if math == "fast" else f"{p}_act_elu({v})"
     if act == "relu":
         return f"tp_relu({v})"
     return f"tp_tanhf({v})" if math == "fast" else f"tanhf({v})"
@@ -242,7 +242,7 @@ def _row_load(names: list[str], indent: str) -> list[str]:
     return ["#if TP_VLDM", *regs, *asm, "#else", *plain, "#endif"]
 
 
-def _layer_code(i: int, layer, src: str | None, dst: str, fused=None,
+def _layer_code(p: str, i: int, layer, src: str | None, dst: str, fused=None,
                 math: str = "fast") -> str:
     """Layer ``i`` (+ activation) from ``src`` into ``dst``; with ``fused`` (the next, last
     layer) each unit is folded into the outputs as soon as it is computed, so the hidden vector
@@ -250,19 +250,19 @@ def _layer_code(i: int, layer, src: str | None, dst: str, fused=None,
 
     The weights are packed one row per unit (bias, weights, weights into the fused layer) and
     walked with one pointer, so that a row is one contiguous load (TP_VLDM in the runtime)."""
-    act = act_expr(layer.activation, math, "acc")
+    act = act_expr(p, layer.activation, math, "acc")
     title = f"layer {i}: {layer.n_in} -> {layer.n_out}, {layer.activation}"
     if fused is not None:
         title += f"; fused with layer {i + 1}: -> {fused.n_out}, {fused.activation}"
     unrolled = layer.n_in <= UNROLL_MAX
     n_fused = fused.n_out if fused is not None else 0
-    lines = [f"    /* {title} */", "    {", f"        const float *u = {{p}}_l{i}[0];"]
+    lines = [f"    /* {title} */", "    {", f"        const float *u = {p}_l{i}[0];"]
     if math == "fast" and "elu" in (layer.activation, fused.activation if fused else None):
         lines.append("        TP_ELU_K_LOAD;")
     if unrolled and src is not None:
         lines += [f"        const float x{k} = {src}[{k}];" for k in range(layer.n_in)]
     if fused is not None:
-        lines += [f"        float y{m} = {{p}}_b{i + 1}[{m}];" for m in range(fused.n_out)]
+        lines += [f"        float y{m} = {p}_b{i + 1}[{m}];" for m in range(fused.n_out)]
     lines.append(f"        for (j = 0u; j < {layer.n_out}u; ++j) {{")
     if unrolled:
         lines += _row_load(_row_names(layer.n_in, n_fused), "            ")
@@ -286,7 +286,7 @@ def _layer_code(i: int, layer, src: str | None, dst: str, fused=None,
             lines.append(f"            u += {1 + layer.n_in + n_fused};")
     lines += ["        }"]
     if fused is not None:
-        lines += [f"        {dst}[{m}] = {act_expr(fused.activation, math, f'y{m}')};"
+        lines += [f"        {dst}[{m}] = {act_expr(p, fused.activation, math, f'y{m}')};"
                   for m in range(fused.n_out)]
     lines += ["    }"]
     return "\n".join(lines) + "\n"
@@ -336,10 +336,10 @@ def _network_code(p: str, net: Network, math: str = "fast") -> str:
     for i in range(last + 1):
         src = ("in" if not network_by_value(net) else None) if i == 0 else f"h{i - 1}"
         dst = "out" if i == last else f"h{i}"
-        body.append(_layer_code(i, layers[i], src, dst, layers[-1] if fuse and i == last
+        body.append(_layer_code(p, i, layers[i], src, dst, layers[-1] if fuse and i == last
                                 else None, math))
     body.append("}\n")
-    return "".join(body).replace("{p}", p)
+    return "".join(body)
 
 
 def _finite_code(*arrays: tuple[str, int]) -> str:

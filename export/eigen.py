@@ -24,7 +24,7 @@ def _act_lambda(act: str, math: str) -> str:
         return "(v <= 0x0p+0f) ? std::expm1(v) : v"  # NaN passes through, as torch's ELU
     if math == "libm" and act == "tanh":
         return "std::tanh(v)"
-    return cgen.act_expr(act, math, "v", "TP_ELU_K_C")
+    return cgen.act_expr("", act, math, "v", "TP_ELU_K_C")  # libm ELU is handled above
 
 
 def _network(net: Network, math: str) -> str:
