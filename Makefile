@@ -24,7 +24,7 @@ demo: $(VENV_STAMP) ## the main job: train-min, then export-c and sil on that ru
 test: $(VENV_STAMP) ## run the whole test suite (what CI runs; trains the end-to-end policy once)
 	$(PY) -m pytest -q
 
-test-fast: $(VENV_STAMP) ## the edit-test loop: no training, no slow builds (-m "not slow and not e2e"), < 2 min
+test-fast: $(VENV_STAMP) ## the edit-test loop: no training, no slow tests (< 2 minutes)
 	$(PY) -m pytest -q -m "not slow and not e2e" --timeout=120
 
 venv: $(VENV_STAMP) ## create .venv from pyproject.toml (automatic for every target)

@@ -358,8 +358,10 @@ def _weights_code(p: str, net: Network) -> str:
     layers = list(net.layers)
     fuse = _fused(net)
     last = len(layers) - 2 if fuse else len(layers) - 1
-    out = ["/*\n * Weights, bit-exact hex floats, one row per unit in the order the code reads them:\n"
-           " * l<i>[j] = {bias of unit j of layer i, weight[j][0..n_in) of layer i (torch.nn.Linear\n"
+    out = ["/*\n"
+           " * Weights, bit-exact hex floats, one row per unit in the order the code reads them:\n"
+           " * l<i>[j] = {bias of unit j of layer i, weight[j][0..n_in) of layer i (torch.nn.Linear"
+           "\n"
            " * layout)" + (", weight[0..n_out)[j] of the fused last layer};\n"
                            " * b<i> the biases of that layer.\n */\n" if fuse else "}.\n */\n")]
     for i in range(last + 1):
@@ -451,7 +453,8 @@ def _dims(net: Network, full: FullPolicy | None, P: str) -> str:
     rows = []
     if full is not None:
         s = full.system
-        rows.append((f"{P}_STATE_DIM {s.n_state}u", f"raw measured state: {', '.join(s.state_names)}"))
+        rows.append((f"{P}_STATE_DIM {s.n_state}u",
+                     f"raw measured state: {', '.join(s.state_names)}"))
     rows += [(f"{P}_IN_DIM {net.n_in}u", "network inputs"),
              (f"{P}_OUT_DIM {net.n_out}u", "network outputs (actions)")]
     rows += [(f"{P}_H{i}_DIM {n}u", f"units of hidden layer {i}") for i, n in enumerate(net.hidden)]
@@ -531,7 +534,8 @@ def source(net: Network, full: FullPolicy | None, vec: Vectors, banner: Banner,
     text = template("policy.c.in").substitute(
         banner=banner.text(f"{p}.c"), p=p, P=P, name=banner.name,
         full_brief=", the full control step" if full is not None else "",
-        libm_include="#include <math.h>\n" if libm else "", runtime_version=fastmath.runtime_version(),
+        libm_include="#include <math.h>\n" if libm else "",
+        runtime_version=fastmath.runtime_version(),
         activations=libm_acts, weights=weights, network=network,
         infer_call=network_call(p, net, "in", "out", "        "),
         full_functions=full_functions, self_test_act=self_test_act)
