@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from export.pipeline import edge_states  # noqa: F401  (re-exported for the export tests)
 from training.untrained_run import make_run  # noqa: F401
 
 

@@ -10,10 +10,8 @@ import pytest
 from common.targets import PARITY_ATOL as TOL
 from export import eigen
 from export.deployable import ERR_INPUT_NONFINITE, OK
-from export.pipeline import input_ranges
+from export.pipeline import edge_states, input_ranges
 from plants.systems import get_system
-
-from conftest import edge_states
 
 pytestmark = pytest.mark.slow  # the fixture run exported with its ARM cost report
 
