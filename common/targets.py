@@ -36,7 +36,7 @@ M4F_BUDGET = McuBudget(max_instructions=600, max_flash_bytes=2048, max_stack_byt
 
 SIL_SUCCESS_SPREAD = 0.01
 """largest difference of any success rate between two SIL tiers (1 percentage point)"""
-SIL_MIN_X_REAL_TIME = {"firmware": 10.0, "c": 100.0}
+SIL_MIN_X_REAL_TIME = {"firmware": 50.0, "c": 100.0}
 """slowest acceptable SIL loop, as a multiple of real time, per tier"""
 
 ENV_THROUGHPUT_MIN_RATIO = 0.5
