@@ -23,14 +23,20 @@ E2E_MAX_ENV_STEPS = 12_000_000
 E2E_FIXTURES = {"e2e_result", "e2e_run_dir", "sil_run_dir"}
 """a test that asks for one of these (directly or through another fixture) trains or flies the
 end-to-end policy"""
+SLOW_FIXTURES = {"exported"}
+"""the fixture run exported with its ARM cost report (builds and emulation: half a minute)"""
 
 
 def pytest_collection_modifyitems(items):
-    """Mark e2e every test that needs the end-to-end run, so that ``-m "not e2e"`` (make
-    test-fast) never trains, whoever writes the next SIL test."""
+    """Mark e2e every test that needs the end-to-end run and slow every test that needs the
+    cost-report export, so that make test-fast (``-m "not slow and not e2e"``) never trains
+    or builds for ARM, whoever writes the next such test."""
     for item in items:
-        if E2E_FIXTURES & set(getattr(item, "fixturenames", ())):
+        used = set(getattr(item, "fixturenames", ()))
+        if E2E_FIXTURES & used:
             item.add_marker(pytest.mark.e2e)
+        if SLOW_FIXTURES & used:
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(scope="session")

@@ -303,6 +303,7 @@ def test_prefix_that_breaks_the_c_is_refused(prefix, run_dir, tmp_path, capsys):
     assert_refused(rc, capsys.readouterr().err, PREFIXES[prefix], "export", [out])
 
 
+@pytest.mark.slow
 def test_the_process_prints_one_line_and_debug_the_traceback(run_dir, tmp_path):
     """As a user runs it: a flipped byte is one stderr line and rc 2; --debug (or the
     environment variable) adds the traceback."""
@@ -329,6 +330,7 @@ def test_export_folder_is_world_readable_and_a_killed_export_is_cleaned(run_dir,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
+@pytest.mark.slow
 def test_export_killed_mid_write_is_cleaned_by_the_next(run_dir, tmp_path):
     """kill -9 while the cost report builds (its temporary folder beside the destination): the
     destination is untouched, and the next export removes the temporary."""

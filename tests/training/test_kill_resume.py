@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from common.actor_file import load_actor
 
@@ -53,6 +54,7 @@ def _wait_then_kill(p: subprocess.Popen, ready, jitter: float) -> None:
         assert p.returncode == 0, (SEED, p.stderr.read())
 
 
+@pytest.mark.slow
 def test_kill_at_random_moments_then_resume(tmp_path):
     """Kill moments: while starting up; right after config.json appears (before the first
     checkpoint); then twice after a random number of metrics rows plus a random delay (mid

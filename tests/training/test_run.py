@@ -34,6 +34,7 @@ def test_run_writes_config_checkpoints_metrics_and_plot(tmp_path):
     assert res.env_steps == 384
 
 
+@pytest.mark.slow
 def test_resume_continues_from_the_checkpoint(tmp_path):
     """A resumed run starts at the saved step count and appends to metrics.csv."""
     Trainer(tiny(tmp_path, max_env_steps=2 * 128)).run()
@@ -90,6 +91,7 @@ def test_same_seed_reproduces_the_run(tmp_path):
     pd.testing.assert_frame_equal(ma, mb)
 
 
+@pytest.mark.slow
 def test_interrupt_saves_a_checkpoint_and_resume_drops_unsaved_rows(tmp_path, monkeypatch):
     """Ctrl-C in iteration 3 (checkpoints every 2): the checkpoint holds all 3 iterations'
     steps; rows written after an older checkpoint are dropped on resume, not duplicated."""
@@ -133,6 +135,7 @@ def test_a_run_killed_before_its_first_checkpoint_starts_afresh(tmp_path, resume
     assert pd.read_csv(d / "metrics.csv")["iteration"].tolist() == [1, 2]
 
 
+@pytest.mark.slow
 def test_resume_ignores_a_broken_checkpoint_json(tmp_path):
     """model.zip carries the checkpoint's bookkeeping; checkpoint.json is a readable copy."""
     Trainer(tiny(tmp_path, max_env_steps=2 * 128)).run()
@@ -142,6 +145,7 @@ def test_resume_ignores_a_broken_checkpoint_json(tmp_path):
     assert Trainer(tiny(tmp_path, max_env_steps=4 * 128, resume=True)).run().env_steps == 512
 
 
+@pytest.mark.slow
 def test_cli_resume_reuses_the_saved_config(tmp_path):
     """`--name X --resume` continues with the run's saved config; only given flags change."""
     from training.__main__ import parse
