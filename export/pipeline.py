@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from common.atomic import remove_stale, temp_name
-from export import __version__, cgen, eigen
+from export import __version__, cgen, eigen, fastmath
 from export.deployable import DeployablePolicy
 from export.names import check_prefix  # noqa: F401  (the export checks it; __main__ first)
 from export.network import ExportError, Network
@@ -100,7 +100,8 @@ def render(source: Source, full: cgen.FullPolicy | None, options: cgen.Options
     c_text, calls = cgen.source(net, full, vec, banner, options)
     files = {f"{p}.h": cgen.header(net, full, banner, options), f"{p}.c": c_text,
              f"{p}_vectors.h": cgen.vectors_header(vec, full, banner, options),
-             f"{p}_eigen.hpp": eigen.header(net, full, vec, banner, options)}
+             f"{p}_eigen.hpp": eigen.header(net, full, vec, banner, options),
+             fastmath.RUNTIME_NAME: fastmath.runtime_text()}
     return files, calls
 
 
