@@ -65,7 +65,7 @@ def test_tx_never_blocks_and_watchdog_fires_on_time(host_firmware):
                 stderr_lines.append(proc.stderr.readline())
         during = "".join(stderr_lines)
         client.setblocking(True)
-        client.settimeout(0.5)
+        client.settimeout(2.0)  # quiet time that ends the drain; generous for a loaded machine
         client.sendall(pending)
         data = b""
         try:
@@ -75,9 +75,10 @@ def test_tx_never_blocks_and_watchdog_fires_on_time(host_firmware):
             pass
         # what was queued before the queue filled is old; a new step shows the latched fault
         client.sendall(slcan_line(codec.step_frame(seq & 0xFFFF, 0)))
-        after = b""
-        try:
-            while (chunk := client.recv(65536)) and after.count(b"\r") < 2:
+        after, wanted = b"", f"t180{8}{seq & 0xFF:02X}{(seq >> 8) & 0xFF:02X}".encode()
+        client.settimeout(10.0)
+        try:  # anything still queued may come first: read until this step's FW_ACTION
+            while wanted not in after and (chunk := client.recv(65536)):
                 after += chunk
         except TimeoutError:
             pass
@@ -97,6 +98,8 @@ def test_tx_never_blocks_and_watchdog_fires_on_time(host_firmware):
                                        is_extended_id=False)) for line in lines]
     assert all(line[:1] == b"t" and len(line) == 5 + 2 * int(line[4:5]) for line in lines)
     assert [f for f in frames if f.name == "FW_ACTION"], "nothing of the queue arrived"
-    last = codec.decode(can.Message(arbitration_id=0x180, data=bytes.fromhex(
-        after.split(b"\r")[0][5:].decode()), is_extended_id=False)).signals
+    line = next((x for x in after.split(b"\r") if x.startswith(wanted)), None)
+    assert line, f"no FW_ACTION for step {seq} after the stall: {after!r}"
+    last = codec.decode(can.Message(arbitration_id=0x180, data=bytes.fromhex(line[5:].decode()),
+                                    is_extended_id=False)).signals
     assert last["SEQ"] == seq & 0xFFFF and last["FAULTS"] & Fault.TIMEOUT and last["FORCE"] == 0.0
