@@ -30,9 +30,10 @@ void {p}_step_reset({c}_ctx_t *ctx, const float state[{C}_STATE_DIM]);
 
 /* One tick: the controller assembles the network's input from the measured state and its own
  * context, the network acts, the controller turns the action into the outputs (for a plant
- * whose controller says so, joint position targets). Returns {P}_OK, or {P}_ERR_NONFINITE /
- * {P}_ERR_RANGE: then the network's action is taken as 0 and the controller still produces
- * its outputs from its context (its filter keeps the outputs continuous). */
+ * whose controller says so, joint position targets). Returns {P}_OK, or
+ * {P}_ERR_INPUT_NONFINITE / {P}_ERR_OUTPUT_NONFINITE: then the network's action is taken as 0
+ * and the controller still produces its outputs from its context (its filter keeps them
+ * continuous). */
 int {p}_step({c}_ctx_t *ctx, const float state[{C}_STATE_DIM], float out[{C}_OUT_DIM]);
 #endif
 """
@@ -57,7 +58,7 @@ int {p}_step({c}_ctx_t *ctx, const float state[{C}_STATE_DIM], float out[{C}_OUT
 
     for (k = 0u; k < {C}_STATE_DIM; ++k) {{
         if (!(state[k] - state[k] == 0.0f)) {{ /* NaN or Inf */
-            rc = {P}_ERR_NONFINITE;
+            rc = {P}_ERR_INPUT_NONFINITE;
         }}
     }}
     if (rc == {P}_OK) {{

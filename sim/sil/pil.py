@@ -563,21 +563,21 @@ def report_lines(summary: dict, policy_dir: Path) -> list[str]:
             f"  worst stack depth seen: {summary['stack_bytes_max']} B; frames sent "
             f"{summary['frames_sent']}, dropped {summary['frames_dropped']}",
             "  C bit diffs of pil: against the in-process C with fused multiply-adds "
-            "(POLICY_FUSED_MADD: fmaf, as the M4F's VFMA); the plain host C (no FMA) differs "
+            "(TP_FUSED_MADD: fmaf, as the M4F's VFMA); the plain host C (no FMA) differs "
             f"in {summary.get('c_bit_mismatches_plain_host_c', '?')} steps"]
 
 
 def fma_reference(policy_dir: Path):
     """The in-process C built to compute as the Cortex-M4F does: every multiply-add fused
-    (VFMA there, fmaf here), the policy's <PREFIX>_FUSED_MADD switch (export/fastmath.py)."""
-    import json
-
+    (VFMA there, fmaf here), the runtime's TP_FUSED_MADD switch
+    (export/runtime/tinypolicy_runtime.h)."""
     from export.cpolicy import CPolicy
+    from export.fastmath import RUNTIME_NAME
 
     policy_dir = Path(policy_dir)
-    prefix = json.loads((policy_dir / "export.json").read_text())["prefix"]
-    macro = f"{prefix.upper()}_FUSED_MADD"
-    if macro not in (policy_dir / f"{prefix}.c").read_text():
+    macro = "TP_FUSED_MADD"
+    runtime = policy_dir / RUNTIME_NAME
+    if not runtime.is_file() or macro not in runtime.read_text():
         raise SilError(f"{policy_dir}: exported before {macro} existed; export it again "
-                         "(python -m export RUN --out DIR)")
+                       "(python -m export RUN --out DIR)")
     return CPolicy.build(policy_dir, defines=(macro,))

@@ -1,4 +1,5 @@
-"""The generated C and Eigen code against the deployable torch module (tolerance 1e-5)."""
+"""The generated C and Eigen code against the deployable torch module (common/targets.py
+PARITY_ATOL)."""
 from __future__ import annotations
 
 import re
@@ -6,14 +7,13 @@ import re
 import numpy as np
 import pytest
 
+from common.targets import PARITY_ATOL as TOL
 from export import eigen
-from export.deployable import ERR_NONFINITE, OK
-from export.pipeline import input_ranges
+from export.deployable import ERR_INPUT_NONFINITE, OK
+from export.pipeline import edge_states, input_ranges
 from plants.systems import get_system
 
-from conftest import edge_states
-
-TOL = 1e-5
+pytestmark = pytest.mark.slow  # the fixture run exported with its ARM cost report
 
 
 def ulps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -65,7 +65,7 @@ def test_infer_matches_torch(cpolicy, deployable):
 
 def test_step_semantics(cpolicy, deployable):
     """policy_step: command = clipped action * 4 N, prev_action feeds back the clipped action;
-    a NaN state returns ERR_NONFINITE, command 0, and resets prev_action to 0 (what was
+    a NaN state returns ERR_INPUT_NONFINITE, command 0, and resets prev_action to 0 (what was
     applied); init sets prev_action to 0."""
     cpolicy.reset()
     prev = np.zeros((1, 1), np.float32)
@@ -76,7 +76,7 @@ def test_step_semantics(cpolicy, deployable):
         assert np.allclose(cpolicy.prev_action, cmd / 4.0, atol=1e-7)
         prev = a
     rc, cmd = cpolicy.step([np.nan, 0, 0, 0])
-    assert rc == ERR_NONFINITE and cmd[0] == 0 and cpolicy.prev_action[0] == 0
+    assert rc == ERR_INPUT_NONFINITE and cmd[0] == 0 and cpolicy.prev_action[0] == 0
     cpolicy.step([0.1, 0.1, 0.1, 0.1])
     cpolicy.reset()
     assert cpolicy.prev_action[0] == 0
@@ -109,7 +109,7 @@ def test_eigen_arm_build_has_no_heap(exported, tmp_path):
 
 
 def test_fused_madd_host_build_equals_m4f_elf(exported, inputs, tmp_path):
-    """-DPOLICY_FUSED_MADD makes the host C compute what the Cortex-M4F computes (its VFMA
+    """-DTP_FUSED_MADD makes the host C compute what the Cortex-M4F computes (its VFMA
     fuses every multiply-add): policy_act of the M4F ELF under unicorn and of that host build
     agree bit for bit, status and action, on 400 of the parity inputs edge cases included (the
     pil tier's bit reference rests on this)."""
@@ -123,7 +123,7 @@ def test_fused_madd_host_build_equals_m4f_elf(exported, inputs, tmp_path):
         pytest.skip("arm-none-eabi-gcc not installed")
     state, prev = inputs
     idx = np.concatenate([np.arange(300), np.arange(len(state) - 100, len(state))])
-    fused = CPolicy.build(exported.out_dir, defines=("POLICY_FUSED_MADD",))
+    fused = CPolicy.build(exported.out_dir, defines=("TP_FUSED_MADD",))
     rc, want = fused.act(state[idx], prev[idx])
     m4 = build(exported.out_dir, tmp_path, TARGETS["cortex-m4f"], "policy", True)
     m = Machine(m4.boot_elf, TARGETS["cortex-m4f"])
