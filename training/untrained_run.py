@@ -43,3 +43,31 @@ def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) ->
                       seed=seed, progress=False, tensorboard=False)
     (run_dir / "config.json").write_text(cfg.to_json())
     return run_dir
+
+
+def make_actor_run(run_dir: Path, system: str, preset: str | None = None, hidden=(64, 64),
+                   group: str = "both", seed: int = 0, gain: float = 0.1) -> Path:
+    """A run directory (config.json, actor.pt; no model.zip) with an untrained seeded actor of
+    any system, for SIL checks of systems that SB3 is not wired to here (e.g. the quadruped).
+    ``gain`` scales the last layer: the presets' initial actor outputs of std ~1, some clipped."""
+    from common.actor_file import build_mlp, save_actor
+    from plants.batch_env import make_task
+    from plants.systems import get_system
+    from training.config import TrainConfig
+    from training.presets import PRESETS
+
+    sysdef = get_system(system)
+    torch.manual_seed(seed)
+    n_in = make_task(sysdef, 1, group, nthread=1, noise=False).observer.dim
+    mlp = build_mlp([n_in, *hidden, sysdef.n_action], "elu")
+    with torch.no_grad():
+        mlp[-1].weight.mul_(gain)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    save_actor(run_dir / "actor.pt", mlp, system=system, augmentation_group=group,
+               activation="elu", log_std=torch.zeros(sysdef.n_action))
+    base = dict(PRESETS[preset]) if preset else {"system": system}
+    base.update(augmentation_group=group, actor_hidden=tuple(hidden), activation="elu",
+                seed=seed, progress=False, tensorboard=False)
+    cfg = TrainConfig(**base, name=run_dir.name, runs_dir=run_dir.parent)
+    (run_dir / "config.json").write_text(cfg.to_json())
+    return run_dir

@@ -1,0 +1,100 @@
+"""The controlled step of an export (``export.controlled``: a system that brings its own
+controller) in-process through ctypes, for the SIL: ``<p>_step_reset`` / ``<p>_step`` on a
+context the caller owns, exactly as firmware would call them.
+
+``CStep.build(export_dir)`` compiles the network, the controller and the step (with the same
+warning flags as every other build) into a shared library under ``build/cstep/<hash>/``, cached
+by the hash of the sources and the compiler command. The context's size comes from the C
+(``sizeof``), so nothing here knows the controller's layout.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import json
+import os
+import re
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from export.cgen import c_files
+from export.cpolicy import HOST_CC, REPO
+from export.network import ExportError
+from export.target import WARNINGS
+
+CACHE = REPO / "build" / "cstep"
+SHIM = """/* the context's size, for the caller that owns it (export/cstep.py) */
+#include "PFX_step.h"
+unsigned int cstep_ctx_size(void) { return (unsigned int)sizeof(PFX_ctl_ctx_t); }
+"""
+_F = ctypes.POINTER(ctypes.c_float)
+
+
+class CStep:
+    """One loaded build; ``reset``/``step`` hold one controller's context."""
+
+    def __init__(self, lib: ctypes.CDLL, prefix: str, n_state: int, n_out: int):
+        self.lib, self.prefix, self.n_state, self.n_out = lib, prefix, n_state, n_out
+        lib.cstep_ctx_size.restype = ctypes.c_uint
+        self._ctx = ctypes.create_string_buffer(int(lib.cstep_ctx_size()))
+        self._reset = getattr(lib, f"{prefix}_step_reset")
+        self._reset.argtypes, self._reset.restype = [ctypes.c_void_p, _F], None
+        self._step = getattr(lib, f"{prefix}_step")
+        self._step.argtypes, self._step.restype = [ctypes.c_void_p, _F, _F], ctypes.c_int
+
+    @classmethod
+    def build(cls, export_dir: Path, cc: str = HOST_CC, opt: str = "-O2") -> "CStep":
+        export_dir = Path(export_dir)
+        try:
+            manifest = json.loads((export_dir / "export.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            raise ExportError(f"{export_dir}: not an export directory (no export.json)") from None
+        if not manifest.get("controller"):
+            raise ExportError(f"{export_dir}: not the export of a system with its own controller "
+                              "(no <prefix>_step.h)")
+        p = manifest["prefix"]
+        names = c_files(p) + (f"{p}_ctl.c", f"{p}_ctl.h", f"{p}_step.c", f"{p}_step.h")
+        try:
+            sources = [(export_dir / f).read_bytes() for f in names]
+        except OSError as exc:
+            raise ExportError(f"{export_dir}: incomplete export ({exc.strerror}: "
+                              f"{Path(exc.filename).name})") from None
+        shim = SHIM.replace("PFX", p)
+        cmd = [cc, opt, "-fPIC", "-shared", *WARNINGS]
+        key = hashlib.sha256(b"\0".join(sources + [shim.encode(), " ".join(cmd).encode()]))
+        out = CACHE / key.hexdigest()[:16]
+        lib_path = out / f"lib{p}_step.so"
+        if not lib_path.is_file():
+            out.parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(dir=out.parent))
+            for f, text in zip(names, sources):
+                (tmp / f).write_bytes(text)
+            (tmp / "shim.c").write_text(shim)
+            res = subprocess.run(cmd + [f"{p}.c", f"{p}_ctl.c", f"{p}_step.c", "shim.c", "-o",
+                                        lib_path.name, "-lm"], cwd=tmp, capture_output=True,
+                                 text=True)
+            if res.returncode != 0:
+                raise ExportError(f"host build of {export_dir} failed: "
+                                  f"{(res.stderr or res.stdout).strip().splitlines()[0]}")
+            try:
+                os.replace(tmp, out)
+            except OSError:  # another process built it first
+                pass
+        header = (export_dir / f"{p}_ctl.h").read_text()
+        dims = {k: int(v) for k, v in re.findall(rf"#define {p.upper()}_CTL_(\w+)_DIM (\d+)",
+                                                 header)}
+        return cls(ctypes.CDLL(str(lib_path)), p, dims["STATE"], dims["OUT"])
+
+    def reset(self, state) -> None:
+        s = np.ascontiguousarray(state, dtype=np.float32).reshape(self.n_state)
+        self._reset(self._ctx, s.ctypes.data_as(_F))
+
+    def step(self, state) -> tuple[int, np.ndarray]:
+        """(rc, outputs) of one ``<p>_step`` on the measured state (n_state,)."""
+        s = np.ascontiguousarray(state, dtype=np.float32).reshape(self.n_state)
+        out = np.zeros(self.n_out, np.float32)
+        rc = self._step(self._ctx, s.ctypes.data_as(_F), out.ctypes.data_as(_F))
+        return int(rc), out
