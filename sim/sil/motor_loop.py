@@ -1,0 +1,426 @@
+"""SIL of a system whose actions are joint position targets tracked by motor controllers (the
+quadruped), lockstep: the simulator owns time.
+
+Every control step the tier (torch: the system's numpy controller around the torch actor, as
+training runs it; c: the export's generated ``<p>_step`` in process) turns the measured state
+into joint targets; the harness sends one MIT actuator command frame per motor (p_des = target,
+v_des 0, kp and kd of the system, t_ff 0, quantised as ``firmware.protocols.mit_actuator``);
+``sim.sil.motors.MotorBank`` decodes them and applies its float32 PD at every physics step,
+saturated, as the joints' torques; after the control period each motor answers with its
+quantised position, velocity and torque, and those replace q, q_dot and tau in the next measured
+state. The MJCF's own PD (position actuators) is turned into plain torque motors for this loop,
+so the only PD is the motor controllers'.
+
+Nothing here names a plant. What it takes from the system: ``extras["kp"]``, ``extras["kd"]``
+(the gains training's actuators use, checked against the MJCF), ``extras.get("legs")`` (one bus
+each, motors split evenly, ids 1..k on a bus; one bus "bus0" without it), the actuators' joints
+and force ranges (torque limits) from the MJCF, and the state entries ``q_<joint>``,
+``qd_<joint>``, ``tau_<joint>``. The task's controller must offer ``reset(ids, q)``,
+``observe(measured, ids)`` and ``targets(action)`` (``plants.systems.quadruped.JumpController``).
+
+choice: a motor's reply carries its state at the end of the control period (the instant the
+next tick reads it); the few hundred microseconds the 24 frames take on the wire are not
+simulated. The other sensor nodes (IMU, state estimator, contacts) are read from the simulator
+unquantised here: they have no frames yet (issue 13 item 2).
+
+    python -m sim.sil.motor_loop RUN --episodes N
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from common import cli
+from firmware.protocols import mit_actuator as mit
+from sim.sil.busload import BusLoad
+from sim.sil.motors import MotorBank
+
+PROG = "python -m sim.sil.motor_loop"
+BITRATE = 1_000_000.0
+
+
+class MotorLoopError(cli.UserError, ValueError):
+    """A run, export or system this loop cannot fly (one line)."""
+
+
+# -- the system's motors ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class MotorSetup:
+    joints: tuple[str, ...]
+    addresses: list[tuple[str, int]]
+    """(bus, motor id) per actuator, in actuator order"""
+    qadr: np.ndarray
+    vadr: np.ndarray
+    torque_limit: np.ndarray
+    kp: float
+    kd: float
+    state_q: np.ndarray
+    state_qd: np.ndarray
+    state_tau: np.ndarray
+    """indices of the joints' q, q_dot, tau in the measured state"""
+
+
+def motor_setup(system, model: mujoco.MjModel) -> MotorSetup:
+    """What the loop needs, from the system definition and its MJCF (errors name what lacks)."""
+    ex = system.extras
+    if "kp" not in ex or "kd" not in ex:
+        raise MotorLoopError(f"{system.name}: its actions are not joint PD targets (no kp/kd in "
+                             "System.extras)")
+    kp, kd = float(ex["kp"]), float(ex["kd"])
+    joint_t = int(mujoco.mjtTrn.mjTRN_JOINT)
+    if model.nu == 0 or (model.actuator_trntype != joint_t).any():
+        raise MotorLoopError(f"{system.name}: every actuator must drive one joint")
+    # training's PD is MuJoCo's position servo: force = kp ctrl - kp q - kd q_dot
+    servo = (np.allclose(model.actuator_gainprm[:, 0], kp)
+             & np.allclose(model.actuator_biasprm[:, 1], -kp)
+             & np.allclose(model.actuator_biasprm[:, 2], -kd))
+    if not servo:
+        raise MotorLoopError(f"{system.name}: the MJCF's actuators are not the kp {kp}, kd {kd} "
+                             "position servos the system declares")
+    jid = model.actuator_trnid[:, 0]
+    joints = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, int(j)) for j in jid)
+    buses = tuple(ex.get("legs") or ("bus0",))
+    per_bus, rest = divmod(model.nu, len(buses))
+    if rest or per_bus > len(mit.MOTOR_IDS):
+        raise MotorLoopError(f"{system.name}: {model.nu} motors do not split into "
+                             f"{len(buses)} buses of at most {len(mit.MOTOR_IDS)}")
+    addresses = [(buses[i // per_bus], mit.MOTOR_IDS[i % per_bus]) for i in range(model.nu)]
+    limit = np.where(model.actuator_forcelimited.astype(bool), model.actuator_forcerange[:, 1],
+                     np.inf)
+    names = list(system.state_names)
+    try:
+        idx = [np.array([names.index(f"{pre}_{j}") for j in joints]) for pre in ("q", "qd", "tau")]
+    except ValueError as exc:
+        raise MotorLoopError(f"{system.name}: the measured state lacks a joint entry ({exc})") \
+            from None
+    return MotorSetup(joints, addresses, model.jnt_qposadr[jid], model.jnt_dofadr[jid], limit,
+                      kp, kd, *idx)
+
+
+class _Substeps:
+    """The task's ``mujoco.batch`` with the motors' torques set before every physics step: the
+    task's own ``step`` (pushes, contacts, Table 2.11 bookkeeping) runs unchanged around it."""
+
+    def __init__(self, batch, before_each):
+        self._batch, self._before = batch, before_each
+
+    def step(self, ids=None, nstep: int = 1, stage: int = 0) -> None:
+        for _ in range(nstep):
+            self._before()
+            self._batch.step(ids, 1, stage)
+
+    def __getattr__(self, name):
+        return getattr(self._batch, name)
+
+
+class MotorDrive:
+    """The robot's motor controllers on robot 0 of ``task``: frames in, torques at every physics
+    step, replies out, each frame counted on its bus."""
+
+    def __init__(self, task, setup: MotorSetup, ranges: mit.Ranges = mit.RANGES):
+        m = task.model
+        # the MJCF's servos become torque motors: force = ctrl (still clamped to forcerange)
+        m.actuator_gaintype[:] = mujoco.mjtGain.mjGAIN_FIXED
+        m.actuator_gainprm[:] = 0.0
+        m.actuator_gainprm[:, 0] = 1.0
+        m.actuator_biastype[:] = mujoco.mjtBias.mjBIAS_NONE
+        m.actuator_biasprm[:] = 0.0
+        self.task, self.setup, self.ranges = task, setup, ranges
+        self.bank = MotorBank(setup.addresses, setup.torque_limit, ranges)
+        self.load = BusLoad(BITRATE)
+        self.tau = np.zeros(len(setup.addresses), np.float32)
+        task.batch = _Substeps(task.batch, self._apply)
+
+    def _q(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.task._qpos[0, self.setup.qadr], self.task._qvel[0, self.setup.vadr]
+
+    def _apply(self) -> None:
+        q, v = self._q()
+        self.tau = self.bank.torque(q, v)
+        self.task._ctrl[0] = self.tau
+
+    def _send(self, i: int, data: bytes) -> None:
+        bus, motor = self.setup.addresses[i]
+        self.load.add(bus, motor, data)
+        if self.bank.receive(bus, motor, data, self._q()[0]) != i:
+            raise MotorLoopError(f"motor {bus}/{motor} did not take its frame")
+
+    def start(self) -> None:
+        """Switch-on after the task's reset: a fresh bank (no torque), then enter motor mode."""
+        self.bank = MotorBank(self.setup.addresses, self.setup.torque_limit, self.ranges)
+        self.task._ctrl[0] = 0.0
+        self.task.batch.forward()
+        for i in range(len(self.setup.addresses)):
+            self._send(i, mit.ENTER_MOTOR_MODE)
+
+    def command(self, targets: np.ndarray) -> None:
+        s = self.setup
+        for i, p in enumerate(np.asarray(targets, np.float64)):
+            self._send(i, mit.pack_command(mit.MotorCommand(float(p), 0.0, s.kp, s.kd, 0.0),
+                                           self.ranges))
+
+    def replies(self) -> np.ndarray:
+        """(n, 3) quantised position, velocity, torque as the motors answer now."""
+        q, v = self._q()
+        out = np.zeros((len(self.setup.addresses), 3))
+        for i, (bus, motor) in enumerate(self.setup.addresses):
+            data = self.bank.reply(i, q, v, self.tau)
+            self.load.add(bus, mit.REPLY_ID, data)
+            rep = mit.unpack_reply(data, self.ranges)
+            if rep.motor_id != motor:
+                raise MotorLoopError(f"reply on {bus} names motor {rep.motor_id}, not {motor}")
+            out[i] = rep.position, rep.velocity, rep.torque
+        return out
+
+    def measured(self) -> np.ndarray:
+        """The task's state with the joints' entries replaced by the motors' replies."""
+        s = self.task.state()[0].copy()
+        r = self.replies()
+        s[self.setup.state_q], s[self.setup.state_qd], s[self.setup.state_tau] = r.T
+        return s
+
+
+# -- tiers -----------------------------------------------------------------------------------
+class TorchJointTier:
+    """The system's numpy controller around the torch actor (deterministic mean), as training
+    runs it without noise."""
+
+    name = "torch"
+
+    def __init__(self, task, mlp, group: str, setup: MotorSetup):
+        self.controller = task.make_observer(group)
+        if self.controller.n != task.n_envs or task.n_envs != 1:
+            raise MotorLoopError("the motor loop flies one robot")
+        self.mlp, self.setup = mlp.float().eval(), setup
+
+    def reset(self, measured: np.ndarray) -> None:
+        self.controller.reset(np.array([0]), measured[None, self.setup.state_q])
+
+    def act(self, measured: np.ndarray) -> np.ndarray:
+        import torch
+
+        obs = self.controller.observe(measured[None].astype(np.float64), np.array([0]))
+        with torch.no_grad():
+            a = self.mlp(torch.as_tensor(obs)).numpy().astype(np.float64)
+        return self.controller.targets(a)[0]
+
+
+class CJointTier:
+    """The export's ``<p>_step`` in process (``export.cstep``)."""
+
+    name = "c"
+
+    def __init__(self, cstep):
+        self.cstep = cstep
+        self.errors = 0
+
+    def reset(self, measured: np.ndarray) -> None:
+        self.cstep.reset(measured)
+
+    def act(self, measured: np.ndarray) -> np.ndarray:
+        rc, out = self.cstep.step(measured)
+        self.errors += rc != 0
+        return out.astype(np.float64)
+
+
+# -- episodes --------------------------------------------------------------------------------
+@dataclass
+class Episode:
+    success: dict[str, bool]
+    steps: int
+    terminated: bool
+    z: np.ndarray
+    z_cmd: float
+    targets: np.ndarray
+    wall_s: float
+    d_target: float = float("nan")
+    """max |target - torch target on the same measured state| (the C tier's shadow)"""
+
+
+def fly(task, drive: MotorDrive, tier, shadow: TorchJointTier | None = None) -> Episode:
+    """One episode from the task's seeded reset, in lockstep."""
+    t0 = time.perf_counter()
+    task.reset()
+    drive.start()
+    measured = drive.measured()
+    tier.reset(measured)
+    if shadow is not None:
+        shadow.reset(measured)
+    zero = np.zeros((1, task.system.n_action))
+    z, targets, d = [], [], 0.0
+    terminated = truncated = False
+    while not (terminated or truncated):
+        m32 = measured.astype(np.float32).astype(np.float64)  # what the wire/firmware holds
+        tgt = tier.act(m32)
+        if shadow is not None:
+            d = max(d, float(np.abs(tgt - shadow.act(m32)).max()))
+        drive.command(tgt)
+        # the action only feeds the task's own (unused) reward bookkeeping: torques come from
+        # the motors, set before each physics step
+        _, term, trunc, state = task.step(zero)
+        terminated, truncated = bool(term[0]), bool(trunc[0])
+        z.append(state[0, 0])
+        targets.append(tgt)
+        measured = drive.measured()
+    ok = task.final_success(task.state(), np.array([0]))
+    return Episode({k: bool(v[0]) for k, v in ok.items()}, int(task.t[0]), terminated,
+                   np.array(z), float(measured[task.system.state_names.index("z_cmd")])
+                   if "z_cmd" in task.system.state_names else float("nan"),
+                   np.array(targets), time.perf_counter() - t0,
+                   d if shadow is not None else float("nan"))
+
+
+@dataclass
+class TierResult:
+    name: str
+    episodes: list[Episode] = field(default_factory=list)
+    bus_load: dict[str, float] = field(default_factory=dict)
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+
+
+def fly_tier(system, make_tier, group: str, episodes: int, seed: int,
+             episode_steps: int | None = None, shadow_mlp=None) -> TierResult:
+    """``episodes`` seeded episodes (the same seed gives every tier the same starts, commands
+    and pushes) of the tier ``make_tier(task, setup)``."""
+    from plants.batch_env import make_task
+
+    task = make_task(system, 1, group, episode_steps=episode_steps, seed=seed, nthread=1,
+                     noise=False)
+    setup = motor_setup(system, task.model)
+    drive = MotorDrive(task, setup)
+    tier = make_tier(task, setup)
+    shadow = TorchJointTier(task, shadow_mlp, group, setup) if shadow_mlp is not None else None
+    res = TierResult(tier.name)
+    for _ in range(episodes):
+        ep = fly(task, drive, tier, shadow)
+        res.episodes.append(ep)
+        res.sim_s += ep.steps * system.control_dt()
+        res.wall_s += ep.wall_s
+    res.bus_load = drive.load.load(res.sim_s)
+    return res
+
+
+# -- the command line ------------------------------------------------------------------------
+def parse(argv: list[str]) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog=PROG, description="Fly a joint-target system's run over "
+                                 "simulated MIT-protocol motor controllers (torch and C tiers).")
+    ap.add_argument("run", type=Path, help="run directory (actor.pt)")
+    ap.add_argument("--episodes", type=int, default=3, help="seeded episodes per tier")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--steps", type=int, help="control steps per episode (default: the system's)")
+    ap.add_argument("--policy-dir", type=Path, help="the run's C export (default "
+                    "build/export/<run name>)")
+    ap.add_argument("--out", type=Path, help="where the PNG and summary go (default "
+                    "build/motor_sil/<run name>)")
+    ap.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)
+    a = ap.parse_args(argv)
+    if a.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    if a.steps is not None and a.steps < 1:
+        ap.error("--steps must be >= 1")
+    return a
+
+
+def load(run: Path, policy_dir: Path):
+    """(system, group, mlp, cstep) of a run and its export (refusing a foreign export)."""
+    from common.actor_file import load_actor
+    from export.cstep import CStep
+    from export.sources import sha256
+    from plants.systems import get_system
+
+    actor = run / "actor.pt"
+    if not actor.is_file():
+        raise MotorLoopError(f"{run}: no actor.pt (is this a run directory?)")
+    mlp, meta = load_actor(actor)
+    system = get_system(meta["system"])
+    if not (policy_dir / "export.json").is_file():
+        raise MotorLoopError(f"{policy_dir}: no export (run `python -m export {run} --out "
+                             f"{policy_dir}` first)")
+    manifest = json.loads((policy_dir / "export.json").read_text())
+    if manifest.get("actor_sha256") not in (None, sha256(actor)):
+        raise MotorLoopError(f"{policy_dir}: exported from another actor than {actor}")
+    return system, meta["augmentation_group"], mlp, CStep.build(policy_dir)
+
+
+def summary(results: list[TierResult], metrics) -> list[str]:
+    lines = ["tier    episodes  steps  " + "  ".join(metrics)]
+    for r in results:
+        n = len(r.episodes)
+        rates = [sum(e.success[m] for e in r.episodes) / n for m in metrics]
+        lines.append(f"{r.name:7s} {n:8d}  {sum(e.steps for e in r.episodes):5d}  " + "  ".join(
+            f"{x:{len(m)}.2f}" for x, m in zip(rates, metrics)))
+    for r in results:
+        lines.append(f"{r.name}: bus load at 1 Mbit/s " + ", ".join(
+            f"{b} {100 * v:.1f}%" for b, v in r.bus_load.items())
+            + f"; loop {r.sim_s / r.wall_s:.2f}x real time ({r.sim_s:.2f} s simulated in "
+            f"{r.wall_s:.2f} s)")
+        d = [e.d_target for e in r.episodes if np.isfinite(e.d_target)]
+        if d:
+            lines.append(f"{r.name}: max |target - torch target| on the same measured state "
+                         f"{max(d):.3g} rad")
+    return lines
+
+
+def plot(results: list[TierResult], dt: float, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from common.atomic import atomic_path
+
+    fig, axes = plt.subplots(len(results), 1, figsize=(8, 2.6 * len(results)), sharex=True,
+                             squeeze=False)
+    for ax, r in zip(axes[:, 0], results):
+        for k, e in enumerate(r.episodes):
+            t = np.arange(1, len(e.z) + 1) * dt
+            line, = ax.plot(t, e.z, lw=1, label=f"ep {k} z")
+            ax.axhline(e.z_cmd, color=line.get_color(), ls="--", lw=0.8)
+        ax.set_ylabel("base height (m)")
+        ax.set_title(f"{r.name} tier: base height (solid) and commanded height (dashed)")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=90)
+    plt.close(fig)
+
+
+def _main(argv: list[str]) -> int:
+    a = parse(argv)
+    run = a.run
+    policy_dir = a.policy_dir or Path("build/export") / run.name
+    out = a.out or Path("build/motor_sil") / run.name
+    system, group, mlp, cstep = load(run, policy_dir)
+    results = [
+        fly_tier(system, lambda task, s: TorchJointTier(task, mlp, group, s), group, a.episodes,
+                 a.seed, a.steps),
+        fly_tier(system, lambda task, s: CJointTier(cstep), group, a.episodes, a.seed, a.steps,
+                 shadow_mlp=mlp),
+    ]
+    lines = summary(results, system.success_metrics)
+    print("\n".join(lines))
+    out.mkdir(parents=True, exist_ok=True)
+    plot(results, system.control_dt(), out / "height.png")
+    from common.atomic import atomic_write
+
+    atomic_write(out / "summary.txt", "\n".join(lines) + "\n")
+    print(f"wrote {out / 'height.png'}, {out / 'summary.txt'}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from common.actor_file import ActorFileError
+    from export.network import ExportError
+
+    return cli.run(PROG, _main, argv, expected=(MotorLoopError, ActorFileError, ExportError))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
