@@ -124,13 +124,12 @@ class MotorDrive:
     step, replies out, each frame counted on its bus."""
 
     def __init__(self, task, setup: MotorSetup, ranges: mit.Ranges = mit.RANGES):
-        m = task.model
-        # the MJCF's servos become torque motors: force = ctrl (still clamped to forcerange)
-        m.actuator_gaintype[:] = mujoco.mjtGain.mjGAIN_FIXED
-        m.actuator_gainprm[:] = 0.0
-        m.actuator_gainprm[:, 0] = 1.0
-        m.actuator_biastype[:] = mujoco.mjtBias.mjBIAS_NONE
-        m.actuator_biasprm[:] = 0.0
+        # the MJCF's servos (fixed gain kp, affine bias -kp q - kd q_dot) become torque motors:
+        # force = ctrl, still clamped to forcerange. The batch runs a copy of the model, so the
+        # batch's per-simulation fields are edited, not task.model.
+        gain, bias = task.batch.expand("actuator_gainprm"), task.batch.expand("actuator_biasprm")
+        gain[:], bias[:] = 0.0, 0.0
+        gain[:, :, 0] = 1.0
         self.task, self.setup, self.ranges = task, setup, ranges
         self.bank = MotorBank(setup.addresses, setup.torque_limit, ranges)
         self.load = BusLoad(BITRATE)
