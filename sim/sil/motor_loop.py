@@ -275,6 +275,53 @@ def fly(task, drive: MotorDrive, tier, shadow: TorchJointTier | None = None) -> 
                    d if shadow is not None else float("nan"))
 
 
+def episode_rng(seed: int, k: int) -> np.random.Generator:
+    """Episode k's own stream (start, command, friction, pushes): the same in every tier, however
+    long the earlier episodes lasted."""
+    return np.random.default_rng([seed, k])
+
+
+def fly_training(task, mlp) -> Episode:
+    """The reference: the same episode as training simulates it (the MJCF's servo PD in
+    float64, the true state unquantised, the task's own controller), noise off."""
+    import torch
+
+    t0 = time.perf_counter()
+    task.reset()
+    z, targets = [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        with torch.no_grad():
+            a = mlp(torch.as_tensor(task.observe())).numpy().astype(np.float64)
+        _, term, trunc, state = task.step(a)
+        terminated, truncated = bool(term[0]), bool(trunc[0])
+        z.append(state[0, 0])
+        targets.append(task._ctrl[0].copy())
+    ok = task.final_success(task.state(), np.array([0]))
+    names = task.system.state_names
+    return Episode({k: bool(v[0]) for k, v in ok.items()}, int(task.t[0]), terminated,
+                   np.array(z), float(task.state()[0, names.index("z_cmd")])
+                   if "z_cmd" in names else float("nan"), np.array(targets),
+                   time.perf_counter() - t0)
+
+
+def fly_reference(system, mlp, group: str, episodes: int, seed: int,
+                  episode_steps: int | None = None) -> "TierResult":
+    """``fly_training`` over the same seeded episodes as ``fly_tier`` (no bus: no bus load)."""
+    from plants.batch_env import make_task
+
+    task = make_task(system, 1, group, episode_steps=episode_steps, seed=seed, nthread=1,
+                     noise=False)
+    res = TierResult("train-pd")
+    for k in range(episodes):
+        task.rng = episode_rng(seed, k)
+        ep = fly_training(task, mlp.float().eval())
+        res.episodes.append(ep)
+        res.sim_s += ep.steps * system.control_dt()
+        res.wall_s += ep.wall_s
+    return res
+
+
 @dataclass
 class TierResult:
     name: str
@@ -297,7 +344,8 @@ def fly_tier(system, make_tier, group: str, episodes: int, seed: int,
     tier = make_tier(task, setup)
     shadow = TorchJointTier(task, shadow_mlp, group, setup) if shadow_mlp is not None else None
     res = TierResult(tier.name)
-    for _ in range(episodes):
+    for k in range(episodes):
+        task.rng = episode_rng(seed, k)
         ep = fly(task, drive, tier, shadow)
         res.episodes.append(ep)
         res.sim_s += ep.steps * system.control_dt()
@@ -349,17 +397,20 @@ def load(run: Path, policy_dir: Path):
 
 
 def summary(results: list[TierResult], metrics) -> list[str]:
-    lines = ["tier    episodes  steps  " + "  ".join(metrics)]
+    lines = ["tier      episodes  steps  " + "  ".join(metrics)]
     for r in results:
         n = len(r.episodes)
         rates = [sum(e.success[m] for e in r.episodes) / n for m in metrics]
-        lines.append(f"{r.name:7s} {n:8d}  {sum(e.steps for e in r.episodes):5d}  " + "  ".join(
+        lines.append(f"{r.name:9s} {n:8d}  {sum(e.steps for e in r.episodes):5d}  " + "  ".join(
             f"{x:{len(m)}.2f}" for x, m in zip(rates, metrics)))
     for r in results:
-        lines.append(f"{r.name}: bus load at 1 Mbit/s " + ", ".join(
-            f"{b} {100 * v:.1f}%" for b, v in r.bus_load.items())
-            + f"; loop {r.sim_s / r.wall_s:.2f}x real time ({r.sim_s:.2f} s simulated in "
+        buses = ", ".join(f"{b} {100 * v:.1f}%" for b, v in r.bus_load.items())
+        lines.append(f"{r.name}: " + (f"bus load at 1 Mbit/s {buses}" if buses else
+                                      "no bus (training's PD in MuJoCo)") + f"; loop {r.sim_s / r.wall_s:.2f}x real time ({r.sim_s:.2f} s simulated in "
             f"{r.wall_s:.2f} s)")
+        lines.append(f"{r.name}: steps per episode "
+                     + " ".join(f"{e.steps}{'T' if e.terminated else ''}" for e in r.episodes)
+                     + " (T: terminated by a contact)")
         d = [e.d_target for e in r.episodes if np.isfinite(e.d_target)]
         if d:
             lines.append(f"{r.name}: max |target - torch target| on the same measured state "
@@ -398,6 +449,7 @@ def _main(argv: list[str]) -> int:
     out = a.out or Path("build/motor_sil") / run.name
     system, group, mlp, cstep = load(run, policy_dir)
     results = [
+        fly_reference(system, mlp, group, a.episodes, a.seed, a.steps),
         fly_tier(system, lambda task, s: TorchJointTier(task, mlp, group, s), group, a.episodes,
                  a.seed, a.steps),
         fly_tier(system, lambda task, s: CJointTier(cstep), group, a.episodes, a.seed, a.steps,
