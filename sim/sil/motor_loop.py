@@ -456,6 +456,12 @@ def _main(argv: list[str]) -> int:
                  shadow_mlp=mlp),
     ]
     lines = summary(results, system.success_metrics)
+    pairs = [(t, c) for t, c in zip(results[1].episodes, results[2].episodes)
+             if len(t.targets) == len(c.targets)]
+    if pairs:
+        d = max(float(np.abs(t.targets - c.targets).max()) for t, c in pairs)
+        lines.append(f"torch vs c flown apart: {len(pairs)}/{a.episodes} episodes of equal length, "
+                     f"max |d target| {d:.3g} rad")
     print("\n".join(lines))
     out.mkdir(parents=True, exist_ok=True)
     plot(results, system.control_dt(), out / "height.png")
