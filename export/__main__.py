@@ -2,8 +2,10 @@
 
     python -m export runs/<name> [--out DIR]
     python -m export --torch-module FILE --out DIR        (a torch.save'd nn.Sequential)
-    python -m export --sb3-zip FILE --out DIR             (an SB3 PPO/A2C MlpPolicy zip)
-    python -m export --rsl-rl FILE --out DIR              (an rsl_rl checkpoint or actor state dict)
+    python -m export --torchscript FILE --out DIR         (a torch.jit.save'd MLP)
+    python -m export --sb3-zip FILE [--vec-normalize PKL] --out DIR
+                                                          (an SB3 PPO/A2C/SAC/TD3 MlpPolicy zip)
+    python -m export --rsl-rl FILE --out DIR              (an rsl_rl 1.x-5.x checkpoint)
 
 A foreign actor is exported as a bare network (``policy_infer`` and the self-test); with
 ``--system cartpole --augmentation-group both`` the full policy (``policy_step``) is generated
@@ -27,8 +29,13 @@ def parse(argv: list[str]) -> argparse.Namespace:
     src = ap.add_mutually_exclusive_group()
     ap.add_argument("run", nargs="?", type=Path, help="run directory (runs/<name>)")
     src.add_argument("--torch-module", type=Path, help="torch.save(nn.Sequential) file")
-    src.add_argument("--sb3-zip", type=Path, help="stable-baselines3 PPO/A2C .zip")
-    src.add_argument("--rsl-rl", type=Path, help="rsl_rl checkpoint (model_state_dict) or actor state dict")
+    src.add_argument("--torchscript", type=Path, help="TorchScript module (torch.jit.save)")
+    src.add_argument("--sb3-zip", type=Path, help="stable-baselines3 PPO/A2C/SAC/TD3 .zip")
+    src.add_argument("--rsl-rl", type=Path,
+                     help="rsl_rl checkpoint (1.x-5.x), actor state dict or its TorchScript export")
+    ap.add_argument("--vec-normalize", type=Path,
+                    help="with --sb3-zip: the VecNormalize.save file of the training run "
+                         "(observation statistics folded into the C)")
     ap.add_argument("--out", type=Path, help="output directory (default build/export/<name>)")
     ap.add_argument("--prefix", default="policy", help="C identifier prefix (default policy)")
     ap.add_argument("--math", choices=("fast", "libm"), default="fast",
@@ -42,11 +49,14 @@ def parse(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("--no-cost", action="store_true", help="skip the ARM builds and emulation")
     ap.add_argument("--quiet", action="store_true", help="do not print the report table")
     args = ap.parse_args(argv)
-    foreign = [a for a in (args.torch_module, args.sb3_zip, args.rsl_rl) if a is not None]
+    foreign = [a for a in (args.torch_module, args.torchscript, args.sb3_zip, args.rsl_rl)
+               if a is not None]
     if (args.run is None) == (not foreign):
-        ap.error("give exactly one of RUN_DIR, --torch-module, --sb3-zip, --rsl-rl")
+        ap.error("give exactly one of RUN_DIR, --torch-module, --torchscript, --sb3-zip, --rsl-rl")
     if foreign and args.out is None:
-        ap.error("--out is required for --torch-module / --sb3-zip / --rsl-rl")
+        ap.error("--out is required for --torch-module / --torchscript / --sb3-zip / --rsl-rl")
+    if args.vec_normalize is not None and args.sb3_zip is None:
+        ap.error("--vec-normalize goes with --sb3-zip")
     return args
 
 
@@ -57,8 +67,11 @@ def load(args):
         return sources.load_run(args.run)
     if args.torch_module is not None:
         return sources.load_torch_module(args.torch_module)
+    if args.torchscript is not None:
+        return sources.load_torchscript(args.torchscript)
     if args.sb3_zip is not None:
-        return sources.load_sb3_zip(args.sb3_zip, activation=args.activation)
+        return sources.load_sb3_zip(args.sb3_zip, activation=args.activation,
+                                    vec_normalize=args.vec_normalize)
     return sources.load_rsl_rl(args.rsl_rl, activation=args.activation or "elu")
 
 

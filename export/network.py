@@ -1,9 +1,11 @@
-"""The exported network as plain arrays: Linear layers with an activation after each.
+"""The exported network as plain arrays: an optional input stage (observation normalisation),
+Linear layers with an activation after each, and an optional output stage (action rescale and
+bounds).
 
 Every input format (a run's ``actor.pt``, a pickled ``torch.nn.Sequential``, an SB3 ``.zip``,
-an rsl_rl state dict) is turned into a ``Network`` first and checked once here: supported
-activations only, dimensions that chain, finite float32 weights. The C and Eigen generators and
-the cost report read only this.
+an rsl_rl checkpoint, a TorchScript module; export/formats/) is turned into a ``Network`` first
+and checked once here: supported activations only, dimensions that chain, finite float32
+weights. The C and Eigen generators and the cost report read only this.
 """
 from __future__ import annotations
 
@@ -41,8 +43,47 @@ class Layer:
 
 
 @dataclass(frozen=True)
+class InputStage:
+    """Observation normalisation before the first layer: x' = (x - mean) * inv_std, then,
+    when ``clip`` is set, clamped to [-clip, clip] (SB3 VecNormalize's clip_obs; rsl_rl's
+    EmpiricalNormalization has none). ``inv_std`` is the float32 of 1 / (the library's
+    denominator) computed in double: a multiply on the device, not a divide."""
+
+    mean: np.ndarray
+    """float32 (n_in,)"""
+    inv_std: np.ndarray
+    """float32 (n_in,)"""
+    clip: float | None = None
+    what: str = "normalisation"
+    """where the statistics came from, for the generated comments and the report"""
+
+
+@dataclass(frozen=True)
+class OutputStage:
+    """After the last layer (and its activation): y' = y * scale + offset, then clamped to
+    [low, high] (SB3: PPO/A2C clip to the action space; SAC/TD3 rescale tanh's [-1, 1] to it)."""
+
+    scale: np.ndarray
+    """float32 (n_out,)"""
+    offset: np.ndarray
+    """float32 (n_out,)"""
+    low: np.ndarray
+    """float32 (n_out,), finite"""
+    high: np.ndarray
+    """float32 (n_out,), finite"""
+    what: str = "action bounds"
+
+    @property
+    def affine(self) -> bool:
+        """False when scale is 1 and offset 0 (a clip only)."""
+        return bool((self.scale != 1.0).any() or (self.offset != 0.0).any())
+
+
+@dataclass(frozen=True)
 class Network:
     layers: tuple[Layer, ...]
+    input_stage: InputStage | None = None
+    output_stage: OutputStage | None = None
 
     @property
     def n_in(self) -> int:
@@ -64,9 +105,22 @@ class Network:
     def n_params(self) -> int:
         return sum(layer.weight.size + layer.bias.size for layer in self.layers)
 
+    @property
+    def n_stage_params(self) -> int:
+        """Constants of the input and output stages (flash beside the weights)."""
+        n = 0
+        if self.input_stage is not None:
+            n += 2 * self.n_in
+        if self.output_stage is not None:
+            n += 4 * self.n_out
+        return n
+
     def to_torch(self) -> nn.Sequential:
-        """The same network as a float32 torch module (weights copied bit for bit)."""
+        """The same network as a float32 torch module (weights copied bit for bit), the input
+        and output stages included."""
         modules: list[nn.Module] = []
+        if self.input_stage is not None:
+            modules.append(Normalize(self.input_stage))
         for layer in self.layers:
             lin = nn.Linear(layer.n_in, layer.n_out)
             with torch.no_grad():
@@ -75,11 +129,43 @@ class Network:
             modules.append(lin)
             if layer.activation != "none":
                 modules.append({"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}[layer.activation]())
+        if self.output_stage is not None:
+            modules.append(Rescale(self.output_stage))
         return nn.Sequential(*modules).float().eval()
 
 
-def make_network(layers: list[tuple[object, object, str]], where: str) -> Network:
-    """Check and freeze (weight, bias, activation) triples; ``where`` names the source in errors."""
+class Normalize(nn.Module):
+    """The InputStage in torch, computed as the C computes it."""
+
+    def __init__(self, stage: InputStage):
+        super().__init__()
+        self.register_buffer("mean", torch.from_numpy(stage.mean.copy()))
+        self.register_buffer("inv_std", torch.from_numpy(stage.inv_std.copy()))
+        self.clip = stage.clip
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = (x - self.mean) * self.inv_std
+        return y if self.clip is None else y.clamp(-self.clip, self.clip)
+
+
+class Rescale(nn.Module):
+    """The OutputStage in torch (NaN passes through the clamp, as in the C)."""
+
+    def __init__(self, stage: OutputStage):
+        super().__init__()
+        for name in ("scale", "offset", "low", "high"):
+            self.register_buffer(name, torch.from_numpy(getattr(stage, name).copy()))
+
+    def forward(self, y: torch.Tensor) -> torch.Tensor:
+        y = y * self.scale + self.offset
+        return torch.minimum(torch.maximum(y, self.low), self.high)
+
+
+def make_network(layers: list[tuple[object, object, str]], where: str,
+                 input_stage: InputStage | None = None,
+                 output_stage: OutputStage | None = None) -> Network:
+    """Check and freeze (weight, bias, activation) triples and the stages; ``where`` names the
+    source in errors."""
     if not layers:
         raise ExportError(f"{where}: no Linear layers found")
     out: list[Layer] = []
@@ -99,7 +185,37 @@ def make_network(layers: list[tuple[object, object, str]], where: str) -> Networ
             if not np.isfinite(arr).all():
                 raise ExportError(f"{where}: layer {i} {name} contains NaN or Inf")
         out.append(Layer(w, b, act))
-    return Network(tuple(out))
+    net = Network(tuple(out))
+    if input_stage is not None:
+        input_stage = _check_input_stage(input_stage, net.n_in, where)
+    if output_stage is not None:
+        output_stage = _check_output_stage(output_stage, net.n_out, where)
+    return Network(net.layers, input_stage, output_stage)
+
+
+def _check_input_stage(st: InputStage, n_in: int, where: str) -> InputStage:
+    mean, inv = _as_array(st.mean).ravel(), _as_array(st.inv_std).ravel()
+    if mean.shape != (n_in,) or inv.shape != (n_in,):
+        raise ExportError(f"{where}: {st.what} has {mean.size} means and {inv.size} scales but "
+                          f"the network takes {n_in} inputs")
+    if not (np.isfinite(mean).all() and np.isfinite(inv).all() and (inv > 0).all()):
+        raise ExportError(f"{where}: {st.what} statistics contain NaN, Inf or a zero variance")
+    if st.clip is not None and not (np.isfinite(st.clip) and st.clip > 0):
+        raise ExportError(f"{where}: {st.what} clip {st.clip} is not a positive number")
+    clip = None if st.clip is None else float(np.float32(st.clip))
+    return InputStage(mean, inv, clip, st.what)
+
+
+def _check_output_stage(st: OutputStage, n_out: int, where: str) -> OutputStage:
+    arrays = [_as_array(getattr(st, n)).ravel() for n in ("scale", "offset", "low", "high")]
+    if any(a.shape != (n_out,) for a in arrays):
+        raise ExportError(f"{where}: {st.what} do not match the network's {n_out} outputs")
+    if not all(np.isfinite(a).all() for a in arrays):
+        raise ExportError(f"{where}: {st.what} are not finite (mixed finite and infinite action "
+                          f"bounds are not supported)")
+    if (arrays[2] > arrays[3]).any():
+        raise ExportError(f"{where}: {st.what}: a low bound is above its high bound")
+    return OutputStage(*arrays, what=st.what)
 
 
 def _as_array(t: object) -> np.ndarray:

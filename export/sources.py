@@ -1,5 +1,6 @@
-"""Read what users export: a training run, or a foreign actor (plain torch module, SB3 ``.zip``,
-rsl_rl state dict). Each reader returns a ``Source``: the checked ``Network`` plus what the
+"""Read what users export: a training run, or a foreign actor (plain torch module, TorchScript,
+SB3 ``.zip`` with optional VecNormalize statistics, rsl_rl checkpoint; the format readers are
+in export/formats/). Each reader returns a ``Source``: the checked ``Network`` plus what the
 report and the banner need (file sizes, SHA-256, system and augmentation group when known).
 """
 from __future__ import annotations
@@ -15,7 +16,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from export.network import ExportError, Network, from_sequential, make_network
+from export.formats import rsl_rl, sb3, torchscript
+from export.network import ExportError, Network, from_sequential
 
 
 @dataclass(frozen=True)
@@ -32,7 +34,7 @@ class Source:
     system: str | None = None
     augmentation_group: str | None = None
     kind: str = "run"
-    """run | torch-module | sb3-zip | rsl-rl"""
+    """run | torch-module | torchscript | sb3-zip | rsl-rl"""
     extra_files: dict[str, str] = field(default_factory=dict)
     """other files that fed the export, name -> sha256 (for the banner)"""
 
@@ -104,8 +106,11 @@ _SAFE_MODULES = [nn.Sequential, nn.Linear, nn.ELU, nn.ReLU, nn.Tanh, nn.Identity
 
 def load_torch_module(path: Path, name: str | None = None) -> Source:
     """``torch.save(module)`` of a Sequential; unpickled with only the supported classes allowed,
-    so a file holding any other class is refused without running its code."""
+    so a file holding any other class is refused without running its code. A TorchScript
+    archive goes to ``load_torchscript``."""
     path = _need_file(path, "torch module file")
+    if _is_torchscript(path):
+        return load_torchscript(path, name)
     try:
         with torch.serialization.safe_globals(_SAFE_MODULES + [set]):
             module = torch.load(path, map_location="cpu", weights_only=True)
@@ -123,13 +128,33 @@ def load_torch_module(path: Path, name: str | None = None) -> Source:
     return _source(name or path.stem, network, path, kind="torch-module")
 
 
+# -- TorchScript -----------------------------------------------------------------------------
+def _is_torchscript(path: Path) -> bool:
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+    except (zipfile.BadZipFile, OSError):
+        return False
+    return torchscript.is_torchscript(names)
+
+
+def load_torchscript(path: Path, name: str | None = None) -> Source:
+    """A ``torch.jit.save``'d module whose graph is a supported MLP (export/formats/torchscript.py)."""
+    path = _need_file(path, "TorchScript file")
+    try:
+        module = torch.jit.load(str(path), map_location="cpu")
+    except Exception as exc:  # torch raises many types for corrupt archives
+        raise ExportError(f"{path}: not a readable TorchScript file ({type(exc).__name__})") from None
+    network = torchscript.network(module.eval(), str(path))
+    return _source(name or path.stem, network, path, kind="torchscript")
+
+
 # -- stable-baselines3 ------------------------------------------------------------------------
-_SB3_ACTIVATION = re.compile(r"torch\.nn\.modules\.activation\.(\w+)")
-
-
-def load_sb3_zip(path: Path, name: str | None = None, activation: str | None = None) -> Source:
-    """The actor of an SB3 on-policy ``ActorCriticPolicy`` (PPO/A2C ``MlpPolicy``) from its zip:
-    ``mlp_extractor.policy_net`` then ``action_net``, read without importing SB3."""
+def load_sb3_zip(path: Path, name: str | None = None, activation: str | None = None,
+                 vec_normalize: Path | None = None) -> Source:
+    """The deterministic actor of an SB3 PPO/A2C/SAC/TD3 ``MlpPolicy`` zip with its action bounds
+    (export/formats/sb3.py), read without importing SB3; ``vec_normalize``: the
+    ``VecNormalize.save`` file whose observation statistics become the input stage."""
     path = _need_file(path, "SB3 zip file")
     try:
         with zipfile.ZipFile(path) as zf:
@@ -139,45 +164,31 @@ def load_sb3_zip(path: Path, name: str | None = None, activation: str | None = N
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, OSError, RuntimeError) as exc:
         raise ExportError(f"{path}: not a readable SB3 zip ({type(exc).__name__}: "
                           f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
-    if "action_net.weight" not in state:
-        raise ExportError(f"{path}: no action_net in policy.pth: only on-policy "
-                          f"ActorCriticPolicy actors (PPO, A2C MlpPolicy) are supported")
-    if activation is None:
-        kwargs = data.get("policy_kwargs") or {}
-        found = _SB3_ACTIVATION.search(str(kwargs.get("activation_fn", "")))
-        activation = found.group(1).lower() if found else "tanh"  # SB3's default is Tanh
-    prefix = "mlp_extractor.policy_net."
-    indices = sorted({int(k[len(prefix):].split(".")[0]) for k in state
-                      if k.startswith(prefix) and k.endswith(".weight")})
-    layers = [(state[f"{prefix}{i}.weight"], state.get(f"{prefix}{i}.bias"), activation)
-              for i in indices]
-    layers.append((state["action_net.weight"], state.get("action_net.bias"), "none"))
-    network = make_network(layers, str(path))
-    return _source(name or path.stem, network, path, kind="sb3-zip")
+    stage, extra = None, {}
+    if vec_normalize is not None:
+        vn = _need_file(vec_normalize, "VecNormalize file")
+        stage = sb3.vec_normalize_stage(vn.read_bytes(), str(vn))
+        extra[vn.name] = sha256(vn)
+    elif sb3.trained_with_vec_normalize(data, state):
+        raise ExportError(f"{path}: was trained with VecNormalize (the zip keeps unnormalised "
+                          f"observations); pass its statistics with --vec-normalize FILE, or the "
+                          f"C would be fed raw observations")
+    network = sb3.network(data, state, str(path), activation, stage)
+    return _source(name or path.stem, network, path, kind="sb3-zip", extra_files=extra)
 
 
 # -- rsl_rl -----------------------------------------------------------------------------------
 def load_rsl_rl(path: Path, name: str | None = None, activation: str = "elu") -> Source:
-    """An rsl_rl ``ActorCritic``: a checkpoint ``{"model_state_dict": ...}`` as its runner saves
-    it, or the bare state dict; the actor is ``actor.<i>.weight/bias`` (Linear layers at the
-    indices of an nn.Sequential, the activation, rsl_rl's default ELU, between them). The
-    checkpoint does not record the activation: pass ``activation`` when it was not ELU."""
+    """An rsl_rl checkpoint as its runner saves it (1.x-5.x, both key layouts, the observation
+    normaliser folded in; export/formats/rsl_rl.py), a bare actor state dict, or its TorchScript
+    export. The checkpoint does not record the activation: pass ``activation`` when it was not
+    rsl_rl's default ELU."""
     path = _need_file(path, "rsl_rl checkpoint")
+    if _is_torchscript(path):  # export_policy_to_jit's policy.pt
+        return load_torchscript(path, name)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for corrupt files
         raise ExportError(f"{path}: not a readable torch file ({type(exc).__name__})") from None
-    state = payload.get("model_state_dict", payload) if isinstance(payload, dict) else None
-    if not isinstance(state, dict):
-        raise ExportError(f"{path}: not an rsl_rl checkpoint or state dict")
-    if any("normalizer" in k for k in state) or "obs_norm_state_dict" in payload:
-        raise ExportError(f"{path}: has an observation normalizer, which this exporter does not "
-                          f"fold in yet; export a checkpoint trained without it")
-    indices = sorted({int(k.split(".")[1]) for k in state
-                      if re.fullmatch(r"actor\.\d+\.weight", k)})
-    if not indices:
-        raise ExportError(f"{path}: no actor.<i>.weight entries (not an rsl_rl ActorCritic)")
-    layers = [(state[f"actor.{i}.weight"], state.get(f"actor.{i}.bias"),
-               activation if n < len(indices) - 1 else "none") for n, i in enumerate(indices)]
-    network = make_network(layers, str(path))
+    network = rsl_rl.network(payload, str(path), activation)
     return _source(name or path.stem, network, path, kind="rsl-rl")

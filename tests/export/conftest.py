@@ -46,3 +46,15 @@ def cpolicy(exported):
 
     return CPolicy.build(exported.out_dir)
 
+
+
+@pytest.fixture
+def build_c(tmp_path):
+    """source -> CPolicy of its bare export (no cost report), the checks of test_formats*."""
+    from export.cpolicy import CPolicy
+    from export.pipeline import export
+
+    def build(source, name="policy"):
+        return CPolicy.build(export(source, tmp_path / name, cost=False).out_dir)
+
+    return build

@@ -1,0 +1,88 @@
+"""rsl_rl checkpoints, as its ``OnPolicyRunner.save`` writes them, and bare actor state dicts.
+
+Two key layouts (facts from rsl_rl's source, checked against rsl-rl-lib 5.5.2 in the tests):
+
+* 1.x-3.x: ``{"model_state_dict": ActorCritic.state_dict(), ...}`` with the actor an
+  ``nn.Sequential`` at ``actor.<i>.weight/bias`` (rsl_rl's MLP keeps Linear modules at those
+  indices), the noise as ``std`` or ``log_std``; the observation normaliser, when used, as
+  ``actor_obs_normalizer._mean/_var/_std/count`` (3.x) or a separate ``obs_norm_state_dict``
+  (2.x, the runner's ``empirical_normalization``).
+* 4.x/5.x: ``{"actor_state_dict": MLPModel.state_dict(), "critic_state_dict": ...}`` with
+  ``mlp.<i>.weight/bias``, ``obs_normalizer._mean/...`` and the Gaussian's
+  ``distribution.std_param`` or ``distribution.log_std_param``.
+
+The deterministic action is the MLP output on (obs - _mean) / (_std + eps), eps = 1e-2
+(EmpiricalNormalization's default; it is not saved). The activation is not saved either:
+rsl_rl's default is ELU.
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from export.network import ExportError, InputStage, Network, make_network
+
+NORMALIZER_EPS = 1e-2
+"""EmpiricalNormalization(eps=1e-2) in every rsl_rl release"""
+
+
+def _layers(state: dict, prefix: str, activation: str) -> list[tuple]:
+    pat = re.compile(re.escape(prefix) + r"(\d+)\.weight")
+    indices = sorted(int(m.group(1)) for k in state if (m := pat.fullmatch(k)))
+    return [(state[f"{prefix}{i}.weight"], state.get(f"{prefix}{i}.bias"),
+             activation if n < len(indices) - 1 else "none") for n, i in enumerate(indices)]
+
+
+def _normalizer(stats: dict, prefix: str, where: str, eps: float) -> InputStage | None:
+    if f"{prefix}_mean" not in stats:
+        return None
+    try:
+        mean = stats[f"{prefix}_mean"].detach().cpu().float().numpy().ravel()
+        std = stats[f"{prefix}_std"].detach().cpu().float().numpy().ravel()
+    except (KeyError, AttributeError):
+        raise ExportError(f"{where}: observation normaliser {prefix}* lacks _mean or _std") from None
+    denom = (std + np.float32(eps)).astype(np.float32)  # float32, as torch adds it
+    return InputStage(mean, (1.0 / denom.astype(np.float64)).astype(np.float32), None,
+                      what=f"rsl_rl EmpiricalNormalization (eps {eps:g})")
+
+
+def network(payload: object, where: str, activation: str = "elu",
+            eps: float = NORMALIZER_EPS) -> Network:
+    if not isinstance(payload, dict):
+        raise ExportError(f"{where}: not an rsl_rl checkpoint or state dict")
+    if isinstance(payload.get("actor_state_dict"), dict):  # 4.x / 5.x
+        return _new_layout(payload["actor_state_dict"], where, activation, eps)
+    state = payload.get("model_state_dict", payload)
+    if not isinstance(state, dict):
+        raise ExportError(f"{where}: not an rsl_rl checkpoint or state dict")
+    if any(re.fullmatch(r"mlp\.\d+\.weight", k) for k in state):  # a bare 4.x/5.x actor
+        return _new_layout(state, where, activation, eps)
+    layers = _layers(state, "actor.", activation)
+    if not layers:
+        raise ExportError(f"{where}: no actor.<i>.weight (1.x-3.x) or actor_state_dict / "
+                          f"mlp.<i>.weight (4.x/5.x) entries: not an rsl_rl actor")
+    if "model_state_dict" in payload and not ({"std", "log_std"} & set(state)):
+        raise ExportError(f"{where}: no std or log_std: a state-dependent std (the actor "
+                          f"outputs mean and std) is not supported")
+    stage = _normalizer(state, "actor_obs_normalizer.", where, eps)
+    if stage is None and isinstance(payload.get("obs_norm_state_dict"), dict):
+        stage = _normalizer(payload["obs_norm_state_dict"], "", where, eps)
+    if stage is None and any("normalizer" in k for k in state if k.startswith("actor")):
+        raise ExportError(f"{where}: unrecognised actor normaliser keys")
+    return make_network(layers, where, input_stage=stage)
+
+
+def _new_layout(state: dict, where: str, activation: str, eps: float) -> Network:
+    layers = _layers(state, "mlp.", activation)
+    if not layers:
+        raise ExportError(f"{where}: actor_state_dict has no mlp.<i>.weight entries")
+    dist = {k for k in state if k.startswith("distribution.")}
+    if dist and not dist & {"distribution.std_param", "distribution.log_std_param"}:
+        raise ExportError(f"{where}: distribution {sorted(dist)} is not a Gaussian with a "
+                          f"state-independent std (heteroscedastic and Beta outputs are not "
+                          f"supported)")
+    if not dist:
+        raise ExportError(f"{where}: no distribution.std_param / log_std_param: cannot tell the "
+                          f"mean from a heteroscedastic or Beta output; not supported")
+    return make_network(layers, where, input_stage=_normalizer(state, "obs_normalizer.", where, eps))
