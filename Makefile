@@ -29,7 +29,7 @@ venv: $(VENV_STAMP) ## create .venv from pyproject.toml (automatic for every tar
 $(VENV_STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -e .
+	$(VENV)/bin/pip install -q -e '.[test]'
 	touch $@
 
 ##@ Training

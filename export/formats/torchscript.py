@@ -3,9 +3,10 @@
 (normalizer, actor) and legged_gym's ``export_policy_as_jit`` (a scripted ``nn.Sequential``)
 write.
 
-The parameters are read from the module tree (in registration order): at most one
-EmpiricalNormalization, then Linear layers each optionally followed by ELU (alpha 1), ReLU or
-Tanh, and pass-through modules (Identity, rsl_rl's identity deterministic output). Any other
+The parameters are read from the module tree: at most one EmpiricalNormalization (taken as
+applied to the input; 2.x registers it after the actor), Linear layers in registration order,
+each optionally followed by ELU (alpha 1), ReLU or Tanh, and pass-through modules (Identity,
+rsl_rl's identity deterministic output). Any other
 module is refused by name. The scripted forward is then run beside the network read from the
 parameters on seeded inputs: a forward that does anything else (another order, extra
 arithmetic, a slice of the output) differs and is refused, so no graph is exported by guess.
@@ -38,8 +39,8 @@ def network(module: torch.jit.ScriptModule, where: str) -> Network:
         if name == "" or kind in PASS_THROUGH:
             continue
         if kind in NORMALIZERS:
-            if stage is not None or layers:
-                raise ExportError(f"{where}: normaliser {name} not before the first layer")
+            if stage is not None:  # registration order says nothing of where it is applied:
+                raise ExportError(f"{where}: more than one normaliser ({name})")  # see below
             stage = _normalizer(child, name, where)
         elif kind == "Linear":
             layers.append([child.weight, child.bias, "none"])
