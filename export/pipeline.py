@@ -138,6 +138,8 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
                     "system": full.system.name if full else None,
                     "augmentation_group": full.augmentation_group if full else None,
                     "sizes": source.network.sizes,
+                    "input_stage": getattr(source.network.input_stage, "what", None),
+                    "output_stage": getattr(source.network.output_stage, "what", None),
                     "checkpoint": source.checkpoint.name,
                     "checkpoint_sha256": source.checkpoint_sha256}
         (tmp / "export.json").write_text(json.dumps(manifest, indent=2) + "\n")

@@ -71,6 +71,12 @@ def test_c_matches_predict(tmp_path, build_c, algo, normalized):
     assert np.abs(got - want).max() <= TOL, np.abs(got - want).max()
     assert np.abs(got).max() <= 2.0 and (np.abs(want) > 1.99).mean() > 0.05
     assert c.self_test() < TOL
+    if algo in ("ppo", "sac"):  # the Eigen variant emits the same stages
+        from export import eigen
+
+        exe = eigen.build_driver(tmp_path / "policy", tmp_path / "eigen")
+        worst, y, rc_e = eigen.run_driver(exe, obs)
+        assert worst < TOL and (rc_e == 0).all() and np.abs(y - want).max() <= TOL
 
 
 @pytest.mark.parametrize("algo", ["ppo", "a2c"])
@@ -98,3 +104,51 @@ def test_bad_vecnormalize_file_one_line(tmp_path):
     (tmp_path / "evil.pkl").write_bytes(pickle.dumps(print))
     with pytest.raises(ExportError, match="refusing to load builtins.print"):
         load_sb3_zip(tmp_path / "ppo.zip", vec_normalize=tmp_path / "evil.pkl")
+
+
+def test_full_policy_with_vecnormalize(tmp_path, run_dir):
+    """The project's own cartpole zip with VecNormalize statistics, exported with --system:
+    policy_act (wrap, scale, augment, normalise, MLP, clip) == SB3's predict on the
+    normalised observation of the deployable policy, within 1e-5."""
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    from export.cpolicy import CPolicy
+    from export.deployable import DeployablePolicy
+    from export.pipeline import export
+    from plants.systems import get_system
+
+    venv = VecNormalize(_env())
+    n_in = 10  # cartpole, augmentation group "both"
+    rng = np.random.default_rng(4)
+    venv.obs_rms = RunningMeanStd(shape=(n_in,))
+    venv.obs_rms.mean, venv.obs_rms.var = rng.uniform(-0.5, 0.5, n_in), rng.uniform(0.1, 3, n_in)
+    venv.save(str(tmp_path / "vn.pkl"))
+    source = load_sb3_zip(run_dir / "model.zip", vec_normalize=tmp_path / "vn.pkl")
+    c = CPolicy.build(export(source, tmp_path / "e", cost=False, system="cartpole",
+                             augmentation_group="both").out_dir)
+    model = PPO.load(str(run_dir / "model.zip"), device="cpu")
+    pol = DeployablePolicy(get_system("cartpole"), "both", source.network.to_torch())
+    state = rng.uniform([-2, -4, -2, -6], [2, 4, 2, 6], (2000, 4)).astype(np.float32)
+    prev = rng.uniform(-1, 1, (2000, 1)).astype(np.float32)
+    with torch.no_grad():
+        obs = pol.observation(torch.from_numpy(state), torch.from_numpy(prev)).numpy()
+    want, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
+    rc, got = c.act(state, prev)
+    assert (rc == 0).all() and np.abs(got - np.clip(want, -1, 1)).max() <= TOL
+    assert c.self_test() < TOL
+
+
+def test_cli_vec_normalize(tmp_path, capsys):
+    """python -m export --sb3-zip Z --vec-normalize PKL exports (the statistics' sha256 in the
+    banner); without it an on-policy VecNormalize zip is one error line, exit 2, no output."""
+    from export.__main__ import main
+
+    _train(tmp_path, "ppo", vec_normalize=True)
+    args = ["--sb3-zip", str(tmp_path / "ppo.zip"), "--no-cost", "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--vec-normalize" in err[0] and not (tmp_path / "bad").exists()
+    out = tmp_path / "ok"
+    assert main([*args, "--vec-normalize", str(tmp_path / "ppo_vecnormalize.pkl"),
+                 "--out", str(out)]) == 0
+    assert "Also from: ppo_vecnormalize.pkl, sha256" in (out / "policy.c").read_text()
