@@ -439,10 +439,20 @@ def _uses_libm(c_text: str, math: str) -> bool:
     return bool(re.search(r"(?<![A-Za-z0-9_])(sqrtf|powf|atan2f|expf|logf|fabsf|floorf)\(", c_text))
 
 
+FAST_MATH_GUARD = """#if defined(__FAST_MATH__)
+#error "built with -ffast-math (or -Ofast): the policy needs IEEE float semantics: its NaN/Inf \
+input checks (x - x), the clip and the sin/cos/exp approximations are folded away or changed \
+under it, so a NaN input returns OK with a NaN output. Build this file without -ffast-math."
+#endif
+
+"""
+"""first thing in every generated header: refuse -ffast-math where the build sees it"""
+
+
 def header(net: Network, full: FullPolicy | None, banner: Banner, opt: Options) -> str:
     p, P = opt.prefix, opt.prefix.upper()
     guard = f"{P}_H"
-    h = [banner.text(f"{p}.h"), f"#ifndef {guard}\n#define {guard}\n\n",
+    h = [banner.text(f"{p}.h"), f"#ifndef {guard}\n#define {guard}\n\n", FAST_MATH_GUARD,
          "#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n",
          f"#define {P}_GENERATOR_VERSION \"{__version__}\"\n"]
     if full is not None:

@@ -35,6 +35,7 @@ def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner
     acts_text = "".join(cgen._activation_fn(p, a, opt.math) for a in acts).replace(
         "static float", "static inline float")
     out = [banner.text(f"{p}_eigen.hpp"), f"#ifndef {guard}\n#define {guard}\n\n",
+           cgen.FAST_MATH_GUARD,
            "#include <Eigen/Core>\n#include <stdint.h>\n",
            "#include <cmath>\n" if opt.math == "libm" else "", "\n",
            f"namespace {ns} {{\n\n",

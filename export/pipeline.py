@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from export import __version__, cgen, eigen
+from export import __version__, cgen, dropin, eigen
 from export.deployable import DeployablePolicy
 from export.network import ExportError, Network
 from export.sources import Source
@@ -99,7 +99,9 @@ def render(source: Source, full: cgen.FullPolicy | None, options: cgen.Options
     c_text, calls = cgen.source(net, full, vec, banner, options)
     files = {f"{p}.h": cgen.header(net, full, banner, options), f"{p}.c": c_text,
              f"{p}_vectors.h": cgen.vectors_header(vec, full, banner, options),
-             f"{p}_eigen.hpp": eigen.header(net, full, vec, banner, options)}
+             f"{p}_eigen.hpp": eigen.header(net, full, vec, banner, options),
+             "CMakeLists.txt": dropin.cmake_lists(p, cgen._uses_libm(c_text, options.math), banner),
+             "README.md": dropin.readme(net, full, options, banner)}
     return files, calls
 
 

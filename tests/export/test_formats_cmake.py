@@ -1,0 +1,60 @@
+"""The export as a drop-in C library: tests/export/cmake/ (a consumer project) builds the
+exported folder with cmake as its README says and runs the boot self-test; -ffast-math is
+refused with the reason, at configure time and, where the flag bypasses the check, at compile
+time through the headers' #error."""
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+CONSUMER = Path(__file__).with_name("cmake")
+pytestmark = pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")
+
+
+@pytest.fixture(scope="module")
+def export_dir(run_dir, tmp_path_factory):
+    from export.pipeline import export
+    from export.sources import load_run
+
+    return export(load_run(run_dir), tmp_path_factory.mktemp("dropin") / "policy",
+                  cost=False).out_dir
+
+
+def _cmake(build: Path, export_dir: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["cmake", "-S", str(CONSUMER), "-B", str(build),
+                           f"-DPOLICY_DIR={export_dir}", *extra],
+                          capture_output=True, text=True, timeout=300)
+
+
+def _build(build: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(["cmake", "--build", str(build)], capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_cmake_builds_and_self_test_passes(export_dir, tmp_path):
+    assert (export_dir / "CMakeLists.txt").is_file() and (export_dir / "README.md").is_file()
+    assert _cmake(tmp_path, export_dir, "-DCMAKE_C_FLAGS=-Wall -Wextra -Werror").returncode == 0
+    res = _build(tmp_path)
+    assert res.returncode == 0, res.stdout + res.stderr
+    run = subprocess.run([str(tmp_path / "boot_check")], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 0, run.stdout
+    assert "nan-rc -1" in run.stdout and "step command0" in run.stdout
+
+
+def test_fast_math_refused_at_configure(export_dir, tmp_path):
+    res = _cmake(tmp_path, export_dir, "-DCMAKE_C_FLAGS=-O2 -ffast-math")
+    assert res.returncode != 0 and "IEEE float semantics" in res.stderr
+
+
+def test_fast_math_fails_at_compile_time(export_dir, tmp_path):
+    """A per-target -ffast-math (past the configure check), and a plain cc build: #error."""
+    assert _cmake(tmp_path, export_dir, "-DFORCE_FAST_MATH=ON").returncode == 0
+    res = _build(tmp_path)
+    assert res.returncode != 0 and "built with -ffast-math" in res.stdout + res.stderr
+    cc = subprocess.run(["cc", "-std=c99", "-O2", "-ffast-math", "-c", "policy.c", "-o",
+                         str(tmp_path / "p.o")], cwd=export_dir, capture_output=True, text=True)
+    assert cc.returncode != 0 and "needs IEEE float semantics" in cc.stderr
