@@ -16,7 +16,8 @@ import numpy as np
 
 from export.target import FLASH_BASE, RAM_BASE, RAM_SIZE, Target
 
-STOP = FLASH_BASE + 0x7FF00  # inside the mapped flash, past any image this project makes
+STOP_PAGE = 0x1000
+"""mapped past the target's flash: calls return to it, so no image can overlap it"""
 SCRATCH = RAM_BASE + 0x10000  # arguments live here, well away from .data/.bss
 STACK_TOP = RAM_BASE + RAM_SIZE
 STACK_PAINT = 0x4000
@@ -32,6 +33,10 @@ class Call:
     s0: float
 
 
+MAX_INSTRUCTIONS = 10_000_000
+"""per emulated call"""
+
+
 class Machine:
     def __init__(self, elf: Path, target: Target):
         import unicorn
@@ -41,7 +46,8 @@ class Machine:
         self.uc = unicorn.Uc(unicorn.UC_ARCH_ARM, unicorn.UC_MODE_THUMB | unicorn.UC_MODE_MCLASS)
         self.uc.ctl_set_cpu_model(getattr(arm_const, target.unicorn_cpu))
         self.arm = arm_const
-        self.uc.mem_map(FLASH_BASE, 0x80000)
+        self.stop = FLASH_BASE + target.flash_bytes
+        self.uc.mem_map(FLASH_BASE, target.flash_bytes + STOP_PAGE)
         self.uc.mem_map(RAM_BASE, RAM_SIZE)
         self.symbols: dict[str, int] = {}
         with open(elf, "rb") as f:
@@ -73,9 +79,14 @@ class Machine:
                                a.UC_ARM_REG_R3), args):
             self.uc.reg_write(reg, value)
         self.uc.reg_write(a.UC_ARM_REG_SP, STACK_TOP)
-        self.uc.reg_write(a.UC_ARM_REG_LR, STOP | 1)
+        self.uc.reg_write(a.UC_ARM_REG_LR, self.stop | 1)
         self._trace = []
-        self.uc.emu_start(self.symbols[name] | 1, STOP, count=10_000_000)
+        self.uc.emu_start(self.symbols[name] | 1, self.stop, count=MAX_INSTRUCTIONS)
+        if len(self._trace) >= MAX_INSTRUCTIONS:  # stopped by the cap, not by the return
+            from export.network import ExportError
+
+            raise ExportError(f"emulating {name} hit the {MAX_INSTRUCTIONS:,}-instruction cap: "
+                              f"no cost figures from an unfinished call (export with --no-cost)")
         painted = bytes(self.uc.mem_read(STACK_TOP - STACK_PAINT, STACK_PAINT))
         used = next((STACK_PAINT - i for i, b in enumerate(painted) if b != PAINT), 0)
         r0 = self.uc.reg_read(a.UC_ARM_REG_R0)

@@ -118,6 +118,27 @@ def full_policy(source: Source, system: str | None, group: str | None
     return cgen.FullPolicy(sysdef, group)
 
 
+def size_guard(source: Source, cost: bool) -> None:
+    """Refuse (with the cost report) or warn (without it) before any work when the weights
+    alone do not fit a target part's flash: the cost builds would fail to link after minutes
+    of rendering and compiling, and the C would not fit the part."""
+    import sys
+
+    from export.target import TARGETS
+
+    net = source.network
+    need = 4 * (net.n_params + net.n_stage_params)
+    over = [f"{t.name} ({t.part}: {t.flash_bytes:,} B)" for t in TARGETS.values()
+            if need > t.flash_bytes]
+    if not over:
+        return
+    msg = (f"{source.checkpoint}: the weights alone need {need:,} B of flash "
+           f"({net.n_params:,} float32 parameters), more than {', '.join(over)}")
+    if cost:
+        raise ExportError(msg + "; export with --no-cost for a larger part")
+    print(f"export: warning: {msg}", file=sys.stderr)
+
+
 def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options(),
            system: str | None = None, augmentation_group: str | None = None,
            cost: bool = True) -> Exported:
@@ -127,6 +148,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     if not options.prefix.isidentifier() or not options.prefix.islower():
         raise ExportError(f"prefix {options.prefix!r} must be a lower-case C identifier")
     full = full_policy(source, system, augmentation_group)
+    size_guard(source, cost)
     files, calls = render(source, full, options)
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)

@@ -42,7 +42,13 @@ def network_counts(net: Network) -> dict:
     # ELU: exp and one subtraction per unit (worst case: every unit negative); ReLU one compare;
     # tanh: exp plus three operations.
     act_flops = 2 * units["elu"] + units["relu"] + 4 * units["tanh"]
+    # input stage: subtract, multiply (+ 2 compares with a clip); output stage: multiply-add
+    # when it rescales, 2 compares
+    st_in, st_out = net.input_stage, net.output_stage
+    stage_flops = ((2 + (2 if st_in.clip is not None else 0)) * net.n_in if st_in else 0) + \
+        ((2 * st_out.affine + 2) * net.n_out if st_out else 0)
     return {"params": net.n_params, "network_computations": nc, "macs": macs,
+            "stage_flops": stage_flops,
             "network_flops": 2 * macs, "activation_flops": act_flops,
             "exp_calls": units["elu"] + units["tanh"], "units": units}
 
@@ -207,20 +213,41 @@ def build_report(result, workdir: Path) -> dict:
         "system": result.full.system.name if result.full else None,
         "augmentation_group": result.full.augmentation_group if result.full else None,
         "sizes": net.sizes, "activations": [layer.activation for layer in net.layers],
-        **{k: counts[k] for k in ("params", "network_computations", "macs")},
+        **{k: counts[k] for k in ("params", "network_computations", "macs", "units")},
+        "stages": {"input": getattr(net.input_stage, "what", None),
+                   "output": getattr(net.output_stage, "what", None)},
         "flops": {"network": counts["network_flops"], "activations": counts["activation_flops"],
-                  "augmentation_and_io": aug["flops"],
-                  "total": counts["network_flops"] + counts["activation_flops"] + aug["flops"]},
+                  "augmentation_and_io": aug["flops"] + counts["stage_flops"],
+                  "total": counts["network_flops"] + counts["activation_flops"] + aug["flops"]
+                  + counts["stage_flops"]},
         "math_calls_per_step": {"sin": aug["sin"], "cos": aug["cos"],
                                 "exp": counts["exp_calls"] + aug["exp"]},
         "flops_detail": aug["detail"],
         "bytes": {"checkpoint": src.checkpoint_bytes, "checkpoint_file": src.checkpoint.name,
-                  "actor": src.actor_bytes, "c_weights": 4 * net.n_params},
+                  "actor": src.actor_bytes,
+                  "c_weights": 4 * (net.n_params + net.n_stage_params)},
         "checkpoint_sha256": src.checkpoint_sha256,
         "targets": target_costs(result, workdir),
     }
     report["input_vector"] = [n for n, _ in result.full.input_names()] if result.full else None
     return report
+
+
+def _exp_note(r: dict) -> str:
+    """What the exp count means for this network's activations (none: no note)."""
+    units = r.get("units") or {}
+    parts = ([f"one per ELU unit, worst case: all {units['elu']} negative"] if units.get("elu")
+             else []) + ([f"one per tanh unit ({units['tanh']})"] if units.get("tanh") else [])
+    return f" (exp: {'; '.join(parts)})" if parts else ""
+
+
+def _stack_row(t: dict) -> str:
+    sb = t["stack_bound_bytes"]
+    if sb["bytes"] is None:
+        return f"| stack, measured only ({sb['method']}) | {t['stack_measured_bytes']} B |"
+    lib = " incl. linked libgcc/libm routines" if sb.get("library_frames") else ""
+    return (f"| stack bound (-fstack-usage call graph{lib}) / measured | "
+            f"{sb['bytes']} B / {t['stack_measured_bytes']} B |")
 
 
 def markdown(r: dict) -> str:
@@ -236,8 +263,9 @@ def markdown(r: dict) -> str:
              f"{r['flops']['activations']} + {r['flops']['augmentation_and_io']} = "
              f"{r['flops']['total']} |",
              f"| sin / cos / exp per step | {r['math_calls_per_step']['sin']} / "
-             f"{r['math_calls_per_step']['cos']} / {r['math_calls_per_step']['exp']} "
-             f"(exp: worst case, every ELU unit negative) |",
+             f"{r['math_calls_per_step']['cos']} / {r['math_calls_per_step']['exp']}"
+             f"{_exp_note(r)} |",
+             *[f"| {k} stage (folded into the C) | {v} |" for k, v in r["stages"].items() if v],
              f"| checkpoint file ({r['bytes']['checkpoint_file']}) | {r['bytes']['checkpoint']} B |",
              f"| actor alone (state dict) | {r['bytes']['actor']} B |",
              f"| C weights | {r['bytes']['c_weights']} B |"]
@@ -250,8 +278,7 @@ def markdown(r: dict) -> str:
             f"{pm['bss']} B ({pm['flash']} B flash) |",
             f"| ... with the boot self-test and its vectors | {pt['flash']} B flash |",
             f"| minimal firmware image text / data / bss | {im['text']} / {im['data']} / {im['bss']} B |",
-            f"| stack bound (-fstack-usage call graph) / measured | "
-            f"{t['stack_bound_bytes']['bytes']} B / {t['stack_measured_bytes']} B |",
+            _stack_row(t),
             f"| executed instructions per step ({ips['entry']}, {ips['states']}) | "
             f"min {ips['min']}, mean {ips['mean']:.0f}, max {ips['max']} |",
             *([f"| ... initial / rollout states alone | max {ips['initial_states']['max']} / "

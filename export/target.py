@@ -29,13 +29,18 @@ class Target:
     unicorn_cpu: str
     """unicorn.arm_const CPU model used to run it"""
     hard_float: bool
+    part: str = ""
+    """the part whose flash the size guard and the linker script use"""
+    flash_bytes: int = 512 * 1024
 
 
 TARGETS = {
     "cortex-m4f": Target("cortex-m4f", ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16",
-                                        "-mfloat-abi=hard"), "UC_CPU_ARM_CORTEX_M4", True),
+                                        "-mfloat-abi=hard"), "UC_CPU_ARM_CORTEX_M4", True,
+                         "STM32F405RG", 1024 * 1024),
     "cortex-m0plus": Target("cortex-m0plus", ("-mcpu=cortex-m0plus", "-mthumb",
-                                              "-mfloat-abi=soft"), "UC_CPU_ARM_CORTEX_M0", False),
+                                              "-mfloat-abi=soft"), "UC_CPU_ARM_CORTEX_M0", False,
+                            "STM32G0B1RE", 512 * 1024),
 }
 OPT = "-O2"
 
@@ -140,7 +145,8 @@ def build(export_dir: Path, workdir: Path, target: Target, prefix: str, full: bo
     workdir.mkdir(parents=True, exist_ok=True)
     for f in (f"{prefix}.c", f"{prefix}.h", f"{prefix}_vectors.h"):
         shutil.copy(export_dir / f, workdir / f)
-    (workdir / "link.ld").write_text(LINKER_SCRIPT)
+    (workdir / "link.ld").write_text(LINKER_SCRIPT.replace("LENGTH = 512K",
+                                                          f"LENGTH = {target.flash_bytes // 1024}K"))
     (workdir / "harness.c").write_text(harness_source(prefix, full))
     common = [ARM_GCC, *target.flags, OPT, "-ffunction-sections", "-fdata-sections"]
     _run(common + WARNINGS + [f"-D{d}" for d in defines] +
@@ -223,11 +229,49 @@ def section_sizes(path: Path) -> dict[str, int]:
     return {"text": int(out[0]), "data": int(out[1]), "bss": int(out[2])}
 
 
-def stack_bound(build: Build, entry: str) -> dict:
-    """Worst stack depth from ``entry`` over the call graph GCC wrote (-fcallgraph-info=su).
+_FUNC = re.compile(r"^([0-9a-f]+) <([^>]+)>:$")
+_CALL = re.compile(r"^b(l|\.w|\.n)?\s+[0-9a-f]+ <([^>+]+)>$")
 
-    Calls leaving the module (libm, libgcc) have no recorded frame: they are listed, and the
-    emulator's measured high-water mark covers them."""
+
+def library_frames(elf: Path) -> dict[str, tuple[int, set[str], bool]]:
+    """name -> (frame bytes, callees, has a frame we cannot bound) for every function linked into
+    ``elf``, read from its disassembly: push/vpush/stmdb sp! register lists, sub sp immediates,
+    pre-indexed stores to sp; callees from bl and tail-call b to another function; blx through
+    a register or a computed sp make it unboundable."""
+    out = _run(["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(elf)], elf.parent)
+    funcs: dict[str, list] = {}
+    cur = None
+    for line in out.splitlines():
+        m = _FUNC.match(line)
+        if m:
+            cur = funcs.setdefault(m.group(2), [0, set(), False])
+            continue
+        ins = re.match(r"^\s+[0-9a-f]+:\s+(\S+)\s*(.*)$", line)
+        if cur is None or not ins:
+            continue
+        mnem, ops = ins.group(1).split(".")[0], re.split(r"\s[@;]", ins.group(2))[0].strip()
+        if mnem in ("push", "vpush") or (mnem == "stmdb" and ops.startswith("sp!")):
+            cur[0] += (8 if re.search(r"\bd\d", ops) else 4) * _nregs(ops)
+        elif mnem == "sub" and re.match(r"sp, (sp, )?#\d+", ops):
+            cur[0] += int(ops.rsplit("#", 1)[1])
+        elif mnem.startswith("str") and re.search(r"\[sp, #-(\d+)\]!", ops):
+            cur[0] += int(re.search(r"\[sp, #-(\d+)\]!", ops).group(1))
+        elif (mnem == "blx" and not ops.startswith(("0", "1", "2", "3", "4", "5", "6", "7", "8", "9"))) \
+                or (mnem == "mov" and ops.startswith("sp,")):
+            cur[2] = True
+        call = _CALL.match(f"{ins.group(1)} {ops}")
+        if call:
+            cur[1].add(call.group(2))
+    return {name: (f[0], {c for c in f[1] if c != name and c in funcs}, f[2])
+            for name, f in funcs.items()}
+
+
+def stack_bound(build: Build, entry: str) -> dict:
+    """Worst stack depth from ``entry`` over the call graph GCC wrote (-fcallgraph-info=su),
+    the library routines it calls (libgcc's soft float, libm) included: their frames and
+    callees are read from the linked image's disassembly (``library_frames``). ``bytes`` is
+    None when one of them has a frame that cannot be bounded statically (then only the
+    emulator's measured high-water mark stands)."""
     ci = next(build.workdir.glob("*.ci")).read_text()
     frames: dict[str, int] = {}
     for title, label in re.findall(r'node: \{ title: "([^"]+)" label: "([^"]*)"', ci):
@@ -236,16 +280,31 @@ def stack_bound(build: Build, entry: str) -> dict:
     edges: dict[str, list[str]] = {}
     for src, dst in re.findall(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"', ci):
         edges.setdefault(src, []).append(dst)
-    external: set[str] = set()
+    lib = library_frames(build.elf)
+    external: dict[str, int | None] = {}
 
-    def depth(fn: str, seen: tuple[str, ...]) -> int:
+    def lib_depth(fn: str, seen: tuple[str, ...]) -> int | None:
+        if fn not in lib or fn in seen or lib[fn][2]:
+            return None
+        subs = [lib_depth(c, seen + (fn,)) for c in lib[fn][1]]
+        return None if None in subs else lib[fn][0] + max(subs, default=0)
+
+    def depth(fn: str, seen: tuple[str, ...]) -> int | None:
         if fn in seen:
             raise ExportError(f"recursion through {fn} in the generated code")
         own = frames.get(fn, -1)
         if own < 0:
-            external.add(fn.split(":")[-1])
-            return 0
-        return own + max((depth(c, seen + (fn,)) for c in edges.get(fn, [])), default=0)
+            name = fn.split(":")[-1]
+            external[name] = lib_depth(name, ())
+            return external[name]
+        subs = [depth(c, seen + (fn,)) for c in edges.get(fn, [])]
+        return None if None in subs else own + max(subs, default=0)
 
     key = next((t for t in frames if t == entry or t.endswith(":" + entry)), entry)
-    return {"bytes": depth(key, ()), "external_calls": sorted(external)}
+    total = depth(key, ())
+    return {"bytes": total, "external_calls": sorted(external),
+            "library_frames": {k: v for k, v in sorted(external.items())},
+            "method": ("call graph: -fstack-usage of the module + the linked library routines' "
+                       "frames from the image's disassembly") if total is not None else
+                      ("measured only: a library routine has a frame with no static bound "
+                       f"({', '.join(k for k, v in sorted(external.items()) if v is None)})")}
