@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from export.target import FLASH_BASE, RAM_BASE, RAM_SIZE, Target
+from export.target import FLASH_BASE, RAM_BASE, RAM_SIZE, BlockTable, Target, disassembly
 
 STOP_PAGE = 0x1000
 """mapped past the target's flash: calls return to it, so no image can overlap it"""
@@ -27,14 +27,21 @@ PAINT = 0xA5
 @dataclass
 class Call:
     instructions: int
-    trace: list
+    blocks: list
+    """executed basic blocks, (address, size) in order"""
     stack_bytes: int
     r0: int
     s0: float
+    table: object = None
+
+    @property
+    def trace(self) -> list[int]:
+        """Every executed instruction's address, in order (expanded from the blocks)."""
+        return [a for addr, size in self.blocks for a in self.table.insns(addr, size)]
 
 
-MAX_INSTRUCTIONS = 10_000_000
-"""per emulated call"""
+MAX_INSTRUCTIONS = 200_000_000
+"""per emulated call (a soft-float 173-128-128-12 step is about 4M)"""
 
 
 class Machine:
@@ -59,11 +66,13 @@ class Machine:
             for sym in symtab.iter_symbols():
                 if sym.name and sym["st_info"]["type"] in ("STT_FUNC", "STT_OBJECT"):
                     self.symbols[sym.name] = sym["st_value"]
-        self._trace: list[int] = []
-        self.uc.hook_add(unicorn.UC_HOOK_CODE, self._hook)
+        # a hook per basic block, not per instruction: the counts come from the disassembly
+        self.table = BlockTable(disassembly(Path(elf)))
+        self._blocks: list[tuple[int, int]] = []
+        self.uc.hook_add(unicorn.UC_HOOK_BLOCK, self._hook)
 
     def _hook(self, uc, address, size, user_data):
-        self._trace.append(address)
+        self._blocks.append((address, size))
 
     def write_floats(self, addr: int, values) -> None:
         self.uc.mem_write(addr, np.asarray(values, dtype="<f4").tobytes())
@@ -80,9 +89,11 @@ class Machine:
             self.uc.reg_write(reg, value)
         self.uc.reg_write(a.UC_ARM_REG_SP, STACK_TOP)
         self.uc.reg_write(a.UC_ARM_REG_LR, self.stop | 1)
-        self._trace = []
+        self._blocks = []
         self.uc.emu_start(self.symbols[name] | 1, self.stop, count=MAX_INSTRUCTIONS)
-        if len(self._trace) >= MAX_INSTRUCTIONS:  # stopped by the cap, not by the return
+        count = self.table.count
+        n = sum(count(addr, size) for addr, size in self._blocks)
+        if self.uc.reg_read(a.UC_ARM_REG_PC) & ~1 != self.stop:  # stopped by the cap, not by the return
             from export.network import ExportError
 
             raise ExportError(f"emulating {name} hit the {MAX_INSTRUCTIONS:,}-instruction cap: "
@@ -92,7 +103,7 @@ class Machine:
         r0 = self.uc.reg_read(a.UC_ARM_REG_R0)
         s0 = struct.unpack("<f", struct.pack("<I", self.uc.reg_read(a.UC_ARM_REG_S0)))[0] \
             if hasattr(a, "UC_ARM_REG_S0") else float("nan")
-        return Call(len(self._trace), self._trace, used, r0, s0)
+        return Call(n, self._blocks, used, r0, s0, self.table)
 
     def float_result(self, call: Call, hard_float: bool) -> float:
         """A float return value: s0 under the hard-float ABI, r0 under soft float."""

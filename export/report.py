@@ -18,10 +18,16 @@ import sympy
 from export.deployable import DeployablePolicy, rollout_states
 from export.emulate import SCRATCH, Machine
 from export.network import Network
-from export.target import OPT, TARGETS, build, cycle_estimate, disassembly, section_sizes, stack_bound
+from export.target import (OPT, TARGETS, build, cycle_estimate_blocks, section_sizes,
+                           stack_bound)
 
 N_STATES = 32
 """seeded initial-range states per target for the instruction count"""
+EMULATION_BUDGET = 20_000_000
+"""executed instructions per target for the per-step figures: a network whose step costs more
+than budget / (32 + 64) is measured on fewer inputs (at least MIN_INPUTS of each kind), so that
+a large soft-float network is not minutes of emulation; the report states the counts"""
+MIN_INPUTS = 4
 N_ROLLOUT = 64
 """plus this many states (with their previous actions) from rollouts under the policy itself:
 trained weights put many ELU units on the negative, expensive, branch in the states a running
@@ -123,25 +129,32 @@ def target_costs(result, workdir: Path) -> dict:
         with_test = {k: boot[k] - empty[k] for k in boot}
         entry = f"{p}_step" if full else f"{p}_infer"
         m = Machine(b.boot_elf, target)
-        dis = disassembly(b.boot_elf)
         ctx, arg, res = SCRATCH, SCRATCH + 0x100, SCRATCH + 0x200
         counts, cycles, stack, outputs = [], [], [], []
         if full:
             m.call(f"{p}_init", ctx)
-        for x in inputs:
+        n_use = len(inputs)
+        for x in inputs[:n_use]:
             m.write_floats(arg, x)
             call = m.call(entry, ctx, arg, res) if full else m.call(entry, arg, res)
+            if not counts:  # a large network: fewer inputs (the report says how many)
+                n_use = int(np.clip(EMULATION_BUDGET // max(1, call.instructions), MIN_INPUTS,
+                                    len(inputs)))
             counts.append(call.instructions)
-            cycles.append(cycle_estimate(call.trace, dis, target))
+            cycles.append(cycle_estimate_blocks(call.blocks, m.table, target))
             stack.append(call.stack_bytes)
             outputs.append(m.read_floats(res, result.source.network.n_out))
+            if len(counts) >= n_use:
+                break
+        used = inputs[:len(counts)]
         rcounts, routs = [], []
-        for x, prev in zip(*rollout) if rollout is not None else ():
+        n_roll = int(np.clip(EMULATION_BUDGET // max(1, counts[0]), MIN_INPUTS, N_ROLLOUT))
+        for x, prev in list(zip(*rollout))[:n_roll] if rollout is not None else ():
             m.write_floats(ctx, prev)  # the context holds the previous action
             m.write_floats(arg, x)
             call = m.call(entry, ctx, arg, res)
             rcounts.append(call.instructions)
-            cycles.append(cycle_estimate(call.trace, dis, target))
+            cycles.append(cycle_estimate_blocks(call.blocks, m.table, target))
             stack.append(call.stack_bytes)
             routs.append(m.read_floats(res, result.source.network.n_out))
         st = m.call(f"{p}_self_test")
@@ -153,9 +166,9 @@ def target_costs(result, workdir: Path) -> dict:
             pcounts, same = [], True
             if full:
                 pm.call(f"{p}_init", ctx)
-            runs = [(x, None, y) for x, y in zip(inputs, outputs)]
+            runs = [(x, None, y) for x, y in zip(used, outputs)]
             if rollout is not None:
-                runs += list(zip(*rollout, routs))
+                runs += list(zip(*rollout, routs))  # zip stops at the emulated ones
             for x, prev, y in runs:
                 if prev is not None:
                     pm.write_floats(ctx, prev)
@@ -180,10 +193,10 @@ def target_costs(result, workdir: Path) -> dict:
             "stack_bound_bytes": stack_bound(b, entry),
             "stack_measured_bytes": int(max(stack)),
             "instructions_per_step": {
-                "entry": entry, "inputs": len(inputs) + len(rcounts),
-                "states": (f"{len(inputs)} seeded initial-range states (stepped in sequence) + "
+                "entry": entry, "inputs": len(used) + len(rcounts),
+                "states": (f"{len(used)} seeded initial-range states (stepped in sequence) + "
                            f"{len(rcounts)} rollout states with their previous actions"
-                           if full else f"{len(inputs)} seeded inputs in [-2, 2]"),
+                           if full else f"{len(used)} seeded inputs in [-2, 2]"),
                 "first_input": counts[0], "min": int(min(counts + rcounts)),
                 "mean": float(np.mean(counts + rcounts)), "max": int(max(counts + rcounts)),
                 "initial_states": {"n": len(counts), "min": int(min(counts)),

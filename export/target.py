@@ -188,6 +188,27 @@ def _nregs(ops: str) -> int:
     return n
 
 
+def _insn_cycles(mnem: str, ops: str, taken: bool, m4: bool) -> tuple[int, int]:
+    base = mnem.split(".")[0]
+    lo = hi = 1
+    if base in ("vfma", "vfms", "vfnma", "vfnms", "vmla", "vmls", "vnmla", "vnmls"):
+        lo = hi = 3
+    elif base in ("vdiv", "vsqrt"):
+        lo = hi = 14
+    elif base in ("ldm", "ldmia", "stm", "stmia", "stmdb", "push", "pop", "vldmia", "vstmia",
+                  "vpush", "vpop", "vldmdb", "vstmdb"):
+        lo = hi = 1 + _nregs(ops)
+    elif base.startswith(("ldr", "str", "vldr", "vstr")):
+        lo, hi = (1, 2) if m4 else (2, 2)
+    elif base in ("muls", "mul") and not m4:
+        lo, hi = 1, 32
+    elif base in ("udiv", "sdiv"):
+        lo, hi = 2, 12
+    if taken and (base.startswith("b") or "pc" in ops.split(",")[0] or base == "pop"):
+        lo, hi = lo + 1, hi + (3 if m4 else 2)
+    return lo, hi
+
+
 def cycle_estimate(trace: list[int], dis: dict[int, tuple[str, str]], target: Target
                    ) -> tuple[int, int]:
     """(low, high) cycle ESTIMATE of an executed address trace, from the per-instruction timings
@@ -195,32 +216,60 @@ def cycle_estimate(trace: list[int], dis: dict[int, tuple[str, str]], target: Ta
     M4: loads/stores 1-2 (pipelined or not), VFMA/VMLA 3, VDIV/VSQRT 14, taken branches 2-4.
     M0+: loads/stores 2, taken branches 2-3, MULS 1 or 32 (fast or small multiplier)."""
     low = high = 0
-    m4 = target.hard_float
     for i, addr in enumerate(trace):
         mnem, ops = dis.get(addr, ("?", ""))
-        base = mnem.split(".")[0]
         nxt = trace[i + 1] if i + 1 < len(trace) else None
-        size = 2 if (nxt is not None and nxt == addr + 2) else 4
         taken = nxt is not None and nxt not in (addr + 2, addr + 4)
-        lo = hi = 1
-        if base in ("vfma", "vfms", "vfnma", "vfnms", "vmla", "vmls", "vnmla", "vnmls"):
-            lo = hi = 3
-        elif base in ("vdiv", "vsqrt"):
-            lo = hi = 14
-        elif base in ("ldm", "ldmia", "stm", "stmia", "stmdb", "push", "pop", "vldmia", "vstmia",
-                      "vpush", "vpop", "vldmdb", "vstmdb"):
-            lo = hi = 1 + _nregs(ops)
-        elif base.startswith(("ldr", "str", "vldr", "vstr")):
-            lo, hi = (1, 2) if m4 else (2, 2)
-        elif base in ("muls", "mul") and not m4:
-            lo, hi = 1, 32
-        elif base in ("udiv", "sdiv"):
-            lo, hi = 2, 12
-        if taken and (base.startswith("b") or "pc" in ops.split(",")[0] or base == "pop"):
-            lo, hi = lo + (1 if m4 else 1), hi + (3 if m4 else 2)
-        del size
+        lo, hi = _insn_cycles(mnem, ops, taken, target.hard_float)
         low, high = low + lo, high + hi
     return low, high
+
+
+def cycle_estimate_blocks(blocks: list[tuple[int, int]], insns: "BlockTable", target: Target
+                          ) -> tuple[int, int]:
+    """The same estimate from the executed basic blocks (address, size) of an emulation, with
+    each block's sum computed once: inside a block only its last instruction can branch."""
+    low = high = 0
+    for i, (addr, size) in enumerate(blocks):
+        nxt = blocks[i + 1][0] if i + 1 < len(blocks) else None
+        lo, hi, last, (llo, lhi), (tlo, thi) = insns.costs(addr, size, target.hard_float)
+        taken = nxt is not None and nxt not in (last + 2, last + 4)
+        low += lo + (tlo if taken else llo)
+        high += hi + (thi if taken else lhi)
+    return low, high
+
+
+class BlockTable:
+    """Instruction addresses of an image (from its disassembly) and cached per-block sums."""
+
+    def __init__(self, dis: dict[int, tuple[str, str]]):
+        import bisect
+
+        self.dis, self.addrs, self._bisect = dis, sorted(dis), bisect
+        self._cache: dict[tuple[int, int, bool], tuple] = {}
+
+    def insns(self, addr: int, size: int) -> list[int]:
+        b = self._bisect
+        return self.addrs[b.bisect_left(self.addrs, addr):b.bisect_left(self.addrs, addr + size)]
+
+    def count(self, addr: int, size: int) -> int:
+        b = self._bisect
+        return b.bisect_left(self.addrs, addr + size) - b.bisect_left(self.addrs, addr)
+
+    def costs(self, addr: int, size: int, m4: bool):
+        """(lo, hi) of all but the last instruction, the last's address, and its (lo, hi) when
+        it falls through and when it branches."""
+        key = (addr, size, m4)
+        if key not in self._cache:
+            ins = self.insns(addr, size) or [addr]
+            lo = hi = 0
+            for a in ins[:-1]:
+                c = _insn_cycles(*self.dis.get(a, ("?", "")), False, m4)
+                lo, hi = lo + c[0], hi + c[1]
+            m, o = self.dis.get(ins[-1], ("?", ""))
+            self._cache[key] = (lo, hi, ins[-1], _insn_cycles(m, o, False, m4),
+                                _insn_cycles(m, o, True, m4))
+        return self._cache[key]
 
 
 def section_sizes(path: Path) -> dict[str, int]:
