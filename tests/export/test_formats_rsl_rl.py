@@ -106,6 +106,12 @@ def test_v5_torchscript(tmp_path, build_c, normalized):
     x = _observations(actor.obs_normalizer if normalized else None)
     _check(build_c, load_rsl_rl(tmp_path / "policy.pt"), scripted, x)
     assert load_torchscript(tmp_path / "policy.pt").network.sizes == [N_OBS, 32, 16, N_ACT]
+    from export.__main__ import main
+
+    out = tmp_path / "cli"
+    assert main(["--torchscript", str(tmp_path / "policy.pt"), "--out", str(out), "--no-cost",
+                 "--quiet"]) == 0
+    assert (out / "policy.c").is_file()
 
 
 # -- 1.x-3.x: their exact layouts ------------------------------------------------------------
