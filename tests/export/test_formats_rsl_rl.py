@@ -203,3 +203,29 @@ def test_plain_sequential_tanh(tmp_path, build_c):
     mlp = nn.Sequential(nn.Linear(N_OBS, 24), nn.ReLU(), nn.Linear(24, N_ACT), nn.Tanh())
     torch.save(mlp, tmp_path / "seq.pt")
     _check(build_c, load_torch_module(tmp_path / "seq.pt"), mlp.eval(), _observations(None))
+
+
+def test_stages_on_a_wide_input(tmp_path, build_c):
+    """More inputs than are passed by value (the normalised copy goes through a buffer), a
+    clipped input stage and an affine output stage: C == Network.to_torch within 1e-5, and
+    Eigen too."""
+    from export import eigen
+    from export.network import InputStage, OutputStage, make_network
+    from export.sources import _source
+
+    rng = np.random.default_rng(8)
+    n_in, n_out = 24, 5
+    layers = [(rng.normal(0, 0.5, (20, n_in)), rng.normal(0, 0.5, 20), "elu"),
+              (rng.normal(0, 0.5, (n_out, 20)), rng.normal(0, 0.5, n_out), "tanh")]
+    net = make_network(layers, "wide", InputStage(rng.uniform(-1, 1, n_in),
+                                                  rng.uniform(0.2, 3, n_in), 1.5),
+                       OutputStage(rng.uniform(0.5, 2, n_out), rng.uniform(-1, 1, n_out),
+                                   np.full(n_out, -1.2), np.full(n_out, 1.4)))
+    (tmp_path / "wide.bin").write_bytes(b"wide")
+    x = torch.from_numpy(rng.uniform(-4, 4, (2000, n_in)).astype(np.float32))
+    _check(build_c, _source("wide", net, tmp_path / "wide.bin"), net.to_torch(), x)
+    exe = eigen.build_driver(tmp_path / "policy", tmp_path / "eigen")
+    worst, y, rc = eigen.run_driver(exe, x.numpy())
+    with torch.no_grad():
+        want = net.to_torch()(x).numpy()
+    assert worst < TOL and (rc == 0).all() and np.abs(y - want).max() <= TOL
