@@ -18,8 +18,8 @@ import sympy
 from export.deployable import DeployablePolicy, rollout_states
 from export.emulate import SCRATCH, Machine
 from export.network import Network
-from export.target import (OPT, TARGETS, build, cycle_estimate_blocks, section_sizes,
-                           stack_bound)
+from export.target import (OPT, TARGETS, build, cycle_estimate_blocks, library_stack_bound,
+                           section_sizes)
 
 N_STATES = 32
 """seeded initial-range states per target for the instruction count"""
@@ -190,7 +190,7 @@ def target_costs(result, workdir: Path) -> dict:
             "policy_object": section_sizes(b.obj),
             "minimal_image": {**boot, "flash": boot["text"] + boot["data"]},
             "empty_image": empty,
-            "stack_bound_bytes": stack_bound(b, entry),
+            "stack_bound_bytes": library_stack_bound(b, entry),
             "stack_measured_bytes": int(max(stack)),
             "instructions_per_step": {
                 "entry": entry, "inputs": len(used) + len(rcounts),

@@ -316,11 +316,10 @@ def library_frames(elf: Path) -> dict[str, tuple[int, set[str], bool]]:
 
 
 def stack_bound(build: Build, entry: str) -> dict:
-    """Worst stack depth from ``entry`` over the call graph GCC wrote (-fcallgraph-info=su),
-    the library routines it calls (libgcc's soft float, libm) included: their frames and
-    callees are read from the linked image's disassembly (``library_frames``). ``bytes`` is
-    None when one of them has a frame that cannot be bounded statically (then only the
-    emulator's measured high-water mark stands)."""
+    """Worst stack depth from ``entry`` over the call graph GCC wrote (-fcallgraph-info=su).
+
+    Calls leaving the module (libm, libgcc) have no recorded frame: they are listed, and the
+    emulator's measured high-water mark covers them."""
     ci = next(build.workdir.glob("*.ci")).read_text()
     frames: dict[str, int] = {}
     for title, label in re.findall(r'node: \{ title: "([^"]+)" label: "([^"]*)"', ci):
@@ -329,31 +328,40 @@ def stack_bound(build: Build, entry: str) -> dict:
     edges: dict[str, list[str]] = {}
     for src, dst in re.findall(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"', ci):
         edges.setdefault(src, []).append(dst)
-    lib = library_frames(build.elf)
-    external: dict[str, int | None] = {}
+    external: set[str] = set()
 
-    def lib_depth(fn: str, seen: tuple[str, ...]) -> int | None:
-        if fn not in lib or fn in seen or lib[fn][2]:
-            return None
-        subs = [lib_depth(c, seen + (fn,)) for c in lib[fn][1]]
-        return None if None in subs else lib[fn][0] + max(subs, default=0)
-
-    def depth(fn: str, seen: tuple[str, ...]) -> int | None:
+    def depth(fn: str, seen: tuple[str, ...]) -> int:
         if fn in seen:
             raise ExportError(f"recursion through {fn} in the generated code")
         own = frames.get(fn, -1)
         if own < 0:
-            name = fn.split(":")[-1]
-            external[name] = lib_depth(name, ())
-            return external[name]
-        subs = [depth(c, seen + (fn,)) for c in edges.get(fn, [])]
-        return None if None in subs else own + max(subs, default=0)
+            external.add(fn.split(":")[-1])
+            return 0
+        return own + max((depth(c, seen + (fn,)) for c in edges.get(fn, [])), default=0)
 
     key = next((t for t in frames if t == entry or t.endswith(":" + entry)), entry)
-    total = depth(key, ())
-    return {"bytes": total, "external_calls": sorted(external),
-            "library_frames": {k: v for k, v in sorted(external.items())},
-            "method": ("call graph: -fstack-usage of the module + the linked library routines' "
-                       "frames from the image's disassembly") if total is not None else
-                      ("measured only: a library routine has a frame with no static bound "
-                       f"({', '.join(k for k, v in sorted(external.items()) if v is None)})")}
+    return {"bytes": depth(key, ()), "external_calls": sorted(external)}
+
+
+def library_stack_bound(build: Build, entry: str) -> dict:
+    """``stack_bound`` plus the library routines it leaves the module for (libgcc's soft float,
+    libm): the deepest of them, with their own callees, read from the linked image
+    (``library_frames``), is added to the module's worst path, an upper bound however the
+    calls nest. ``bytes`` is None when one of them cannot be bounded statically: then only the
+    emulator's measured high-water mark stands."""
+    bound = stack_bound(build, entry)
+    lib = library_frames(build.elf)
+
+    def depth(fn: str, seen: tuple[str, ...]) -> int | None:
+        if fn not in lib or fn in seen or lib[fn][2]:
+            return None
+        subs = [depth(c, seen + (fn,)) for c in lib[fn][1]]
+        return None if None in subs else lib[fn][0] + max(subs, default=0)
+
+    frames = {fn: depth(fn, ()) for fn in bound["external_calls"]}
+    unknown = sorted(fn for fn, d in frames.items() if d is None)
+    total = None if unknown else bound["bytes"] + max(frames.values(), default=0)
+    return {**bound, "bytes": total, "module_bytes": bound["bytes"], "library_frames": frames,
+            "method": ("module call graph (-fstack-usage) + the deepest linked library routine "
+                       "(frames from the image's disassembly)") if total is not None else
+                      f"measured only: no static bound for {', '.join(unknown)}"}
