@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from export import __version__, fastmath
+from export import __version__, fastmath, stages
 from export.network import Network
 from plants.augment import render_c, select
 from plants.system import System
@@ -240,83 +240,25 @@ def _network_code(p: str, net: Network, math: str = "fast") -> str:
         params = ", ".join(f"float x{k}" for k in range(net.n_in))
     else:
         params = f"const float in[{P}_IN_DIM]"
-    st_in = net.input_stage
-    needs_k = needs_k or (st_in is not None and not network_by_value(net))
-    what = (f"{st_in.what}, " if st_in else "") + f"layer_{len(layers) - 1}(... layer_0(in))"
-    what += f", {net.output_stage.what}" if net.output_stage else ""
+    by_value = network_by_value(net)
+    needs_k = needs_k or stages.buffered(net, by_value)
     body = ["\n",
-            f"/* Forward pass, no checks: out = {what}. */\n"
+            f"/* Forward pass, no checks: out = "
+            f"{stages.describe(net, f'layer_{len(layers) - 1}(... layer_0(in))')}. */\n"
             f"static void {p}_network({params}, float out[{P}_OUT_DIM])\n{{\n",
-            *bufs, f"    float xn[{P}_IN_DIM];\n" if st_in and not network_by_value(net) else "",
-            "    unsigned int j;\n", "    unsigned int k;\n" if needs_k else "", "\n"]
-    first_src = "in"
-    if st_in is not None:
-        body.append(_input_stage_code(p, net))
-        first_src = "xn"
+            *bufs, f"    float xn[{P}_IN_DIM];\n" if stages.buffered(net, by_value) else "",
+            "    unsigned int j;\n", "    unsigned int k;\n" if needs_k else "", "\n",
+            stages.input_code(p, net, by_value, c_float)]
     last = len(layers) - 2 if fuse else len(layers) - 1
     for i in range(last + 1):
-        src = (first_src if not network_by_value(net) else None) if i == 0 else f"h{i - 1}"
+        src = ("xn" if stages.buffered(net, by_value) else "in") if i == 0 else f"h{i - 1}"
+        src = None if i == 0 and by_value else src
         dst = "out" if i == last else f"h{i}"
         body.append(_layer_code(p, i, layers[i], src, dst, layers[-1] if fuse and i == last
                                 else None, math))
-    if net.output_stage is not None:
-        body.append(_output_stage_code(p, net))
+    body.append(stages.output_code(p, net))
     body.append("}\n")
     return "".join(body)
-
-
-def _clamp(v: str, lo: str, hi: str) -> str:
-    """v clamped to [lo, hi]; a NaN v passes through (every comparison with NaN is false)."""
-    return f"({v} > {hi} ? {hi} : ({v} < {lo} ? {lo} : {v}))"
-
-
-def _input_stage_code(p: str, net: Network) -> str:
-    """(x - mean) * inv_std [clamped to +-clip], in place on the parameters x<k>, or into xn[]."""
-    st, P = net.input_stage, p.upper()
-    lines = [f"    /* input stage: {st.what} */"]
-    if network_by_value(net):
-        for k in range(net.n_in):
-            v = f"(x{k} - {p}_in_mean[{k}]) * {p}_in_inv_std[{k}]"
-            if st.clip is not None:
-                lines.append(f"    x{k} = {v};")
-                v = _clamp(f"x{k}", c_float(-st.clip), c_float(st.clip))
-            lines.append(f"    x{k} = {v};")
-    else:
-        lines += [f"    for (k = 0u; k < {P}_IN_DIM; ++k) {{",
-                  f"        const float v = (in[k] - {p}_in_mean[k]) * {p}_in_inv_std[k];",
-                  f"        xn[k] = {_clamp('v', c_float(-st.clip), c_float(st.clip))};"
-                  if st.clip is not None else "        xn[k] = v;", "    }"]
-    return "\n".join(lines) + "\n"
-
-
-def _output_stage_code(p: str, net: Network) -> str:
-    st, P = net.output_stage, p.upper()
-    value = f"out[j] * {p}_out_scale[j] + {p}_out_offset[j]" if st.affine else "out[j]"
-    return (f"    /* output stage: {st.what} */\n"
-            f"    for (j = 0u; j < {P}_OUT_DIM; ++j) {{\n"
-            f"        const float a = {value};\n"
-            f"        out[j] = {_clamp('a', f'{p}_out_low[j]', f'{p}_out_high[j]')};\n"
-            f"    }}\n")
-
-
-def _stages_code(p: str, net: Network) -> str:
-    """The constants of the input and output stages (none without stages)."""
-    P, out = p.upper(), []
-    if net.input_stage is not None:
-        st = net.input_stage
-        out.append(f"/* Input stage ({st.what}): x' = (x - mean) * inv_std"
-                   f"{f', clamped to +-{st.clip:g}' if st.clip is not None else ''}. */\n")
-        for name, arr in (("in_mean", st.mean), ("in_inv_std", st.inv_std)):
-            out.append(f"static const float {p}_{name}[{P}_IN_DIM] = {{\n{c_array(arr)}\n}};\n")
-    if net.output_stage is not None:
-        st = net.output_stage
-        names = (("out_scale", st.scale), ("out_offset", st.offset)) if st.affine else ()
-        out.append(f"/* Output stage ({st.what}): y' = y * scale + offset, clamped to "
-                   f"[low, high]. */\n" if st.affine else
-                   f"/* Output stage ({st.what}): y clamped to [low, high]. */\n")
-        for name, arr in (*names, ("out_low", st.low), ("out_high", st.high)):
-            out.append(f"static const float {p}_{name}[{P}_OUT_DIM] = {{\n{c_array(arr)}\n}};\n")
-    return "".join(out)
 
 
 def _finite_code(p: str) -> str:
@@ -439,20 +381,10 @@ def _uses_libm(c_text: str, math: str) -> bool:
     return bool(re.search(r"(?<![A-Za-z0-9_])(sqrtf|powf|atan2f|expf|logf|fabsf|floorf)\(", c_text))
 
 
-FAST_MATH_GUARD = """#if defined(__FAST_MATH__)
-#error "built with -ffast-math (or -Ofast): the policy needs IEEE float semantics: its NaN/Inf \
-input checks (x - x), the clip and the sin/cos/exp approximations are folded away or changed \
-under it, so a NaN input returns OK with a NaN output. Build this file without -ffast-math."
-#endif
-
-"""
-"""first thing in every generated header: refuse -ffast-math where the build sees it"""
-
-
 def header(net: Network, full: FullPolicy | None, banner: Banner, opt: Options) -> str:
     p, P = opt.prefix, opt.prefix.upper()
     guard = f"{P}_H"
-    h = [banner.text(f"{p}.h"), f"#ifndef {guard}\n#define {guard}\n\n", FAST_MATH_GUARD,
+    h = [banner.text(f"{p}.h"), f"#ifndef {guard}\n#define {guard}\n\n", stages.FAST_MATH_GUARD,
          "#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n",
          f"#define {P}_GENERATOR_VERSION \"{__version__}\"\n"]
     if full is not None:
@@ -552,7 +484,7 @@ def source(net: Network, full: FullPolicy | None, vec: Vectors, banner: Banner,
                     f"#define {p}_expm1f expm1f\n#define {p}_tanhf tanhf\n")
     body += [_activation_fn(p, a, opt.math) for a in acts if not (a == "elu" and opt.math == "fast")]
     body.append(_finite_code(p))
-    body.append("\n" + _weights_code(p, net) + _stages_code(p, net) + "\n")
+    body.append("\n" + _weights_code(p, net) + stages.constants_code(p, net, c_array) + "\n")
     body.append(_network_code(p, net, opt.math))
     body.append(f"""
 int {p}_infer(const float in[{P}_IN_DIM], float out[{P}_OUT_DIM])

@@ -8,7 +8,7 @@ union type punning in C++ too). Needs C++17 (hex-float literals).
 """
 from __future__ import annotations
 
-from export import cgen, fastmath
+from export import cgen, fastmath, stages
 from export.network import Network
 
 
@@ -35,7 +35,7 @@ def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner
     acts_text = "".join(cgen._activation_fn(p, a, opt.math) for a in acts).replace(
         "static float", "static inline float")
     out = [banner.text(f"{p}_eigen.hpp"), f"#ifndef {guard}\n#define {guard}\n\n",
-           cgen.FAST_MATH_GUARD,
+           stages.FAST_MATH_GUARD,
            "#include <Eigen/Core>\n#include <stdint.h>\n",
            "#include <cmath>\n" if opt.math == "libm" else "", "\n",
            f"namespace {ns} {{\n\n",
@@ -53,7 +53,7 @@ def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner
         out.append(f"static const float w{i}[{layer.n_out * layer.n_in}] = {{\n"
                    f"{cgen.c_array(layer.weight.ravel())}\n}};\n")
         out.append(f"static const float b{i}[{layer.n_out}] = {{\n{cgen.c_array(layer.bias)}\n}};\n")
-    for name, arr in _stage_arrays(net):
+    for name, _, arr in stages.arrays(net):
         out.append(f"static const float {name}[{arr.size}] = {{\n{cgen.c_array(arr)}\n}};\n")
     for name, arr in (("tv_in", vec.infer_in), ("tv_out", vec.infer_out), ("tv_state", vec.state),
                       ("tv_prev", vec.prev_action), ("tv_command", vec.command)):
@@ -66,7 +66,7 @@ def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner
     src = "in"
     if net.input_stage is not None:  # the same float operations as policy.c's input stage
         clip = net.input_stage.clip
-        v = "v" if clip is None else cgen._clamp("v", cgen.c_float(-clip), cgen.c_float(clip))
+        v = "v" if clip is None else stages.clamp("v", cgen.c_float(-clip), cgen.c_float(clip))
         body.append("    InVec xn;\n    for (int k = 0; k < kInDim; ++k) {\n"
                     "        const float v = (in[k] - detail::in_mean[k]) * detail::in_inv_std[k];\n"
                     f"        xn[k] = {v};\n    }}\n")
@@ -85,7 +85,7 @@ def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner
     st = net.output_stage
     if st is not None:
         value = "y[j] * detail::out_scale[j] + detail::out_offset[j]" if st.affine else "y[j]"
-        clamp = cgen._clamp("a", "detail::out_low[j]", "detail::out_high[j]")
+        clamp = stages.clamp("a", "detail::out_low[j]", "detail::out_high[j]")
         body.append(f"    OutVec y = {src};\n    for (int j = 0; j < kOutDim; ++j) {{\n"
                     f"        const float a = {value};\n        y[j] = {clamp};\n    }}\n")
         src = "y"
@@ -193,17 +193,6 @@ inline float self_test()
 #endif  // {guard}
 """)
     return "".join(out)
-
-
-def _stage_arrays(net: Network) -> list[tuple[str, object]]:
-    arrays = []
-    if net.input_stage is not None:
-        arrays += [("in_mean", net.input_stage.mean), ("in_inv_std", net.input_stage.inv_std)]
-    st = net.output_stage
-    if st is not None:
-        arrays += ([("out_scale", st.scale), ("out_offset", st.offset)] if st.affine else [])
-        arrays += [("out_low", st.low), ("out_high", st.high)]
-    return arrays
 
 
 EIGEN_INCLUDE = "/usr/include/eigen3"

@@ -6,7 +6,9 @@
 #define POLICY_EIGEN_HPP
 
 #if defined(__FAST_MATH__)
-#error "built with -ffast-math (or -Ofast): the policy needs IEEE float semantics: its NaN/Inf input checks (x - x), the clip and the sin/cos/exp approximations are folded away or changed under it, so a NaN input returns OK with a NaN output. Build this file without -ffast-math."
+#error "built with -ffast-math (or -Ofast): the policy needs IEEE float semantics: its NaN/Inf \
+input checks (x - x), the clip and the sin/cos/exp approximations are folded away or changed \
+under it, so a NaN input returns OK with a NaN output. Build this file without -ffast-math."
 #endif
 
 #include <Eigen/Core>

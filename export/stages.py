@@ -1,0 +1,103 @@
+"""The C of the network's input and output stages (export.network.InputStage/OutputStage):
+observation normalisation before the first layer, action rescale and bounds after the last.
+
+Kept apart from export/cgen.py, which calls these three pieces at three points: the constants
+beside the weights, the input stage at the top of the network function and the output stage at
+its end. ``lit`` is cgen's float32 hex-literal writer and ``arr`` its array writer (passed in:
+this module must not import cgen, which imports it).
+"""
+from __future__ import annotations
+
+from export.network import Network
+
+FAST_MATH_GUARD = """#if defined(__FAST_MATH__)
+#error "built with -ffast-math (or -Ofast): the policy needs IEEE float semantics: its NaN/Inf \\
+input checks (x - x), the clip and the sin/cos/exp approximations are folded away or changed \\
+under it, so a NaN input returns OK with a NaN output. Build this file without -ffast-math."
+#endif
+
+"""
+"""first thing in every generated header: refuse -ffast-math where the build sees it"""
+
+
+def clamp(v: str, lo: str, hi: str) -> str:
+    """v clamped to [lo, hi]; a NaN v passes through (every comparison with NaN is false)."""
+    return f"({v} > {hi} ? {hi} : ({v} < {lo} ? {lo} : {v}))"
+
+
+def buffered(net: Network, by_value: bool) -> bool:
+    """The normalised input goes through a local xn[] (inputs passed as an array)."""
+    return net.input_stage is not None and not by_value
+
+
+def input_code(p: str, net: Network, by_value: bool, lit) -> str:
+    """(x - mean) * inv_std [clamped to +-clip], in place on the parameters x<k>, or into xn[];
+    empty without an input stage."""
+    st, P = net.input_stage, p.upper()
+    if st is None:
+        return ""
+    lines = [f"    /* input stage: {st.what} */"]
+    if by_value:
+        for k in range(net.n_in):
+            v = f"(x{k} - {p}_in_mean[{k}]) * {p}_in_inv_std[{k}]"
+            if st.clip is not None:
+                lines.append(f"    x{k} = {v};")
+                v = clamp(f"x{k}", lit(-st.clip), lit(st.clip))
+            lines.append(f"    x{k} = {v};")
+    else:
+        lines += [f"    for (k = 0u; k < {P}_IN_DIM; ++k) {{",
+                  f"        const float v = (in[k] - {p}_in_mean[k]) * {p}_in_inv_std[k];",
+                  f"        xn[k] = {clamp('v', lit(-st.clip), lit(st.clip))};"
+                  if st.clip is not None else "        xn[k] = v;", "    }"]
+    return "\n".join(lines) + "\n"
+
+
+def output_code(p: str, net: Network) -> str:
+    """out[] rescaled and clamped to the bounds, looping with j; empty without a stage."""
+    st, P = net.output_stage, p.upper()
+    if st is None:
+        return ""
+    value = f"out[j] * {p}_out_scale[j] + {p}_out_offset[j]" if st.affine else "out[j]"
+    return (f"    /* output stage: {st.what} */\n"
+            f"    for (j = 0u; j < {P}_OUT_DIM; ++j) {{\n"
+            f"        const float a = {value};\n"
+            f"        out[j] = {clamp('a', f'{p}_out_low[j]', f'{p}_out_high[j]')};\n"
+            f"    }}\n")
+
+
+def arrays(net: Network) -> list[tuple[str, str, object]]:
+    """(name, dimension macro suffix, values) of the stages' constants."""
+    out = []
+    if net.input_stage is not None:
+        out += [("in_mean", "IN_DIM", net.input_stage.mean),
+                ("in_inv_std", "IN_DIM", net.input_stage.inv_std)]
+    st = net.output_stage
+    if st is not None:
+        out += ([("out_scale", "OUT_DIM", st.scale), ("out_offset", "OUT_DIM", st.offset)]
+                if st.affine else [])
+        out += [("out_low", "OUT_DIM", st.low), ("out_high", "OUT_DIM", st.high)]
+    return out
+
+
+def constants_code(p: str, net: Network, arr) -> str:
+    """The stages' constants as static arrays (empty without stages)."""
+    P, out = p.upper(), []
+    if net.input_stage is not None:
+        st = net.input_stage
+        out.append(f"/* Input stage ({st.what}): x' = (x - mean) * inv_std"
+                   f"{f', clamped to +-{st.clip:g}' if st.clip is not None else ''}. */\n")
+    if net.output_stage is not None:
+        st = net.output_stage
+        out.append(f"/* Output stage ({st.what}): y' = "
+                   f"{'y * scale + offset' if st.affine else 'y'}, clamped to [low, high]. */\n")
+    for name, dim, values in arrays(net):
+        out.append(f"static const float {p}_{name}[{P}_{dim}] = {{\n{arr(values)}\n}};\n")
+    return "".join(out)
+
+
+def describe(net: Network, middle: str) -> str:
+    """The network function's one-line summary, its stages named around ``middle``."""
+    parts = [net.input_stage.what] if net.input_stage else []
+    parts.append(middle)
+    parts += [net.output_stage.what] if net.output_stage else []
+    return ", ".join(parts)
