@@ -40,7 +40,9 @@ class _Stub:
         self.args, self.state = args, {}
 
     def __setstate__(self, state):
-        self.state = state[1] if isinstance(state, tuple) and len(state) == 2 else state
+        if isinstance(state, tuple) and len(state) == 2:  # (__dict__, __slots__ values)
+            state = {**(state[0] or {}), **(state[1] or {})}
+        self.state = state
 
 
 class _Unpickler(pickle.Unpickler):
