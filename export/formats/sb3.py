@@ -40,8 +40,9 @@ class _Stub:
         self.args, self.state = args, {}
 
     def __setstate__(self, state):
-        if isinstance(state, tuple) and len(state) == 2:  # (__dict__, __slots__ values)
-            state = {**(state[0] or {}), **(state[1] or {})}
+        if (isinstance(state, tuple) and len(state) == 2
+                and all(isinstance(s, (dict, type(None))) for s in state)):
+            state = {**(state[0] or {}), **(state[1] or {})}  # (__dict__, __slots__ values)
         self.state = state
 
 
