@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from export.network import ExportError
 from export.target import FLASH_BASE, RAM_BASE, RAM_SIZE, BlockTable, Target, disassembly
 
 STOP_PAGE = 0x1000
@@ -22,6 +23,14 @@ SCRATCH = RAM_BASE + 0x10000  # arguments live here, well away from .data/.bss
 STACK_TOP = RAM_BASE + RAM_SIZE
 STACK_PAINT = 0x4000
 PAINT = 0xA5
+MAX_INSTRUCTIONS = 200_000_000
+"""a call that has not returned after this many instructions is an error, not a measurement
+(a soft-float 48-128-128-12 self-test is about 20M)"""
+
+
+class EmulationError(ExportError):
+    """A call that did not return normally: it ran into the instruction cap, faulted, or used
+    the whole painted stack (so its high-water mark is not known)."""
 
 
 @dataclass
@@ -38,10 +47,6 @@ class Call:
     def trace(self) -> list[int]:
         """Every executed instruction's address, in order (expanded from the blocks)."""
         return [a for addr, size in self.blocks for a in self.table.insns(addr, size)]
-
-
-MAX_INSTRUCTIONS = 200_000_000
-"""per emulated call (a soft-float 173-128-128-12 step is about 4M)"""
 
 
 class Machine:
@@ -74,14 +79,22 @@ class Machine:
     def _hook(self, uc, address, size, user_data):
         self._blocks.append((address, size))
 
+    def _executed(self) -> int:
+        count = self.table.count
+        return sum(count(addr, size) for addr, size in self._blocks)
+
     def write_floats(self, addr: int, values) -> None:
         self.uc.mem_write(addr, np.asarray(values, dtype="<f4").tobytes())
 
     def read_floats(self, addr: int, n: int) -> np.ndarray:
         return np.frombuffer(bytes(self.uc.mem_read(addr, 4 * n)), dtype="<f4").copy()
 
-    def call(self, name: str, *args: int) -> Call:
-        """Call function ``name`` with integer/pointer arguments; count what it executes."""
+    def call(self, name: str, *args: int, max_instructions: int = MAX_INSTRUCTIONS) -> Call:
+        """Call function ``name`` with integer/pointer arguments; count what it executes.
+        Only a call that returned is measured: hitting the cap, a fault or a stack that used the
+        whole painted area raise EmulationError."""
+        import unicorn
+
         a = self.arm
         self.uc.mem_write(STACK_TOP - STACK_PAINT, bytes([PAINT]) * STACK_PAINT)
         for reg, value in zip((a.UC_ARM_REG_R0, a.UC_ARM_REG_R1, a.UC_ARM_REG_R2,
@@ -90,20 +103,27 @@ class Machine:
         self.uc.reg_write(a.UC_ARM_REG_SP, STACK_TOP)
         self.uc.reg_write(a.UC_ARM_REG_LR, self.stop | 1)
         self._blocks = []
-        self.uc.emu_start(self.symbols[name] | 1, self.stop, count=MAX_INSTRUCTIONS)
-        count = self.table.count
-        n = sum(count(addr, size) for addr, size in self._blocks)
-        if self.uc.reg_read(a.UC_ARM_REG_PC) & ~1 != self.stop:  # stopped by the cap, not by the return
-            from export.network import ExportError
-
-            raise ExportError(f"emulating {name} hit the {MAX_INSTRUCTIONS:,}-instruction cap: "
-                              f"no cost figures from an unfinished call (export with --no-cost)")
+        if name not in self.symbols:
+            raise EmulationError(f"{name}: no such function in the image")
+        try:
+            self.uc.emu_start(self.symbols[name] | 1, self.stop, count=max_instructions)
+        except unicorn.UcError as exc:
+            raise EmulationError(f"{name} faulted under emulation after {self._executed()} "
+                                 f"instructions ({exc})") from None
+        pc = self.uc.reg_read(a.UC_ARM_REG_PC) & ~1
+        if pc != self.stop:
+            raise EmulationError(f"{name} did not return within {max_instructions:,} emulated "
+                                 f"instructions (stopped at {pc:#x}): the network is too large "
+                                 f"to measure; lower --max-width or export with --no-cost")
         painted = bytes(self.uc.mem_read(STACK_TOP - STACK_PAINT, STACK_PAINT))
         used = next((STACK_PAINT - i for i, b in enumerate(painted) if b != PAINT), 0)
+        if used >= STACK_PAINT:
+            raise EmulationError(f"{name} used the whole {STACK_PAINT}-byte painted stack: its "
+                                 f"stack depth is not known")
         r0 = self.uc.reg_read(a.UC_ARM_REG_R0)
         s0 = struct.unpack("<f", struct.pack("<I", self.uc.reg_read(a.UC_ARM_REG_S0)))[0] \
             if hasattr(a, "UC_ARM_REG_S0") else float("nan")
-        return Call(n, self._blocks, used, r0, s0, self.table)
+        return Call(self._executed(), self._blocks, used, r0, s0, self.table)
 
     def float_result(self, call: Call, hard_float: bool) -> float:
         """A float return value: s0 under the hard-float ABI, r0 under soft float."""

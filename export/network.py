@@ -15,13 +15,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from common.actor_file import MAX_LAYERS, MAX_WIDTH
+from export.errors import ExportError
+
 ACTIVATIONS = ("elu", "relu", "tanh", "none")
 """what may follow a Linear layer; "none" is the identity (the mean head)"""
 _MODULE_ACTIVATIONS = {nn.ELU: "elu", nn.ReLU: "relu", nn.Tanh: "tanh", nn.Identity: "none"}
-
-
-class ExportError(ValueError):
-    """A problem with the export's input; the message is one line that names it."""
 
 
 @dataclass(frozen=True)
@@ -162,22 +161,24 @@ class Rescale(nn.Module):
 
 
 def make_network(layers: list[tuple[object, object, str]], where: str,
-                 input_stage: InputStage | None = None,
+                 max_width: int = MAX_WIDTH, input_stage: InputStage | None = None,
                  output_stage: OutputStage | None = None) -> Network:
     """Check and freeze (weight, bias, activation) triples and the stages; ``where`` names the
-    source in errors."""
+    source in errors. Shapes are checked (non-empty, within ``max_width`` units and
+    ``MAX_LAYERS`` layers) before anything is converted, so an absurd network is refused
+    before any work is done on it."""
     if not layers:
         raise ExportError(f"{where}: no Linear layers found")
+    if len(layers) > MAX_LAYERS:
+        raise ExportError(f"{where}: {len(layers)} layers, over the limit of {MAX_LAYERS}")
     out: list[Layer] = []
     for i, (w, b, act) in enumerate(layers):
         if act not in ACTIVATIONS:
             raise ExportError(f"{where}: unsupported activation {act!r} after layer {i} "
                               f"(supported: ELU, ReLU, Tanh or none)")
-        w = _as_array(w)
-        b = np.zeros(w.shape[0], np.float32) if b is None else _as_array(b)
-        if w.ndim != 2 or b.shape != (w.shape[0],):
-            raise ExportError(f"{where}: layer {i} has weight {tuple(w.shape)} and bias "
-                              f"{tuple(b.shape)}, not (out, in) and (out,)")
+        _check_shape(w, b, i, where, max_width)
+        w = _as_array(w, f"{where}: layer {i} weight")
+        b = np.zeros(w.shape[0], np.float32) if b is None else _as_array(b, f"{where}: layer {i} bias")
         if out and out[-1].n_out != w.shape[1]:
             raise ExportError(f"{where}: dimensions do not chain: layer {i - 1} gives "
                               f"{out[-1].n_out} outputs, layer {i} takes {w.shape[1]} inputs")
@@ -194,7 +195,8 @@ def make_network(layers: list[tuple[object, object, str]], where: str,
 
 
 def _check_input_stage(st: InputStage, n_in: int, where: str) -> InputStage:
-    mean, inv = _as_array(st.mean).ravel(), _as_array(st.inv_std).ravel()
+    mean = _as_array(st.mean, f"{where}: {st.what} mean").ravel()
+    inv = _as_array(st.inv_std, f"{where}: {st.what} scale").ravel()
     if mean.shape != (n_in,) or inv.shape != (n_in,):
         raise ExportError(f"{where}: {st.what} has {mean.size} means and {inv.size} scales but "
                           f"the network takes {n_in} inputs")
@@ -207,7 +209,8 @@ def _check_input_stage(st: InputStage, n_in: int, where: str) -> InputStage:
 
 
 def _check_output_stage(st: OutputStage, n_out: int, where: str) -> OutputStage:
-    arrays = [_as_array(getattr(st, n)).ravel() for n in ("scale", "offset", "low", "high")]
+    arrays = [_as_array(getattr(st, n), f"{where}: {st.what} {n}").ravel()
+              for n in ("scale", "offset", "low", "high")]
     if any(a.shape != (n_out,) for a in arrays):
         raise ExportError(f"{where}: {st.what} do not match the network's {n_out} outputs")
     if not all(np.isfinite(a).all() for a in arrays):
@@ -218,13 +221,33 @@ def _check_output_stage(st: OutputStage, n_out: int, where: str) -> OutputStage:
     return OutputStage(*arrays, what=st.what)
 
 
-def _as_array(t: object) -> np.ndarray:
-    if isinstance(t, torch.Tensor):
-        t = t.detach().cpu().to(torch.float32).numpy()
-    return np.ascontiguousarray(np.asarray(t, dtype=np.float32))
+def _check_shape(w: object, b: object, i: int, where: str, max_width: int) -> None:
+    for name, t in (("weight", w), ("bias", b)):
+        if t is not None and not isinstance(t, (torch.Tensor, np.ndarray)):
+            raise ExportError(f"{where}: layer {i} {name} is a {type(t).__name__}, not a tensor")
+    w_shape = tuple(w.shape)
+    b_shape = None if b is None else tuple(b.shape)
+    if len(w_shape) != 2 or b_shape not in (None, (w_shape[0],)):
+        raise ExportError(f"{where}: layer {i} has weight {w_shape} and bias {b_shape}, not "
+                          f"(out, in) and (out,)")
+    if min(w_shape) == 0:
+        raise ExportError(f"{where}: layer {i} has {w_shape[1]} inputs and {w_shape[0]} "
+                          f"outputs; a layer needs at least one of each")
+    if max(w_shape) > max_width:
+        raise ExportError(f"{where}: layer {i} is {w_shape[1]} -> {w_shape[0]} units, over the "
+                          f"limit of {max_width} (--max-width)")
 
 
-def from_sequential(module: nn.Module, where: str) -> Network:
+def _as_array(t: object, what: str) -> np.ndarray:
+    try:
+        if isinstance(t, torch.Tensor):
+            t = t.detach().cpu().to(torch.float32).numpy()
+        return np.ascontiguousarray(np.asarray(t, dtype=np.float32))
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise ExportError(f"{what} is not a float tensor ({type(exc).__name__})") from None
+
+
+def from_sequential(module: nn.Module, where: str, max_width: int = MAX_WIDTH) -> Network:
     """A ``torch.nn.Sequential`` of Linear layers, each optionally followed by one activation."""
     if not isinstance(module, nn.Sequential):
         raise ExportError(f"{where}: expected a torch.nn.Sequential, got {type(module).__name__}")
@@ -243,4 +266,4 @@ def from_sequential(module: nn.Module, where: str) -> Network:
         else:
             raise ExportError(f"{where}: unsupported layer {kind.__name__} "
                               f"(supported: Linear, ELU, ReLU, Tanh)")
-    return make_network([tuple(layer) for layer in layers], where)
+    return make_network([tuple(layer) for layer in layers], where, max_width)

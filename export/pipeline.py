@@ -1,30 +1,31 @@
 """One export: Source -> generated files in a fresh directory, renamed into place at the end.
 
 Nothing is left behind on failure: the files are written into a temporary directory beside
-the destination, and only a complete export replaces the destination (``os.replace``).
+the destination, and only a complete export replaces the destination: the old one is renamed
+aside, the new one renamed into place, the old one removed. Temporaries of a killed export
+(named with its pid) are removed by the next export to the same destination.
 """
 from __future__ import annotations
 
 import json
 import os
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from common.atomic import remove_stale, temp_name
 from export import __version__, cgen, dropin, eigen
 from export.deployable import DeployablePolicy
+from export.names import check_prefix  # noqa: F401  (the export checks it; __main__ first)
 from export.network import ExportError, Network
 from export.sources import Source
 from plants.system import System
 
 N_VECTORS = 4
 """embedded self-test vectors per kind (kept small: they cost flash)"""
-
-
 def get_system(name: str) -> System:
     from plants.systems import get_system as lookup
 
@@ -145,14 +146,19 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     """Generate everything for ``source`` into ``out_dir`` (replaced only when complete)."""
     from export import report
 
-    if not options.prefix.isidentifier() or not options.prefix.islower():
-        raise ExportError(f"prefix {options.prefix!r} must be a lower-case C identifier")
+    check_prefix(options.prefix)
+    out_dir = Path(out_dir)
+    check_destination(out_dir)
     full = full_policy(source, system, augmentation_group)
     size_guard(source, cost)
     files, calls = render(source, full, options)
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale(out_dir.parent, f".{out_dir.name}")
+        tmp = out_dir.parent / temp_name(f".{out_dir.name}")
+        tmp.mkdir(mode=0o777)  # the umask decides, as for any folder the user makes
+    except OSError as exc:
+        raise ExportError(f"{out_dir}: cannot create the output folder ({exc.strerror})") from None
     try:
         for name, text in files.items():
             (tmp / name).write_text(text)
@@ -165,15 +171,52 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
                     "input_stage": getattr(source.network.input_stage, "what", None),
                     "output_stage": getattr(source.network.output_stage, "what", None),
                     "checkpoint": source.checkpoint.name,
-                    "checkpoint_sha256": source.checkpoint_sha256}
+                    "checkpoint_sha256": source.checkpoint_sha256,
+                    # which run and actor this is, so that the SIL can refuse a foreign export
+                    "run": source.name if source.kind == "run" else None,
+                    "actor_sha256": source.extra_files.get("actor.pt")}
         (tmp / "export.json").write_text(json.dumps(manifest, indent=2) + "\n")
         result = Exported(tmp, source, full, options, calls)
         if cost:
             report.write(result)
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        os.replace(tmp, out_dir)
-    except BaseException:
+        _replace_dir(tmp, out_dir)
+    except OSError as exc:
+        raise ExportError(f"{out_dir}: cannot write the export ({exc.strerror or exc})") from None
+    finally:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return Exported(out_dir, source, full, options, calls)
+
+
+def check_destination(out_dir: Path) -> None:
+    """Refuse a destination that is not a folder, or a folder that is not an earlier export
+    (replacing it would delete the user's files)."""
+    if out_dir.is_symlink():
+        raise ExportError(f"{out_dir}: is a symlink; give the folder it points to")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ExportError(f"{out_dir}: exists and is not a folder")
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / "export.json").is_file():
+        raise ExportError(f"{out_dir}: a folder that is not an export (no export.json); "
+                          f"refusing to replace it, choose another --out")
+    for parent in out_dir.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ExportError(f"{out_dir}: {parent} is not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise ExportError(f"{out_dir}: {parent} is not writable")
+            break
+
+
+def _replace_dir(new: Path, dest: Path) -> None:
+    """``new`` becomes ``dest``; an old ``dest`` is moved aside first, removed last."""
+    old = None
+    if dest.exists():
+        old = dest.parent / temp_name(f".{dest.name}")
+        os.replace(dest, old)
+    try:
+        os.replace(new, dest)
+    except OSError:
+        if old is not None:
+            os.replace(old, dest)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)

@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from common.actor_file import MAX_WIDTH
 from export.formats import rsl_rl, sb3, torchscript
 from export.network import ExportError, Network, from_sequential
 
@@ -62,8 +63,21 @@ def _need_file(path: Path, what: str) -> Path:
     return path
 
 
+def _check_crc(file, where: str, what: str) -> None:
+    """A zip's CRCs (torch.save writes zips; torch.load reads a flipped byte without noticing).
+    ``file`` is a path or a file object; a file that is not a zip is left to its reader."""
+    from common.actor_file import ActorFileError, check_zip
+
+    if not zipfile.is_zipfile(file):
+        return
+    try:
+        check_zip(file, what, where)
+    except ActorFileError as exc:
+        raise ExportError(str(exc)) from None
+
+
 # -- a training run ---------------------------------------------------------------------------
-def load_run(run_dir: Path) -> Source:
+def load_run(run_dir: Path, max_width: int = MAX_WIDTH) -> Source:
     """``runs/<name>/``: ``config.json`` plus ``actor.pt`` (or, lacking it, ``model.zip``)."""
     from common.actor_file import ActorFileError, load_actor
 
@@ -77,16 +91,18 @@ def load_run(run_dir: Path) -> Source:
         raise ExportError(f"{run_dir}: no config.json (is this a run directory?)") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ExportError(f"{config_path}: not valid JSON ({exc.__class__.__name__})") from None
+    if not isinstance(config, dict):
+        raise ExportError(f"{config_path}: not a JSON object")
     actor_path, model_path = run_dir / "actor.pt", run_dir / "model.zip"
     if actor_path.is_file():
         try:
-            mlp, meta = load_actor(actor_path)
+            mlp, meta = load_actor(actor_path, max_width)
         except ActorFileError as exc:
             raise ExportError(str(exc)) from None
-        network = from_sequential(mlp, str(actor_path))
+        network = from_sequential(mlp, str(actor_path), max_width)
         system, group = meta["system"], meta["augmentation_group"]
     elif model_path.is_file():
-        network = load_sb3_zip(model_path).network
+        network = load_sb3_zip(model_path, max_width=max_width).network
         system, group = config.get("system"), config.get("augmentation_group")
     else:
         raise ExportError(f"{run_dir}: no checkpoint (neither actor.pt nor model.zip)")
@@ -104,13 +120,14 @@ def load_run(run_dir: Path) -> Source:
 _SAFE_MODULES = [nn.Sequential, nn.Linear, nn.ELU, nn.ReLU, nn.Tanh, nn.Identity]
 
 
-def load_torch_module(path: Path, name: str | None = None) -> Source:
+def load_torch_module(path: Path, name: str | None = None, max_width: int = MAX_WIDTH) -> Source:
     """``torch.save(module)`` of a Sequential; unpickled with only the supported classes allowed,
     so a file holding any other class is refused without running its code. A TorchScript
     archive goes to ``load_torchscript``."""
     path = _need_file(path, "torch module file")
     if _is_torchscript(path):
-        return load_torchscript(path, name)
+        return load_torchscript(path, name, max_width)
+    _check_crc(path, str(path), "torch file")
     try:
         with torch.serialization.safe_globals(_SAFE_MODULES + [set]):
             module = torch.load(path, map_location="cpu", weights_only=True)
@@ -124,7 +141,12 @@ def load_torch_module(path: Path, name: str | None = None) -> Source:
     if isinstance(module, dict):
         raise ExportError(f"{path}: holds a state dict, not a module; use --rsl-rl for "
                           f"actor state dicts or save the module itself")
-    network = from_sequential(module, str(path))
+    try:
+        network = from_sequential(module, str(path), max_width)
+    except ExportError:
+        raise
+    except Exception as exc:  # allowed classes, hostile contents (attributes of other types)
+        raise ExportError(f"{path}: not a usable torch.nn.Sequential ({type(exc).__name__})") from None
     return _source(name or path.stem, network, path, kind="torch-module")
 
 
@@ -138,32 +160,40 @@ def _is_torchscript(path: Path) -> bool:
     return torchscript.is_torchscript(names)
 
 
-def load_torchscript(path: Path, name: str | None = None) -> Source:
+def load_torchscript(path: Path, name: str | None = None, max_width: int = MAX_WIDTH) -> Source:
     """A ``torch.jit.save``'d module whose graph is a supported MLP (export/formats/torchscript.py)."""
     path = _need_file(path, "TorchScript file")
     try:
         module = torch.jit.load(str(path), map_location="cpu")
     except Exception as exc:  # torch raises many types for corrupt archives
         raise ExportError(f"{path}: not a readable TorchScript file ({type(exc).__name__})") from None
-    network = torchscript.network(module.eval(), str(path))
+    network = torchscript.network(module.eval(), str(path), max_width)
     return _source(name or path.stem, network, path, kind="torchscript")
 
 
 # -- stable-baselines3 ------------------------------------------------------------------------
 def load_sb3_zip(path: Path, name: str | None = None, activation: str | None = None,
-                 vec_normalize: Path | None = None) -> Source:
+                 vec_normalize: Path | None = None, max_width: int = MAX_WIDTH) -> Source:
     """The deterministic actor of an SB3 PPO/A2C/SAC/TD3 ``MlpPolicy`` zip with its action bounds
     (export/formats/sb3.py), read without importing SB3; ``vec_normalize``: the
     ``VecNormalize.save`` file whose observation statistics become the input stage."""
     path = _need_file(path, "SB3 zip file")
+    _check_crc(path, str(path), "SB3 zip")
     try:
         with zipfile.ZipFile(path) as zf:
             data = json.loads(zf.read("data"))
-            with zf.open("policy.pth") as f:
-                state = torch.load(io.BytesIO(f.read()), map_location="cpu", weights_only=True)
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, OSError, RuntimeError) as exc:
+            pth = zf.read("policy.pth")
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError, RuntimeError) as exc:
         raise ExportError(f"{path}: not a readable SB3 zip ({type(exc).__name__}: "
                           f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+    _check_crc(io.BytesIO(pth), f"{path}:policy.pth", "policy.pth")
+    try:
+        state = torch.load(io.BytesIO(pth), map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for corrupt or hostile pickles
+        raise ExportError(f"{path}: policy.pth is not a readable torch state dict "
+                          f"({type(exc).__name__}; only plain tensors are loaded)") from None
+    if not isinstance(data, dict) or not isinstance(state, dict):
+        raise ExportError(f"{path}: not an SB3 zip (data or policy.pth is not a mapping)")
     stage, extra = None, {}
     if vec_normalize is not None:
         vn = _need_file(vec_normalize, "VecNormalize file")
@@ -173,22 +203,24 @@ def load_sb3_zip(path: Path, name: str | None = None, activation: str | None = N
         raise ExportError(f"{path}: was trained with VecNormalize (the zip keeps unnormalised "
                           f"observations); pass its statistics with --vec-normalize FILE, or the "
                           f"C would be fed raw observations")
-    network = sb3.network(data, state, str(path), activation, stage)
+    network = sb3.network(data, state, str(path), activation, stage, max_width)
     return _source(name or path.stem, network, path, kind="sb3-zip", extra_files=extra)
 
 
 # -- rsl_rl -----------------------------------------------------------------------------------
-def load_rsl_rl(path: Path, name: str | None = None, activation: str = "elu") -> Source:
+def load_rsl_rl(path: Path, name: str | None = None, activation: str = "elu",
+                max_width: int = MAX_WIDTH) -> Source:
     """An rsl_rl checkpoint as its runner saves it (1.x-5.x, both key layouts, the observation
     normaliser folded in; export/formats/rsl_rl.py), a bare actor state dict, or its TorchScript
     export. The checkpoint does not record the activation: pass ``activation`` when it was not
     rsl_rl's default ELU."""
     path = _need_file(path, "rsl_rl checkpoint")
     if _is_torchscript(path):  # export_policy_to_jit's policy.pt
-        return load_torchscript(path, name)
+        return load_torchscript(path, name, max_width)
+    _check_crc(path, str(path), "torch file")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for corrupt files
         raise ExportError(f"{path}: not a readable torch file ({type(exc).__name__})") from None
-    network = rsl_rl.network(payload, str(path), activation)
+    network = rsl_rl.network(payload, str(path), activation, max_width=max_width)
     return _source(name or path.stem, network, path, kind="rsl-rl")

@@ -9,7 +9,7 @@ Layout of a sweep directory (``runs/sweeps/<budget>/`` by default)::
     results.csv, curves.csv        the tables (reports.tables), rebuilt after every sweep
 
 Resuming: a trial whose ``result.json`` exists is skipped; one with a checkpoint (model.zip +
-checkpoint.json) resumes from it (``resume=True``, metrics rows after the checkpoint dropped); one
+its SB3 step count) resumes from it (``resume=True``, metrics rows after the checkpoint dropped); one
 without is started afresh. A trial whose saved ``trial.json`` differs from the current plan (the
 preset was retuned, say) is refused unless ``on_change="rerun"``, which moves the old folder aside.
 A new env-step budget alone is not such a change: a trial that stopped at its target within the
@@ -38,6 +38,9 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from common.atomic import atomic_write
+from common.cli import UserError
+from reports.tables import read_result, read_trial
 from reports.experiments import (EXPERIMENT_KEYS, PRESET, Budget, PlanRow, Trial, plan,
                                  unique_trials)
 
@@ -51,15 +54,8 @@ SHIPPED = ("config.json", "metrics.csv", "checkpoint.json", "actor.pt", "model.z
 NOT_IDENTITY = ("runs_dir", "resume", "progress", "tensorboard", "sim_threads", "torch_threads")
 
 
-class SweepError(RuntimeError):
+class SweepError(UserError, RuntimeError):
     """A sweep that cannot go on; the message says why and what to do."""
-
-
-def atomic_write(path: Path, data: str | bytes) -> None:
-    path = Path(path)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    (tmp.write_bytes if isinstance(data, bytes) else tmp.write_text)(data)
-    os.replace(tmp, path)
 
 
 def default_sweep_dir(budget: Budget) -> Path:
@@ -85,34 +81,19 @@ def identity(cfg) -> dict:
 
 
 # -- one trial, in a Ray worker (or in-process) ----------------------------------------------
-def _truncate_metrics(run_dir: Path, env_steps: int) -> None:
-    """Drop metrics rows written after the checkpoint (they are re-trained on resume)."""
-    path = run_dir / "metrics.csv"
-    if not path.is_file():
-        return
-    lines = path.read_text().splitlines(keepends=True)
-    if not lines:
-        return
-    header = lines[0].rstrip("\n").split(",")
-    col = header.index("env_steps")
-    keep = [lines[0]] + [ln for ln in lines[1:]
-                         if ln.strip() and int(float(ln.split(",")[col])) <= env_steps]
-    atomic_write(path, "".join(keep))
-
-
 def prepare(cfg) -> tuple[object, bool]:
-    """Decide fresh start or resume for the trial's folder; returns (cfg to run, resumed)."""
+    """Decide fresh start or resume for the trial's folder; returns (cfg to run, resumed).
+    The Trainer drops the metrics rows past the checkpoint when it resumes."""
+    from training.checkpoint import checkpoint_state
+
     d = cfg.run_dir
     if not d.exists():
         return cfg, False
-    ckpt = d / "checkpoint.json"
-    if (d / "model.zip").is_file() and ckpt.is_file() and (d / "config.json").is_file():
-        state = json.loads(ckpt.read_text())
-        steps = int(state["env_steps"])
-        _truncate_metrics(d, steps)
-        if state.get("steps_to_target") is not None and cfg.target_success is not None:
+    state = checkpoint_state(d)
+    if state is not None and (d / "config.json").is_file():
+        if state["steps_to_target"] is not None and cfg.target_success is not None:
             # it had reached the target when it was cut off: evaluate, do not train on
-            cfg = dataclasses.replace(cfg, max_env_steps=max(steps, 1))
+            cfg = dataclasses.replace(cfg, max_env_steps=max(state["env_steps"], 1))
         return dataclasses.replace(cfg, resume=True), True
     shutil.rmtree(d)  # a start that never reached a checkpoint: nothing worth keeping
     return cfg, False
@@ -126,7 +107,7 @@ def execute_trial(cfg_json: str, trial_json: str, ship_files: bool = False) -> d
     cfg = TrainConfig.from_json(cfg_json)
     marker = cfg.run_dir / RESULT
     if marker.is_file():
-        return {**json.loads(marker.read_text()), "skipped": True}
+        return {**read_result(marker), "skipped": True}
     cfg, resumed = prepare(cfg)
     cfg.run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write(cfg.run_dir / TRIAL, trial_json)
@@ -179,8 +160,8 @@ def trial_states(budget: Budget, rows: list[PlanRow], sweep_dir: Path) -> dict[s
                         indent=2, sort_keys=True)
         st = TrialState(t, cfg.run_dir, cfg.to_json(), tj)
         saved, marker = cfg.run_dir / TRIAL, cfg.run_dir / RESULT
-        result = json.loads(marker.read_text()) if marker.is_file() else None
-        old = json.loads(saved.read_text()) if saved.is_file() else None
+        result = read_result(marker) if marker.is_file() else None
+        old = read_trial(saved) if saved.is_file() else None
         if old is not None and old["config"] != identity(cfg):
             st.status = budget_change(old["config"], identity(cfg), result)
             # the budget it first ran to, kept across later extensions
@@ -215,7 +196,7 @@ def budget_change(old: dict, new: dict, result: dict | None) -> str:
 
 
 def _changed_fields(st: TrialState) -> list[str]:
-    old = json.loads((st.run_dir / TRIAL).read_text())["config"]
+    old = read_trial(st.run_dir / TRIAL)["config"]
     new = json.loads(st.trial_json)["config"]
     return sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
 
@@ -244,10 +225,30 @@ def connect(address: str | None, max_concurrent: int, num_cpus: int | None = Non
             "working_dir": str(ROOT), "env_vars": {"PYTHONPATH": "."},
             "excludes": ["runs/", "build/", ".venv/", ".git/", "*.egg-info/", "reports/*/work/"]})
         return True, True
-    ray.init(num_cpus=num_cpus or max(max_concurrent, 1), include_dashboard=False,
-             log_to_driver=False, configure_logging=False,
-             runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
+    start_local_ray(num_cpus or max(max_concurrent, 1))
     return True, False
+
+
+LOCAL_RAY_SYSTEM_CONFIG = {
+    # a loaded machine (CI runs on the submitting one) is slow, not broken: Ray's own defaults
+    # (60 s to register a worker, 5 s health checks) turned a busy minute into a dead sweep
+    "worker_register_timeout_seconds": 600,
+    "health_check_period_ms": 10_000,
+    "health_check_timeout_ms": 60_000,
+    "health_check_failure_threshold": 30,
+    "gcs_rpc_server_reconnect_timeout_s": 600,
+}
+
+
+def start_local_ray(num_cpus: int) -> None:
+    """Local Ray as small as it goes: ``num_cpus`` worker slots, no dashboard, a 100 MB object
+    store (trials return small dicts), generous timeouts."""
+    import ray
+
+    ray.init(num_cpus=num_cpus, num_gpus=0, include_dashboard=False, log_to_driver=False,
+             configure_logging=False, object_store_memory=100 * 1024 * 1024,
+             runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}},
+             _system_config=LOCAL_RAY_SYSTEM_CONFIG)
 
 
 def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir: Path | None = None,
@@ -276,7 +277,7 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir
             atomic_write(s.run_dir / TRIAL, s.trial_json)
             s.status = "done"
         elif s.status == "extend":
-            old = json.loads((s.run_dir / TRIAL).read_text())["config"]["max_env_steps"]
+            old = read_trial(s.run_dir / TRIAL)["config"]["max_env_steps"]
             os.replace(s.run_dir / RESULT, s.run_dir / f"result.to-{old}.json")
             s.status = "todo"
     summary = SweepSummary(sweep_dir, rows, states,
@@ -295,7 +296,7 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir
                     st = todo.popleft()
                     st.status = "running"
                     running[remote.remote(st.cfg_json, st.trial_json, cluster)] = st
-                ready, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
+                ready, _ = ray.wait(list(running), num_returns=1, timeout=2.0)
                 for ref in ready:
                     st = running.pop(ref)
                     try:

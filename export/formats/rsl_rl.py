@@ -21,6 +21,7 @@ import re
 
 import numpy as np
 
+from common.actor_file import MAX_WIDTH
 from export.network import ExportError, InputStage, Network, make_network
 
 NORMALIZER_EPS = 1e-2
@@ -29,7 +30,7 @@ NORMALIZER_EPS = 1e-2
 
 def _layers(state: dict, prefix: str, activation: str) -> list[tuple]:
     pat = re.compile(re.escape(prefix) + r"(\d+)\.weight")
-    indices = sorted(int(m.group(1)) for k in state if (m := pat.fullmatch(k)))
+    indices = sorted(int(m.group(1)) for k in state if isinstance(k, str) and (m := pat.fullmatch(k)))
     return [(state[f"{prefix}{i}.weight"], state.get(f"{prefix}{i}.bias"),
              activation if n < len(indices) - 1 else "none") for n, i in enumerate(indices)]
 
@@ -48,16 +49,17 @@ def _normalizer(stats: dict, prefix: str, where: str, eps: float) -> InputStage 
 
 
 def network(payload: object, where: str, activation: str = "elu",
-            eps: float = NORMALIZER_EPS) -> Network:
+            eps: float = NORMALIZER_EPS, max_width: int = MAX_WIDTH) -> Network:
     if not isinstance(payload, dict):
         raise ExportError(f"{where}: not an rsl_rl checkpoint or state dict")
     if isinstance(payload.get("actor_state_dict"), dict):  # 4.x / 5.x
-        return _new_layout(payload["actor_state_dict"], where, activation, eps)
+        return _new_layout(payload["actor_state_dict"], where, activation, eps, max_width)
     state = payload.get("model_state_dict", payload)
     if not isinstance(state, dict):
         raise ExportError(f"{where}: not an rsl_rl checkpoint or state dict")
+    state = {k: v for k, v in state.items() if isinstance(k, str)}
     if any(re.fullmatch(r"mlp\.\d+\.weight", k) for k in state):  # a bare 4.x/5.x actor
-        return _new_layout(state, where, activation, eps)
+        return _new_layout(state, where, activation, eps, max_width)
     layers = _layers(state, "actor.", activation)
     if not layers:
         raise ExportError(f"{where}: no actor.<i>.weight (1.x-3.x) or actor_state_dict / "
@@ -70,10 +72,11 @@ def network(payload: object, where: str, activation: str = "elu",
         stage = _normalizer(payload["obs_norm_state_dict"], "", where, eps)
     if stage is None and any("normalizer" in k for k in state if k.startswith("actor")):
         raise ExportError(f"{where}: unrecognised actor normaliser keys")
-    return make_network(layers, where, input_stage=stage)
+    return make_network(layers, where, max_width, input_stage=stage)
 
 
-def _new_layout(state: dict, where: str, activation: str, eps: float) -> Network:
+def _new_layout(state: dict, where: str, activation: str, eps: float, max_width: int) -> Network:
+    state = {k: v for k, v in state.items() if isinstance(k, str)}
     layers = _layers(state, "mlp.", activation)
     if not layers:
         raise ExportError(f"{where}: actor_state_dict has no mlp.<i>.weight entries")
@@ -85,4 +88,5 @@ def _new_layout(state: dict, where: str, activation: str, eps: float) -> Network
     if not dist:
         raise ExportError(f"{where}: no distribution.std_param / log_std_param: cannot tell the "
                           f"mean from a heteroscedastic or Beta output; not supported")
-    return make_network(layers, where, input_stage=_normalizer(state, "obs_normalizer.", where, eps))
+    return make_network(layers, where, max_width,
+                        input_stage=_normalizer(state, "obs_normalizer.", where, eps))

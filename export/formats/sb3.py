@@ -22,6 +22,7 @@ import re
 
 import numpy as np
 
+from common.actor_file import MAX_WIDTH
 from export.network import ExportError, InputStage, Network, OutputStage, make_network
 
 _ACTIVATION = re.compile(r"torch\.nn\.modules\.activation\.(\w+)")
@@ -78,7 +79,8 @@ def algorithm(data: dict, state: dict) -> str:
                           "supported; export a SAC trained without use_sde")
     if any(re.fullmatch(r"actor\.mu\.\d+\.weight", k) for k in state):
         return "td3"
-    module = str((data.get("policy_class") or {}).get("__module__", "unknown policy"))
+    cls = data.get("policy_class")
+    module = str(cls.get("__module__", "unknown policy")) if isinstance(cls, dict) else "unknown policy"
     raise ExportError(f"no actor found in policy.pth of {module}: supported are PPO/A2C "
                       f"(action_net), SAC (actor.latent_pi + actor.mu) and TD3/DDPG (actor.mu) "
                       f"MlpPolicy actors")
@@ -87,7 +89,8 @@ def algorithm(data: dict, state: dict) -> str:
 def _activation(data: dict, algo: str, given: str | None) -> str:
     if given is not None:
         return given
-    kwargs = data.get("policy_kwargs") or {}
+    kwargs = data.get("policy_kwargs")
+    kwargs = kwargs if isinstance(kwargs, dict) else {}
     if str(kwargs.get("squash_output", "False")) == "True":
         raise ExportError("policy_kwargs squash_output=True (PPO/A2C with gSDE squashing) is "
                           "not supported")
@@ -149,7 +152,10 @@ def _output_stage(bounds, algo: str, n_out: int, where: str) -> OutputStage | No
 
 # -- the actor ---------------------------------------------------------------------------------
 def network(data: dict, state: dict, where: str, activation: str | None = None,
-            input_stage: InputStage | None = None) -> Network:
+            input_stage: InputStage | None = None, max_width: int = MAX_WIDTH) -> Network:
+    if not isinstance(data, dict) or not isinstance(state, dict):
+        raise ExportError(f"{where}: not an SB3 zip (data or policy.pth is not a mapping)")
+    state = {k: v for k, v in state.items() if isinstance(k, str)}
     try:
         algo = algorithm(data, state)
     except ExportError as exc:
@@ -166,7 +172,7 @@ def network(data: dict, state: dict, where: str, activation: str | None = None,
         layers[-1] = (*layers[-1][:2], "tanh")  # TD3's actor ends in nn.Tanh
     n_out = int(layers[-1][0].shape[0])
     stage = _output_stage(action_bounds(data, where), algo, n_out, where)
-    return make_network(layers, where, input_stage=input_stage, output_stage=stage)
+    return make_network(layers, where, max_width, input_stage=input_stage, output_stage=stage)
 
 
 def trained_with_vec_normalize(data: dict, state: dict) -> bool | None:
@@ -175,9 +181,9 @@ def trained_with_vec_normalize(data: dict, state: dict) -> bool | None:
     the wrapper, so it is None without it (after learn(); a zip saved before any learn() shows
     nothing). Off-policy (SAC/TD3) keeps one in both cases (without the wrapper, the previous
     step's observation), so the zip cannot tell: None (the README warns)."""
-    if "action_net.weight" not in state:
+    if not isinstance(state, dict) or "action_net.weight" not in state:
         return None
-    return isinstance(data.get("_last_original_obs"), dict)
+    return isinstance(data, dict) and isinstance(data.get("_last_original_obs"), dict)
 
 
 # -- VecNormalize ------------------------------------------------------------------------------

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from common.actor_file import MAX_WIDTH
 from export.network import ExportError, InputStage, Network, make_network
 
 ACTIVATIONS = {"ELU": "elu", "ReLU": "relu", "Tanh": "tanh"}
@@ -31,7 +32,7 @@ def is_torchscript(names: list[str]) -> bool:
     return any("/code/" in n for n in names)
 
 
-def network(module: torch.jit.ScriptModule, where: str) -> Network:
+def network(module: torch.jit.ScriptModule, where: str, max_width: int = MAX_WIDTH) -> Network:
     layers: list[list] = []
     stage = None
     for name, child in module.named_modules():
@@ -54,7 +55,7 @@ def network(module: torch.jit.ScriptModule, where: str) -> Network:
         else:
             raise ExportError(f"{where}: unsupported module {name} ({kind}) in the TorchScript "
                               f"graph (supported: EmpiricalNormalization, Linear, ELU, ReLU, Tanh)")
-    net = make_network([tuple(layer) for layer in layers], where, input_stage=stage)
+    net = make_network([tuple(layer) for layer in layers], where, max_width, input_stage=stage)
     _check_forward(module, net, where)
     return net
 
