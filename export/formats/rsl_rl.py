@@ -64,15 +64,16 @@ def network(payload: object, where: str, activation: str = "elu",
     if not layers:
         raise ExportError(f"{where}: no actor.<i>.weight (1.x-3.x) or actor_state_dict / "
                           f"mlp.<i>.weight (4.x/5.x) entries: not an rsl_rl actor")
-    if "model_state_dict" in payload and not ({"std", "log_std"} & set(state)):
-        raise ExportError(f"{where}: no std or log_std: a state-dependent std (the actor "
-                          f"outputs mean and std) is not supported")
     stage = _normalizer(state, "actor_obs_normalizer.", where, eps)
     if stage is None and isinstance(payload.get("obs_norm_state_dict"), dict):
         stage = _normalizer(payload["obs_norm_state_dict"], "", where, eps)
     if stage is None and any("normalizer" in k for k in state if k.startswith("actor")):
         raise ExportError(f"{where}: unrecognised actor normaliser keys")
-    return make_network(layers, where, max_width, input_stage=stage)
+    net = make_network(layers, where, max_width, input_stage=stage)  # layers checked first
+    if "model_state_dict" in payload and not ({"std", "log_std"} & set(state)):
+        raise ExportError(f"{where}: no std or log_std: a state-dependent std (the actor "
+                          f"outputs mean and std) is not supported")
+    return net
 
 
 def _new_layout(state: dict, where: str, activation: str, eps: float, max_width: int) -> Network:
