@@ -161,12 +161,14 @@ def _is_torchscript(path: Path) -> bool:
 
 
 def load_torchscript(path: Path, name: str | None = None, max_width: int = MAX_WIDTH) -> Source:
-    """A ``torch.jit.save``'d module whose graph is a supported MLP (export/formats/torchscript.py)."""
+    """A ``torch.jit.save``'d module whose graph is a supported MLP
+    (export/formats/torchscript.py)."""
     path = _need_file(path, "TorchScript file")
     try:
         module = torch.jit.load(str(path), map_location="cpu")
     except Exception as exc:  # torch raises many types for corrupt archives
-        raise ExportError(f"{path}: not a readable TorchScript file ({type(exc).__name__})") from None
+        raise ExportError(f"{path}: not a readable TorchScript file "
+                          f"({type(exc).__name__})") from None
     network = torchscript.network(module.eval(), str(path), max_width)
     return _source(name or path.stem, network, path, kind="torchscript")
 

@@ -310,8 +310,7 @@ def library_frames(elf: Path) -> dict[str, tuple[int, set[str], bool]]:
             cur[0] += int(ops.rsplit("#", 1)[1])
         elif mnem.startswith("str") and re.search(r"\[sp, #-(\d+)\]!", ops):
             cur[0] += int(re.search(r"\[sp, #-(\d+)\]!", ops).group(1))
-        elif (mnem == "blx" and not ops.startswith(("0", "1", "2", "3", "4", "5", "6", "7", "8", "9"))) \
-                or (mnem == "mov" and ops.startswith("sp,")):
+        elif (mnem == "blx" and not ops[:1].isdigit()) or (mnem == "mov" and ops.startswith("sp,")):
             cur[2] = True
         call = _CALL.match(f"{ins.group(1)} {ops}")
         if call:

@@ -30,7 +30,8 @@ NORMALIZER_EPS = 1e-2
 
 def _layers(state: dict, prefix: str, activation: str) -> list[tuple]:
     pat = re.compile(re.escape(prefix) + r"(\d+)\.weight")
-    indices = sorted(int(m.group(1)) for k in state if isinstance(k, str) and (m := pat.fullmatch(k)))
+    indices = sorted(int(m.group(1)) for k in state
+                     if isinstance(k, str) and (m := pat.fullmatch(k)))
     return [(state[f"{prefix}{i}.weight"], state.get(f"{prefix}{i}.bias"),
              activation if n < len(indices) - 1 else "none") for n, i in enumerate(indices)]
 
@@ -42,7 +43,8 @@ def _normalizer(stats: dict, prefix: str, where: str, eps: float) -> InputStage 
         mean = stats[f"{prefix}_mean"].detach().cpu().float().numpy().ravel()
         std = stats[f"{prefix}_std"].detach().cpu().float().numpy().ravel()
     except (KeyError, AttributeError):
-        raise ExportError(f"{where}: observation normaliser {prefix}* lacks _mean or _std") from None
+        raise ExportError(f"{where}: observation normaliser {prefix}* lacks _mean or "
+                          f"_std") from None
     denom = (std + np.float32(eps)).astype(np.float32)  # float32, as torch adds it
     return InputStage(mean, (1.0 / denom.astype(np.float64)).astype(np.float32), None,
                       what=f"rsl_rl EmpiricalNormalization (eps {eps:g})")

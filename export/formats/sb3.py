@@ -80,7 +80,8 @@ def algorithm(data: dict, state: dict) -> str:
     if any(re.fullmatch(r"actor\.mu\.\d+\.weight", k) for k in state):
         return "td3"
     cls = data.get("policy_class")
-    module = str(cls.get("__module__", "unknown policy")) if isinstance(cls, dict) else "unknown policy"
+    module = str(cls.get("__module__", "unknown policy") if isinstance(cls, dict)
+                 else "unknown policy")
     raise ExportError(f"no actor found in policy.pth of {module}: supported are PPO/A2C "
                       f"(action_net), SAC (actor.latent_pi + actor.mu) and TD3/DDPG (actor.mu) "
                       f"MlpPolicy actors")

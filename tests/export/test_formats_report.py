@@ -60,7 +60,8 @@ def test_size_guard_refuses_before_work(tmp_path, capsys):
                                           r"1,048,576 B\)"):
         export(src, tmp_path / "big")
     assert not (tmp_path / "big").exists()
-    rc = main(["--torch-module", str(tmp_path / "big.pt"), "--out", str(tmp_path / "b2"), "--quiet"])
+    rc = main(["--torch-module", str(tmp_path / "big.pt"), "--out", str(tmp_path / "b2"),
+               "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and "export with --no-cost" in err
     rc = main(["--torch-module", str(tmp_path / "big.pt"), "--out", str(tmp_path / "b3"),

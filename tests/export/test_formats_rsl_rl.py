@@ -220,7 +220,8 @@ def test_stages_on_a_wide_input(tmp_path, build_c):
     net = make_network(layers, "wide",
                        input_stage=InputStage(rng.uniform(-1, 1, n_in), rng.uniform(0.2, 3, n_in),
                                               1.5),
-                       output_stage=OutputStage(rng.uniform(0.5, 2, n_out), rng.uniform(-1, 1, n_out),
+                       output_stage=OutputStage(rng.uniform(0.5, 2, n_out),
+                                                rng.uniform(-1, 1, n_out),
                                                 np.full(n_out, -1.2), np.full(n_out, 1.4)))
     (tmp_path / "wide.bin").write_bytes(b"wide")
     x = torch.from_numpy(rng.uniform(-4, 4, (2000, n_in)).astype(np.float32))
