@@ -180,6 +180,9 @@ def load_sb3_zip(path: Path, name: str | None = None, activation: str | None = N
     (export/formats/sb3.py), read without importing SB3; ``vec_normalize``: the
     ``VecNormalize.save`` file whose observation statistics become the input stage."""
     path = _need_file(path, "SB3 zip file")
+    if sb3.is_pickle(path.read_bytes()[:2]):
+        raise ExportError(f"{path}: a pickle, not an SB3 zip: a VecNormalize.save file goes with "
+                          f"--vec-normalize, beside the model's zip in --sb3-zip")
     _check_crc(path, str(path), "SB3 zip")
     try:
         with zipfile.ZipFile(path) as zf:

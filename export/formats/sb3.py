@@ -56,6 +56,11 @@ class _Unpickler(pickle.Unpickler):
         raise pickle.UnpicklingError(f"refusing to load {module}.{name}")
 
 
+def is_pickle(head: bytes) -> bool:
+    """A pickle of protocol 2 or later starts with PROTO (0x80) and its version."""
+    return len(head) == 2 and head[0] == 0x80 and 2 <= head[1] <= 5
+
+
 def _safe_unpickle(raw: bytes):
     return _Unpickler(io.BytesIO(raw)).load()
 

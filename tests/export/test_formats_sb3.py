@@ -93,14 +93,22 @@ def test_vecnormalize_without_statistics_is_refused(tmp_path, algo):
     assert load_sb3_zip(plain / f"{algo}.zip").network.input_stage is None
 
 
+def _vn_file(tmp_path):
+    VecNormalize(_env()).save(str(tmp_path / "vn.pkl"))
+    return tmp_path / "vn.pkl"
+
+
 def test_bad_vecnormalize_file_one_line(tmp_path):
-    """Not a VecNormalize pickle, or a pickle that would run foreign code: one line, no code run."""
+    """Not a VecNormalize pickle, the statistics given as the model, or a pickle that would run
+    foreign code: one line each, no code run."""
     import pickle
 
     _train(tmp_path, "ppo", vec_normalize=False)
     (tmp_path / "junk.pkl").write_bytes(b"not a pickle")
     with pytest.raises(ExportError, match="not a readable VecNormalize"):
         load_sb3_zip(tmp_path / "ppo.zip", vec_normalize=tmp_path / "junk.pkl")
+    with pytest.raises(ExportError, match="a pickle, not an SB3 zip.*--vec-normalize"):
+        load_sb3_zip(_vn_file(tmp_path))  # the statistics given as the model
     (tmp_path / "evil.pkl").write_bytes(pickle.dumps(print))
     with pytest.raises(ExportError, match="refusing to load builtins.print"):
         load_sb3_zip(tmp_path / "ppo.zip", vec_normalize=tmp_path / "evil.pkl")
