@@ -24,8 +24,11 @@ demo: $(APT_STAMP) $(VENV_STAMP) ## the main job: train-min, then export-c and s
 	$(MAKE) export-c
 	$(MAKE) sil
 
-test: $(APT_STAMP) $(VENV_STAMP) ## run the whole test suite (what CI runs)
+test: $(APT_STAMP) $(VENV_STAMP) ## run the whole test suite (what CI runs; trains the end-to-end policy once)
 	$(PY) -m pytest -q
+
+test-fast: $(APT_STAMP) $(VENV_STAMP) ## the edit-test loop: no training, no slow tests (< 2 minutes)
+	$(PY) -m pytest -q -m "not slow and not e2e" --timeout=120
 
 venv: $(VENV_STAMP) ## create .venv from pyproject.toml (automatic for every target)
 
@@ -82,4 +85,4 @@ clean: ## remove build/ (runs/ and .venv are kept)
 -include firmware/firmware.mk
 -include reports/reports.mk
 
-.PHONY: help demo test venv system-packages train-min train evaluate baseline bench clean
+.PHONY: help demo test test-fast venv system-packages train-min train evaluate baseline bench clean

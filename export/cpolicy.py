@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from export.cgen import c_files
 from export.network import ExportError
 from export.target import WARNINGS
 
@@ -35,23 +36,6 @@ void cpolicy_infer_batch(const float *in, float *out, int *rc, unsigned int n)
     for (i = 0u; i < n; ++i) {
         rc[i] = PFX_infer(in + i * PFXU_IN_DIM, out + i * PFXU_OUT_DIM);
     }
-}
-
-/* Seconds per call of PFX_infer over n calls cycling through m inputs. */
-double cpolicy_time_infer(const float *in, unsigned int m, unsigned int n)
-{
-    struct timespec t0, t1;
-    float out[PFXU_OUT_DIM];
-    volatile float sink = 0.0f;
-    unsigned int i;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
-    for (i = 0u; i < n; ++i) {
-        (void)PFX_infer(in + (i % m) * PFXU_IN_DIM, out);
-        sink += out[0];
-    }
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    (void)sink;
-    return ((double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec)) / n;
 }
 """
 
@@ -109,8 +93,6 @@ class CPolicy:
         self._self_test = getattr(lib, f"{p}_self_test")
         self._self_test.argtypes, self._self_test.restype = [], ctypes.c_float
         lib.cpolicy_infer_batch.argtypes = [_F, _F, _I, ctypes.c_uint]
-        lib.cpolicy_time_infer.argtypes = [_F, ctypes.c_uint, ctypes.c_uint]
-        lib.cpolicy_time_infer.restype = ctypes.c_double
         if self.full:
             # policy_ctx_t is exactly float prev_action[OUT_DIM]
             self._ctx = (ctypes.c_float * self.n_out)()
@@ -127,7 +109,7 @@ class CPolicy:
     @classmethod
     def build(cls, export_dir: Path, cc: str = HOST_CC, opt: str = "-O2",
               defines: tuple[str, ...] = ()) -> "CPolicy":
-        """``defines``: -D flags for policy.c, e.g. POLICY_FUSED_MADD (an FMA target's math)."""
+        """``defines``: -D flags for policy.c, e.g. TP_FUSED_MADD (an FMA target's math)."""
         export_dir = Path(export_dir)
         try:
             manifest = json.loads((export_dir / "export.json").read_text())
@@ -136,7 +118,8 @@ class CPolicy:
         p = manifest["prefix"]
         shim = SHIM + (SHIM_FULL if manifest["full_policy"] else "")
         shim = shim.replace("PFXU_", p.upper() + "_").replace("PFX", p)
-        sources = [(export_dir / f).read_bytes() for f in (f"{p}.c", f"{p}.h", f"{p}_vectors.h")]
+        names = c_files(p)
+        sources = [(export_dir / f).read_bytes() for f in names]
         cmd = [cc, opt, "-fPIC", "-shared", *WARNINGS, *(f"-D{d}" for d in defines)]
         key = hashlib.sha256(b"\0".join(sources + [shim.encode(), " ".join(cmd).encode()]))
         out = CACHE / key.hexdigest()[:16]
@@ -144,7 +127,7 @@ class CPolicy:
         if not lib_path.is_file():
             out.parent.mkdir(parents=True, exist_ok=True)
             tmp = Path(tempfile.mkdtemp(dir=out.parent))
-            for f, text in zip((f"{p}.c", f"{p}.h", f"{p}_vectors.h"), sources):
+            for f, text in zip(names, sources):
                 (tmp / f).write_bytes(text)
             (tmp / "shim.c").write_text(shim)
             res = subprocess.run(cmd + [f"{p}.c", "shim.c", "-o", f"lib{p}.so", "-lm"], cwd=tmp,
@@ -202,10 +185,6 @@ class CPolicy:
         """Host latency of policy_step measured by a compiled C loop (no ctypes per call)."""
         s = np.ascontiguousarray(states, dtype=np.float32)
         return float(self.lib.cpolicy_time_step(_fp(s), len(s), n))
-
-    def seconds_per_infer(self, x: np.ndarray, n: int) -> float:
-        x = np.ascontiguousarray(x, dtype=np.float32)
-        return float(self.lib.cpolicy_time_infer(_fp(x), len(x), n))
 
 
 def _state_dim(header: Path, prefix: str) -> int:

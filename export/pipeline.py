@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from common.atomic import remove_stale, temp_name
-from export import __version__, cgen, dropin, eigen
+from export import __version__, cgen, dropin, eigen, fastmath
 from export.deployable import DeployablePolicy
 from export.names import check_prefix  # noqa: F401  (the export checks it; __main__ first)
 from export.network import ExportError, Network
@@ -101,6 +101,7 @@ def render(source: Source, full: cgen.FullPolicy | None, options: cgen.Options
     files = {f"{p}.h": cgen.header(net, full, banner, options), f"{p}.c": c_text,
              f"{p}_vectors.h": cgen.vectors_header(vec, full, banner, options),
              f"{p}_eigen.hpp": eigen.header(net, full, vec, banner, options),
+             fastmath.RUNTIME_NAME: fastmath.runtime_text(),
              "CMakeLists.txt": dropin.cmake_lists(p, cgen._uses_libm(c_text, options.math), banner),
              "README.md": dropin.readme(net, full, options, banner)}
     return files, calls

@@ -20,6 +20,15 @@ under it, so a NaN input returns OK with a NaN output. Build this file without -
 """first thing in every generated header: refuse -ffast-math where the build sees it"""
 
 
+def with_fast_math_guard(text: str, after: str) -> str:
+    """``text`` with FAST_MATH_GUARD inserted after its first ``after`` line (the include
+    guard's #define)."""
+    head, sep, tail = text.partition(after)
+    if not sep:
+        raise ValueError(f"no {after.strip()!r} in the header")
+    return head + sep + "\n" + FAST_MATH_GUARD.rstrip("\n") + "\n" + tail
+
+
 def clamp(v: str, lo: str, hi: str) -> str:
     """v clamped to [lo, hi]; a NaN v passes through (every comparison with NaN is false)."""
     return f"({v} > {hi} ? {hi} : ({v} < {lo} ? {lo} : {v}))"

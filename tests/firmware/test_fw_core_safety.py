@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from common.targets import SELF_TEST_TOL
 from firmware.codec import STATE_RAW_NA, Command, Fault, Mode
 
 GOOD = np.array([0.25, 0.125, 0.5, -0.25])
@@ -268,6 +269,15 @@ def test_failed_self_test_is_permanent(core):
     act = only_action(core.step(1, GOOD, 1000))
     assert act["FORCE"] == 0.0 and act["FAULTS"] & Fault.SELFTEST
     core.init(self_test_error=float("nan"))
+    assert core.mode == Mode.FAULT
+
+
+def test_self_test_tolerance_is_the_exports(core):
+    """The firmware accepts a self-test result up to the policy's own POLICY_SELF_TEST_TOL
+    (common/targets.py SELF_TEST_TOL), not a looser tolerance of its own."""
+    core.init(self_test_error=SELF_TEST_TOL * 0.5)
+    assert core.mode == Mode.DISABLED
+    core.init(self_test_error=SELF_TEST_TOL * 2)
     assert core.mode == Mode.FAULT
 
 

@@ -28,6 +28,6 @@ int main(void)
         printf("step command0 %g\n", (double)command[0]);
     }
 #endif
-    return (worst < POLICY_SELF_TEST_TOL && rc_ok == POLICY_OK && rc_nan == POLICY_ERR_NONFINITE
+    return (worst < POLICY_SELF_TEST_TOL && rc_ok == POLICY_OK && rc_nan == POLICY_ERR_INPUT_NONFINITE
             && out[0] == 0.0f) ? 0 : 1;
 }
