@@ -64,7 +64,8 @@ def test_exports_differ_only_in_model_files():
         assert f'#include "{fastmath.RUNTIME_NAME}"' in files[c_file], name
         assert f"#if TP_RUNTIME_VERSION != {version}\n#error" in files[c_file], name
     model = {n for n in render_tiny() if n != fastmath.RUNTIME_NAME}
-    assert model == {"policy.h", "policy.c", "policy_vectors.h", "policy_eigen.hpp"}
+    assert model == {"policy.h", "policy.c", "policy_vectors.h", "policy_eigen.hpp",
+                     "CMakeLists.txt", "README.md"}  # the last two: the drop-in library's
 
 
 def test_generation_is_deterministic():

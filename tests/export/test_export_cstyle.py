@@ -11,7 +11,8 @@ from tests.export.test_export_cgen import _variants
 
 VARIANTS = dict(_variants())
 C_FILES = [(v, f) for v, files in VARIANTS.items() for f in files
-           if v == "full-fast" or f != fastmath.RUNTIME_NAME]
+           if (v == "full-fast" or f != fastmath.RUNTIME_NAME)
+           and f.endswith((".c", ".h", ".hpp"))]  # not the drop-in CMakeLists.txt / README.md
 
 
 def code_only(text: str) -> str:

@@ -159,4 +159,4 @@ def test_cli_vec_normalize(tmp_path, capsys):
     out = tmp_path / "ok"
     assert main([*args, "--vec-normalize", str(tmp_path / "ppo_vecnormalize.pkl"),
                  "--out", str(out)]) == 0
-    assert "Also from: ppo_vecnormalize.pkl, sha256" in (out / "policy.c").read_text()
+    assert "Also from: ppo_vecnormalize.pkl\n *   sha256" in (out / "policy.c").read_text()
