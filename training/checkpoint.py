@@ -12,14 +12,21 @@ import io
 import json
 import zipfile
 from pathlib import Path
+from typing import Sequence
 
 from common.atomic import atomic_write
+from plants.systems import get_system
+from training.config import TrainConfig
 
-METRIC_FIELDS = ["iteration", "env_steps", "wall_s", "ep_return", "ep_length", "terminated",
-                 "train_pole_stable", "train_pole_vertical", "train_pole_slow",
-                 "train_cart_centered", "eval_pole_stable", "eval_pole_vertical",
-                 "eval_pole_slow", "eval_cart_centered", "eval_terminated", "eval_episodes",
-                 "learning_rate", "kl", "action_std"]
+def metric_fields(success_metrics: Sequence[str]) -> list[str]:
+    """metrics.csv's columns for a system with these success metrics (headline first)."""
+    return (["iteration", "env_steps", "wall_s", "ep_return", "ep_length", "terminated"]
+            + [f"train_{m}" for m in success_metrics] + [f"eval_{m}" for m in success_metrics]
+            + ["eval_terminated", "eval_episodes", "learning_rate", "kl", "action_std"])
+
+
+METRIC_FIELDS = metric_fields(get_system(TrainConfig.system).success_metrics)
+"""the columns for the default system"""
 CHECKPOINT_ATTR = "tinypolicy_checkpoint"
 """model attribute SB3 saves in model.zip's ``data``: {wall_s, steps_to_target, wall_to_target}"""
 
@@ -79,8 +86,10 @@ def truncate_metrics(metrics_csv: Path, env_steps: int) -> None:
     if not Path(metrics_csv).is_file():
         return
     kept = [r for r in _rows(metrics_csv) if int(float(r["env_steps"])) <= env_steps]
+    with open(metrics_csv, newline="") as f:  # the run's own columns (they follow its system)
+        fields = next(csv.reader(f), None) or METRIC_FIELDS
     out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=METRIC_FIELDS, extrasaction="ignore")
+    writer = csv.DictWriter(out, fieldnames=fields, extrasaction="ignore")
     writer.writeheader()
     writer.writerows(kept)
     atomic_write(metrics_csv, out.getvalue())
