@@ -21,7 +21,7 @@ from string import Template
 import numpy as np
 
 from common.targets import SELF_TEST_TOL
-from export import __version__, fastmath
+from export import __version__, fastmath, stages
 from export.network import Network
 from plants.augment import render_c, select
 from plants.system import System
@@ -328,16 +328,23 @@ def _network_code(p: str, net: Network, math: str = "fast") -> str:
         params = [f"float x{k}" for k in range(net.n_in)]
     else:
         params = [f"const float in[{P}_IN_DIM]"]
+    by_value = network_by_value(net)
+    needs_k = needs_k or stages.buffered(net, by_value)
     signature = wrap_call(f"static void {p}_network", [*params, f"float out[{P}_OUT_DIM]"], "")
-    body = [f"/* Forward pass, no checks: out = layer_{len(layers) - 1}(... layer_0(in)). */\n",
-            signature, "\n{\n", *bufs, "    unsigned int j;\n",
-            "    unsigned int k;\n" if needs_k else "", "\n"]
+    what = stages.describe(net, f"layer_{len(layers) - 1}(... layer_0(in))")
+    body = [f"/* Forward pass, no checks: out = {what}. */\n",
+            signature, "\n{\n", *bufs,
+            f"    float xn[{P}_IN_DIM];\n" if stages.buffered(net, by_value) else "",
+            "    unsigned int j;\n", "    unsigned int k;\n" if needs_k else "", "\n",
+            stages.input_code(p, net, by_value, c_float)]
     last = len(layers) - 2 if fuse else len(layers) - 1
     for i in range(last + 1):
-        src = ("in" if not network_by_value(net) else None) if i == 0 else f"h{i - 1}"
+        src = ("xn" if stages.buffered(net, by_value) else "in") if i == 0 else f"h{i - 1}"
+        src = None if i == 0 and by_value else src
         dst = "out" if i == last else f"h{i}"
         body.append(_layer_code(p, i, layers[i], src, dst, layers[-1] if fuse and i == last
                                 else None, math))
+    body.append(stages.output_code(p, net))
     body.append("}\n")
     return "".join(body)
 
@@ -477,10 +484,11 @@ def header(net: Network, full: FullPolicy | None, banner: Banner, opt: Options) 
     brief = (f"The {full.system.name} policy {banner.name}: one control step from the measured "
              f"state." if full is not None else
              f"The network {banner.name}: one forward pass on a scaled input.")
-    return template("policy.h.in").substitute(
+    text = template("policy.h.in").substitute(
         banner=banner.text(f"{p}.h"), p=p, P=P, brief=brief, version=__version__,
         dims=_dims(net, full, P), self_test_tol=c_float(SELF_TEST_TOL),
         self_test_failed=c_float(SELF_TEST_FAILED), full_api=full_api)
+    return stages.with_fast_math_guard(text, f"#define {P}_H\n")
 
 
 def vectors_header(vec: Vectors, full: FullPolicy | None, banner: Banner, opt: Options) -> str:
@@ -529,7 +537,8 @@ def source(net: Network, full: FullPolicy | None, vec: Vectors, banner: Banner,
         self_test_act = f"\n    worst = {p}_self_test_act(worst);"
     acts = activations(net)
     libm_acts = _libm_activations(p, acts, opt.math)
-    weights, network = _weights_code(p, net), _network_code(p, net, opt.math)
+    weights = _weights_code(p, net) + stages.constants_code(p, net, c_array)
+    network = _network_code(p, net, opt.math)
     libm = _uses_libm(libm_acts + weights + network + full_functions, opt.math)
     text = template("policy.c.in").substitute(
         banner=banner.text(f"{p}.c"), p=p, P=P, name=banner.name,

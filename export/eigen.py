@@ -9,7 +9,7 @@ too); the file's shape is ``export/templates/policy_eigen*.hpp.in``. Needs C++17
 from __future__ import annotations
 
 from common.targets import SELF_TEST_TOL
-from export import cgen, fastmath
+from export import cgen, fastmath, stages
 from export.network import Network
 
 
@@ -30,6 +30,13 @@ def _act_lambda(act: str, math: str) -> str:
 def _network(net: Network, math: str) -> str:
     body = []
     src = "in"
+    if net.input_stage is not None:  # the same float operations as policy.c's input stage
+        clip = net.input_stage.clip
+        v = "v" if clip is None else stages.clamp("v", cgen.c_float(-clip), cgen.c_float(clip))
+        body.append("    InVec xn;\n    for (int k = 0; k < kInDim; ++k) {\n"
+                    "        const float v = (in[k] - detail::in_mean[k]) * detail::in_inv_std[k];\n"
+                    f"        xn[k] = {v};\n    }}\n")
+        src = "xn"
     for i, layer in enumerate(net.layers):
         mat = _matrix(layer.n_out, layer.n_in)
         vecty = f"Eigen::Matrix<float, {layer.n_out}, 1>"
@@ -41,6 +48,13 @@ def _network(net: Network, math: str) -> str:
                     f"{_act_lambda(layer.activation, math)}; }})")
         body.append(f"    const {vecty} h{i} = {expr};\n")
         src = f"h{i}"
+    st = net.output_stage
+    if st is not None:  # policy.c's output stage
+        value = "y[j] * detail::out_scale[j] + detail::out_offset[j]" if st.affine else "y[j]"
+        clamp = stages.clamp("a", "detail::out_low[j]", "detail::out_high[j]")
+        body.append(f"    OutVec y = {src};\n    for (int j = 0; j < kOutDim; ++j) {{\n"
+                    f"        const float a = {value};\n        y[j] = {clamp};\n    }}\n")
+        src = "y"
     body.append(f"    return {src};\n")
     return "".join(body)
 
@@ -52,6 +66,8 @@ def _arrays(net: Network, vec: cgen.Vectors) -> str:
                    f"{cgen.c_array(layer.weight.ravel())}\n}};\n")
         out.append(f"static const float b{i}[{layer.n_out}] = {{\n"
                    f"{cgen.c_array(layer.bias)}\n}};\n")
+    for name, _, arr in stages.arrays(net):
+        out.append(f"static const float {name}[{arr.size}] = {{\n{cgen.c_array(arr)}\n}};\n")
     for name, arr in (("tv_in", vec.infer_in), ("tv_out", vec.infer_out), ("tv_state", vec.state),
                       ("tv_prev", vec.prev_action), ("tv_command", vec.command)):
         if arr is not None:
@@ -84,7 +100,7 @@ def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner
             pre_title=sec.title, pre=sec.pre.rstrip(), post=sec.post,
             n_state_vectors=len(vec.state))
         self_test_act = "\n    worst = self_test_act(worst);"
-    return cgen.template("policy_eigen.hpp.in").substitute(
+    text = cgen.template("policy_eigen.hpp.in").substitute(
         banner=banner.text(f"{p}_eigen.hpp"), p=p, P=P, name=banner.name,
         libm_include="#include <cmath>\n" if opt.math == "libm" else "",
         runtime_version=fastmath.runtime_version(), constants=_aligned(consts + [
@@ -95,6 +111,7 @@ def header(net: Network, full: cgen.FullPolicy | None, vec: cgen.Vectors, banner
              "self_test() after a failed vector")] + types), weights=_arrays(net, vec),
         network=_network(net, opt.math), full_functions=full_functions,
         n_vectors=len(vec.infer_in), self_test_act=self_test_act)
+    return stages.with_fast_math_guard(text, f"#define {P}_EIGEN_HPP\n")
 
 
 EIGEN_INCLUDE = "/usr/include/eigen3"

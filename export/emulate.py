@@ -15,15 +15,17 @@ from pathlib import Path
 import numpy as np
 
 from export.network import ExportError
-from export.target import FLASH_BASE, RAM_BASE, RAM_SIZE, Target
+from export.target import FLASH_BASE, RAM_BASE, RAM_SIZE, BlockTable, Target, disassembly
 
-STOP = FLASH_BASE + 0x7FF00  # inside the mapped flash, past any image this project makes
+STOP_PAGE = 0x1000
+"""mapped past the target's flash: calls return to it, so no image can overlap it"""
 SCRATCH = RAM_BASE + 0x10000  # arguments live here, well away from .data/.bss
 STACK_TOP = RAM_BASE + RAM_SIZE
 STACK_PAINT = 0x4000
 PAINT = 0xA5
-MAX_INSTRUCTIONS = 10_000_000
-"""a call that has not returned after this many instructions is an error, not a measurement"""
+MAX_INSTRUCTIONS = 200_000_000
+"""a call that has not returned after this many instructions is an error, not a measurement
+(a soft-float 48-128-128-12 self-test is about 20M)"""
 
 
 class EmulationError(ExportError):
@@ -34,10 +36,17 @@ class EmulationError(ExportError):
 @dataclass
 class Call:
     instructions: int
-    trace: list
+    blocks: list
+    """executed basic blocks, (address, size) in order"""
     stack_bytes: int
     r0: int
     s0: float
+    table: object = None
+
+    @property
+    def trace(self) -> list[int]:
+        """Every executed instruction's address, in order (expanded from the blocks)."""
+        return [a for addr, size in self.blocks for a in self.table.insns(addr, size)]
 
 
 class Machine:
@@ -49,7 +58,8 @@ class Machine:
         self.uc = unicorn.Uc(unicorn.UC_ARCH_ARM, unicorn.UC_MODE_THUMB | unicorn.UC_MODE_MCLASS)
         self.uc.ctl_set_cpu_model(getattr(arm_const, target.unicorn_cpu))
         self.arm = arm_const
-        self.uc.mem_map(FLASH_BASE, 0x80000)
+        self.stop = FLASH_BASE + target.flash_bytes
+        self.uc.mem_map(FLASH_BASE, target.flash_bytes + STOP_PAGE)
         self.uc.mem_map(RAM_BASE, RAM_SIZE)
         self.symbols: dict[str, int] = {}
         with open(elf, "rb") as f:
@@ -61,11 +71,17 @@ class Machine:
             for sym in symtab.iter_symbols():
                 if sym.name and sym["st_info"]["type"] in ("STT_FUNC", "STT_OBJECT"):
                     self.symbols[sym.name] = sym["st_value"]
-        self._trace: list[int] = []
-        self.uc.hook_add(unicorn.UC_HOOK_CODE, self._hook)
+        # a hook per basic block, not per instruction: the counts come from the disassembly
+        self.table = BlockTable(disassembly(Path(elf)))
+        self._blocks: list[tuple[int, int]] = []
+        self.uc.hook_add(unicorn.UC_HOOK_BLOCK, self._hook)
 
     def _hook(self, uc, address, size, user_data):
-        self._trace.append(address)
+        self._blocks.append((address, size))
+
+    def _executed(self) -> int:
+        count = self.table.count
+        return sum(count(addr, size) for addr, size in self._blocks)
 
     def write_floats(self, addr: int, values) -> None:
         self.uc.mem_write(addr, np.asarray(values, dtype="<f4").tobytes())
@@ -85,17 +101,17 @@ class Machine:
                                a.UC_ARM_REG_R3), args):
             self.uc.reg_write(reg, value)
         self.uc.reg_write(a.UC_ARM_REG_SP, STACK_TOP)
-        self.uc.reg_write(a.UC_ARM_REG_LR, STOP | 1)
-        self._trace = []
+        self.uc.reg_write(a.UC_ARM_REG_LR, self.stop | 1)
+        self._blocks = []
         if name not in self.symbols:
             raise EmulationError(f"{name}: no such function in the image")
         try:
-            self.uc.emu_start(self.symbols[name] | 1, STOP, count=max_instructions)
+            self.uc.emu_start(self.symbols[name] | 1, self.stop, count=max_instructions)
         except unicorn.UcError as exc:
-            raise EmulationError(f"{name} faulted under emulation after {len(self._trace)} "
+            raise EmulationError(f"{name} faulted under emulation after {self._executed()} "
                                  f"instructions ({exc})") from None
         pc = self.uc.reg_read(a.UC_ARM_REG_PC) & ~1
-        if pc != STOP:
+        if pc != self.stop:
             raise EmulationError(f"{name} did not return within {max_instructions:,} emulated "
                                  f"instructions (stopped at {pc:#x}): the network is too large "
                                  f"to measure; lower --max-width or export with --no-cost")
@@ -107,7 +123,7 @@ class Machine:
         r0 = self.uc.reg_read(a.UC_ARM_REG_R0)
         s0 = struct.unpack("<f", struct.pack("<I", self.uc.reg_read(a.UC_ARM_REG_S0)))[0] \
             if hasattr(a, "UC_ARM_REG_S0") else float("nan")
-        return Call(len(self._trace), self._trace, used, r0, s0)
+        return Call(self._executed(), self._blocks, used, r0, s0, self.table)
 
     def float_result(self, call: Call, hard_float: bool) -> float:
         """A float return value: s0 under the hard-float ABI, r0 under soft float."""

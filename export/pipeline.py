@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from common.atomic import remove_stale, temp_name
-from export import __version__, cgen, controlled, eigen, fastmath
+from export import __version__, cgen, controlled, dropin, eigen, fastmath
 from export.deployable import DeployablePolicy
 from export.names import check_prefix  # noqa: F401  (the export checks it; __main__ first)
 from export.network import ExportError, Network
@@ -101,7 +101,9 @@ def render(source: Source, full: cgen.FullPolicy | None, options: cgen.Options
     files = {f"{p}.h": cgen.header(net, full, banner, options), f"{p}.c": c_text,
              f"{p}_vectors.h": cgen.vectors_header(vec, full, banner, options),
              f"{p}_eigen.hpp": eigen.header(net, full, vec, banner, options),
-             fastmath.RUNTIME_NAME: fastmath.runtime_text()}
+             fastmath.RUNTIME_NAME: fastmath.runtime_text(),
+             "CMakeLists.txt": dropin.cmake_lists(p, cgen._uses_libm(c_text, options.math), banner),
+             "README.md": dropin.readme(net, full, options, banner)}
     return files, calls
 
 
@@ -119,6 +121,27 @@ def full_policy(source: Source, system: str | None, group: str | None
         raise ExportError(f"unknown augmentation group {group!r} for {system}; choose one of "
                           f"{sorted(sysdef.augmentation_groups)}")
     return cgen.FullPolicy(sysdef, group)
+
+
+def size_guard(source: Source, cost: bool) -> None:
+    """Refuse (with the cost report) or warn (without it) before any work when the weights
+    alone do not fit a target part's flash: the cost builds would fail to link after minutes
+    of rendering and compiling, and the C would not fit the part."""
+    import sys
+
+    from export.target import TARGETS
+
+    net = source.network
+    need = 4 * (net.n_params + net.n_stage_params)
+    over = [f"{t.name} ({t.part}: {t.flash_bytes:,} B)" for t in TARGETS.values()
+            if need > t.flash_bytes]
+    if not over:
+        return
+    msg = (f"{source.checkpoint}: the weights alone need {need:,} B of flash "
+           f"({net.n_params:,} float32 parameters), more than {', '.join(over)}")
+    if cost:
+        raise ExportError(msg + "; export with --no-cost for a larger part")
+    print(f"export: warning: {msg}", file=sys.stderr)
 
 
 def controlled_system(source: Source, system: str | None, group: str | None
@@ -148,6 +171,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     check_destination(out_dir)
     ctl = controlled_system(source, system, augmentation_group)
     full = None if ctl else full_policy(source, system, augmentation_group)
+    size_guard(source, cost)
     files, calls = render(source, full, options)
     if ctl:  # the system's controller around the bare network
         files.update(controlled.files(ctl[0], ctl[1], source.network, options.prefix))
@@ -169,6 +193,8 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
                     "augmentation_group": (full.augmentation_group if full else
                                            (ctl[1] if ctl else None)),
                     "sizes": source.network.sizes,
+                    "input_stage": getattr(source.network.input_stage, "what", None),
+                    "output_stage": getattr(source.network.output_stage, "what", None),
                     "checkpoint": source.checkpoint.name,
                     "checkpoint_sha256": source.checkpoint_sha256,
                     # which run and actor this is, so that the SIL can refuse a foreign export

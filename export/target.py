@@ -31,13 +31,18 @@ class Target:
     unicorn_cpu: str
     """unicorn.arm_const CPU model used to run it"""
     hard_float: bool
+    part: str = ""
+    """the part whose flash the size guard and the linker script use"""
+    flash_bytes: int = 512 * 1024
 
 
 TARGETS = {
     "cortex-m4f": Target("cortex-m4f", ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16",
-                                        "-mfloat-abi=hard"), "UC_CPU_ARM_CORTEX_M4", True),
+                                        "-mfloat-abi=hard"), "UC_CPU_ARM_CORTEX_M4", True,
+                         "STM32F405RG", 1024 * 1024),
     "cortex-m0plus": Target("cortex-m0plus", ("-mcpu=cortex-m0plus", "-mthumb",
-                                              "-mfloat-abi=soft"), "UC_CPU_ARM_CORTEX_M0", False),
+                                              "-mfloat-abi=soft"), "UC_CPU_ARM_CORTEX_M0", False,
+                            "STM32G0B1RE", 512 * 1024),
 }
 OPT = "-O2"
 BUILD_TIMEOUT_S = 120
@@ -147,7 +152,8 @@ def build(export_dir: Path, workdir: Path, target: Target, prefix: str, full: bo
     workdir.mkdir(parents=True, exist_ok=True)
     for f in c_files(prefix):
         shutil.copy(export_dir / f, workdir / f)
-    (workdir / "link.ld").write_text(LINKER_SCRIPT)
+    (workdir / "link.ld").write_text(LINKER_SCRIPT.replace("LENGTH = 512K",
+                                                          f"LENGTH = {target.flash_bytes // 1024}K"))
     (workdir / "harness.c").write_text(harness_source(prefix, full))
     common = [ARM_GCC, *target.flags, OPT, "-ffunction-sections", "-fdata-sections"]
     _run(common + WARNINGS + [f"-D{d}" for d in defines] +
@@ -189,6 +195,27 @@ def _nregs(ops: str) -> int:
     return n
 
 
+def _insn_cycles(mnem: str, ops: str, taken: bool, m4: bool) -> tuple[int, int]:
+    base = mnem.split(".")[0]
+    lo = hi = 1
+    if base in ("vfma", "vfms", "vfnma", "vfnms", "vmla", "vmls", "vnmla", "vnmls"):
+        lo = hi = 3
+    elif base in ("vdiv", "vsqrt"):
+        lo = hi = 14
+    elif base in ("ldm", "ldmia", "stm", "stmia", "stmdb", "push", "pop", "vldmia", "vstmia",
+                  "vpush", "vpop", "vldmdb", "vstmdb"):
+        lo = hi = 1 + _nregs(ops)
+    elif base.startswith(("ldr", "str", "vldr", "vstr")):
+        lo, hi = (1, 2) if m4 else (2, 2)
+    elif base in ("muls", "mul") and not m4:
+        lo, hi = 1, 32
+    elif base in ("udiv", "sdiv"):
+        lo, hi = 2, 12
+    if taken and (base.startswith("b") or "pc" in ops.split(",")[0] or base == "pop"):
+        lo, hi = lo + 1, hi + (3 if m4 else 2)
+    return lo, hi
+
+
 def cycle_estimate(trace: list[int], dis: dict[int, tuple[str, str]], target: Target
                    ) -> tuple[int, int]:
     """(low, high) cycle ESTIMATE of an executed address trace, from the per-instruction timings
@@ -196,38 +223,102 @@ def cycle_estimate(trace: list[int], dis: dict[int, tuple[str, str]], target: Ta
     M4: loads/stores 1-2 (pipelined or not), VFMA/VMLA 3, VDIV/VSQRT 14, taken branches 2-4.
     M0+: loads/stores 2, taken branches 2-3, MULS 1 or 32 (fast or small multiplier)."""
     low = high = 0
-    m4 = target.hard_float
     for i, addr in enumerate(trace):
         mnem, ops = dis.get(addr, ("?", ""))
-        base = mnem.split(".")[0]
         nxt = trace[i + 1] if i + 1 < len(trace) else None
-        size = 2 if (nxt is not None and nxt == addr + 2) else 4
         taken = nxt is not None and nxt not in (addr + 2, addr + 4)
-        lo = hi = 1
-        if base in ("vfma", "vfms", "vfnma", "vfnms", "vmla", "vmls", "vnmla", "vnmls"):
-            lo = hi = 3
-        elif base in ("vdiv", "vsqrt"):
-            lo = hi = 14
-        elif base in ("ldm", "ldmia", "stm", "stmia", "stmdb", "push", "pop", "vldmia", "vstmia",
-                      "vpush", "vpop", "vldmdb", "vstmdb"):
-            lo = hi = 1 + _nregs(ops)
-        elif base.startswith(("ldr", "str", "vldr", "vstr")):
-            lo, hi = (1, 2) if m4 else (2, 2)
-        elif base in ("muls", "mul") and not m4:
-            lo, hi = 1, 32
-        elif base in ("udiv", "sdiv"):
-            lo, hi = 2, 12
-        if taken and (base.startswith("b") or "pc" in ops.split(",")[0] or base == "pop"):
-            lo, hi = lo + (1 if m4 else 1), hi + (3 if m4 else 2)
-        del size
+        lo, hi = _insn_cycles(mnem, ops, taken, target.hard_float)
         low, high = low + lo, high + hi
     return low, high
+
+
+def cycle_estimate_blocks(blocks: list[tuple[int, int]], insns: "BlockTable", target: Target
+                          ) -> tuple[int, int]:
+    """The same estimate from the executed basic blocks (address, size) of an emulation, with
+    each block's sum computed once: inside a block only its last instruction can branch."""
+    low = high = 0
+    for i, (addr, size) in enumerate(blocks):
+        nxt = blocks[i + 1][0] if i + 1 < len(blocks) else None
+        lo, hi, last, (llo, lhi), (tlo, thi) = insns.costs(addr, size, target.hard_float)
+        taken = nxt is not None and nxt not in (last + 2, last + 4)
+        low += lo + (tlo if taken else llo)
+        high += hi + (thi if taken else lhi)
+    return low, high
+
+
+class BlockTable:
+    """Instruction addresses of an image (from its disassembly) and cached per-block sums."""
+
+    def __init__(self, dis: dict[int, tuple[str, str]]):
+        import bisect
+
+        self.dis, self.addrs, self._bisect = dis, sorted(dis), bisect
+        self._cache: dict[tuple[int, int, bool], tuple] = {}
+
+    def insns(self, addr: int, size: int) -> list[int]:
+        b = self._bisect
+        return self.addrs[b.bisect_left(self.addrs, addr):b.bisect_left(self.addrs, addr + size)]
+
+    def count(self, addr: int, size: int) -> int:
+        b = self._bisect
+        return b.bisect_left(self.addrs, addr + size) - b.bisect_left(self.addrs, addr)
+
+    def costs(self, addr: int, size: int, m4: bool):
+        """(lo, hi) of all but the last instruction, the last's address, and its (lo, hi) when
+        it falls through and when it branches."""
+        key = (addr, size, m4)
+        if key not in self._cache:
+            ins = self.insns(addr, size) or [addr]
+            lo = hi = 0
+            for a in ins[:-1]:
+                c = _insn_cycles(*self.dis.get(a, ("?", "")), False, m4)
+                lo, hi = lo + c[0], hi + c[1]
+            m, o = self.dis.get(ins[-1], ("?", ""))
+            self._cache[key] = (lo, hi, ins[-1], _insn_cycles(m, o, False, m4),
+                                _insn_cycles(m, o, True, m4))
+        return self._cache[key]
 
 
 def section_sizes(path: Path) -> dict[str, int]:
     """text, data, bss as ``arm-none-eabi-size`` (Berkeley format) reports them."""
     out = _run(["arm-none-eabi-size", "-B", str(path)], path.parent).splitlines()[1].split()
     return {"text": int(out[0]), "data": int(out[1]), "bss": int(out[2])}
+
+
+_FUNC = re.compile(r"^([0-9a-f]+) <([^>]+)>:$")
+_CALL = re.compile(r"^b(l|\.w|\.n)?\s+[0-9a-f]+ <([^>+]+)>$")
+
+
+def library_frames(elf: Path) -> dict[str, tuple[int, set[str], bool]]:
+    """name -> (frame bytes, callees, has a frame we cannot bound) for every function linked into
+    ``elf``, read from its disassembly: push/vpush/stmdb sp! register lists, sub sp immediates,
+    pre-indexed stores to sp; callees from bl and tail-call b to another function; blx through
+    a register or a computed sp make it unboundable."""
+    out = _run(["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(elf)], elf.parent)
+    funcs: dict[str, list] = {}
+    cur = None
+    for line in out.splitlines():
+        m = _FUNC.match(line)
+        if m:
+            cur = funcs.setdefault(m.group(2), [0, set(), False])
+            continue
+        ins = re.match(r"^\s+[0-9a-f]+:\s+(\S+)\s*(.*)$", line)
+        if cur is None or not ins:
+            continue
+        mnem, ops = ins.group(1).split(".")[0], re.split(r"\s[@;]", ins.group(2))[0].strip()
+        if mnem in ("push", "vpush") or (mnem == "stmdb" and ops.startswith("sp!")):
+            cur[0] += (8 if re.search(r"\bd\d", ops) else 4) * _nregs(ops)
+        elif mnem == "sub" and re.match(r"sp, (sp, )?#\d+", ops):
+            cur[0] += int(ops.rsplit("#", 1)[1])
+        elif mnem.startswith("str") and re.search(r"\[sp, #-(\d+)\]!", ops):
+            cur[0] += int(re.search(r"\[sp, #-(\d+)\]!", ops).group(1))
+        elif (mnem == "blx" and not ops[:1].isdigit()) or (mnem == "mov" and ops.startswith("sp,")):
+            cur[2] = True
+        call = _CALL.match(f"{ins.group(1)} {ops}")
+        if call:
+            cur[1].add(call.group(2))
+    return {name: (f[0], {c for c in f[1] if c != name and c in funcs}, f[2])
+            for name, f in funcs.items()}
 
 
 def stack_bound(build: Build, entry: str) -> dict:
@@ -239,3 +330,27 @@ def stack_bound(build: Build, entry: str) -> dict:
     funcs = read_callgraph(build.workdir)
     depth, _ = worst_stack(funcs, entry)
     return {"bytes": depth, "external_calls": external_calls(funcs, entry)}
+
+
+def library_stack_bound(build: Build, entry: str) -> dict:
+    """``stack_bound`` plus the library routines it leaves the module for (libgcc's soft float,
+    libm): the deepest of them, with their own callees, read from the linked image
+    (``library_frames``), is added to the module's worst path, an upper bound however the
+    calls nest. ``bytes`` is None when one of them cannot be bounded statically: then only the
+    emulator's measured high-water mark stands."""
+    bound = stack_bound(build, entry)
+    lib = library_frames(build.elf)
+
+    def depth(fn: str, seen: tuple[str, ...]) -> int | None:
+        if fn not in lib or fn in seen or lib[fn][2]:
+            return None
+        subs = [depth(c, seen + (fn,)) for c in lib[fn][1]]
+        return None if None in subs else lib[fn][0] + max(subs, default=0)
+
+    frames = {fn: depth(fn, ()) for fn in bound["external_calls"]}
+    unknown = sorted(fn for fn, d in frames.items() if d is None)
+    total = None if unknown else bound["bytes"] + max(frames.values(), default=0)
+    return {**bound, "bytes": total, "module_bytes": bound["bytes"], "library_frames": frames,
+            "method": ("module call graph (-fstack-usage) + the deepest linked library routine "
+                       "(frames from the image's disassembly)") if total is not None else
+                      f"measured only: no static bound for {', '.join(unknown)}"}
