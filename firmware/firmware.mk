@@ -14,8 +14,11 @@ FW_WARN := -std=c99 -Wall -Wextra -Wpedantic -Werror
 # -ffp-contract=off: no fused multiply-adds, so the host firmware and the in-process C tier
 # (export.cpolicy) round alike and agree bit for bit.
 FW_CFLAGS := $(FW_WARN) -O2 -ffp-contract=off
-FW_CORE_SRC := firmware/core/fw_core.c firmware/gen/tpcan.c
-FW_INC = -Ifirmware/core -Ifirmware/gen -I$(POLICY_DIR)
+# The link (DBC, cantools codec, tplink.h) of the export's system, generated into the build;
+# the cartpole's is also committed as firmware/gen (the fuzzer's, and a golden copy).
+FW_LINK = $(FW_OUT)/link
+FW_CORE_SRC = firmware/core/fw_core.c $(FW_LINK)/tpcan.c
+FW_INC = -Ifirmware/core -I$(FW_LINK) -I$(POLICY_DIR)
 FW_HOST_SRC := firmware/ports/host/main.c firmware/ports/host/slcan.c
 
 ARM_PREFIX ?= arm-none-eabi-
@@ -46,7 +49,7 @@ firmware: fw-policy ## build the host firmware (slcan over TCP / SocketCAN) for 
 firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405) and report flash, RAM and worst-case stack
 	@rm -rf $(FW_OUT)/m4 && mkdir -p $(FW_OUT)/m4
 	cd $(FW_OUT)/m4 && for src in $(abspath $(M4_SRC)); do \
-		$(ARM_PREFIX)gcc $(M4_CFLAGS) $(addprefix -I,$(abspath firmware/core firmware/gen \
+		$(ARM_PREFIX)gcc $(M4_CFLAGS) $(addprefix -I,$(abspath firmware/core $(FW_LINK) \
 		firmware/ports/m4 $(POLICY_DIR))) -c $$src -o $$(basename $$src .c).o || exit 1; done
 	$(ARM_PREFIX)gcc $(M4_LDFLAGS) $(FW_OUT)/m4/*.o -lm -o $(FW_OUT)/m4/firmware.elf
 	$(PY) -m firmware.m4_report $(FW_OUT)/m4 --stack-limit $(M4_STACK_LIMIT) \
@@ -55,7 +58,8 @@ firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405) and report flash,
 fuzz: ## fuzz the frame decoder, slcan parser and state machine (libFuzzer, ASan, UBSan): FUZZ_SECONDS=60
 	@mkdir -p $(FUZZ_OUT)/corpus
 	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/gen -Ifirmware/ports/host \
-		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c $(FW_CORE_SRC) firmware/ports/host/slcan.c \
+		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c firmware/core/fw_core.c firmware/gen/tpcan.c \
+		firmware/ports/host/slcan.c \
 		$(FW_STUB_POLICY)/policy.c -lm -o $(FUZZ_OUT)/fuzz_core
 	$(FUZZ_OUT)/fuzz_core -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/ $(FUZZ_OUT)/corpus firmware/fuzz/seeds
@@ -85,5 +89,6 @@ fw-policy:
 	@# an export older than the run and actor hash in export.json (which the SIL checks): redo it
 	@test -z "$(RUN)" || grep -qs '"actor_sha256": "' $(POLICY_DIR)/export.json || \
 		$(PY) -m export $(RUN) --out $(POLICY_DIR)
+	@$(PY) -m firmware.gen_link --policy-dir $(POLICY_DIR) --out $(FW_LINK) >/dev/null
 
 .PHONY: firmware firmware-m4 fuzz sil pil bench-sil fw-shim fw-policy

@@ -9,8 +9,14 @@
 
 #include "tpcan.h"
 
-/* Raw state value meaning "not available / non-finite" (DBC comment on SIM_STATE_POS). */
-#define FW_RAW_NOT_AVAILABLE (-8388608)
+/* The export and the link must describe the same system (a mismatch does not compile). */
+typedef char fw_state_dim_matches_link[(POLICY_STATE_DIM == TPLINK_STATE_DIM) ? 1 : -1];
+typedef char fw_action_dim_matches_link[(POLICY_OUT_DIM == TPLINK_ACTION_DIM) ? 1 : -1];
+
+static const uint32_t k_state_frame_id[TPLINK_STATE_FRAMES] = TPLINK_STATE_FRAME_IDS;
+static const tplink_state_signal_t k_state_signal[TPLINK_STATE_DIM] = TPLINK_STATE_SIGNALS;
+static const uint32_t k_action_frame_id[TPLINK_ACTION_DIM] = TPLINK_ACTION_FRAME_IDS;
+static const float k_action_limit[TPLINK_ACTION_DIM] = TPLINK_ACTION_LIMITS;
 
 /* ---------------------------------------------------------------------------------------- */
 /* Frame helpers                                                                             */
@@ -77,20 +83,44 @@ static void send_status(fw_t *fw, uint16_t seq, uint8_t faults)
     send_frame(fw, TPCAN_FW_STATUS_FRAME_ID, data, TPCAN_FW_STATUS_LENGTH);
 }
 
-static void send_action(fw_t *fw, uint16_t seq, float force, uint8_t faults)
+/* One action frame per action entry (tplink.h's layout: SEQ, float32 bits, FAULTS, CRC). */
+static void send_action(fw_t *fw, uint16_t seq, const float action[TPLINK_ACTION_DIM], uint8_t faults)
 {
-    struct tpcan_fw_action_t action;
-    uint8_t data[TPCAN_FW_ACTION_LENGTH];
+    uint8_t data[TPLINK_FRAME_LENGTH];
+    uint32_t bits;
+    uint32_t j;
 
-    (void)tpcan_fw_action_init(&action);
-    action.seq = seq;
-    action.force = force;
-    action.faults = faults;
-    (void)tpcan_fw_action_pack(data, &action, sizeof(data));
-    data[TPCAN_FW_ACTION_LENGTH - 1u] =
-        fw_crc8(TPCAN_FW_ACTION_FRAME_ID, data, (uint8_t)(TPCAN_FW_ACTION_LENGTH - 1u));
-    send_frame(fw, TPCAN_FW_ACTION_FRAME_ID, data, TPCAN_FW_ACTION_LENGTH);
-    fw->last_force = force;
+    for (j = 0u; j < TPLINK_ACTION_DIM; j++) {
+        memcpy(&bits, &action[j], sizeof(bits));
+        data[0] = (uint8_t)(seq & 0xFFu);
+        data[1] = (uint8_t)(seq >> 8u);
+        data[2] = (uint8_t)(bits & 0xFFu);
+        data[3] = (uint8_t)((bits >> 8u) & 0xFFu);
+        data[4] = (uint8_t)((bits >> 16u) & 0xFFu);
+        data[5] = (uint8_t)(bits >> 24u);
+        data[6] = faults;
+        data[7] = fw_crc8(k_action_frame_id[j], data, (uint8_t)(TPLINK_FRAME_LENGTH - 1u));
+        send_frame(fw, k_action_frame_id[j], data, TPLINK_FRAME_LENGTH);
+        fw->last_action[j] = action[j];
+    }
+}
+
+static void safe_action(float action[TPLINK_ACTION_DIM])
+{
+    uint32_t j;
+
+    for (j = 0u; j < TPLINK_ACTION_DIM; j++) {
+        action[j] = FW_SAFE_ACTION;
+    }
+}
+
+static void forget_state(fw_t *fw)
+{
+    uint32_t f;
+
+    for (f = 0u; f < TPLINK_STATE_FRAMES; f++) {
+        fw->have_frame[f] = false;
+    }
 }
 
 /* The policy's previous action is what was applied: zero after a safe action. */
@@ -148,11 +178,10 @@ static void on_command(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
             fw->mode = FW_MODE_RUNNING;
             fw->latched = 0u;
             fw->have_seq = false;
-            fw->have_pos = false;
-            fw->have_vel = false;
+            forget_state(fw);
             fw->last_valid_us = now_us;
             fw->have_sim_time = false;
-            fw->last_force = FW_SAFE_FORCE_N;
+            safe_action(fw->last_action);
             policy_init(&fw->policy);
         }
     } else if (cmd.command == FW_COMMAND_DISABLE) {
@@ -166,26 +195,23 @@ static void on_command(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
     send_status(fw, fw->last_seq, fw->latched);
 }
 
-static void on_state_pos(fw_t *fw, const fw_frame_t *frame)
+/* A state frame: keep the raw value of each signal it carries, and its SEQ8. */
+static void on_state(fw_t *fw, const fw_frame_t *frame, uint32_t index)
 {
-    struct tpcan_sim_state_pos_t pos;
+    uint32_t i;
+    uint32_t word;
+    const uint8_t *b;
 
-    (void)tpcan_sim_state_pos_unpack(&pos, frame->data, frame->len);
-    fw->raw[0] = pos.x;
-    fw->raw[1] = pos.theta;
-    fw->pos_seq8 = pos.seq8;
-    fw->have_pos = true;
-}
-
-static void on_state_vel(fw_t *fw, const fw_frame_t *frame)
-{
-    struct tpcan_sim_state_vel_t vel;
-
-    (void)tpcan_sim_state_vel_unpack(&vel, frame->data, frame->len);
-    fw->raw[2] = vel.x_dot;
-    fw->raw[3] = vel.theta_dot;
-    fw->vel_seq8 = vel.seq8;
-    fw->have_vel = true;
+    for (i = 0u; i < TPLINK_STATE_DIM; i++) {
+        if (k_state_signal[i].frame == index) {
+            b = &frame->data[k_state_signal[i].byte];
+            word = (uint32_t)b[0] | ((uint32_t)b[1] << 8u) | ((uint32_t)b[2] << 16u);
+            /* the 24-bit two's complement value, without implementation-defined conversions */
+            fw->raw[i] = (int32_t)word - (((word & 0x800000u) != 0u) ? 0x1000000 : 0);
+        }
+    }
+    fw->frame_seq8[index] = frame->data[TPLINK_STATE_SEQ8_BYTE];
+    fw->have_frame[index] = true;
 }
 
 /* Decode and check the stored state; returns the fault bits (0 when usable). */
@@ -194,20 +220,14 @@ static uint8_t decode_state(const fw_t *fw, float state[POLICY_STATE_DIM])
     uint8_t faults = 0u;
     uint32_t i;
 
-    for (i = 0u; i < POLICY_STATE_DIM; i++) {
-        if (fw->raw[i] == FW_RAW_NOT_AVAILABLE) {
+    for (i = 0u; i < TPLINK_STATE_DIM; i++) {
+        if (fw->raw[i] == TPLINK_STATE_RAW_NA) {
             faults |= FW_FAULT_NONFINITE;
         }
-    }
-    state[0] = tpcan_sim_state_pos_x_decode(fw->raw[0]);
-    state[1] = tpcan_sim_state_pos_theta_decode(fw->raw[1]);
-    state[2] = tpcan_sim_state_vel_x_dot_decode(fw->raw[2]);
-    state[3] = tpcan_sim_state_vel_theta_dot_decode(fw->raw[3]);
-    if (!tpcan_sim_state_pos_x_is_in_range(fw->raw[0]) ||
-        !tpcan_sim_state_pos_theta_is_in_range(fw->raw[1]) ||
-        !tpcan_sim_state_vel_x_dot_is_in_range(fw->raw[2]) ||
-        !tpcan_sim_state_vel_theta_dot_is_in_range(fw->raw[3])) {
-        faults |= FW_FAULT_RANGE;
+        state[i] = (float)fw->raw[i] * TPLINK_STATE_SCALE;
+        if (fw->raw[i] < k_state_signal[i].raw_min || fw->raw[i] > k_state_signal[i].raw_max) {
+            faults |= FW_FAULT_RANGE;
+        }
     }
     if ((faults & FW_FAULT_NONFINITE) != 0u) {
         faults = (uint8_t)(faults & ~FW_FAULT_RANGE);
@@ -215,29 +235,47 @@ static uint8_t decode_state(const fw_t *fw, float state[POLICY_STATE_DIM])
     return faults;
 }
 
-/* Run the policy on a valid state; returns the force (clamped) and sets POLICY on trouble. */
-static float run_policy(fw_t *fw, const float state[POLICY_STATE_DIM], uint8_t *faults)
+/* True when every state frame of this step arrived with its SEQ8. */
+static bool state_complete(const fw_t *fw, uint8_t seq8)
 {
-    float command[POLICY_OUT_DIM];
-    float force;
+    uint32_t f;
 
-    command[0] = FW_SAFE_FORCE_N;
-    if (policy_step(&fw->policy, state, command) != POLICY_OK) {
+    for (f = 0u; f < TPLINK_STATE_FRAMES; f++) {
+        if (!fw->have_frame[f] || fw->frame_seq8[f] != seq8) {
+            return false;
+        }
+    }
+    return true;
+}
+
+/* Run the policy on a valid state into ``action`` (clamped to the link limits); sets POLICY on
+ * trouble (an error or a non-finite entry gives the safe action in every entry). */
+static void run_policy(fw_t *fw, const float state[POLICY_STATE_DIM], float action[TPLINK_ACTION_DIM],
+                       uint8_t *faults)
+{
+    uint32_t j;
+
+    safe_action(action);
+    if (policy_step(&fw->policy, state, action) != POLICY_OK) {
         *faults |= FW_FAULT_POLICY;
         forget_action(fw);
-        return FW_SAFE_FORCE_N;
+        safe_action(action);
+        return;
     }
-    force = command[0];
-    if (!isfinite(force)) {
-        *faults |= FW_FAULT_POLICY;
-        forget_action(fw);
-        return FW_SAFE_FORCE_N;
+    for (j = 0u; j < TPLINK_ACTION_DIM; j++) {
+        if (!isfinite(action[j])) {
+            *faults |= FW_FAULT_POLICY;
+            forget_action(fw);
+            safe_action(action);
+            return;
+        }
     }
-    if (force > FW_FORCE_LIMIT_N || force < -FW_FORCE_LIMIT_N) {
-        *faults |= FW_FAULT_POLICY;
-        force = (force > 0.0f) ? FW_FORCE_LIMIT_N : -FW_FORCE_LIMIT_N;
+    for (j = 0u; j < TPLINK_ACTION_DIM; j++) {
+        if (action[j] > k_action_limit[j] || action[j] < -k_action_limit[j]) {
+            *faults |= FW_FAULT_POLICY;
+            action[j] = (action[j] > 0.0f) ? k_action_limit[j] : -k_action_limit[j];
+        }
     }
-    return force;
 }
 
 /* True when seq should be processed; counts duplicates, stale and skipped values. */
@@ -265,7 +303,7 @@ static void on_step(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
     float state[POLICY_STATE_DIM];
     uint8_t faults;
     uint8_t seq8;
-    float force = FW_SAFE_FORCE_N;
+    float action[TPLINK_ACTION_DIM];
 
     (void)tpcan_sim_step_unpack(&step, frame->data, frame->len);
     if (!accept_seq(fw, step.seq)) {
@@ -274,11 +312,12 @@ static void on_step(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
     faults = fw->pending;
     fw->pending = 0u;
     seq8 = (uint8_t)(step.seq & 0xFFu);
+    safe_action(action);
     if (fw->mode == FW_MODE_RUNNING) {
         if ((step.lockstep != 0u) != fw->config.lockstep) {
             faults |= FW_FAULT_CLOCK;
             forget_action(fw);
-        } else if (!fw->have_pos || !fw->have_vel || fw->pos_seq8 != seq8 || fw->vel_seq8 != seq8) {
+        } else if (!state_complete(fw, seq8)) {
             faults |= FW_FAULT_MISSING;
             fw->counters.missing_state++;
             forget_action(fw);
@@ -290,14 +329,13 @@ static void on_step(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
                 forget_action(fw);
             } else {
                 fw->last_valid_us = now_us;
-                force = run_policy(fw, state, &faults);
+                run_policy(fw, state, action, &faults);
             }
         }
     }
-    fw->have_pos = false;
-    fw->have_vel = false;
+    forget_state(fw);
     faults |= fw->latched;
-    send_action(fw, step.seq, force, faults);
+    send_action(fw, step.seq, action, faults);
     send_status(fw, step.seq, faults);
 }
 
@@ -326,7 +364,10 @@ void fw_tick(fw_t *fw, uint32_t now_us)
     if ((uint32_t)(now_us - fw->last_valid_us) > fw->config.timeout_us) {
         fw->counters.timeouts++;
         enter_fault(fw, FW_FAULT_TIMEOUT);
-        send_action(fw, fw->last_seq, FW_SAFE_FORCE_N, fw->latched);
+        float action[TPLINK_ACTION_DIM];
+
+        safe_action(action);
+        send_action(fw, fw->last_seq, action, fw->latched);
         send_status(fw, fw->last_seq, fw->latched);
     }
 }
@@ -346,7 +387,7 @@ uint32_t fw_next_deadline_us(const fw_t *fw, uint32_t now_us, uint32_t cap_us)
 
 void fw_handle_frame(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
 {
-    uint8_t length;
+    uint32_t f;
 
     if ((frame->flags & (FW_FRAME_EXTENDED | FW_FRAME_REMOTE)) != 0u) {
         fw_tick(fw, now_us);
@@ -357,27 +398,33 @@ void fw_handle_frame(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
         advance_sim_clock(fw, frame);
     }
     fw_tick(fw, now_us);  /* a late frame cannot hide an expired watchdog */
-    switch (frame->id) {
-    case TPCAN_SIM_COMMAND_FRAME_ID: length = TPCAN_SIM_COMMAND_LENGTH; break;
-    case TPCAN_SIM_STATE_POS_FRAME_ID: length = TPCAN_SIM_STATE_POS_LENGTH; break;
-    case TPCAN_SIM_STATE_VEL_FRAME_ID: length = TPCAN_SIM_STATE_VEL_LENGTH; break;
-    case TPCAN_SIM_STEP_FRAME_ID: length = TPCAN_SIM_STEP_LENGTH; break;
-    default:
-        fw->counters.unknown_id++;
+    if (frame->id == TPCAN_SIM_COMMAND_FRAME_ID || frame->id == TPCAN_SIM_STEP_FRAME_ID) {
+        if (!frame_intact(frame, (frame->id == TPCAN_SIM_STEP_FRAME_ID) ? TPCAN_SIM_STEP_LENGTH
+                                                                         : TPCAN_SIM_COMMAND_LENGTH)) {
+            fw->counters.bad_frame++;
+            fw->pending |= FW_FAULT_BAD_FRAME;
+            return;
+        }
+        now_us = clock_us(fw, now_us);
+        if (frame->id == TPCAN_SIM_COMMAND_FRAME_ID) {
+            on_command(fw, frame, now_us);
+        } else {
+            on_step(fw, frame, now_us);
+        }
         return;
     }
-    if (!frame_intact(frame, length)) {
-        fw->counters.bad_frame++;
-        fw->pending |= FW_FAULT_BAD_FRAME;
-        return;
+    for (f = 0u; f < TPLINK_STATE_FRAMES; f++) {
+        if (frame->id == k_state_frame_id[f]) {
+            if (!frame_intact(frame, TPLINK_FRAME_LENGTH)) {
+                fw->counters.bad_frame++;
+                fw->pending |= FW_FAULT_BAD_FRAME;
+            } else {
+                on_state(fw, frame, f);
+            }
+            return;
+        }
     }
-    now_us = clock_us(fw, now_us);
-    switch (frame->id) {
-    case TPCAN_SIM_COMMAND_FRAME_ID: on_command(fw, frame, now_us); break;
-    case TPCAN_SIM_STATE_POS_FRAME_ID: on_state_pos(fw, frame); break;
-    case TPCAN_SIM_STATE_VEL_FRAME_ID: on_state_vel(fw, frame); break;
-    default: on_step(fw, frame, now_us); break;
-    }
+    fw->counters.unknown_id++;
 }
 
 uint32_t fw_poll(fw_t *fw)

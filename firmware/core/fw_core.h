@@ -1,9 +1,12 @@
 /*
  * fw_core.h - the portable policy firmware: CAN frames in, policy_step, CAN frames out.
  *
- * The messages are those of firmware/tinypolicy.dbc (codec generated into firmware/gen).
- * One control step: SIM_STATE_POS and SIM_STATE_VEL (any order) carrying SEQ8, then SIM_STEP
- * with SEQ; the core answers FW_ACTION and FW_STATUS with the same SEQ.
+ * The messages are those of the system's link (python -m firmware.gen_link: tinypolicy.dbc, its
+ * cantools codec tpcan.h and the decode table tplink.h; the cartpole's are firmware/gen). The core
+ * names no plant: sizes come from tplink.h and the policy export (which must agree), the state
+ * signals are decoded by looping over tplink.h's table. One control step: every state frame (any
+ * order) carrying SEQ8, then SIM_STEP with SEQ; the core answers each action frame, then
+ * FW_STATUS, with the same SEQ.
  *
  * Modes: DISABLED -> (COMMAND enable) -> RUNNING -> (timeout) -> FAULT, latched until the next
  * COMMAND enable. A failed policy self-test at start is a permanent FAULT.
@@ -21,7 +24,8 @@
  *   - duplicate or stale SEQ: counted (rejected_seq) and ignored, no answer;
  *   - unknown ids, extended or remote frames: counted (unknown_id) and ignored;
  *   - wrong length or CRC: counted (bad_frame) and ignored, BAD_FRAME on the next step;
- *   - the commanded force is clamped to +-FW_FORCE_LIMIT_N whatever the policy returns.
+ *   - each commanded action is clamped to its link limit (the system's action_scale) whatever the
+ *     policy returns; the safe action is 0 in every entry.
  * No dynamic allocation, no recursion, every loop bounded.
  */
 #ifndef FW_CORE_H
@@ -36,9 +40,9 @@ extern "C" {
 
 #include "fw_hal.h"
 #include "policy.h"
+#include "tplink.h"
 
-#define FW_FORCE_LIMIT_N 4.0f
-#define FW_SAFE_FORCE_N 0.0f
+#define FW_SAFE_ACTION 0.0f
 #define FW_DEFAULT_TIMEOUT_US 50000u  /* three control periods at 60 Hz */
 #define FW_SELF_TEST_TOLERANCE 1e-4f  /* worst |C - torch| over the embedded vectors */
 #define FW_MAX_FRAMES_PER_POLL 32u    /* bound on the receive loop of fw_poll */
@@ -86,13 +90,13 @@ typedef struct {
     uint8_t pending;         /* FW_FAULT_BAD_FRAME seen since the last step */
     bool have_seq;           /* last_seq is valid (cleared by enable) */
     uint16_t last_seq;
-    bool have_pos, have_vel; /* state halves received since the last step */
-    uint8_t pos_seq8, vel_seq8;
-    int32_t raw[POLICY_STATE_DIM];  /* raw signal values: x, theta, x_dot, theta_dot */
+    bool have_frame[TPLINK_STATE_FRAMES];  /* state frames received since the last step */
+    uint8_t frame_seq8[TPLINK_STATE_FRAMES];
+    int32_t raw[TPLINK_STATE_DIM];  /* raw signal values, in state order */
     uint32_t last_valid_us;  /* time of the last valid state (or of enable) */
     bool have_sim_time;      /* lockstep: sim_now_us is set (cleared by enable) */
     uint32_t sim_now_us;     /* lockstep: the clock, the newest SIM_TIME seen */
-    float last_force;        /* the last force sent */
+    float last_action[TPLINK_ACTION_DIM];  /* the last action sent */
     float self_test_error;   /* policy_self_test() at init */
     policy_ctx_t policy;
     fw_counters_t counters;
@@ -102,10 +106,10 @@ typedef struct {
  * call below now_us is fw_hal_time_us(); in lockstep the core ignores it. */
 void fw_init(fw_t *fw, const fw_config_t *config, uint32_t now_us);
 
-/* Consume one received frame; may send FW_ACTION / FW_STATUS through fw_hal_send. */
+/* Consume one received frame; may send the action frames / FW_STATUS through fw_hal_send. */
 void fw_handle_frame(fw_t *fw, const fw_frame_t *frame, uint32_t now_us);
 
-/* Watchdog: call at least every few milliseconds. On expiry sends a safe FW_ACTION and a
+/* Watchdog: call at least every few milliseconds. On expiry sends the safe action and a
  * FW_STATUS with the last SEQ. */
 void fw_tick(fw_t *fw, uint32_t now_us);
 

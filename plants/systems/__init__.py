@@ -20,9 +20,14 @@ SYSTEM_NAMES = _builtin_names()
 """the plants that ship with the toolchain"""
 
 
+def system_module(name: str) -> str:
+    """The module that defines the system called ``name``."""
+    return f"{__name__}.{name}" if name in SYSTEM_NAMES else name
+
+
 def get_system(name: str) -> System:
     """The system definition called ``name`` (a built-in name or a dotted module path)."""
-    module_name = f"{__name__}.{name}" if name in SYSTEM_NAMES else name
+    module_name = system_module(name)
     if name not in SYSTEM_NAMES and "." not in name:
         raise ValueError(f"unknown system {name!r}; known systems: {list(SYSTEM_NAMES)} "
                          "(or a dotted module path that defines SYSTEM)")

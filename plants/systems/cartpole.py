@@ -12,6 +12,7 @@ import numpy as np
 import sympy
 
 from plants.augment import Augmentation
+from plants.link import ActionSignal, Link, StateFrame, StateSignal
 from plants.system import System, TaskParams, wrap_angle
 
 M_CART = 1.0  # kg
@@ -112,3 +113,20 @@ def analytic_accelerations(state: np.ndarray, force: np.ndarray) -> np.ndarray:
 
 SYSTEM = CARTPOLE
 """the registry's entry point (plants.systems finds every module that defines SYSTEM)"""
+
+
+LINK = Link(
+    state=(StateSignal(-4, 4, "m", "Cart position."),
+           StateSignal(-4, 4, "rad", "Pole angle, 0 = upright, sent wrapped to [-pi, pi)."),
+           StateSignal(-20, 20, "m/s", "Cart velocity."),
+           StateSignal(-100, 100, "rad/s", "Pole angular velocity.")),
+    actions=(ActionSignal("FORCE", "N", "Force on the cart"),),
+    state_frames=(StateFrame("SIM_STATE_POS", "Measured positions."),
+                  StateFrame("SIM_STATE_VEL", "Measured velocities.")),
+    state_frame_comments=(
+        "Measured positions. Resolution 2^-16 (exactly representable in float32 and float64, "
+        "so the firmware's decoded value equals the simulator's bit for bit). The raw value "
+        "-8388608 (0x800000) means not available / non-finite.",
+        "Measured velocities. Resolution 2^-16; raw -8388608 (0x800000) means not available "
+        "/ non-finite."))
+"""the CAN link's signals (firmware.gen_link renders the DBC, firmware/tinypolicy.dbc)"""
