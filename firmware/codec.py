@@ -1,7 +1,9 @@
-"""The simulator's side of the CAN link, rendered from ``firmware/tinypolicy.dbc`` by cantools.
+"""The simulator's side of the CAN link, rendered from a system's DBC by cantools.
 
-The DBC is the one definition of the messages; the firmware's C codec is generated from the
-same file (``python -m firmware.gen_codec``). This module adds what a DBC cannot say: the
+The DBC is the one definition of the messages, generated from the system definition by
+``firmware.gen_link`` (the cartpole's is committed as ``firmware/tinypolicy.dbc``); the
+firmware's C codec is rendered from the same text. ``Codec.for_system(name)`` is the link of
+any system, ``Codec()`` the cartpole's. This module adds what a DBC cannot say: the
 CRC-8 that ends each protected frame, the "not available" raw value of the state signals, and
 the quantisation that the simulator applies before sending, so that every SIL tier can be fed
 exactly the values that the firmware decodes.
@@ -26,11 +28,13 @@ STATE_SCALE = 2.0**-16
 STATE_RAW_NA = -(1 << 23)
 """raw value meaning not available / non-finite (the J1939 idea of an error indicator)"""
 STATE_RAW_MAX = (1 << 23) - 1
-STATE_SIGNALS = (("SIM_STATE_POS", "X"), ("SIM_STATE_POS", "THETA"),
-                 ("SIM_STATE_VEL", "X_DOT"), ("SIM_STATE_VEL", "THETA_DOT"))
-"""where each entry of the measured state [x, theta, x_dot, theta_dot] travels"""
-PROTECTED = ("SIM_COMMAND", "SIM_STATE_POS", "SIM_STATE_VEL", "SIM_STEP", "FW_ACTION")
-"""messages whose last byte is the CRC"""
+FRAME_SIGNALS = ("SEQ8", "SEQ", "FAULTS", "CRC")
+"""signals of the state and action frames that are not state or action entries"""
+
+
+def is_protected(name: str) -> bool:
+    """Messages whose last byte is the CRC: every SIM frame and the action frames."""
+    return name.startswith("SIM_") or name.startswith("FW_ACTION")
 
 
 class Command(enum.IntEnum):
@@ -171,34 +175,55 @@ class _Layout:
 class Codec:
     """Encode the simulator's frames and decode the firmware's, with CRC and length checks."""
 
-    def __init__(self, dbc_path: Path = DBC_PATH):
-        self.db = _load(str(dbc_path))
+    def __init__(self, dbc_path: Path = DBC_PATH, *, db: cantools.database.Database | None = None):
+        self.db = _load(str(dbc_path)) if db is None else db
         self.msg = {m.name: m for m in self.db.messages}
         self.by_id = {m.frame_id: m for m in self.db.messages}
         self.ids = {m.name: m.frame_id for m in self.db.messages}
         self.layout = {m.name: _Layout(m) for m in self.db.messages}
-        for message, signal in STATE_SIGNALS:
+        by_id = sorted(self.db.messages, key=lambda m: m.frame_id)
+        self.state_signals = tuple(
+            (m.name, sig.name) for m in by_id if m.name.startswith("SIM_STATE")
+            for sig in sorted(m.signals, key=lambda g: g.start) if sig.name not in FRAME_SIGNALS)
+        """where each entry of the measured state travels, in state order (frame id, start bit)"""
+        self.action_signals = tuple(
+            (m.name, sig.name) for m in by_id if m.name.startswith("FW_ACTION")
+            for sig in m.signals if sig.name not in FRAME_SIGNALS)
+        """(action frame, signal) per action entry"""
+        self._state_frames = [(m.name, [sig.name for sig in sorted(m.signals, key=lambda g: g.start)
+                                        if sig.name not in FRAME_SIGNALS])
+                              for m in by_id if m.name.startswith("SIM_STATE")]
+        for message, signal in self.state_signals:
             if self.msg[message].get_signal_by_name(signal).scale != STATE_SCALE:
                 raise LinkError(f"{dbc_path}: {message}.{signal} scale is not 2^-16")
+
+    @classmethod
+    def for_system(cls, system_name: str) -> "Codec":
+        """The link of ``system_name``, from the DBC that firmware.gen_link generates for it."""
+        return _for_system(system_name)
 
     # -- encoding ----------------------------------------------------------------------------
     def frame(self, name: str, signals: dict, *, crc_ok: bool = True) -> can.Message:
         """One frame from raw signal values; the CRC is filled in (wrongly when not crc_ok)."""
         message = self.msg[name]
-        if name in PROTECTED:
+        if is_protected(name):
             signals = {**signals, "CRC": 0}
         data = bytearray(self.layout[name].encode(signals))
-        if name in PROTECTED:
+        if is_protected(name):
             data[-1] = crc8(message.frame_id, bytes(data[:-1])) ^ (0 if crc_ok else 0x5A)
         return can.Message(arbitration_id=message.frame_id, data=bytes(data),
                            is_extended_id=False)
 
     def state_frames(self, seq: int, state: np.ndarray) -> list[can.Message]:
-        """SIM_STATE_POS and SIM_STATE_VEL of a measured state (physical units, float64)."""
-        raw = [_raw_one(v) for v in np.asarray(state, dtype=np.float64).tolist()]
+        """The state frames of a measured state (physical units, float64), in id order."""
+        raw = iter([_raw_one(v) for v in np.asarray(state, dtype=np.float64).tolist()])
         seq8 = seq & 0xFF
-        return [self.frame("SIM_STATE_POS", {"X": raw[0], "THETA": raw[1], "SEQ8": seq8}),
-                self.frame("SIM_STATE_VEL", {"X_DOT": raw[2], "THETA_DOT": raw[3], "SEQ8": seq8})]
+        return [self.frame(name, {**{sig: next(raw) for sig in sigs}, "SEQ8": seq8})
+                for name, sigs in self._state_frames]
+
+    def action_value(self, signals: dict) -> np.float32:
+        """The action entry of a one-action system's decoded FW_ACTION."""
+        return np.float32(signals[self.action_signals[0][1]])
 
     def step_frame(self, seq: int, sim_time_us: int, lockstep: bool = False) -> can.Message:
         """SIM_STEP; with ``lockstep`` its SIM_TIME is the clock of a lockstep firmware."""
@@ -220,7 +245,7 @@ class Codec:
         if len(data) != message.length:
             raise LinkError(f"frame 0x{message.frame_id:03X} {message.name}: length {len(data)}, "
                             f"expected {message.length}")
-        if message.name in PROTECTED:
+        if is_protected(message.name):
             want = crc8(message.frame_id, data[:-1])
             if data[-1] != want:
                 raise LinkError(f"frame 0x{message.frame_id:03X} {message.name}: CRC 0x{data[-1]:02X}, "
@@ -231,3 +256,14 @@ class Codec:
 @lru_cache(maxsize=4)
 def _load(path: str) -> cantools.database.Database:
     return cantools.database.load_file(path)
+
+
+@lru_cache(maxsize=8)
+def _for_system(system_name: str) -> Codec:
+    from firmware.gen_link import dbc_text
+
+    try:
+        return Codec(Path(f"<{system_name} link>"),
+                     db=cantools.database.load_string(dbc_text(system_name), database_format="dbc"))
+    except ValueError as exc:
+        raise LinkError(str(exc)) from None

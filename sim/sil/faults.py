@@ -17,7 +17,7 @@ from typing import Callable
 import can
 import numpy as np
 
-from firmware.codec import Command, Fault, Mode
+from firmware.codec import FRAME_SIGNALS, Command, Fault, Mode
 from sim.sil.link import SilTimeout
 from sim.sil.tiers import FirmwareTier
 
@@ -80,6 +80,11 @@ class Injector:
         return status
 
 
+
+def _u(action: dict) -> float:
+    """The action entry of a decoded one-action FW_ACTION (FORCE for the cartpole)."""
+    return next(v for k, v in action.items() if k not in FRAME_SIGNALS)
+
 def fault_names(bits: int) -> str:
     return "|".join(f.name for f in Fault if bits & f) or "none"
 
@@ -88,7 +93,7 @@ def _fmt(action, status) -> str:
     if action is None:
         return "no answer"
     mode = "" if status is None else f", mode {Mode(status['MODE']).name}"
-    return f"{action['FORCE']:+.4g} N, faults {fault_names(action['FAULTS'])}{mode}"
+    return f"{_u(action):+.4g} N, faults {fault_names(action['FAULTS'])}{mode}"
 
 
 def _flip(msg: can.Message, byte: int) -> can.Message:
@@ -106,7 +111,7 @@ def scenarios(inj: Injector) -> list[tuple[str, str, Callable[[], tuple[str, boo
         inj.send([pos, step])
         a, s = inj.answer()
         after = inj.good_step()[0]
-        return _fmt(a, s), (a is not None and a["FORCE"] == 0 and a["FAULTS"] == Fault.MISSING
+        return _fmt(a, s), (a is not None and _u(a) == 0 and a["FAULTS"] == Fault.MISSING
                             and after["FAULTS"] == 0)
 
     def drop_step_frame():
@@ -143,7 +148,7 @@ def scenarios(inj: Injector) -> list[tuple[str, str, Callable[[], tuple[str, boo
         want = next(n for n in range(1, 20) if (with_state_missing or n % 2 == 0)
                     and t(valid_at + n) - t(valid_at) > round(inj.timeout_s * 1e6))
         n, a, s = trips[-1] if trips else (None, None, None)
-        ok = ([t[0] for t in trips] == [want, want] and a["FORCE"] == 0
+        ok = ([t[0] for t in trips] == [want, want] and _u(a) == 0
               and s["MODE"] == Mode.FAULT)
         return (f"tripped {[t[0] for t in trips]} steps ({inj.dt_us / 1e3:.2f} ms each) after the "
                 f"last valid state at step {valid_at}; expected {want} both times: {_fmt(a, s)}",
@@ -166,20 +171,20 @@ def scenarios(inj: Injector) -> list[tuple[str, str, Callable[[], tuple[str, boo
         a, s = inj.answer()
         b, _ = inj.good_step()
         return (f"{_fmt(a, s)}; next: {_fmt(b, None)}",
-                a["FORCE"] == 0 and a["FAULTS"] == Fault.CLOCK and b["FAULTS"] == 0)
+                _u(a) == 0 and a["FAULTS"] == Fault.CLOCK and b["FAULTS"] == 0)
 
     def drop_all():
         time.sleep(inj.timeout_s * 2)
         watchdog = inj.link.wait_for("FW_ACTION").signals
         b, s = inj.good_step()
-        latched = b["FORCE"] == 0 and b["FAULTS"] & Fault.TIMEOUT and s["MODE"] == Mode.FAULT
+        latched = _u(b) == 0 and b["FAULTS"] & Fault.TIMEOUT and s["MODE"] == Mode.FAULT
         inj.link.send(codec.command_frame(Command.DISABLE))
         still = inj.link.wait_for("FW_STATUS").signals["MODE"] == Mode.FAULT
         inj.tier.reset()
         c, _ = inj.good_step()
-        return (f"watchdog: {watchdog['FORCE']:+.4g} N {fault_names(watchdog['FAULTS'])}; next: "
+        return (f"watchdog: {_u(watchdog):+.4g} N {fault_names(watchdog['FAULTS'])}; next: "
                 f"{_fmt(b, s)}; after enable: {_fmt(c, None)}",
-                bool(watchdog["FAULTS"] & Fault.TIMEOUT and watchdog["FORCE"] == 0 and latched
+                bool(watchdog["FAULTS"] & Fault.TIMEOUT and _u(watchdog) == 0 and latched
                      and still and c["FAULTS"] == 0))
 
     def delay_short():
@@ -195,7 +200,7 @@ def scenarios(inj: Injector) -> list[tuple[str, str, Callable[[], tuple[str, boo
         inj.send(frames)
         a, s = inj.answer()
         inj.tier.reset()
-        return _fmt(a, s), a is not None and a["FORCE"] == 0 and bool(a["FAULTS"] & Fault.TIMEOUT)
+        return _fmt(a, s), a is not None and _u(a) == 0 and bool(a["FAULTS"] & Fault.TIMEOUT)
 
     def duplicate():
         before = inj.link.last_status["REJECTED_SEQ"]
@@ -230,7 +235,7 @@ def scenarios(inj: Injector) -> list[tuple[str, str, Callable[[], tuple[str, boo
         inj.send([_flip(pos, 2), vel, step])
         a, s = inj.answer()
         return (f"{_fmt(a, s)}, BAD_FRAME +{s['BAD_FRAME'] - before}",
-                a["FORCE"] == 0 and a["FAULTS"] == Fault.MISSING | Fault.BAD_FRAME
+                _u(a) == 0 and a["FAULTS"] == Fault.MISSING | Fault.BAD_FRAME
                 and s["BAD_FRAME"] - before == 1)
 
     def nan_state():
@@ -238,14 +243,14 @@ def scenarios(inj: Injector) -> list[tuple[str, str, Callable[[], tuple[str, boo
         bad[1] = np.nan
         inj.send(inj.frames(bad))
         a, s = inj.answer()
-        return _fmt(a, s), a["FORCE"] == 0 and a["FAULTS"] == Fault.NONFINITE
+        return _fmt(a, s), _u(a) == 0 and a["FAULTS"] == Fault.NONFINITE
 
     def out_of_range():
         bad = STATE.copy()
         bad[2] = 25.0
         inj.send(inj.frames(bad))
         a, s = inj.answer()
-        return _fmt(a, s), a["FORCE"] == 0 and a["FAULTS"] == Fault.RANGE
+        return _fmt(a, s), _u(a) == 0 and a["FAULTS"] == Fault.RANGE
 
     def unknown_ids():
         before = inj.link.last_status["UNKNOWN_ID"]

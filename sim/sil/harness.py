@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
+from firmware.codec import Codec
 from sim.sil import loop, report
 from sim.sil.link import BusSpec, FirmwareProcess, Link, SilError
 from sim.sil.tiers import CTier, FirmwareTier, TorchTier, load_c_policy, load_torch_policy
@@ -117,6 +118,17 @@ def check_policy_dir(run_dir: Path, policy_dir: Path) -> dict:
     return manifest
 
 
+def link_codec(system) -> Codec:
+    """The CAN link of the run's system (generated from its definition, as its firmware's)."""
+    if system is None:
+        return Codec()
+    codec = Codec.for_system(system.name)
+    if len(codec.action_signals) != 1:
+        raise SilError(f"system {system.name}: the harness flies systems with one action entry "
+                       f"over CAN, this one has {len(codec.action_signals)}")
+    return codec
+
+
 def open_firmware_tier(cfg: SilConfig, log_path: Path | None, *, system=None) -> FirmwareTier:
     process = None
     if cfg.firmware is not None:
@@ -124,7 +136,8 @@ def open_firmware_tier(cfg: SilConfig, log_path: Path | None, *, system=None) ->
                                   socketcan=cfg.bus.channel if cfg.bus.interface == "socketcan"
                                   else None, lockstep=cfg.lockstep)
     try:
-        link = Link.open(cfg.bus, process, log_path=log_path, answer_timeout_s=cfg.answer_s())
+        link = Link.open(cfg.bus, process, log_path=log_path, answer_timeout_s=cfg.answer_s(),
+                         codec=link_codec(system))
     except Exception:
         if process is not None:
             process.close()
@@ -141,7 +154,7 @@ def open_pil_tier(cfg: SilConfig, ctx: dict):
     if cfg.pil_elf is None:
         raise SilError("the pil tier needs --pil-elf (make firmware-m4 builds firmware.elf)")
     ctx["references"]["pil"] = fma_reference(cfg.policy_dir)
-    return PilTier(cfg.pil_elf, ctx["system"].control_dt())
+    return PilTier(cfg.pil_elf, ctx["system"].control_dt(), link_codec(ctx["system"]))
 
 
 TIER_FACTORIES: dict[str, Callable] = {

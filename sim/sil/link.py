@@ -114,8 +114,9 @@ class Link:
     """Send and receive decoded frames over a python-can bus, logging every frame."""
 
     def __init__(self, bus: can.BusABC, *, log_path: Path | None = None,
-                 answer_timeout_s: float = 1.0):
-        self.bus, self.codec = bus, Codec()
+                 answer_timeout_s: float = 1.0, codec: Codec | None = None):
+        self.bus, self.codec = bus, Codec() if codec is None else codec
+        """the link of the run's system (Codec.for_system); None: the cartpole's"""
         self.answer_timeout_s = answer_timeout_s
         self.stats = LinkStats()
         self.logger = can.Logger(str(log_path)) if log_path else None

@@ -467,9 +467,9 @@ class PilTier:
 
     name = "pil"
 
-    def __init__(self, elf: Path, control_dt: float):
+    def __init__(self, elf: Path, control_dt: float, codec: Codec | None = None):
         self.board = Board(elf)
-        self.codec = Codec()
+        self.codec = Codec() if codec is None else codec
         self.dt = control_dt
         self.seq = 0
         self.sim_time_s = 0.0
@@ -513,7 +513,7 @@ class PilTier:
         if action is None or status is None:
             raise PilError(f"no FW_ACTION and FW_STATUS for SEQ {self.seq} from the emulated "
                            f"firmware (got {[d.name for d in decoded]})")
-        return Answer(np.float32(action["FORCE"]), int(action["FAULTS"]))
+        return Answer(self.codec.action_value(action), int(action["FAULTS"]))
 
     def summary(self) -> dict:
         b = self.board

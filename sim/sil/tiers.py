@@ -140,7 +140,7 @@ class FirmwareTier:
         msgs = self.step_frames(sensor)
         self._guard(self.link.send_many, msgs)
         action, _ = self.answer(self.seq)
-        return Answer(np.float32(action["FORCE"]), int(action["FAULTS"]))
+        return Answer(self.link.codec.action_value(action), int(action["FAULTS"]))
 
     def close(self) -> None:
         self.link.close()
