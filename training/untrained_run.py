@@ -1,7 +1,8 @@
 """A run directory made on the spot, in the trainer's format (config.json, actor.pt, model.zip),
 for tests that must not depend on a trained run.
 
-The actor is an untrained SB3 PPO MlpPolicy (critic [64, 64], ELU) on the batched cartpole, with
+The actor is an untrained SB3 PPO MlpPolicy (critic [64, 64], ELU) on a batched system (the
+cartpole unless ``system`` names another: a built-in name or a dotted module path), with
 its weights redrawn larger (seeded) so that hidden units take both ELU branches and the output
 reaches the clip limits: parity must not depend on training quality, but it should exercise
 every branch.
@@ -13,7 +14,8 @@ from pathlib import Path
 import torch
 
 
-def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) -> Path:
+def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0,
+             system: str = "cartpole") -> Path:
     from stable_baselines3 import PPO
 
     from plants.batch_env import BatchedTask
@@ -24,7 +26,7 @@ def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) ->
     from training.config import TrainConfig
 
     torch.manual_seed(seed)
-    env = BatchedVecEnv(BatchedTask(get_system("cartpole"), 8, augmentation_group=group))
+    env = BatchedVecEnv(BatchedTask(get_system(system), 8, augmentation_group=group))
     model = PPO("MlpPolicy", env, seed=seed, device="cpu", n_steps=16,
                 policy_kwargs=dict(net_arch=dict(pi=list(hidden), vf=[64, 64]),
                                    activation_fn=torch.nn.ELU))
@@ -36,9 +38,10 @@ def make_run(run_dir: Path, hidden=(14,), group: str = "both", seed: int = 0) ->
                 m.bias.copy_(torch.randn(m.bias.shape, generator=gen) * 0.3)
     run_dir.mkdir(parents=True, exist_ok=True)
     model.save(run_dir / "model.zip")
-    save_actor(run_dir / "actor.pt", actor_from_sb3(model.policy), system="cartpole",
+    save_actor(run_dir / "actor.pt", actor_from_sb3(model.policy), system=system,
                augmentation_group=group, activation="elu", log_std=model.policy.log_std)
-    cfg = TrainConfig(name=run_dir.name, runs_dir=run_dir.parent, augmentation_group=group,
+    cfg = TrainConfig(name=run_dir.name, runs_dir=run_dir.parent, system=system,
+                      augmentation_group=group,
                       actor_hidden=tuple(hidden), critic_hidden=(64, 64), activation="elu",
                       seed=seed, progress=False, tensorboard=False)
     (run_dir / "config.json").write_text(cfg.to_json())
