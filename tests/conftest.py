@@ -20,6 +20,25 @@ E2E_MAX_ENV_STEPS = 12_000_000
 """budget of the end-to-end run: about 5x what the 2x64 actor needed"""
 
 
+E2E_FIXTURES = {"e2e_result", "e2e_run_dir", "sil_run_dir"}
+"""a test that asks for one of these (directly or through another fixture) trains or flies the
+end-to-end policy"""
+SLOW_FIXTURES = {"exported"}
+"""the fixture run exported with its ARM cost report (builds and emulation: half a minute)"""
+
+
+def pytest_collection_modifyitems(items):
+    """Mark e2e every test that needs the end-to-end run and slow every test that needs the
+    cost-report export, so that make test-fast (``-m "not slow and not e2e"``) never trains
+    or builds for ARM, whoever writes the next such test."""
+    for item in items:
+        used = set(getattr(item, "fixturenames", ()))
+        if E2E_FIXTURES & used:
+            item.add_marker(pytest.mark.e2e)
+        if SLOW_FIXTURES & used:
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture(scope="session")
 def e2e_result(tmp_path_factory) -> RunResult:
     cfg = TrainConfig(**{**PRESETS["train-min"], "actor_hidden": E2E_ACTOR}, preset="train-min",

@@ -20,13 +20,13 @@ from stable_baselines3.common.logger import configure
 from common.actor_file import activations, save_actor
 from common.atomic import atomic_path, atomic_write
 from common.cli import UserError
-from plants.batch_env import BatchedTask
+from plants.batch_env import BatchedTask, make_task
 from plants.system import TaskParams
 from plants.systems import get_system
 from plants.vec_env import BatchedVecEnv
 from training.actor import actor_from_sb3
 from training.checkpoint import (CHECKPOINT_ATTR, METRIC_FIELDS, checkpoint_state,
-                                 truncate_metrics)
+                                 metric_fields, truncate_metrics)
 from training.config import TrainConfig
 from training.evaluate import EvalResult, evaluate_policy, mlp_policy
 from training.ppo import AdaptivePPO
@@ -72,7 +72,7 @@ class Trainer:
     # -- set-up ------------------------------------------------------------------------------
     def _make_env(self) -> tuple[BatchedTask, BatchedVecEnv]:
         cfg = self.cfg
-        task = BatchedTask(self.system, cfg.n_envs, cfg.augmentation_group, self.episode_steps,
+        task = make_task(self.system, cfg.n_envs, cfg.augmentation_group, self.episode_steps,
                            self.task_params, seed=cfg.seed, nthread=cfg.sim_threads)
         return task, BatchedVecEnv(task, cfg.reward_scale)
 
@@ -241,7 +241,9 @@ class _MetricsCallback(BaseCallback):
         path = trainer.run_dir / "metrics.csv"
         new = not path.exists()
         self.csv_file = open(path, "a", newline="")
-        self.writer = csv.DictWriter(self.csv_file, fieldnames=METRIC_FIELDS)
+        self.headline = trainer.system.success_metrics[0]
+        self.writer = csv.DictWriter(self.csv_file,
+                                     fieldnames=metric_fields(trainer.system.success_metrics))
         if new:
             self.writer.writeheader()
         self.bar = None
@@ -278,7 +280,7 @@ class _MetricsCallback(BaseCallback):
             row.update({f"eval_{k}": v for k, v in res.rates.items()})
             row["eval_terminated"] = res.terminated / res.episodes
             row["eval_episodes"] = res.episodes
-            self.logger.record("eval/pole_stable", res.success)
+            self.logger.record(f"eval/{self.headline}", res.success)
             if target is not None and res.success >= target:
                 if self.trainer.steps_to_target is None:
                     self.trainer.steps_to_target = int(self.model.num_timesteps)
@@ -288,7 +290,7 @@ class _MetricsCallback(BaseCallback):
             if row[k] != "":
                 self.logger.record(f"rollout/{k}", row[k])
         if stats.episodes:
-            self.logger.record("rollout/pole_stable", rates["pole_stable"])
+            self.logger.record(f"rollout/{self.headline}", rates[self.headline])
         self.writer.writerow(row)
         self.csv_file.flush()
         if self.bar is not None:
@@ -300,7 +302,7 @@ class _MetricsCallback(BaseCallback):
                 self.bar.n = round(ev.success * 100, 1)
             self.bar.set_postfix_str(
                 f"it {self.iteration} {steps / 1e6:.2f}M/{self.cfg.max_env_steps / 1e6:g}M steps "
-                f"train {rates.get('pole_stable', 0) * 100:.0f}%"
+                f"train {rates.get(self.headline, 0) * 100:.0f}%"
                 + (f" eval {ev.success * 100:.1f}%" if ev else ""))
         if self.iteration % self.cfg.checkpoint_every == 0:
             self.trainer.save_checkpoint(self.model, self.wall_s())
