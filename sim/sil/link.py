@@ -90,9 +90,13 @@ class FirmwareProcess:
         self.stderr.seek(0)
         return self.stderr.read()
 
-    def exit_note(self) -> str:
-        """'' while it runs, else how it ended (for an error message)."""
-        rc = self.proc.poll()
+    def exit_note(self, wait_s: float = 0.0) -> str:
+        """'' while it runs, else how it ended (for an error message). ``wait_s``: how long to
+        give a process that may be dying (its socket can close before the kernel reaps it)."""
+        try:
+            rc = self.proc.wait(wait_s) if wait_s > 0 else self.proc.poll()
+        except subprocess.TimeoutExpired:
+            rc = None
         if rc is None:
             return ""
         how = f"killed by signal {-rc}" if rc < 0 else f"exited with status {rc}"

@@ -88,7 +88,9 @@ class FirmwareTier:
         try:
             return call(*args, **kwargs)
         except SilError as exc:
-            note = self.process.exit_note() if self.process is not None else ""
+            # a link that broke may be a firmware that is dying: give the kernel a moment
+            wait_s = 2.0 if isinstance(exc, LinkDown) else 0.0
+            note = self.process.exit_note(wait_s) if self.process is not None else ""
             if note:
                 raise LinkDown(f"{note}: {exc}") from None
             raise
