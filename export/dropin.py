@@ -15,7 +15,10 @@ from export.network import Network
 FAST_MATH_RE = "-ffast-math|-Ofast|-funsafe-math-optimizations|-ffinite-math-only"
 
 
-def cmake_lists(p: str, uses_libm: bool, banner: cgen.Banner) -> str:
+def cmake_lists(p: str, uses_libm: bool, banner: cgen.Banner,
+                sources: list[str] | None = None) -> str:
+    """``sources``: the .c files of the library (default ``<p>.c``; a system with its own
+    controller adds the controller's and the chaining step's)."""
     text = banner.text("CMakeLists.txt").replace("/*\n", "").replace(" */\n", "")
     comment = "".join(f"#{line[2:]}\n" for line in text.splitlines())
     libm = f"target_link_libraries({p} PUBLIC m)\n" if uses_libm else ""
@@ -33,7 +36,7 @@ foreach(flags IN ITEMS CMAKE_C_FLAGS CMAKE_C_FLAGS_RELEASE CMAKE_C_FLAGS_RELWITH
   endif()
 endforeach()
 
-add_library({p} STATIC {p}.c)
+add_library({p} STATIC {" ".join(sources or [f"{p}.c"])})
 target_include_directories({p} PUBLIC ${{CMAKE_CURRENT_SOURCE_DIR}})
 set_target_properties({p} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
 # Contracting a*b+c into one fused multiply-add changes the last bits: the self-test tolerance

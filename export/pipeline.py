@@ -85,6 +85,11 @@ def make_vectors(network: Network, full: cgen.FullPolicy | None, seed: int = 0) 
     return cgen.Vectors(x, y, state, prev, command.numpy().astype(np.float32))
 
 
+def _banner(source: Source) -> cgen.Banner:
+    return cgen.Banner(source.name, source.checkpoint.name, source.checkpoint_sha256,
+                       tuple(sorted(source.extra_files.items())))
+
+
 def render(source: Source, full: cgen.FullPolicy | None, options: cgen.Options
            ) -> tuple[dict[str, str], dict[str, int]]:
     """All generated text files by name, and the augmentation's math calls per step."""
@@ -93,8 +98,7 @@ def render(source: Source, full: cgen.FullPolicy | None, options: cgen.Options
         raise ExportError(f"{source.checkpoint}: the network takes {net.n_in} inputs but the "
                           f"{full.system.name} observation with augmentation group "
                           f"{full.augmentation_group!r} has {full.n_in}")
-    banner = cgen.Banner(source.name, source.checkpoint.name, source.checkpoint_sha256,
-                         tuple(sorted(source.extra_files.items())))
+    banner = _banner(source)
     vec = make_vectors(net, full)
     p = options.prefix
     c_text, calls = cgen.source(net, full, vec, banner, options)
@@ -175,6 +179,9 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     files, calls = render(source, full, options)
     if ctl:  # the system's controller around the bare network
         files.update(controlled.files(ctl[0], ctl[1], source.network, options.prefix))
+        files["CMakeLists.txt"] = dropin.cmake_lists(  # its sources in the library too
+            options.prefix, "#include <math.h>" in "".join(files.values()),
+            _banner(source), sorted(n for n in files if n.endswith(".c")))
     try:
         out_dir.parent.mkdir(parents=True, exist_ok=True)
         remove_stale(out_dir.parent, f".{out_dir.name}")

@@ -58,3 +58,25 @@ def test_fast_math_fails_at_compile_time(export_dir, tmp_path):
     cc = subprocess.run(["cc", "-std=c99", "-O2", "-ffast-math", "-c", "policy.c", "-o",
                          str(tmp_path / "p.o")], cwd=export_dir, capture_output=True, text=True)
     assert cc.returncode != 0 and "needs IEEE float semantics" in cc.stderr
+
+
+def test_controlled_system_library_builds(tmp_path):
+    """A system with its own controller (the quadruped): its controller and chaining step are
+    sources of the same library, which builds and self-tests."""
+    import torch
+    from torch import nn
+
+    from export.pipeline import export
+    from export.sources import load_torch_module
+
+    torch.manual_seed(0)
+    torch.save(nn.Sequential(nn.Linear(85, 16), nn.ELU(), nn.Linear(16, 12)), tmp_path / "q.pt")
+    out = export(load_torch_module(tmp_path / "q.pt"), tmp_path / "q", cost=False,
+                 system="quadruped", augmentation_group="none").out_dir
+    assert "policy.c policy_ctl.c policy_step.c" in (out / "CMakeLists.txt").read_text()
+    assert _cmake(tmp_path / "b", out, "-DCMAKE_C_FLAGS=-Wall -Wextra -Werror").returncode == 0
+    res = _build(tmp_path / "b")
+    assert res.returncode == 0, res.stdout + res.stderr
+    run = subprocess.run([str(tmp_path / "b" / "boot_check")], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 0, run.stdout
