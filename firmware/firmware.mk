@@ -55,7 +55,7 @@ firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405) and report flash,
 	$(PY) -m firmware.m4_report $(FW_OUT)/m4 --stack-limit $(M4_STACK_LIMIT) \
 		--json $(FW_OUT)/m4/report.json
 
-fuzz: ## fuzz the frame decoder, slcan parser and state machine (libFuzzer, ASan, UBSan): FUZZ_SECONDS=60
+fuzz: ## fuzz the frame decoder, slcan parser, state machine and MIT actuator codec (libFuzzer, ASan, UBSan): FUZZ_SECONDS=60 each
 	@mkdir -p $(FUZZ_OUT)/corpus
 	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/gen -Ifirmware/ports/host \
 		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c firmware/core/fw_core.c firmware/gen/tpcan.c \
@@ -63,6 +63,10 @@ fuzz: ## fuzz the frame decoder, slcan parser and state machine (libFuzzer, ASan
 		$(FW_STUB_POLICY)/policy.c -lm -o $(FUZZ_OUT)/fuzz_core
 	$(FUZZ_OUT)/fuzz_core -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/ $(FUZZ_OUT)/corpus firmware/fuzz/seeds
+	@mkdir -p $(FUZZ_OUT)/corpus-mit
+	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/protocols firmware/fuzz/fuzz_mit.c -lm -o $(FUZZ_OUT)/fuzz_mit
+	$(FUZZ_OUT)/fuzz_mit -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
+		-artifact_prefix=$(FUZZ_OUT)/mit- $(FUZZ_OUT)/corpus-mit
 
 sil: firmware ## fly RUN's policy in MuJoCo in lockstep: torch, in-process C, firmware over CAN (SIL_EPISODES=20, SIL_ARGS=--realtime)
 	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --firmware $(FW_OUT)/host/firmware \

@@ -1,5 +1,6 @@
 """A bounded coverage-guided fuzz run (libFuzzer with ASan and UBSan) of the frame decoder, the
-slcan parser and the state machine, whose invariants are in firmware/fuzz/fuzz_core.c."""
+slcan parser and the state machine (invariants in firmware/fuzz/fuzz_core.c), then of the MIT
+actuator protocol codec (firmware/fuzz/fuzz_mit.c)."""
 from __future__ import annotations
 
 import re
@@ -26,6 +27,6 @@ def test_fuzz_finds_nothing(fw_build):
     if "cannot find" in log and "libclang_rt.fuzzer" in log:
         pytest.skip("libFuzzer runtime missing (Debian: libclang-rt-14-dev)")
     assert proc.returncode == 0, log[-3000:]
-    runs = int(re.search(r"stat::number_of_executed_units: (\d+)", log).group(1))
-    assert runs > 1000, log[-2000:]
-    assert not list((fw_build / "fuzz/fuzz").glob("crash-*"))
+    runs = [int(n) for n in re.findall(r"stat::number_of_executed_units: (\d+)", log)]
+    assert len(runs) == 2 and min(runs) > 1000, log[-2000:]  # both targets ran
+    assert not list((fw_build / "fuzz/fuzz").glob("*crash-*"))
