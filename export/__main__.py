@@ -2,12 +2,15 @@
 
     python -m export runs/<name> [--out DIR]
     python -m export --torch-module FILE --out DIR        (a torch.save'd nn.Sequential)
-    python -m export --sb3-zip FILE --out DIR             (an SB3 PPO/A2C MlpPolicy zip)
-    python -m export --rsl-rl FILE --out DIR              (an rsl_rl checkpoint or actor state dict)
+    python -m export --torchscript FILE --out DIR         (a torch.jit.save'd MLP)
+    python -m export --sb3-zip FILE [--vec-normalize PKL] --out DIR
+                                                          (an SB3 PPO/A2C/SAC/TD3 MlpPolicy zip)
+    python -m export --rsl-rl FILE --out DIR              (an rsl_rl 1.x-5.x checkpoint)
 
 A foreign actor is exported as a bare network (``policy_infer`` and the self-test); with
 ``--system cartpole --augmentation-group both`` the full policy (``policy_step``) is generated
-too. Errors are one line on stderr and exit status 2; no partial output is left behind.
+too. Errors are one line on stderr and exit status 2 (``--debug`` shows the traceback); no
+partial output is left behind.
 """
 from __future__ import annotations
 
@@ -16,10 +19,13 @@ import json
 import sys
 from pathlib import Path
 
-from export import cgen
-from export.network import ExportError
+from common import cli
+from common.actor_file import MAX_WIDTH
+from export.errors import ExportError
+from export.names import check_prefix
 
 DEFAULT_ROOT = Path("build/export")
+PROG = "export"
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -27,8 +33,13 @@ def parse(argv: list[str]) -> argparse.Namespace:
     src = ap.add_mutually_exclusive_group()
     ap.add_argument("run", nargs="?", type=Path, help="run directory (runs/<name>)")
     src.add_argument("--torch-module", type=Path, help="torch.save(nn.Sequential) file")
-    src.add_argument("--sb3-zip", type=Path, help="stable-baselines3 PPO/A2C .zip")
-    src.add_argument("--rsl-rl", type=Path, help="rsl_rl checkpoint (model_state_dict) or actor state dict")
+    src.add_argument("--torchscript", type=Path, help="TorchScript module (torch.jit.save)")
+    src.add_argument("--sb3-zip", type=Path, help="stable-baselines3 PPO/A2C/SAC/TD3 .zip")
+    src.add_argument("--rsl-rl", type=Path,
+                     help="rsl_rl checkpoint (1.x-5.x), actor state dict or its TorchScript export")
+    ap.add_argument("--vec-normalize", type=Path,
+                    help="with --sb3-zip: the VecNormalize.save file of the training run "
+                         "(observation statistics folded into the C)")
     ap.add_argument("--out", type=Path, help="output directory (default build/export/<name>)")
     ap.add_argument("--prefix", default="policy", help="C identifier prefix (default policy)")
     ap.add_argument("--math", choices=("fast", "libm"), default="fast",
@@ -41,47 +52,60 @@ def parse(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("--activation", choices=("elu", "relu", "tanh"),
                     help="hidden activation of an --sb3-zip / --rsl-rl actor when the file does "
                          "not say (rsl_rl default elu, SB3 default tanh)")
+    ap.add_argument("--max-width", type=int, default=MAX_WIDTH,
+                    help=f"refuse a network with a layer wider than this (default {MAX_WIDTH}): "
+                         "generating and emulating grows with the square of the width")
     ap.add_argument("--no-cost", action="store_true", help="skip the ARM builds and emulation")
     ap.add_argument("--quiet", action="store_true", help="do not print the report table")
+    ap.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)
     args = ap.parse_args(argv)
-    foreign = [a for a in (args.torch_module, args.sb3_zip, args.rsl_rl) if a is not None]
+    foreign = [a for a in (args.torch_module, args.torchscript, args.sb3_zip, args.rsl_rl)
+               if a is not None]
     if (args.run is None) == (not foreign):
-        ap.error("give exactly one of RUN_DIR, --torch-module, --sb3-zip, --rsl-rl")
+        ap.error("give exactly one of RUN_DIR, --torch-module, --torchscript, --sb3-zip, --rsl-rl")
     if foreign and args.out is None:
-        ap.error("--out is required for --torch-module / --sb3-zip / --rsl-rl")
+        ap.error("--out is required for --torch-module / --torchscript / --sb3-zip / --rsl-rl")
+    if args.vec_normalize is not None and args.sb3_zip is None:
+        ap.error("--vec-normalize goes with --sb3-zip")
+    if args.max_width < 1:
+        ap.error("--max-width must be >= 1")
     return args
 
 
 def load(args):
     from export import sources
 
+    w = args.max_width
     if args.run is not None:
-        return sources.load_run(args.run)
+        return sources.load_run(args.run, max_width=w)
     if args.torch_module is not None:
-        return sources.load_torch_module(args.torch_module)
+        return sources.load_torch_module(args.torch_module, max_width=w)
+    if args.torchscript is not None:
+        return sources.load_torchscript(args.torchscript, max_width=w)
     if args.sb3_zip is not None:
-        return sources.load_sb3_zip(args.sb3_zip, activation=args.activation)
-    return sources.load_rsl_rl(args.rsl_rl, activation=args.activation or "elu")
+        return sources.load_sb3_zip(args.sb3_zip, activation=args.activation,
+                                    vec_normalize=args.vec_normalize, max_width=w)
+    return sources.load_rsl_rl(args.rsl_rl, activation=args.activation or "elu", max_width=w)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parse(sys.argv[1:] if argv is None else argv)
-    try:
-        from export.pipeline import export
+def _main(argv: list[str]) -> int:
+    args = parse(argv)
+    check_prefix(args.prefix)  # before anything heavy is even imported
+    if (args.system is None) != (args.augmentation_group is None) and args.run is None:
+        raise ExportError("--system and --augmentation-group go together")
+    from export import cgen
+    from export.pipeline import check_destination, export
 
-        source = load(args)
-        if (args.system is None) != (args.augmentation_group is None) and args.run is None:
-            raise ExportError("--system and --augmentation-group go together")
-        if args.scale_reading is not None and args.system is None:
-            raise ExportError("--scale-reading goes with --system and --augmentation-group "
-                              "(a run's reading is in its actor file)")
-        out = args.out or DEFAULT_ROOT / source.name
-        result = export(source, out, cgen.Options(prefix=args.prefix, math=args.math),
-                        system=args.system, augmentation_group=args.augmentation_group,
-                        cost=not args.no_cost, scale_reading=args.scale_reading)
-    except ExportError as exc:
-        print(f"export: error: {exc}", file=sys.stderr)
-        return 2
+    if args.out is not None:
+        check_destination(args.out)
+    if args.scale_reading is not None and args.system is None:
+        raise ExportError("--scale-reading goes with --system and --augmentation-group "
+                          "(a run's reading is in its actor file)")
+    source = load(args)
+    out = args.out or DEFAULT_ROOT / source.name
+    result = export(source, out, cgen.Options(prefix=args.prefix, math=args.math),
+                    system=args.system, augmentation_group=args.augmentation_group,
+                    cost=not args.no_cost, scale_reading=args.scale_reading)
     if not args.quiet:
         report = result.out_dir / "report.md"
         if report.is_file():
@@ -89,6 +113,10 @@ def main(argv: list[str] | None = None) -> int:
         manifest = json.loads((result.out_dir / "export.json").read_text())
         print(f"exported {manifest['name']} -> {result.out_dir}/")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return cli.run(PROG, _main, argv)
 
 
 if __name__ == "__main__":

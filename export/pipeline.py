@@ -1,22 +1,25 @@
 """One export: Source -> generated files in a fresh directory, renamed into place at the end.
 
 Nothing is left behind on failure: the files are written into a temporary directory beside
-the destination, and only a complete export replaces the destination (``os.replace``).
+the destination, and only a complete export replaces the destination: the old one is renamed
+aside, the new one renamed into place, the old one removed. Temporaries of a killed export
+(named with its pid) are removed by the next export to the same destination.
 """
 from __future__ import annotations
 
 import json
 import os
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from export import __version__, cgen, eigen
+from common.atomic import remove_stale, temp_name
+from export import __version__, cgen, controlled, dropin, eigen, fastmath
 from export.deployable import DeployablePolicy
+from export.names import check_prefix  # noqa: F401  (the export checks it; __main__ first)
 from export.network import ExportError, Network
 from export.sources import Source
 from plants.system import System
@@ -84,6 +87,11 @@ def make_vectors(network: Network, full: cgen.FullPolicy | None, seed: int = 0) 
     return cgen.Vectors(x, y, state, prev, command.numpy().astype(np.float32))
 
 
+def _banner(source: Source) -> cgen.Banner:
+    return cgen.Banner(source.name, source.checkpoint.name, source.checkpoint_sha256,
+                       tuple(sorted(source.extra_files.items())))
+
+
 def render(source: Source, full: cgen.FullPolicy | None, options: cgen.Options
            ) -> tuple[dict[str, str], dict[str, int]]:
     """All generated text files by name, and the augmentation's math calls per step."""
@@ -92,14 +100,16 @@ def render(source: Source, full: cgen.FullPolicy | None, options: cgen.Options
         raise ExportError(f"{source.checkpoint}: the network takes {net.n_in} inputs but the "
                           f"{full.system.name} observation with augmentation group "
                           f"{full.augmentation_group!r} has {full.n_in}")
-    banner = cgen.Banner(source.name, source.checkpoint.name, source.checkpoint_sha256,
-                         tuple(sorted(source.extra_files.items())))
+    banner = _banner(source)
     vec = make_vectors(net, full)
     p = options.prefix
     c_text, calls = cgen.source(net, full, vec, banner, options)
     files = {f"{p}.h": cgen.header(net, full, banner, options), f"{p}.c": c_text,
              f"{p}_vectors.h": cgen.vectors_header(vec, full, banner, options),
-             f"{p}_eigen.hpp": eigen.header(net, full, vec, banner, options)}
+             f"{p}_eigen.hpp": eigen.header(net, full, vec, banner, options),
+             fastmath.RUNTIME_NAME: fastmath.runtime_text(),
+             "CMakeLists.txt": dropin.cmake_lists(p, cgen._uses_libm(c_text, options.math), banner),
+             "README.md": dropin.readme(net, full, options, banner)}
     return files, calls
 
 
@@ -113,10 +123,50 @@ def full_policy(source: Source, system: str | None, group: str | None,
     if system is None:
         return None
     sysdef = get_system(system, scale_reading)
+    if sysdef.task_class is not None:  # its observation is not "state, previous action, scaled"
+        raise ExportError(f"{system}: its controller ({sysdef.task_class.__name__}) has no C "
+                          "rendering (System.controller_c)")
     if group not in sysdef.augmentation_groups:
         raise ExportError(f"unknown augmentation group {group!r} for {system}; choose one of "
                           f"{sorted(sysdef.augmentation_groups)}")
     return cgen.FullPolicy(sysdef, group)
+
+
+def size_guard(source: Source, cost: bool) -> None:
+    """Refuse (with the cost report) or warn (without it) before any work when the weights
+    alone do not fit a target part's flash: the cost builds would fail to link after minutes
+    of rendering and compiling, and the C would not fit the part."""
+    import sys
+
+    from export.target import TARGETS
+
+    net = source.network
+    need = 4 * (net.n_params + net.n_stage_params)
+    over = [f"{t.name} ({t.part}: {t.flash_bytes:,} B)" for t in TARGETS.values()
+            if need > t.flash_bytes]
+    if not over:
+        return
+    msg = (f"{source.checkpoint}: the weights alone need {need:,} B of flash "
+           f"({net.n_params:,} float32 parameters), more than {', '.join(over)}")
+    if cost:
+        raise ExportError(msg + "; export with --no-cost for a larger part")
+    print(f"export: warning: {msg}", file=sys.stderr)
+
+
+def controlled_system(source: Source, system: str | None, group: str | None
+                      ) -> tuple[System, str] | None:
+    """(system, group) when the system brings its own controller's C (``export.controlled``)."""
+    system = system or source.system
+    group = group or source.augmentation_group
+    if system is None:
+        return None
+    sysdef = get_system(system)
+    if sysdef.controller_c is None:
+        return None
+    if group not in sysdef.augmentation_groups:
+        raise ExportError(f"unknown augmentation group {group!r} for {system}; choose one of "
+                          f"{sorted(sysdef.augmentation_groups)}")
+    return sysdef, group
 
 
 def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options(),
@@ -125,33 +175,86 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     """Generate everything for ``source`` into ``out_dir`` (replaced only when complete)."""
     from export import report
 
-    if not options.prefix.isidentifier() or not options.prefix.islower():
-        raise ExportError(f"prefix {options.prefix!r} must be a lower-case C identifier")
-    full = full_policy(source, system, augmentation_group, scale_reading)
-    files, calls = render(source, full, options)
+    check_prefix(options.prefix)
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    check_destination(out_dir)
+    ctl = controlled_system(source, system, augmentation_group)
+    full = None if ctl else full_policy(source, system, augmentation_group, scale_reading)
+    size_guard(source, cost)
+    files, calls = render(source, full, options)
+    if ctl:  # the system's controller around the bare network
+        files.update(controlled.files(ctl[0], ctl[1], source.network, options.prefix))
+        files["CMakeLists.txt"] = dropin.cmake_lists(  # its sources in the library too
+            options.prefix, "#include <math.h>" in "".join(files.values()),
+            _banner(source), sorted(n for n in files if n.endswith(".c")))
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale(out_dir.parent, f".{out_dir.name}")
+        tmp = out_dir.parent / temp_name(f".{out_dir.name}")
+        tmp.mkdir(mode=0o777)  # the umask decides, as for any folder the user makes
+    except OSError as exc:
+        raise ExportError(f"{out_dir}: cannot create the output folder ({exc.strerror})") from None
     try:
         for name, text in files.items():
             (tmp / name).write_text(text)
         manifest = {"generator": f"tinypolicy export {__version__}", "name": source.name,
                     "prefix": options.prefix, "math": options.math, "kind": source.kind,
-                    "full_policy": full is not None,
-                    "system": full.system.name if full else None,
-                    "augmentation_group": full.augmentation_group if full else None,
+                    "full_policy": full is not None,  # policy_step in policy.h
+                    "controller": ctl is not None,  # the system's controller: policy_step.h
+                    "system": full.system.name if full else (ctl[0].name if ctl else None),
+                    "augmentation_group": (full.augmentation_group if full else
+                                           (ctl[1] if ctl else None)),
                     "scale_reading": (scale_reading or source.scale_reading or "spec") if full else None,
                     "sizes": source.network.sizes,
+                    "input_stage": getattr(source.network.input_stage, "what", None),
+                    "output_stage": getattr(source.network.output_stage, "what", None),
                     "checkpoint": source.checkpoint.name,
-                    "checkpoint_sha256": source.checkpoint_sha256}
+                    "checkpoint_sha256": source.checkpoint_sha256,
+                    # which run and actor this is, so that the SIL can refuse a foreign export
+                    "run": source.name if source.kind == "run" else None,
+                    "actor_sha256": source.extra_files.get("actor.pt")}
         (tmp / "export.json").write_text(json.dumps(manifest, indent=2) + "\n")
         result = Exported(tmp, source, full, options, calls)
         if cost:
             report.write(result)
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        os.replace(tmp, out_dir)
-    except BaseException:
+        _replace_dir(tmp, out_dir)
+    except OSError as exc:
+        raise ExportError(f"{out_dir}: cannot write the export ({exc.strerror or exc})") from None
+    finally:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return Exported(out_dir, source, full, options, calls)
+
+
+def check_destination(out_dir: Path) -> None:
+    """Refuse a destination that is not a folder, or a folder that is not an earlier export
+    (replacing it would delete the user's files)."""
+    if out_dir.is_symlink():
+        raise ExportError(f"{out_dir}: is a symlink; give the folder it points to")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ExportError(f"{out_dir}: exists and is not a folder")
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / "export.json").is_file():
+        raise ExportError(f"{out_dir}: a folder that is not an export (no export.json); "
+                          f"refusing to replace it, choose another --out")
+    for parent in out_dir.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ExportError(f"{out_dir}: {parent} is not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise ExportError(f"{out_dir}: {parent} is not writable")
+            break
+
+
+def _replace_dir(new: Path, dest: Path) -> None:
+    """``new`` becomes ``dest``; an old ``dest`` is moved aside first, removed last."""
+    old = None
+    if dest.exists():
+        old = dest.parent / temp_name(f".{dest.name}")
+        os.replace(dest, old)
+    try:
+        os.replace(new, dest)
+    except OSError:
+        if old is not None:
+            os.replace(old, dest)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)

@@ -18,10 +18,16 @@ import sympy
 from export.deployable import DeployablePolicy, rollout_states
 from export.emulate import SCRATCH, Machine
 from export.network import Network
-from export.target import OPT, TARGETS, build, cycle_estimate, disassembly, section_sizes, stack_bound
+from export.target import (OPT, TARGETS, build, cycle_estimate_blocks, library_stack_bound,
+                           section_sizes)
 
 N_STATES = 32
 """seeded initial-range states per target for the instruction count"""
+EMULATION_BUDGET = 20_000_000
+"""executed instructions per target for the per-step figures: a network whose step costs more
+than budget / (32 + 64) is measured on fewer inputs (at least MIN_INPUTS of each kind), so that
+a large soft-float network is not minutes of emulation; the report states the counts"""
+MIN_INPUTS = 4
 N_ROLLOUT = 64
 """plus this many states (with their previous actions) from rollouts under the policy itself:
 trained weights put many ELU units on the negative, expensive, branch in the states a running
@@ -42,7 +48,13 @@ def network_counts(net: Network) -> dict:
     # ELU: exp and one subtraction per unit (worst case: every unit negative); ReLU one compare;
     # tanh: exp plus three operations.
     act_flops = 2 * units["elu"] + units["relu"] + 4 * units["tanh"]
+    # input stage: subtract, multiply (+ 2 compares with a clip); output stage: multiply-add
+    # when it rescales, 2 compares
+    st_in, st_out = net.input_stage, net.output_stage
+    stage_flops = ((2 + (2 if st_in.clip is not None else 0)) * net.n_in if st_in else 0) + \
+        ((2 * st_out.affine + 2) * net.n_out if st_out else 0)
     return {"params": net.n_params, "network_computations": nc, "macs": macs,
+            "stage_flops": stage_flops,
             "network_flops": 2 * macs, "activation_flops": act_flops,
             "exp_calls": units["elu"] + units["tanh"], "units": units}
 
@@ -117,39 +129,46 @@ def target_costs(result, workdir: Path) -> dict:
         with_test = {k: boot[k] - empty[k] for k in boot}
         entry = f"{p}_step" if full else f"{p}_infer"
         m = Machine(b.boot_elf, target)
-        dis = disassembly(b.boot_elf)
         ctx, arg, res = SCRATCH, SCRATCH + 0x100, SCRATCH + 0x200
         counts, cycles, stack, outputs = [], [], [], []
         if full:
             m.call(f"{p}_init", ctx)
-        for x in inputs:
+        n_use = len(inputs)
+        for x in inputs[:n_use]:
             m.write_floats(arg, x)
             call = m.call(entry, ctx, arg, res) if full else m.call(entry, arg, res)
+            if not counts:  # a large network: fewer inputs (the report says how many)
+                n_use = int(np.clip(EMULATION_BUDGET // max(1, call.instructions), MIN_INPUTS,
+                                    len(inputs)))
             counts.append(call.instructions)
-            cycles.append(cycle_estimate(call.trace, dis, target))
+            cycles.append(cycle_estimate_blocks(call.blocks, m.table, target))
             stack.append(call.stack_bytes)
             outputs.append(m.read_floats(res, result.source.network.n_out))
+            if len(counts) >= n_use:
+                break
+        used = inputs[:len(counts)]
         rcounts, routs = [], []
-        for x, prev in zip(*rollout) if rollout is not None else ():
+        n_roll = int(np.clip(EMULATION_BUDGET // max(1, counts[0]), MIN_INPUTS, N_ROLLOUT))
+        for x, prev in list(zip(*rollout))[:n_roll] if rollout is not None else ():
             m.write_floats(ctx, prev)  # the context holds the previous action
             m.write_floats(arg, x)
             call = m.call(entry, ctx, arg, res)
             rcounts.append(call.instructions)
-            cycles.append(cycle_estimate(call.trace, dis, target))
+            cycles.append(cycle_estimate_blocks(call.blocks, m.table, target))
             stack.append(call.stack_bytes)
             routs.append(m.read_floats(res, result.source.network.n_out))
         st = m.call(f"{p}_self_test")
         portable = None
-        if target.hard_float:  # the same code in plain C: no VLDM, no asm (fastmath.py)
+        if target.hard_float:  # the same code in plain C: no VLDM, no asm (the runtime's TP_NO_VLDM)
             pb = build(result.out_dir, workdir / f"{name}-no-vldm", target, p, full,
-                       (f"{p.upper()}_NO_VLDM",))
+                       ("TP_NO_VLDM",))
             pm = Machine(pb.elf, target)
             pcounts, same = [], True
             if full:
                 pm.call(f"{p}_init", ctx)
-            runs = [(x, None, y) for x, y in zip(inputs, outputs)]
+            runs = [(x, None, y) for x, y in zip(used, outputs)]
             if rollout is not None:
-                runs += list(zip(*rollout, routs))
+                runs += list(zip(*rollout, routs))  # zip stops at the emulated ones
             for x, prev, y in runs:
                 if prev is not None:
                     pm.write_floats(ctx, prev)
@@ -158,7 +177,7 @@ def target_costs(result, workdir: Path) -> dict:
                 pcounts.append(call.instructions)
                 got = pm.read_floats(res, result.source.network.n_out)
                 same = same and bool(np.array_equal(got.view(np.uint32), y.view(np.uint32)))
-            portable = {"define": f"{p.upper()}_NO_VLDM", "min": int(min(pcounts)),
+            portable = {"define": "TP_NO_VLDM", "min": int(min(pcounts)),
                         "mean": float(np.mean(pcounts)), "max": int(max(pcounts)),
                         "bit_identical_outputs": same}
         out[name] = {
@@ -171,13 +190,13 @@ def target_costs(result, workdir: Path) -> dict:
             "policy_object": section_sizes(b.obj),
             "minimal_image": {**boot, "flash": boot["text"] + boot["data"]},
             "empty_image": empty,
-            "stack_bound_bytes": stack_bound(b, entry),
+            "stack_bound_bytes": library_stack_bound(b, entry),
             "stack_measured_bytes": int(max(stack)),
             "instructions_per_step": {
-                "entry": entry, "inputs": len(inputs) + len(rcounts),
-                "states": (f"{len(inputs)} seeded initial-range states (stepped in sequence) + "
+                "entry": entry, "inputs": len(used) + len(rcounts),
+                "states": (f"{len(used)} seeded initial-range states (stepped in sequence) + "
                            f"{len(rcounts)} rollout states with their previous actions"
-                           if full else f"{len(inputs)} seeded inputs in [-2, 2]"),
+                           if full else f"{len(used)} seeded inputs in [-2, 2]"),
                 "first_input": counts[0], "min": int(min(counts + rcounts)),
                 "mean": float(np.mean(counts + rcounts)), "max": int(max(counts + rcounts)),
                 "initial_states": {"n": len(counts), "min": int(min(counts)),
@@ -207,20 +226,41 @@ def build_report(result, workdir: Path) -> dict:
         "system": result.full.system.name if result.full else None,
         "augmentation_group": result.full.augmentation_group if result.full else None,
         "sizes": net.sizes, "activations": [layer.activation for layer in net.layers],
-        **{k: counts[k] for k in ("params", "network_computations", "macs")},
+        **{k: counts[k] for k in ("params", "network_computations", "macs", "units")},
+        "stages": {"input": getattr(net.input_stage, "what", None),
+                   "output": getattr(net.output_stage, "what", None)},
         "flops": {"network": counts["network_flops"], "activations": counts["activation_flops"],
-                  "augmentation_and_io": aug["flops"],
-                  "total": counts["network_flops"] + counts["activation_flops"] + aug["flops"]},
+                  "augmentation_and_io": aug["flops"] + counts["stage_flops"],
+                  "total": counts["network_flops"] + counts["activation_flops"] + aug["flops"]
+                  + counts["stage_flops"]},
         "math_calls_per_step": {"sin": aug["sin"], "cos": aug["cos"],
                                 "exp": counts["exp_calls"] + aug["exp"]},
         "flops_detail": aug["detail"],
         "bytes": {"checkpoint": src.checkpoint_bytes, "checkpoint_file": src.checkpoint.name,
-                  "actor": src.actor_bytes, "c_weights": 4 * net.n_params},
+                  "actor": src.actor_bytes,
+                  "c_weights": 4 * (net.n_params + net.n_stage_params)},
         "checkpoint_sha256": src.checkpoint_sha256,
         "targets": target_costs(result, workdir),
     }
     report["input_vector"] = [n for n, _ in result.full.input_names()] if result.full else None
     return report
+
+
+def _exp_note(r: dict) -> str:
+    """What the exp count means for this network's activations (none: no note)."""
+    units = r.get("units") or {}
+    parts = ([f"one per ELU unit, worst case: all {units['elu']} negative"] if units.get("elu")
+             else []) + ([f"one per tanh unit ({units['tanh']})"] if units.get("tanh") else [])
+    return f" (exp: {'; '.join(parts)})" if parts else ""
+
+
+def _stack_row(t: dict) -> str:
+    sb = t["stack_bound_bytes"]
+    if sb["bytes"] is None:
+        return f"| stack, measured only ({sb['method']}) | {t['stack_measured_bytes']} B |"
+    lib = " incl. linked libgcc/libm routines" if sb.get("library_frames") else ""
+    return (f"| stack bound (-fstack-usage call graph{lib}) / measured | "
+            f"{sb['bytes']} B / {t['stack_measured_bytes']} B |")
 
 
 def markdown(r: dict) -> str:
@@ -236,8 +276,9 @@ def markdown(r: dict) -> str:
              f"{r['flops']['activations']} + {r['flops']['augmentation_and_io']} = "
              f"{r['flops']['total']} |",
              f"| sin / cos / exp per step | {r['math_calls_per_step']['sin']} / "
-             f"{r['math_calls_per_step']['cos']} / {r['math_calls_per_step']['exp']} "
-             f"(exp: worst case, every ELU unit negative) |",
+             f"{r['math_calls_per_step']['cos']} / {r['math_calls_per_step']['exp']}"
+             f"{_exp_note(r)} |",
+             *[f"| {k} stage (folded into the C) | {v} |" for k, v in r["stages"].items() if v],
              f"| checkpoint file ({r['bytes']['checkpoint_file']}) | {r['bytes']['checkpoint']} B |",
              f"| actor alone (state dict) | {r['bytes']['actor']} B |",
              f"| C weights | {r['bytes']['c_weights']} B |"]
@@ -250,8 +291,7 @@ def markdown(r: dict) -> str:
             f"{pm['bss']} B ({pm['flash']} B flash) |",
             f"| ... with the boot self-test and its vectors | {pt['flash']} B flash |",
             f"| minimal firmware image text / data / bss | {im['text']} / {im['data']} / {im['bss']} B |",
-            f"| stack bound (-fstack-usage call graph) / measured | "
-            f"{t['stack_bound_bytes']['bytes']} B / {t['stack_measured_bytes']} B |",
+            _stack_row(t),
             f"| executed instructions per step ({ips['entry']}, {ips['states']}) | "
             f"min {ips['min']}, mean {ips['mean']:.0f}, max {ips['max']} |",
             *([f"| ... initial / rollout states alone | max {ips['initial_states']['max']} / "

@@ -14,7 +14,9 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
+from export.cgen import c_files
 from export.network import ExportError
+from export.stack import external_calls, read_callgraph, worst_stack
 
 ARM_GCC = "arm-none-eabi-gcc"
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Wconversion",
@@ -29,15 +31,23 @@ class Target:
     unicorn_cpu: str
     """unicorn.arm_const CPU model used to run it"""
     hard_float: bool
+    part: str = ""
+    """the part whose flash the size guard and the linker script use"""
+    flash_bytes: int = 512 * 1024
 
 
 TARGETS = {
     "cortex-m4f": Target("cortex-m4f", ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16",
-                                        "-mfloat-abi=hard"), "UC_CPU_ARM_CORTEX_M4", True),
+                                        "-mfloat-abi=hard"), "UC_CPU_ARM_CORTEX_M4", True,
+                         "STM32F405RG", 1024 * 1024),
     "cortex-m0plus": Target("cortex-m0plus", ("-mcpu=cortex-m0plus", "-mthumb",
-                                              "-mfloat-abi=soft"), "UC_CPU_ARM_CORTEX_M0", False),
+                                              "-mfloat-abi=soft"), "UC_CPU_ARM_CORTEX_M0", False,
+                            "STM32G0B1RE", 512 * 1024),
 }
 OPT = "-O2"
+BUILD_TIMEOUT_S = 120
+"""a compiler or size run that takes longer is an error (it never does for the networks the
+size limit allows)"""
 
 LINKER_SCRIPT = """/* Minimal image: vector table + code + constants in flash, data and bss in RAM. */
 MEMORY
@@ -124,9 +134,11 @@ class Build:
 
 def _run(cmd: list[str], cwd: Path) -> str:
     try:
-        res = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=120)
+        res = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S)
     except FileNotFoundError:
         raise ExportError(f"{cmd[0]} not found: install the packages in .ci/apt-packages.txt") from None
+    except subprocess.TimeoutExpired:  # a capped build is a failure, not a slow success
+        raise ExportError(f"{' '.join(cmd[:2])}... did not finish within {BUILD_TIMEOUT_S} s") from None
     if res.returncode != 0:
         first = (res.stderr or res.stdout).strip().splitlines()
         raise ExportError(f"{' '.join(cmd[:2])}... failed: {first[0] if first else res.returncode}")
@@ -136,11 +148,12 @@ def _run(cmd: list[str], cwd: Path) -> str:
 def build(export_dir: Path, workdir: Path, target: Target, prefix: str, full: bool,
           defines: tuple[str, ...] = ()) -> Build:
     """Compile the policy and link the three images for ``target`` in ``workdir``
-    (``defines``: extra -D flags for the policy object, e.g. POLICY_NO_VLDM)."""
+    (``defines``: extra -D flags for the policy object, e.g. TP_NO_VLDM)."""
     workdir.mkdir(parents=True, exist_ok=True)
-    for f in (f"{prefix}.c", f"{prefix}.h", f"{prefix}_vectors.h"):
+    for f in c_files(prefix):
         shutil.copy(export_dir / f, workdir / f)
-    (workdir / "link.ld").write_text(LINKER_SCRIPT)
+    (workdir / "link.ld").write_text(LINKER_SCRIPT.replace("LENGTH = 512K",
+                                                          f"LENGTH = {target.flash_bytes // 1024}K"))
     (workdir / "harness.c").write_text(harness_source(prefix, full))
     common = [ARM_GCC, *target.flags, OPT, "-ffunction-sections", "-fdata-sections"]
     _run(common + WARNINGS + [f"-D{d}" for d in defines] +
@@ -182,6 +195,27 @@ def _nregs(ops: str) -> int:
     return n
 
 
+def _insn_cycles(mnem: str, ops: str, taken: bool, m4: bool) -> tuple[int, int]:
+    base = mnem.split(".")[0]
+    lo = hi = 1
+    if base in ("vfma", "vfms", "vfnma", "vfnms", "vmla", "vmls", "vnmla", "vnmls"):
+        lo = hi = 3
+    elif base in ("vdiv", "vsqrt"):
+        lo = hi = 14
+    elif base in ("ldm", "ldmia", "stm", "stmia", "stmdb", "push", "pop", "vldmia", "vstmia",
+                  "vpush", "vpop", "vldmdb", "vstmdb"):
+        lo = hi = 1 + _nregs(ops)
+    elif base.startswith(("ldr", "str", "vldr", "vstr")):
+        lo, hi = (1, 2) if m4 else (2, 2)
+    elif base in ("muls", "mul") and not m4:
+        lo, hi = 1, 32
+    elif base in ("udiv", "sdiv"):
+        lo, hi = 2, 12
+    if taken and (base.startswith("b") or "pc" in ops.split(",")[0] or base == "pop"):
+        lo, hi = lo + 1, hi + (3 if m4 else 2)
+    return lo, hi
+
+
 def cycle_estimate(trace: list[int], dis: dict[int, tuple[str, str]], target: Target
                    ) -> tuple[int, int]:
     """(low, high) cycle ESTIMATE of an executed address trace, from the per-instruction timings
@@ -189,32 +223,60 @@ def cycle_estimate(trace: list[int], dis: dict[int, tuple[str, str]], target: Ta
     M4: loads/stores 1-2 (pipelined or not), VFMA/VMLA 3, VDIV/VSQRT 14, taken branches 2-4.
     M0+: loads/stores 2, taken branches 2-3, MULS 1 or 32 (fast or small multiplier)."""
     low = high = 0
-    m4 = target.hard_float
     for i, addr in enumerate(trace):
         mnem, ops = dis.get(addr, ("?", ""))
-        base = mnem.split(".")[0]
         nxt = trace[i + 1] if i + 1 < len(trace) else None
-        size = 2 if (nxt is not None and nxt == addr + 2) else 4
         taken = nxt is not None and nxt not in (addr + 2, addr + 4)
-        lo = hi = 1
-        if base in ("vfma", "vfms", "vfnma", "vfnms", "vmla", "vmls", "vnmla", "vnmls"):
-            lo = hi = 3
-        elif base in ("vdiv", "vsqrt"):
-            lo = hi = 14
-        elif base in ("ldm", "ldmia", "stm", "stmia", "stmdb", "push", "pop", "vldmia", "vstmia",
-                      "vpush", "vpop", "vldmdb", "vstmdb"):
-            lo = hi = 1 + _nregs(ops)
-        elif base.startswith(("ldr", "str", "vldr", "vstr")):
-            lo, hi = (1, 2) if m4 else (2, 2)
-        elif base in ("muls", "mul") and not m4:
-            lo, hi = 1, 32
-        elif base in ("udiv", "sdiv"):
-            lo, hi = 2, 12
-        if taken and (base.startswith("b") or "pc" in ops.split(",")[0] or base == "pop"):
-            lo, hi = lo + (1 if m4 else 1), hi + (3 if m4 else 2)
-        del size
+        lo, hi = _insn_cycles(mnem, ops, taken, target.hard_float)
         low, high = low + lo, high + hi
     return low, high
+
+
+def cycle_estimate_blocks(blocks: list[tuple[int, int]], insns: "BlockTable", target: Target
+                          ) -> tuple[int, int]:
+    """The same estimate from the executed basic blocks (address, size) of an emulation, with
+    each block's sum computed once: inside a block only its last instruction can branch."""
+    low = high = 0
+    for i, (addr, size) in enumerate(blocks):
+        nxt = blocks[i + 1][0] if i + 1 < len(blocks) else None
+        lo, hi, last, (llo, lhi), (tlo, thi) = insns.costs(addr, size, target.hard_float)
+        taken = nxt is not None and nxt not in (last + 2, last + 4)
+        low += lo + (tlo if taken else llo)
+        high += hi + (thi if taken else lhi)
+    return low, high
+
+
+class BlockTable:
+    """Instruction addresses of an image (from its disassembly) and cached per-block sums."""
+
+    def __init__(self, dis: dict[int, tuple[str, str]]):
+        import bisect
+
+        self.dis, self.addrs, self._bisect = dis, sorted(dis), bisect
+        self._cache: dict[tuple[int, int, bool], tuple] = {}
+
+    def insns(self, addr: int, size: int) -> list[int]:
+        b = self._bisect
+        return self.addrs[b.bisect_left(self.addrs, addr):b.bisect_left(self.addrs, addr + size)]
+
+    def count(self, addr: int, size: int) -> int:
+        b = self._bisect
+        return b.bisect_left(self.addrs, addr + size) - b.bisect_left(self.addrs, addr)
+
+    def costs(self, addr: int, size: int, m4: bool):
+        """(lo, hi) of all but the last instruction, the last's address, and its (lo, hi) when
+        it falls through and when it branches."""
+        key = (addr, size, m4)
+        if key not in self._cache:
+            ins = self.insns(addr, size) or [addr]
+            lo = hi = 0
+            for a in ins[:-1]:
+                c = _insn_cycles(*self.dis.get(a, ("?", "")), False, m4)
+                lo, hi = lo + c[0], hi + c[1]
+            m, o = self.dis.get(ins[-1], ("?", ""))
+            self._cache[key] = (lo, hi, ins[-1], _insn_cycles(m, o, False, m4),
+                                _insn_cycles(m, o, True, m4))
+        return self._cache[key]
 
 
 def section_sizes(path: Path) -> dict[str, int]:
@@ -223,29 +285,72 @@ def section_sizes(path: Path) -> dict[str, int]:
     return {"text": int(out[0]), "data": int(out[1]), "bss": int(out[2])}
 
 
+_FUNC = re.compile(r"^([0-9a-f]+) <([^>]+)>:$")
+_CALL = re.compile(r"^b(l|\.w|\.n)?\s+[0-9a-f]+ <([^>+]+)>$")
+
+
+def library_frames(elf: Path) -> dict[str, tuple[int, set[str], bool]]:
+    """name -> (frame bytes, callees, has a frame we cannot bound) for every function linked into
+    ``elf``, read from its disassembly: push/vpush/stmdb sp! register lists, sub sp immediates,
+    pre-indexed stores to sp; callees from bl and tail-call b to another function; blx through
+    a register or a computed sp make it unboundable."""
+    out = _run(["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(elf)], elf.parent)
+    funcs: dict[str, list] = {}
+    cur = None
+    for line in out.splitlines():
+        m = _FUNC.match(line)
+        if m:
+            cur = funcs.setdefault(m.group(2), [0, set(), False])
+            continue
+        ins = re.match(r"^\s+[0-9a-f]+:\s+(\S+)\s*(.*)$", line)
+        if cur is None or not ins:
+            continue
+        mnem, ops = ins.group(1).split(".")[0], re.split(r"\s[@;]", ins.group(2))[0].strip()
+        if mnem in ("push", "vpush") or (mnem == "stmdb" and ops.startswith("sp!")):
+            cur[0] += (8 if re.search(r"\bd\d", ops) else 4) * _nregs(ops)
+        elif mnem == "sub" and re.match(r"sp, (sp, )?#\d+", ops):
+            cur[0] += int(ops.rsplit("#", 1)[1])
+        elif mnem.startswith("str") and re.search(r"\[sp, #-(\d+)\]!", ops):
+            cur[0] += int(re.search(r"\[sp, #-(\d+)\]!", ops).group(1))
+        elif (mnem == "blx" and not ops[:1].isdigit()) or (mnem == "mov" and ops.startswith("sp,")):
+            cur[2] = True
+        call = _CALL.match(f"{ins.group(1)} {ops}")
+        if call:
+            cur[1].add(call.group(2))
+    return {name: (f[0], {c for c in f[1] if c != name and c in funcs}, f[2])
+            for name, f in funcs.items()}
+
+
 def stack_bound(build: Build, entry: str) -> dict:
-    """Worst stack depth from ``entry`` over the call graph GCC wrote (-fcallgraph-info=su).
+    """Worst stack depth from ``entry`` over the call graph GCC wrote (-fcallgraph-info=su),
+    by the project's one analyser (export.stack).
 
     Calls leaving the module (libm, libgcc) have no recorded frame: they are listed, and the
     emulator's measured high-water mark covers them."""
-    ci = next(build.workdir.glob("*.ci")).read_text()
-    frames: dict[str, int] = {}
-    for title, label in re.findall(r'node: \{ title: "([^"]+)" label: "([^"]*)"', ci):
-        m = re.search(r"(\d+) bytes", label)
-        frames[title] = int(m.group(1)) if m else -1
-    edges: dict[str, list[str]] = {}
-    for src, dst in re.findall(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"', ci):
-        edges.setdefault(src, []).append(dst)
-    external: set[str] = set()
+    funcs = read_callgraph(build.workdir)
+    depth, _ = worst_stack(funcs, entry)
+    return {"bytes": depth, "external_calls": external_calls(funcs, entry)}
 
-    def depth(fn: str, seen: tuple[str, ...]) -> int:
-        if fn in seen:
-            raise ExportError(f"recursion through {fn} in the generated code")
-        own = frames.get(fn, -1)
-        if own < 0:
-            external.add(fn.split(":")[-1])
-            return 0
-        return own + max((depth(c, seen + (fn,)) for c in edges.get(fn, [])), default=0)
 
-    key = next((t for t in frames if t == entry or t.endswith(":" + entry)), entry)
-    return {"bytes": depth(key, ()), "external_calls": sorted(external)}
+def library_stack_bound(build: Build, entry: str) -> dict:
+    """``stack_bound`` plus the library routines it leaves the module for (libgcc's soft float,
+    libm): the deepest of them, with their own callees, read from the linked image
+    (``library_frames``), is added to the module's worst path, an upper bound however the
+    calls nest. ``bytes`` is None when one of them cannot be bounded statically: then only the
+    emulator's measured high-water mark stands."""
+    bound = stack_bound(build, entry)
+    lib = library_frames(build.elf)
+
+    def depth(fn: str, seen: tuple[str, ...]) -> int | None:
+        if fn not in lib or fn in seen or lib[fn][2]:
+            return None
+        subs = [depth(c, seen + (fn,)) for c in lib[fn][1]]
+        return None if None in subs else lib[fn][0] + max(subs, default=0)
+
+    frames = {fn: depth(fn, ()) for fn in bound["external_calls"]}
+    unknown = sorted(fn for fn, d in frames.items() if d is None)
+    total = None if unknown else bound["bytes"] + max(frames.values(), default=0)
+    return {**bound, "bytes": total, "module_bytes": bound["bytes"], "library_frames": frames,
+            "method": ("module call graph (-fstack-usage) + the deepest linked library routine "
+                       "(frames from the image's disassembly)") if total is not None else
+                      f"measured only: no static bound for {', '.join(unknown)}"}

@@ -14,8 +14,11 @@ FW_WARN := -std=c99 -Wall -Wextra -Wpedantic -Werror
 # -ffp-contract=off: no fused multiply-adds, so the host firmware and the in-process C tier
 # (export.cpolicy) round alike and agree bit for bit.
 FW_CFLAGS := $(FW_WARN) -O2 -ffp-contract=off
-FW_CORE_SRC := firmware/core/fw_core.c firmware/gen/tpcan.c
-FW_INC = -Ifirmware/core -Ifirmware/gen -I$(POLICY_DIR)
+# The link (DBC, cantools codec, tplink.h) of the export's system, generated into the build;
+# the cartpole's is also committed as firmware/gen (the fuzzer's, and a golden copy).
+FW_LINK = $(FW_OUT)/link
+FW_CORE_SRC = firmware/core/fw_core.c $(FW_LINK)/tpcan.c
+FW_INC = -Ifirmware/core -I$(FW_LINK) -I$(POLICY_DIR)
 FW_HOST_SRC := firmware/ports/host/main.c firmware/ports/host/slcan.c
 
 ARM_PREFIX ?= arm-none-eabi-
@@ -46,25 +49,35 @@ firmware: fw-policy ## build the host firmware (slcan over TCP / SocketCAN) for 
 firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405) and report flash, RAM and worst-case stack
 	@rm -rf $(FW_OUT)/m4 && mkdir -p $(FW_OUT)/m4
 	cd $(FW_OUT)/m4 && for src in $(abspath $(M4_SRC)); do \
-		$(ARM_PREFIX)gcc $(M4_CFLAGS) $(addprefix -I,$(abspath firmware/core firmware/gen \
+		$(ARM_PREFIX)gcc $(M4_CFLAGS) $(addprefix -I,$(abspath firmware/core $(FW_LINK) \
 		firmware/ports/m4 $(POLICY_DIR))) -c $$src -o $$(basename $$src .c).o || exit 1; done
 	$(ARM_PREFIX)gcc $(M4_LDFLAGS) $(FW_OUT)/m4/*.o -lm -o $(FW_OUT)/m4/firmware.elf
 	$(PY) -m firmware.m4_report $(FW_OUT)/m4 --stack-limit $(M4_STACK_LIMIT) \
 		--json $(FW_OUT)/m4/report.json
 
-fuzz: ## fuzz the frame decoder, slcan parser and state machine (libFuzzer, ASan, UBSan): FUZZ_SECONDS=60
+fuzz: ## fuzz the frame decoder, slcan parser, state machine and MIT actuator codec (libFuzzer, ASan, UBSan): FUZZ_SECONDS=60 each
 	@mkdir -p $(FUZZ_OUT)/corpus
 	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/gen -Ifirmware/ports/host \
-		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c $(FW_CORE_SRC) firmware/ports/host/slcan.c \
+		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c firmware/core/fw_core.c firmware/gen/tpcan.c \
+		firmware/ports/host/slcan.c \
 		$(FW_STUB_POLICY)/policy.c -lm -o $(FUZZ_OUT)/fuzz_core
 	$(FUZZ_OUT)/fuzz_core -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/ $(FUZZ_OUT)/corpus firmware/fuzz/seeds
+	@mkdir -p $(FUZZ_OUT)/corpus-mit
+	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/protocols firmware/fuzz/fuzz_mit.c -lm -o $(FUZZ_OUT)/fuzz_mit
+	$(FUZZ_OUT)/fuzz_mit -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
+		-artifact_prefix=$(FUZZ_OUT)/mit- $(FUZZ_OUT)/corpus-mit
 
-sil: firmware ## fly RUN's policy in MuJoCo: torch, in-process C and firmware over CAN (SIL_EPISODES=20)
+sil: firmware ## fly RUN's policy in MuJoCo in lockstep: torch, in-process C, firmware over CAN (SIL_EPISODES=20, SIL_ARGS=--realtime)
 	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --firmware $(FW_OUT)/host/firmware \
 		--episodes $(SIL_EPISODES) --out build/sil/$(notdir $(RUN)) $(SIL_ARGS)
 
-bench-sil: firmware ## SIL targets over 100 episodes (parity, 1 pp success, loop rates), then a 5-minute fuzz
+pil: firmware-m4 ## processor in the loop: RUN's Cortex-M4F firmware.elf under unicorn vs the C tier (SIL_EPISODES=20)
+	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --tiers c,pil \
+		--pil-elf $(FW_OUT)/m4/firmware.elf --episodes $(SIL_EPISODES) \
+		--out build/sil/$(notdir $(RUN))-pil $(SIL_ARGS)
+
+bench-sil: firmware ## SIL targets over 100 episodes (parity, 1 pp success, firmware vs C loop rates in one run), then a 5-minute fuzz
 	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --firmware $(FW_OUT)/host/firmware \
 		--episodes 100 --bench --out build/sil/$(notdir $(RUN))-bench $(SIL_ARGS)
 	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=300
@@ -77,5 +90,9 @@ fw-shim: fw-policy
 fw-policy:
 	@test -n "$(POLICY_DIR)" || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }
 	@test -f $(POLICY_DIR)/policy.c || $(PY) -m export $(RUN) --out $(POLICY_DIR)
+	@# an export older than the run and actor hash in export.json (which the SIL checks): redo it
+	@test -z "$(RUN)" || grep -qs '"actor_sha256": "' $(POLICY_DIR)/export.json || \
+		$(PY) -m export $(RUN) --out $(POLICY_DIR)
+	@$(PY) -m firmware.gen_link --policy-dir $(POLICY_DIR) --out $(FW_LINK) >/dev/null
 
-.PHONY: firmware firmware-m4 fuzz sil bench-sil fw-shim fw-policy
+.PHONY: firmware firmware-m4 fuzz sil pil bench-sil fw-shim fw-policy

@@ -30,8 +30,13 @@ class EpisodeStats:
         return {k: v / n for k, v in self.successes.items()}
 
 
+def make_task(system: System, n_envs: int, *args, **kwargs) -> "BatchedTask":
+    """The batched task of ``system``: its own ``task_class`` or the generic one."""
+    return (system.task_class or BatchedTask)(system, n_envs, *args, **kwargs)
+
+
 class BatchedTask:
-    """``n_envs`` simulations of one system's task with auto-reset."""
+    """``n_envs`` simulations of one system's task (the caller resets finished episodes)."""
 
     def __init__(self, system: System, n_envs: int, augmentation_group: str = "both",
                  episode_steps: int | None = None, task: TaskParams = TaskParams(),
@@ -39,7 +44,7 @@ class BatchedTask:
         if n_envs < 1:
             raise ValueError(f"n_envs must be >= 1, got {n_envs}")
         self.system, self.task, self.n_envs = system, task, n_envs
-        self.observer = Observer(system, augmentation_group)
+        self.observer = self.make_observer(augmentation_group)
         self.model = mujoco.MjModel.from_xml_path(str(system.mjcf_path))
         self.batch = mujoco.batch.Batch(self.model, n_envs, nthread)
         self._qpos, self._qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
@@ -54,6 +59,10 @@ class BatchedTask:
         self.stats = EpisodeStats(successes={m: 0 for m in system.success_metrics})
         self._npos = len(system.qpos_index)
         self.render_mode = None  # SB3's VecEnv asks; nothing is rendered
+
+    def make_observer(self, augmentation_group: str):
+        """The observation pipeline (``dim`` and a call); tasks with their own override it."""
+        return Observer(self.system, augmentation_group)
 
     # -- state -----------------------------------------------------------------------------
     def state(self) -> np.ndarray:
@@ -87,10 +96,11 @@ class BatchedTask:
 
     # -- stepping --------------------------------------------------------------------------
     def step(self, action: np.ndarray):
-        """Apply actions in [-1, 1]; returns (next obs, reward, terminated, truncated, final state).
+        """Apply actions in [-1, 1] for one control step; returns (reward, terminated, truncated,
+        state), each per simulation, ``state`` the measured state after the step.
 
-        Finished simulations are reset; ``final state`` holds their last state and the
-        observation of it is returned by ``observe_states``."""
+        Finished episodes are counted in ``stats`` but not reset here: the caller observes them
+        and resets them (``reset(ids)``, as ``plants.vec_env`` does)."""
         action = np.clip(np.asarray(action, dtype=np.float64).reshape(self.n_envs, -1), -1.0, 1.0)
         self._ctrl[:] = action * self.system.action_scale
         self.batch.step(nstep=self.system.control_substeps)
@@ -113,8 +123,13 @@ class BatchedTask:
         s.terminated += int(terminated.sum())
         s.return_sum += float(self.returns[done].sum())
         s.length_sum += int(self.t[done].sum())
-        for name, ok in self.system.success(state[truncated]).items():
+        for name, ok in self.final_success(state, np.flatnonzero(truncated)).items():
             s.successes[name] += int(ok.sum())
+
+    def final_success(self, state: np.ndarray, ids: np.ndarray) -> dict[str, np.ndarray]:
+        """Success metrics of the simulations ``ids`` whose episodes end now (not terminated),
+        judged from their final ``state``; a task with episode-long metrics overrides it."""
+        return self.system.success(state[ids])
 
     def pop_stats(self) -> EpisodeStats:
         stats, self.stats = self.stats, EpisodeStats(

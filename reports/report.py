@@ -11,10 +11,11 @@ from pathlib import Path
 
 import pandas as pd
 
+from common.atomic import atomic_path, atomic_write
 from reports import experiments as E
 from reports import figures, thesis
 from reports.tables import (PLATEAU_LEVEL, PLATEAU_MAX_STABLE, PLATEAU_MIN_STEPS, PLATEAU_SMOOTH,
-                            build_tables, summarize, with_plateau)
+                            build_tables, read_trial, summarize, with_plateau, write_tables)
 
 DEFAULT_OUT = Path("reports/cartpole")
 
@@ -58,7 +59,7 @@ def _extended(sweep_dir: Path, trials) -> list[str]:
     out = []
     for name in trials:
         p = sweep_dir / "trials" / name / "trial.json"
-        if p.is_file() and "extended_from" in json.loads(p.read_text()):
+        if p.is_file() and "extended_from" in read_trial(p):
             out.append(name)
     return out
 
@@ -178,15 +179,16 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
         cost_note = sweep.get("cost_note", "cost columns from capacity.csv")
     else:
         rows = E.plan(budget, tuple(keys))
-        results, curves = build_tables(sweep_dir, rows, budget)
+        results, curves = build_tables(sweep_dir, rows, budget, write=False)
+        ext = _extended(sweep_dir, results.drop_duplicates("trial")["trial"])  # reads trial.json
+        write_tables(sweep_dir, results, curves)  # every input read and checked: now write
         measure = budget.cost if measure_cost is None else measure_cost
         costs, cost_note = capacity_costs(results, sweep_dir, measure, log=log) \
             if "capacity" in keys else ({}, "")
-        done = results.drop_duplicates("trial")
         sweep = {"sweep_dir": str(sweep_dir), "commit": _git_commit(),
                  "date": dt.date.today().isoformat(),
                  "machine": f"{platform.node()}, {os.cpu_count()} CPUs", "cost_note": cost_note,
-                 "extended_trials": _extended(sweep_dir, done["trial"]),
+                 "extended_trials": ext,
                  "recipe": {k: tv.get(k, getattr(base, k)) for k in
                             ("n_envs", "n_steps", "eval_every", "screen_episodes", "eval_episodes")}}
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -199,10 +201,13 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
     done = results.drop_duplicates("trial")
     n_done = int((done["status"] == "done").sum())
     total_wall = float(done["wall_s"].fillna(0).sum())
-    results.to_csv(out_dir / "results.csv", index=False)
-    cap.to_csv(out_dir / "capacity.csv", index=False)
+    with atomic_path(out_dir / "results.csv") as tmp:
+        results.to_csv(tmp, index=False)
+    with atomic_path(out_dir / "capacity.csv") as tmp:
+        cap.to_csv(tmp, index=False)
     if not from_tables:
-        curves.to_csv(out_dir / "curves.csv.gz", index=False, compression="gzip")
+        with atomic_path(out_dir / "curves.csv.gz") as tmp:
+            curves.to_csv(tmp, index=False, compression="gzip")
 
     L: list[str] = []
     origin = (f"Rebuilt by `python -m reports report --budget {budget.name} --from-tables` on "
@@ -312,10 +317,8 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
           "make report FULL=1   # thesis-like budget; RAY_ADDRESS=... to run it on a cluster",
           "make report-quick    # the smoke version (build/report-quick/)", "```", ""]
     path = out_dir / "REPORT.md"
-    tmp = path.with_name("REPORT.md.tmp")
-    tmp.write_text("\n".join(L))
-    os.replace(tmp, path)
-    (out_dir / "report.json").write_text(json.dumps({
+    atomic_write(path, "\n".join(L))
+    atomic_write(out_dir / "report.json", json.dumps({
         "budget": budget.name, "env_steps_per_trial": budget.env_steps(),
         "env_steps_by_experiment": {k: budget.env_steps(k) for k in keys}, "trials_finished": n_done,
         "trials_planned": len(done), "sweep": sweep,

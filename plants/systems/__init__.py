@@ -27,8 +27,13 @@ DEFAULT_SCALE_READING = "spec"
 """the augmentation scales exactly as the system declares them"""
 
 
+def system_module(name: str) -> str:
+    """The module that defines the system called ``name``."""
+    return f"{__name__}.{name}" if name in SYSTEM_NAMES else name
+
+
 def _module(name: str):
-    module_name = f"{__name__}.{name}" if name in SYSTEM_NAMES else name
+    module_name = system_module(name)
     if name not in SYSTEM_NAMES and "." not in name:
         raise ValueError(f"unknown system {name!r}; known systems: {list(SYSTEM_NAMES)} "
                          "(or a dotted module path that defines SYSTEM)")

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from export.pipeline import edge_states  # noqa: F401  (re-exported for the export tests)
 from training.untrained_run import make_run  # noqa: F401
 
 
@@ -46,3 +45,15 @@ def cpolicy(exported):
 
     return CPolicy.build(exported.out_dir)
 
+
+
+@pytest.fixture
+def build_c(tmp_path):
+    """source -> CPolicy of its bare export (no cost report), the checks of test_formats*."""
+    from export.cpolicy import CPolicy
+    from export.pipeline import export
+
+    def build(source, name="policy"):
+        return CPolicy.build(export(source, tmp_path / name, cost=False).out_dir)
+
+    return build
