@@ -11,13 +11,13 @@ from training.config import TrainConfig
 from training.presets import PRESETS
 from training.run import RunResult, Trainer
 
-E2E_ACTOR = (64, 64)
-"""The end-to-end test trains train-min's recipe with this actor instead of 1x14. Measured here:
-the 1x14 actor passed 95% after 5.1-6.7M steps on seeds 0-2 but one more seed was at 55% after
-6.2M, while 2x64 reached >= 99% in 1.5-2.6M steps on every seed tried (README, "Tuning log").
-A test that CI must pass cannot rest on the seed-dependent plateau of the tiny actor."""
+E2E_ACTOR = (14,)
+"""The end-to-end test trains ``make train-min`` itself: the 1x14 actor. With the spec scale
+reading it could not (5.1-7.4M steps after a seed-dependent plateau, one seed at 55% after
+6.2M); with the swapped reading, train-min's default since the five-seed ablation, seeds 0-4
+reached 95% after 2.79-4.42M env steps (README, tuning log #10), seed 0 after 3,440,640."""
 E2E_MAX_ENV_STEPS = 12_000_000
-"""budget of the end-to-end run: about 5x what the 2x64 actor needed"""
+"""budget of the end-to-end run: about 2.7x the slowest of the five seeds measured"""
 
 
 E2E_FIXTURES = {"e2e_result", "e2e_run_dir", "sil_run_dir"}

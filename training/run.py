@@ -314,7 +314,7 @@ class _MetricsCallback(BaseCallback):
             if self.cfg.target_success is None:
                 self.bar.update(steps - self.bar.n)
             elif ev is not None:  # it may fall as well as rise
-                self.bar.n = round(ev.success * 100, 1)
+                _show_success(self.bar, ev.success)
             self.bar.set_postfix_str(
                 f"it {self.iteration} {steps / 1e6:.2f}M/{self.cfg.max_env_steps / 1e6:g}M steps "
                 f"train {rates.get(self.headline, 0) * 100:.0f}%"
@@ -326,6 +326,12 @@ class _MetricsCallback(BaseCallback):
         if self.bar is not None:
             self.bar.close()
         self.csv_file.close()
+
+
+def _show_success(bar, success: float) -> None:
+    """The bar at an evaluation's success, full at the target: tqdm drops a total that n passes,
+    and the bar's {total:.0f} then fails to format."""
+    bar.n = min(round(success * 100, 1), bar.total)
 
 
 def _progress_bar(cfg: TrainConfig, steps: int):

@@ -14,6 +14,7 @@ def test_train_min_recipe_reaches_95_percent_pole_stable(e2e_result):
     assert e2e_result.final_eval.success >= 0.95
     mlp, meta = load_actor(e2e_result.run_dir / "actor.pt")
     assert meta["sizes"] == [10, *E2E_ACTOR, 1]
-    again = evaluate_policy(mlp_policy(mlp), get_system("cartpole"), "both", episodes=1000,
-                            seed=777)
+    # the observation the actor was trained on: its scale reading, from its own file
+    system = get_system("cartpole", meta["scale_reading"])
+    again = evaluate_policy(mlp_policy(mlp), system, "both", episodes=1000, seed=777)
     assert again.success >= 0.90, again.table()

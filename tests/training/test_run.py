@@ -199,3 +199,16 @@ def test_progress_bar_counts_toward_the_stop_condition(tmp_path):
     bar = _progress_bar(tiny(tmp_path, max_env_steps=1000), 0)
     assert bar.total == 1000
     bar.close()
+
+
+def test_an_evaluation_above_the_target_leaves_the_bar_full_and_closable(tmp_path):
+    """96% on a 95% bar: tqdm drops a total that n passes, and formatting {total:.0f} then
+    failed at the very end of make train-min (found on a real run)."""
+    from training.run import _progress_bar, _show_success
+
+    bar = _progress_bar(tiny(tmp_path, target_success=0.95, max_env_steps=60_000_000), 0)
+    _show_success(bar, 0.962)
+    assert bar.n == 95
+    bar.close()  # raised TypeError before
+    _show_success(bar, 0.41)
+    assert bar.n == 41
