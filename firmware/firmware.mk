@@ -90,8 +90,10 @@ fw-shim: fw-policy
 fw-policy:
 	@test -n "$(POLICY_DIR)" || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }
 	@test -f $(POLICY_DIR)/policy.c || $(PY) -m export $(RUN) --out $(POLICY_DIR)
-	@# an export older than the run and actor hash in export.json (which the SIL checks): redo it
-	@test -z "$(RUN)" || grep -qs '"actor_sha256": "' $(POLICY_DIR)/export.json || \
+	@# RUN's own export (build/export/<run>) older than the run and actor hash in export.json
+	@# (which the SIL checks): redo it. A POLICY_DIR given by hand is never replaced.
+	@test "$(POLICY_DIR)" != "build/export/$(notdir $(RUN))" || \
+		grep -qs '"actor_sha256": "' $(POLICY_DIR)/export.json || \
 		$(PY) -m export $(RUN) --out $(POLICY_DIR)
 	@$(PY) -m firmware.gen_link --policy-dir $(POLICY_DIR) --out $(FW_LINK) >/dev/null
 
