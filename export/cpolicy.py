@@ -78,6 +78,32 @@ def _fp(a: np.ndarray):
     return a.ctypes.data_as(_F)
 
 
+def cached_library(export_dir: Path, files: dict[str, bytes], shim: str, cmd: list[str],
+                   units: list[str], lib_name: str, cache: Path) -> Path:
+    """Build ``units`` + the ctypes ``shim`` of an export into a shared library, once per content:
+    the cache key is every source, the shim and the command, so a re-export rebuilds. The
+    library appears whole (built in a temporary folder, then renamed)."""
+    key = hashlib.sha256(b"\0".join([*files.values(), shim.encode(), " ".join(cmd).encode()]))
+    out = cache / key.hexdigest()[:16]
+    lib_path = out / lib_name
+    if not lib_path.is_file():
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=out.parent))
+        for name, text in files.items():
+            (tmp / name).write_bytes(text)
+        (tmp / "shim.c").write_text(shim)
+        res = subprocess.run(cmd + [*units, "shim.c", "-o", lib_name, "-lm"], cwd=tmp,
+                             capture_output=True, text=True)
+        if res.returncode != 0:
+            raise ExportError(f"host build of {export_dir} failed: "
+                              f"{(res.stderr or res.stdout).strip().splitlines()[0]}")
+        try:
+            os.replace(tmp, out)
+        except OSError:  # another process built it first
+            pass
+    return lib_path
+
+
 class CPolicy:
     """One loaded build of an export directory; ``step``/``reset`` hold one controller's state."""
 
@@ -121,24 +147,8 @@ class CPolicy:
         names = c_files(p)
         sources = [(export_dir / f).read_bytes() for f in names]
         cmd = [cc, opt, "-fPIC", "-shared", *WARNINGS, *(f"-D{d}" for d in defines)]
-        key = hashlib.sha256(b"\0".join(sources + [shim.encode(), " ".join(cmd).encode()]))
-        out = CACHE / key.hexdigest()[:16]
-        lib_path = out / f"lib{p}.so"
-        if not lib_path.is_file():
-            out.parent.mkdir(parents=True, exist_ok=True)
-            tmp = Path(tempfile.mkdtemp(dir=out.parent))
-            for f, text in zip(names, sources):
-                (tmp / f).write_bytes(text)
-            (tmp / "shim.c").write_text(shim)
-            res = subprocess.run(cmd + [f"{p}.c", "shim.c", "-o", f"lib{p}.so", "-lm"], cwd=tmp,
-                                 capture_output=True, text=True)
-            if res.returncode != 0:
-                raise ExportError(f"host build of {export_dir} failed: "
-                                  f"{(res.stderr or res.stdout).strip().splitlines()[0]}")
-            try:
-                os.replace(tmp, out)
-            except OSError:  # another process built it first
-                pass
+        lib_path = cached_library(export_dir, dict(zip(names, sources)), shim, cmd, [f"{p}.c"],
+                                  f"lib{p}.so", CACHE)
         sizes = {"in": manifest["sizes"][0], "out": manifest["sizes"][-1]}
         if manifest["full_policy"]:
             sizes["state"] = _state_dim(export_dir / f"{p}.h", p)

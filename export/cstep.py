@@ -10,18 +10,14 @@ by the hash of the sources and the compiler command. The context's size comes fr
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import json
-import os
 import re
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from export.cgen import c_files
-from export.cpolicy import HOST_CC, REPO
+from export.cpolicy import HOST_CC, REPO, cached_library
 from export.network import ExportError
 from export.target import WARNINGS
 
@@ -64,25 +60,9 @@ class CStep:
                               f"{Path(exc.filename).name})") from None
         shim = SHIM.replace("PFX", p)
         cmd = [cc, opt, "-fPIC", "-shared", *WARNINGS]
-        key = hashlib.sha256(b"\0".join(sources + [shim.encode(), " ".join(cmd).encode()]))
-        out = CACHE / key.hexdigest()[:16]
-        lib_path = out / f"lib{p}_step.so"
-        if not lib_path.is_file():
-            out.parent.mkdir(parents=True, exist_ok=True)
-            tmp = Path(tempfile.mkdtemp(dir=out.parent))
-            for f, text in zip(names, sources):
-                (tmp / f).write_bytes(text)
-            (tmp / "shim.c").write_text(shim)
-            res = subprocess.run(cmd + [f"{p}.c", f"{p}_ctl.c", f"{p}_step.c", "shim.c", "-o",
-                                        lib_path.name, "-lm"], cwd=tmp, capture_output=True,
-                                 text=True)
-            if res.returncode != 0:
-                raise ExportError(f"host build of {export_dir} failed: "
-                                  f"{(res.stderr or res.stdout).strip().splitlines()[0]}")
-            try:
-                os.replace(tmp, out)
-            except OSError:  # another process built it first
-                pass
+        lib_path = cached_library(export_dir, dict(zip(names, sources)), shim, cmd,
+                                  [f"{p}.c", f"{p}_ctl.c", f"{p}_step.c"], f"lib{p}_step.so",
+                                  CACHE)
         header = (export_dir / f"{p}_ctl.h").read_text()
         dims = {k: int(v) for k, v in re.findall(rf"#define {p.upper()}_CTL_(\w+)_DIM (\d+)",
                                                  header)}
