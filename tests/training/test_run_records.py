@@ -6,16 +6,8 @@ import json
 import pandas as pd
 
 from common.actor_file import load_actor
-from training.config import TrainConfig
+from tests.training.test_run import tiny
 from training.run import DECIDE, FINAL, METRIC_FIELDS, SCREEN, Trainer
-
-TINY = dict(n_envs=16, n_steps=8, n_minibatches=2, eval_every=2, eval_episodes=16, screen_episodes=16,
-            checkpoint_every=1, target_success=None, progress=False, sim_threads=1,
-            tensorboard=False, episode_seconds=0.5)
-
-
-def tiny(tmp_path, **kw):
-    return TrainConfig(runs_dir=tmp_path, **{"name": "tiny", **TINY, **kw})
 
 
 def test_every_evaluation_has_its_own_seed_in_metrics_csv(tmp_path):
