@@ -37,6 +37,10 @@ def parse(argv):
     ap.add_argument("--from-tables", action="store_true",
                     help="report: rebuild from the tables committed beside the report (results.csv, "
                          "curves.csv.gz, capacity.csv, report.json) instead of the trial folders")
+    ap.add_argument("--carry-over", type=Path, metavar="REPORT_DIR",
+                    help="sweep, all: trials matching a row of this report folder's committed "
+                         "tables (results.csv, curves.csv.gz) are not run; the tables take "
+                         "those rows (reports/carry.py)")
     ap.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)
     args = ap.parse_args(argv)
     if args.full:
@@ -72,7 +76,7 @@ def _main(argv: list[str]) -> int:
     if args.command in ("sweep", "all"):
         s = run_sweep(budget, args.keys, sweep_dir, max_concurrent=args.max_concurrent,
                       address=args.address, progress=not args.no_progress,
-                      on_change=args.on_change)
+                      on_change=args.on_change, carry_over=args.carry_over)
         errors = s.errors
         print(f"sweep {sweep_dir}: {len(s.ran)} trial(s) run, {len(s.skipped)} already finished, "
               f"{len(errors)} failed; tables: {sweep_dir}/results.csv, {sweep_dir}/curves.csv")
@@ -89,7 +93,8 @@ def _main(argv: list[str]) -> int:
         try:
             path = write_report(sweep_dir, out, budget, args.keys,
                                 measure_cost=False if args.no_cost else None,
-                                from_tables=args.from_tables and args.command == "report")
+                                from_tables=args.from_tables and args.command == "report",
+                                carry_over=args.carry_over)
         except FileNotFoundError as exc:
             raise SweepError(str(exc)) from None
         print(f"report: {path}")

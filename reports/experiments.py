@@ -22,6 +22,10 @@ FULL_ACTOR = (128, 128, 128)
 GROUPS = ("both", "dynamics", "controls", "none")
 NAIVE_SIZES = [(128,) * 3, (32,) * 3, (16,) * 3, (8,) * 3, (64,) * 2, (32,) * 2, (16,) * 2]
 AUG_SIZES = [(128,) * 3, (32,) * 2, (32,), (16,), (8,), (12,), (14,)]
+SCALE_READINGS = ("spec", "swapped")
+"""the two readings of Table 3.1's theta_dot^2 / theta_dot^3 scales (plants/systems/cartpole.py)"""
+SCALE_GROUPS = ("both", "dynamics", "controls")
+"""the knockout groups the reading changes (dynamics holds theta_dot^2, controls theta_dot^3)"""
 CHOICES = [
     "the \"full-sized\" actor of the learning-speed, knockout and coupled-reward experiments is "
     "3x128, the largest size of Table 3.3 (the thesis does not state it; its naive 3x128 row, 1142 "
@@ -35,6 +39,11 @@ CHOICES = [
     "success is the *deterministic* policy's pole-stable rate on fresh episodes, measured every "
     "`eval_every` iterations (the thesis's figures plot training success); env steps to 95% are "
     "those of the first evaluation at or above 95%",
+    "the architecture control compares both arms at 3x32, the fastest naive size of the capacity "
+    "grid (2.95M env steps against 8.85M for naive 2x64 in the committed sweep), stopping at 95%; "
+    "the thesis's comparable pair is its 3x128 row (120 vs 1142 iterations, ratio 0.11)",
+    "the scale-reading ablation trains each knockout group with the swapped reading, beside the "
+    "knockout runs (spec reading) of the same group and seeds",
     "physically intuitive sigma_switch values: (0.2 rad)^2 (the +-4 N catch region), (0.2 pi)^2 "
     "(the success threshold on the pole angle) and pi (the width of r_theta)",
 ]
@@ -74,6 +83,8 @@ class Budget:
     aug_sizes: list[tuple[int, ...]]
     knockout_groups: tuple[str, ...] = GROUPS
     full_actor: tuple[int, ...] = FULL_ACTOR
+    control_actor: tuple[int, ...] = (32, 32, 32)
+    """both arms of the architecture control (the fastest naive size of the capacity grid)"""
     trainer: dict = field(default_factory=dict)
     """extra TrainConfig values (the quick budget's toy rollout)"""
     cost: bool = True
@@ -97,10 +108,11 @@ BUDGETS: dict[str, Budget] = {
     "quick": Budget(
         "quick", "smoke test: toy rollout (16 envs x 8 steps), 3 iterations, 1 seed, 2 configs per "
                  "experiment; proves the pipeline, not the thesis",
-        seeds={"speed": 1, "knockouts": 1, "capacity": 1, "coupled": 1},
+        seeds={"speed": 1, "knockouts": 1, "scale": 1, "architecture": 1, "capacity": 1,
+               "coupled": 1},
         max_env_steps=3 * 16 * 8, sigmas=dict(SIGMA_BEST),
         naive_sizes=[(14,)], aug_sizes=[(14,)], knockout_groups=("both", "none"),
-        full_actor=(14,),
+        full_actor=(14,), control_actor=(8,),
         trainer=dict(n_envs=16, n_steps=8, n_minibatches=2, eval_every=1, eval_episodes=16,
                      episode_seconds=1.0, checkpoint_every=1)),
     "local": Budget(
@@ -108,18 +120,22 @@ BUDGETS: dict[str, Budget] = {
                  "trial for learning speed, knockouts and coupled rewards, 6M for capacity "
                  "(610 and 366 of our iterations; 1% and 0.6% of the thesis's 5000 x 196,608 "
                  "steps), a 2x64 actor instead of 3x128 (1.4x faster per step here), 5 seeds for "
-                 "augmented vs naive, 2 for the single-group knockouts and per reward setting, 1 per "
-                 "size for capacity (Table 3.3 without its 3x128 rows and naive 2x64)",
-        seeds={"speed": 5, "knockouts": 2, "capacity": 1, "coupled": 2},
+                 "augmented vs naive, the knockouts, the scale readings, the architecture control "
+                 "and per reward setting, 1 per size for capacity (Table 3.3 without its 3x128 "
+                 "rows and naive 2x64)",
+        seeds={"speed": 5, "knockouts": 5, "scale": 5, "architecture": 5, "capacity": 1,
+               "coupled": 5},
         max_env_steps=10_000_000, experiment_steps={"capacity": 6_000_000},
-        sigmas={"0.395 (success threshold, (0.2 pi)^2)": (0.2 * math.pi) ** 2, **SIGMA_BEST},
+        # the thesis's best first: the sweep runs in plan order, so its seeds finish first
+        sigmas={**SIGMA_BEST, "0.395 (success threshold, (0.2 pi)^2)": (0.2 * math.pi) ** 2},
         naive_sizes=[(32,) * 3, (16,) * 3, (8,) * 3, (32,) * 2, (16,) * 2],
         aug_sizes=[(32,) * 2, (32,), (16,), (14,), (12,), (8,)],
         full_actor=(64, 64)),
     "full": Budget(
         "full", "thesis-like, for a cluster: 5000 of our iterations per trial, 5 seeds for every "
                 "config",
-        seeds={"speed": 5, "knockouts": 5, "capacity": 5, "coupled": 5},
+        seeds={"speed": 5, "knockouts": 5, "scale": 5, "architecture": 5, "capacity": 5,
+               "coupled": 5},
         max_env_steps=None, sigmas={**SIGMA_INTUITIVE, **SIGMA_WIDE, **SIGMA_BEST},
         naive_sizes=NAIVE_SIZES, aug_sizes=AUG_SIZES),
 }
@@ -141,8 +157,12 @@ class Config:
 
 
 def make_config(name: str, group: str, hidden: tuple[int, ...], target: float | None,
-                coupled: float | None = None) -> Config:
+                coupled: float | None = None, scale_reading: str = "spec") -> Config:
+    """A config; the preset's (spec) scale reading adds nothing to its label or overrides, so the
+    trials of every sweep before the reading was selectable keep their names."""
     label = f"{group}-{arch(hidden)}"
+    if scale_reading != "spec":
+        label += f"-{scale_reading}"
     if coupled is not None:
         label += f"-coupled{coupled:.4g}"
     label += f"-t{round(target * 100)}" if target is not None else "-tbudget"
@@ -150,6 +170,8 @@ def make_config(name: str, group: str, hidden: tuple[int, ...], target: float | 
               coupled_reward=coupled is not None)
     if coupled is not None:
         ov["sigma_switch"] = float(coupled)
+    if scale_reading != "spec":
+        ov["scale_reading"] = scale_reading
     return Config(name, label, tuple(ov.items()))
 
 
@@ -162,7 +184,9 @@ class Experiment:
     seeds: int
 
 
-EXPERIMENT_KEYS = ("speed", "knockouts", "capacity", "coupled")
+EXPERIMENT_KEYS = ("speed", "knockouts", "scale", "architecture", "capacity", "coupled")
+GROUP_NAMES = {"both": "both groups", "dynamics": "dynamics only", "controls": "controls only",
+               "none": "none (naive)"}
 
 
 def experiments(budget: Budget) -> dict[str, Experiment]:
@@ -170,9 +194,12 @@ def experiments(budget: Budget) -> dict[str, Experiment]:
     # learning speed and knockouts stop at 99% so that the thesis's 99% spread is measurable
     speed = (make_config("augmented (both)", "both", fa, 0.99),
              make_config("naive", "none", fa, 0.99))
-    group_names = {"both": "both groups", "dynamics": "dynamics only", "controls": "controls only",
-                   "none": "none (naive)"}
-    knock = tuple(make_config(group_names[g], g, fa, 0.99) for g in budget.knockout_groups)
+    knock = tuple(make_config(GROUP_NAMES[g], g, fa, 0.99) for g in budget.knockout_groups)
+    scale = tuple(make_config(f"{GROUP_NAMES[g]}, {r} reading", g, fa, 0.99, scale_reading=r)
+                  for g in budget.knockout_groups if g in SCALE_GROUPS for r in SCALE_READINGS)
+    ca = budget.control_actor
+    control = (make_config(f"augmented (both) {arch(ca)}", "both", ca, 0.95),
+               make_config(f"naive {arch(ca)}", "none", ca, 0.95))
     cap = tuple([make_config(f"naive {arch(h)}", "none", h, 0.95) for h in budget.naive_sizes]
                 + [make_config(f"augmented {arch(h)}", "both", h, 0.95) for h in budget.aug_sizes])
     coupled = (make_config("baseline reward", "none", fa, None),) + tuple(
@@ -183,6 +210,11 @@ def experiments(budget: Budget) -> dict[str, Experiment]:
                             "figure 3-1", speed, budget.seeds["speed"]),
         "knockouts": Experiment("knockouts", "Augmentation knockouts", "figure 3-3", knock,
                                 budget.seeds["knockouts"]),
+        "scale": Experiment("scale", "Scale readings of Table 3.1 on each knockout group",
+                            "table 3.1", scale, budget.seeds["scale"]),
+        "architecture": Experiment("architecture", "Architecture control: augmented vs naive at "
+                                   f"{arch(ca)}", "table 3.3's comparable sizes", control,
+                                   budget.seeds["architecture"]),
         "capacity": Experiment("capacity", "Minimal capacity", "table 3.3", cap,
                                budget.seeds["capacity"]),
         "coupled": Experiment("coupled", "Coupled rewards: sigma_switch sweep",

@@ -165,10 +165,22 @@ def _from_tables(out_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict, dict]
     return results, curves, costs, json.loads((out_dir / "report.json").read_text()).get("sweep", {})
 
 
+def _prior_sweep(folder: Path) -> dict:
+    """The provenance an earlier report recorded (report.json), {} when it has none."""
+    p = Path(folder) / "report.json"
+    try:
+        return json.loads(p.read_text()).get("sweep", {}) if p.is_file() else {}
+    except (json.JSONDecodeError, OSError):
+        return {}
+
+
 def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERIMENT_KEYS,
-                 measure_cost: bool | None = None, log=print, from_tables: bool = False) -> Path:
+                 measure_cost: bool | None = None, log=print, from_tables: bool = False,
+                 carry_over: Path | None = None) -> Path:
     """REPORT.md and its tables from the trials in ``sweep_dir``, or (``from_tables``) from the
-    tables an earlier report left in ``out_dir``."""
+    tables an earlier report left in ``out_dir``; ``carry_over``: a report folder whose committed
+    rows stand for the planned trials without a folder that they match (reports.carry)."""
+    from reports.carry import load
     from reports.cost import capacity_costs
 
     sweep_dir, out_dir = Path(sweep_dir), Path(out_dir)
@@ -179,8 +191,14 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
         cost_note = sweep.get("cost_note", "cost columns from capacity.csv")
     else:
         rows = E.plan(budget, tuple(keys))
-        results, curves = build_tables(sweep_dir, rows, budget, write=False)
+        carried = load(carry_over) if carry_over is not None else None
+        results, curves = build_tables(sweep_dir, rows, budget, write=False, carried=carried)
+        carried_names = sorted(set(results["trial"]) - {
+            t for t in results["trial"] if (sweep_dir / "trials" / t / "result.json").is_file()}
+            - set(results.loc[results["status"] != "done", "trial"])) if carried is not None else []
         ext = _extended(sweep_dir, results.drop_duplicates("trial")["trial"])  # reads trial.json
+        ext += [n for n in _prior_sweep(carry_over).get("extended_trials", []) if n in carried_names] \
+            if carried_names else []
         write_tables(sweep_dir, results, curves)  # every input read and checked: now write
         measure = budget.cost if measure_cost is None else measure_cost
         costs, cost_note = capacity_costs(results, sweep_dir, measure, log=log) \
@@ -189,6 +207,12 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
                  "date": dt.date.today().isoformat(),
                  "machine": f"{platform.node()}, {os.cpu_count()} CPUs", "cost_note": cost_note,
                  "extended_trials": ext,
+                 **({"carried_trials": carried_names,
+                     "carried_from": (f"{carry_over}, the tables of the sweep "
+                                      f"`{_prior_sweep(carry_over).get('sweep_dir', '?')}` at commit "
+                                      f"`{_prior_sweep(carry_over).get('commit', '?')}` "
+                                      f"({_prior_sweep(carry_over).get('date', '?')})")}
+                    if carried_names else {}),
                  "recipe": {k: tv.get(k, getattr(base, k)) for k in
                             ("n_envs", "n_steps", "eval_every", "screen_episodes", "eval_episodes")}}
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -306,6 +330,11 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
              "from their last checkpoint when the budget grew (fresh episodes and random stream "
              "from there; `extended_from` in their trial.json): " + ", ".join(ext) + "."]
             if (ext := sweep.get("extended_trials")) else []),
+          *([f"- {len(car)} trial(s) were carried over from {sweep['carried_from']}, whose trial "
+             "folders were not at hand: their rows and curves are those tables' (same name, "
+             "observation group, scale reading, actor, reward and target, frozen preset; "
+             "reports/carry.py), the other trials ran in this sweep: " + ", ".join(car) + "."]
+            if (car := sweep.get("carried_trials")) else []),
           "- Curves: median over seeds, band from min to max; a run that stopped at its target is "
           "held at its last evaluation.",
           "- Choices the thesis leaves open, made here:", *[f"  - {c}" for c in E.CHOICES],

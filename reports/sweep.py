@@ -140,7 +140,7 @@ class TrialState:
     run_dir: Path
     cfg_json: str
     trial_json: str
-    status: str = "todo"  # todo | done | running | error | changed
+    status: str = "todo"  # todo | done | running | error | changed | carried
     result: dict | None = None
     error: str | None = None
 
@@ -155,7 +155,10 @@ class SweepSummary:
     errors: dict[str, str] = field(default_factory=dict)
 
 
-def trial_states(budget: Budget, rows: list[PlanRow], sweep_dir: Path) -> dict[str, TrialState]:
+def trial_states(budget: Budget, rows: list[PlanRow], sweep_dir: Path,
+                 carried=None) -> dict[str, TrialState]:
+    """Each planned trial's state; with ``carried`` (reports.carry.Carried), a trial with no
+    folder whose committed row matches it is 'carried' (not run: the tables take that row)."""
     states = {}
     for t in unique_trials(rows):
         cfg = trial_config(t, budget, sweep_dir)
@@ -174,6 +177,8 @@ def trial_states(budget: Budget, rows: list[PlanRow], sweep_dir: Path) -> dict[s
                                            indent=2, sort_keys=True)
         elif result is not None:
             st.status = "done"
+        elif not cfg.run_dir.exists() and carried is not None and carried.row(t) is not None:
+            st.status = "carried"
         if st.status in ("done", "kept"):
             st.result = result
         states[t.name] = st
@@ -266,13 +271,18 @@ def start_local_ray(num_cpus: int) -> None:
 def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir: Path | None = None,
               *, max_concurrent: int = 2, address: str | None = None, progress: bool = True,
               on_change: str = "error", num_cpus: int | None = None,
-              build_tables: bool = True) -> SweepSummary:
+              build_tables: bool = True, carry_over: Path | None = None) -> SweepSummary:
+    """Run the planned trials not yet finished; ``carry_over``: a report folder whose committed
+    tables stand for the trials they match (reports.carry), which are then not run."""
     import ray
 
+    from reports.carry import load
+
+    carried = load(carry_over) if carry_over is not None else None
     sweep_dir = Path(sweep_dir or default_sweep_dir(budget))
     rows = plan(budget, keys)
     write_plan(sweep_dir, budget, rows)
-    states = trial_states(budget, rows, sweep_dir)
+    states = trial_states(budget, rows, sweep_dir, carried)
     changed = [s for s in states.values() if s.status == "changed"]
     if changed and on_change != "rerun":
         lines = [f"  {s.trial.name}: {', '.join(_changed_fields(s))}" for s in changed[:10]]
@@ -293,7 +303,7 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir
             os.replace(s.run_dir / RESULT, s.run_dir / f"result.to-{old}.json")
             s.status = "todo"
     summary = SweepSummary(sweep_dir, rows, states,
-                           skipped=[n for n, s in states.items() if s.status == "done"])
+                           skipped=[n for n, s in states.items() if s.status in ("done", "carried")])
     todo = deque(s for s in states.values() if s.status == "todo")
     view = ProgressView(states, enabled=progress)
     if todo:
@@ -339,7 +349,7 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir
     if build_tables:
         from reports.tables import build_tables as build
 
-        build(sweep_dir, rows, budget)
+        build(sweep_dir, rows, budget, carried=carried)
     return summary
 
 
@@ -413,7 +423,7 @@ class ProgressView:
         self.t0 = time.time()
 
     def _done(self) -> int:
-        return sum(s.status in ("done", "error") for s in self.states.values())
+        return sum(s.status in ("done", "error", "carried") for s in self.states.values())
 
     def _render(self):
         from rich.console import Group

@@ -218,17 +218,35 @@ def trial_row(row: PlanRow, run_dir: Path, budget: Budget) -> tuple[dict, pd.Dat
     return rec, df
 
 
+def carried_row(row: PlanRow, carried, budget: Budget) -> tuple[dict, pd.DataFrame | None] | None:
+    """The committed row and curve standing for a trial without a folder (reports.carry)."""
+    rec = carried.row(row.trial) if carried is not None else None
+    if rec is None:
+        return None
+    out = {k: rec.get(k) for k in RESULT_COLUMNS}
+    out.update(scale_reading=row.trial.config.values.get("scale_reading", "spec"),
+               budget_env_steps=budget.env_steps(row.experiment))
+    df = carried.curve(row.trial.name)
+    if df is not None:
+        df = df.drop(columns=[k for k in (*KEYS, "trial") if k in df])
+    return out, df
+
+
 def build_tables(sweep_dir: Path, rows: list[PlanRow], budget: Budget,
-                 write: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
+                 write: bool = True, carried=None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The tables from the trial folders; with ``carried`` (reports.carry.Carried), a planned
+    trial without a finished folder takes its committed row and curve when they match it."""
     sweep_dir = Path(sweep_dir)
     recs, curves = [], []
     cache: dict[str, tuple] = {}
     for row in rows:
         run_dir = sweep_dir / "trials" / row.trial.name
         if row.trial.name not in cache:
-            cache[row.trial.name] = trial_row(row, run_dir, budget)
+            got = None if (run_dir / "result.json").is_file() else carried_row(row, carried, budget)
+            cache[row.trial.name] = got or trial_row(row, run_dir, budget)
         rec, df = cache[row.trial.name]
-        rec = {**rec, "experiment": row.experiment, "config": row.config}
+        rec = {**rec, "experiment": row.experiment, "config": row.config,
+               "budget_env_steps": budget.env_steps(row.experiment)}
         recs.append(rec)
         if df is not None:
             c = df.copy()
