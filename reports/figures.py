@@ -102,6 +102,24 @@ def fig_knockouts(curves: pd.DataFrame, out: Path) -> Path:
     return _save(fig, out)
 
 
+def fig_scale(curves: pd.DataFrame, groups: list[str], out: Path) -> Path:
+    """One panel per knockout group: its spec-reading and swapped-reading runs."""
+    sub = curves[curves["experiment"] == "scale"] if "experiment" in curves else curves
+    names = list(dict.fromkeys(sub["config"])) if "config" in sub else []
+    fig, axes = plt.subplots(1, max(len(groups), 1), figsize=(5 * max(len(groups), 1), 4), squeeze=False)
+    for ax, g in zip(axes[0], groups):
+        _panel(ax, sub, "scale", "eval_pole_stable", configs=[c for c in names if c.startswith(g)]
+               or ["-"], title=f"{g}: scale readings of Table 3.1")
+    return _save(fig, out)
+
+
+def fig_architecture(curves: pd.DataFrame, out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    _panel(ax, curves, "architecture", "eval_pole_stable",
+           title="architecture control: both arms at one size")
+    return _save(fig, out)
+
+
 def fig_coupled_sweep(curves: pd.DataFrame, out: Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     _panel(axes[0], curves, "coupled", "eval_pole_stable", target=None,

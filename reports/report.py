@@ -144,6 +144,33 @@ def _coupled_table(results: pd.DataFrame) -> list[str]:
                       "spinning-pole plateau"], rows)
 
 
+def _scale_section(number: int, exp: E.Experiment, results: pd.DataFrame, curves: pd.DataFrame,
+                   fig_dir: Path) -> list[str]:
+    """Table 3.1's two readings of the theta_dot^2 / theta_dot^3 scales, per knockout group."""
+    rows = thesis.compare_readings(results)
+    groups = list(dict.fromkeys(results.loc[results["experiment"] == "scale", "augmentation_group"]))
+    p = lambda r: "-" if r.p_value is None or math.isnan(r.p_value) else f"{r.p_value:.2g}"  # noqa: E731
+    default = E.PRESETS["train-min"].get("scale_reading", "spec")
+    L = [f"## {number}. {exp.title} ({exp.thesis})", "",
+         "Table 3.1 prints 0.0002 for theta_dot^2 and 0.0045 for a row labelled \"theta_dot\". "
+         "The *spec* reading (SPEC.md) takes that row as theta_dot^3 (theta_dot^2 x 0.0002, "
+         "theta_dot^3 x 0.0045); the *swapped* one reads 0.0045 ~ 0.0652^2 and 0.0002 ~ 0.0652^3 "
+         "(0.0652 is theta_dot's own scale), so both terms are of order 1 at the speeds the pole "
+         "reaches. The dynamics group holds theta_dot^2, the controls group theta_dot^3, both "
+         "groups both. Each group trains with each reading on the same seeds; the spec rows are "
+         "the knockout runs. Not a thesis claim: the question is which reading to use, decided by "
+         "rules 1 and 2 (two-sided). The 1x14 actor's ablation (train-min's recipe) is in the "
+         f"README's tuning log (#10); `make train-min` uses the {default} reading, the thesis "
+         f"comparisons above the preset `{E.PRESET}`'s "
+         f"{E.PRESETS[E.PRESET].get('scale_reading', 'spec')} reading.", "",
+         f"![scale readings](figures/{figures.fig_scale(curves, [E.GROUP_NAMES.get(g, g) for g in groups], fig_dir / 'scale.png').name})", ""]
+    L += _md_table(["group", "spec reading: env steps to 95% (min / median / max)",
+                    "swapped reading", "ratio swapped / spec (medians)", "p (exact rank test)",
+                    "verdict"],
+                   [[r.group, r.spec, r.swapped, r.ratio, p(r), r.verdict] for r in rows])
+    return L
+
+
 COST_FIELDS = ("params", "checkpoint_bytes", "actor_bytes", "c_weights_bytes", "m4f_flash_bytes",
                "m4f_instructions_mean", "m4f_instructions_max", "network_computations")
 
@@ -157,6 +184,8 @@ def _from_tables(out_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict, dict]
             raise FileNotFoundError(f"{out_dir / name}: no committed table to rebuild from")
     results = pd.read_csv(out_dir / "results.csv")
     curves = pd.read_csv(out_dir / "curves.csv.gz")
+    if "scale_reading" not in results:  # tables written before the reading was selectable
+        results["scale_reading"] = "spec"
     results = with_plateau(results, curves)
     costs = {}
     if (out_dir / "capacity.csv").is_file():
@@ -272,20 +301,34 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
     all_comps = [c for k in keys for c in comps[k]]
     L += _comparison_table(all_comps)
 
+    section = iter(range(1, 100))
     if "speed" in keys:
-        L += [f"## 1. {exps['speed'].title} ({exps['speed'].thesis})", "",
+        L += [f"## {next(section)}. {exps['speed'].title} ({exps['speed'].thesis})", "",
               f"Actor {E.arch(budget.full_actor)} for both observation sets (our choice: the thesis "
               "does not state its full-sized actor); runs stop at 99%.", "",
               f"![learning speed](figures/{figures.fig_speed(curves, fig_dir / 'speed.png').name})", ""]
         L += _speed_table(results, "speed")
     if "knockouts" in keys:
-        L += [f"## 2. {exps['knockouts'].title} ({exps['knockouts'].thesis})", "",
+        L += [f"## {next(section)}. {exps['knockouts'].title} ({exps['knockouts'].thesis})", "",
               f"![knockouts](figures/{figures.fig_knockouts(curves, fig_dir / 'knockouts.png').name})", ""]
         L += _speed_table(results, "knockouts")
+    if "scale" in keys:
+        L += _scale_section(next(section), exps["scale"], results, curves, fig_dir)
+    if "architecture" in keys:
+        exp = exps["architecture"]
+        L += [f"## {next(section)}. {exp.title} ({exp.thesis})", "",
+              "The headline A/B of section 1 uses 2x64 for both arms, a poor size for naive "
+              "observations (the capacity grid's naive 3x32 needs a third of naive 2x64's steps). "
+              f"Here both arms use {E.arch(budget.control_actor)}, the fastest naive size of that "
+              "grid, so a bad naive architecture cannot make the augmented arm look fast; runs stop "
+              "at 95%. Its verdict is in the table above.", "",
+              f"![architecture control](figures/"
+              f"{figures.fig_architecture(curves, fig_dir / 'architecture.png').name})", ""]
+        L += _speed_table(results, "architecture")
     if "capacity" in keys:
         p = figures.fig_capacity(cap, budget.env_steps("capacity"), fig_dir / "capacity.png")
         sa, sn = thesis.smallest_success(cap, "augmented"), thesis.smallest_success(cap, "naive")
-        L += [f"## 3. {exps['capacity'].title} ({exps['capacity'].thesis})", "",
+        L += [f"## {next(section)}. {exps['capacity'].title} ({exps['capacity'].thesis})", "",
               f"Success: median seed reaches 95% deterministic pole-stable success within "
               f"{budget.env_steps('capacity'):,} env steps (the thesis: within 5000 iterations). Smallest by "
               "eq. 3.5 network computations. " + cost_note + ".", "",
@@ -299,7 +342,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
     if "coupled" in keys:
         cfgs = [c.name for c in exps["coupled"].configs]
         best = [cfgs[0]] + [c for c in cfgs if "4 pi" in c]
-        L += [f"## 4. {exps['coupled'].title} ({exps['coupled'].thesis})", "",
+        L += [f"## {next(section)}. {exps['coupled'].title} ({exps['coupled'].thesis})", "",
               f"Naive observations, actor {E.arch(budget.full_actor)}, every run trains to the end of "
               "its budget (no early stop): \"at convergence\" here means at the end of the budget.", "",
               f"![sigma sweep](figures/{figures.fig_coupled_sweep(curves, fig_dir / 'coupled_sweep.png').name})",

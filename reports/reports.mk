@@ -6,13 +6,17 @@ REPORT_BUDGET := $(if $(FULL),full,local)
 REPORT_OUT ?= reports/cartpole
 REPORT_QUICK_DIR ?= build/report-quick
 REPORT_ARGS ?=
+# CARRY=reports/cartpole: trials matching a row of that report's committed tables are not re-run
+# (reports/carry.py), e.g. to add seeds or experiments to the committed sweep without its folders
+CARRY ?=
+CARRY_ARGS := $(if $(CARRY),--carry-over $(CARRY))
 
 ##@ Reports
-report: $(VENV_STAMP) ## run (or resume) the cartpole sweeps on Ray and write reports/cartpole/REPORT.md (FULL=1: thesis-like budget)
-	$(PY) -m reports all --budget $(REPORT_BUDGET) --out $(REPORT_OUT) $(REPORT_ARGS)
+report: $(VENV_STAMP) ## run (or resume) the cartpole sweeps on Ray and write reports/cartpole/REPORT.md (FULL=1: thesis-like budget; CARRY=reports/cartpole: keep its committed trials)
+	$(PY) -m reports all --budget $(REPORT_BUDGET) --out $(REPORT_OUT) $(CARRY_ARGS) $(REPORT_ARGS)
 
 report-only: $(VENV_STAMP) ## rebuild REPORT.md, tables and figures from the finished trials, without training
-	$(PY) -m reports report --budget $(REPORT_BUDGET) --out $(REPORT_OUT) $(REPORT_ARGS)
+	$(PY) -m reports report --budget $(REPORT_BUDGET) --out $(REPORT_OUT) $(CARRY_ARGS) $(REPORT_ARGS)
 
 report-tables: $(VENV_STAMP) ## rebuild REPORT.md and figures from the tables committed beside it (no trial folders needed)
 	$(PY) -m reports report --budget $(REPORT_BUDGET) --out $(REPORT_OUT) --from-tables $(REPORT_ARGS)

@@ -284,6 +284,76 @@ def compare_knockouts(results: pd.DataFrame) -> list[Comparison]:
     return out
 
 
+ARCHITECTURE = {"augmented": 120, "naive": 1142}
+"""Table 3.3's only size run in both arms, 3x128 (iterations to 95%)"""
+
+
+def compare_architecture(results: pd.DataFrame) -> list[Comparison]:
+    """The headline A/B at one size for both arms (the architecture control): judged against the
+    thesis's learning-speed ratio, with its same-size pair of Table 3.3 beside it."""
+    sub = results[results["experiment"] == "architecture"]
+    if sub.empty:
+        return []
+    size = str(sub["actor"].iloc[0])
+    aug = _vals(results, "architecture", lambda d: d["obs"] == "augmented")
+    nai = _vals(results, "architecture", lambda d: d["obs"] == "naive")
+    t_ratio = SPEED["augmented"] / SPEED["naive"]
+    t_same = ARCHITECTURE["augmented"] / ARCHITECTURE["naive"]
+    m = ratio_of_medians(aug, nai, _cap(results, "architecture", "naive", "env_steps"))
+    verdict, ok, p = decide(*judge_ratio(f"Augmented vs naive at {size}", t_ratio, m), aug, nai)
+    return [Comparison(
+        f"Architecture control: steps to 95%, augmented vs naive, both {size} (median)",
+        f"ratio {t_ratio:.2f} (figure 3-1); at one size, 3x128 in Table 3.3: {ARCHITECTURE['augmented']}"
+        f" vs {ARCHITECTURE['naive']} iterations, ratio {t_same:.2f}",
+        f"{_spread(aug)} vs {_spread(nai)}: ratio {m.fmt(lambda v: f'{v:.2f}')}", verdict, ok, p)]
+
+
+@dataclass
+class ReadingRow:
+    """One knockout group's scale-reading ablation (no thesis claim: which reading learns faster)."""
+
+    group: str
+    spec: str
+    swapped: str
+    ratio: str
+    p_value: float | None
+    verdict: str
+    faster: str | None
+    """the reading that learns faster by the seed and direction rules, None while open"""
+
+
+def compare_readings(results: pd.DataFrame) -> list[ReadingRow]:
+    """Per group of the scale experiment: steps to 95% with the spec vs the swapped reading,
+    decided by the seed and direction rules (rules 1 and 2), two-sided."""
+    sub = results[results["experiment"] == "scale"]
+    out = []
+    for g in dict.fromkeys(sub["augmentation_group"]):
+        v = {r: _vals(results, "scale", lambda d, r=r, g=g: (d["augmentation_group"] == g)
+                      & (d["scale_reading"].fillna("spec") == r)) for r in ("spec", "swapped")}
+        cap = sub[sub["augmentation_group"] == g]["env_steps"].max()
+        m = ratio_of_medians(v["swapped"], v["spec"], float(cap) if pd.notna(cap) else None)
+        p = mann_whitney_exact(v["swapped"], v["spec"])
+        n = min(len(v["spec"]), len(v["swapped"]))
+        ms, mw = (float(np.median(v[r])) if len(v[r]) else math.nan for r in ("spec", "swapped"))
+        faster = None if ms == mw else ("swapped" if mw < ms else "spec")
+        if n < MIN_SEEDS:
+            verdict = (f"Open: fewer than {MIN_SEEDS} seeds per reading "
+                       f"({len(v['spec'])} vs {len(v['swapped'])}).")
+            faster = None
+        elif faster is None or not p < ALPHA:
+            verdict, faster = f"Open: the readings do not differ at p < {ALPHA:g}.", None
+        else:
+            verdict = f"The {faster} reading learns faster."
+        out.append(ReadingRow(GROUP_LABELS.get(g, g), _spread(v["spec"]), _spread(v["swapped"]),
+                              m.fmt(lambda x: f"{x:.2f}"), p, verdict + _p_text(
+                                  p, len(v["swapped"]), len(v["spec"])), faster))
+    return out
+
+
+GROUP_LABELS = {"both": "both groups", "dynamics": "dynamics only (theta_dot^2)",
+                "controls": "controls only (theta_dot^3)"}
+
+
 def smallest_success(cap: pd.DataFrame, obs: str, min_seeds: int = 1) -> tuple[str, int] | None:
     """The size with the fewest network computations where a majority of the seeds (at least
     ``min_seeds`` finished) reached 95%."""
@@ -490,4 +560,5 @@ def compare_coupled(results: pd.DataFrame) -> list[Comparison]:
 def compare_all(results: pd.DataFrame, cap: pd.DataFrame, thesis_budget: bool = False
                 ) -> dict[str, list[Comparison]]:
     return {"speed": compare_speed(results), "knockouts": compare_knockouts(results),
+            "scale": [], "architecture": compare_architecture(results),
             "capacity": compare_capacity(cap, thesis_budget), "coupled": compare_coupled(results)}

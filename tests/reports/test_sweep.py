@@ -78,12 +78,35 @@ def test_trials_planned_by_two_experiments_get_the_larger_budget():
 
 
 def test_knockouts_reuse_every_learning_speed_seed():
-    rows = plan(BUDGETS["local"], ("speed", "knockouts"))
+    local = BUDGETS["local"]
+    b = dataclasses.replace(local, seeds={**local.seeds, "knockouts": 2})
+    rows = plan(b, ("speed", "knockouts"))
     seeds = lambda cfg: sorted(r.trial.seed for r in rows  # noqa: E731
                                if r.experiment == "knockouts" and r.config == cfg)
     assert seeds("both groups") == seeds("none (naive)") == [0, 1, 2, 3, 4]
     assert seeds("dynamics only") == [0, 1]
-    assert len(plan(BUDGETS["local"], ("knockouts",))) == 4 * 2
+    assert len(plan(b, ("knockouts",))) == 4 * 2
+
+
+def test_local_budget_has_five_seeds_for_every_two_arm_claim():
+    """Issue 15: >= 5 seeds per arm for the A/B, knockouts, scale readings, architecture control
+    and coupled rewards; the scale experiment's spec rows are the knockout trials themselves."""
+    local = BUDGETS["local"]
+    rows = plan(local)
+    per = {}
+    for r in rows:
+        per.setdefault((r.experiment, r.config), set()).add(r.trial.seed)
+    for (exp, cfg), seeds in per.items():
+        if exp != "capacity":
+            assert len(seeds) >= 5, (exp, cfg)
+    names = lambda exp: {r.trial.name for r in rows if r.experiment == exp}  # noqa: E731
+    spec = {n for n in names("scale") if "swapped" not in n}
+    assert spec and spec <= names("knockouts")
+    assert {n for n in names("scale") if "swapped" in n} and not names("scale") & names("coupled")
+    arch_trials = names("architecture")
+    assert "none-3x32-t95-s0" in arch_trials & names("capacity")  # one trial, the larger budget
+    assert [t.max_env_steps for t in unique_trials(rows) if t.name == "none-3x32-t95-s0"] == [
+        local.env_steps("architecture")]
 
 
 def _checkpoint(d, steps, steps_to_target):

@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from reports import figures
-from reports.experiments import BUDGETS, plan, unique_trials
+from reports.experiments import BUDGETS, EXPERIMENT_KEYS, plan, unique_trials
 from reports.report import write_report
 from reports.figures import band
 from reports.tables import build_tables, first_crossing, spinning_plateau, summarize
@@ -62,7 +62,7 @@ def test_tables_one_row_per_experiment_config_seed(tmp_path):
     assert sp.loc["augmented (both)", "steps_to_99"] == 4000
     assert sp.loc["augmented (both)", "iterations_to_95"] == 3
     assert pd.isna(sp.loc["naive", "steps_to_95"]) and sp.loc["naive", "final_pole_stable"] == 0.6
-    assert set(curves["experiment"]) == {"speed", "knockouts", "capacity", "coupled"}
+    assert set(curves["experiment"]) == set(EXPERIMENT_KEYS)
     assert len(curves[(curves["experiment"] == "speed") & (curves["config"] == "naive")]) == 6
     s = summarize(results, "speed").set_index("config")
     assert s.loc["augmented (both)", "median"] == 3000 and math.isinf(s.loc["naive", "median"])
