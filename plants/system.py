@@ -5,6 +5,7 @@ second plant (the quadruped) is one new module under ``plants/systems/`` and its
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping
@@ -98,12 +99,21 @@ class System:
         return self.n_state + self.n_action
 
     def physics_dt(self) -> float:
-        import mujoco
-
-        return float(mujoco.MjModel.from_xml_path(str(self.mjcf_path)).opt.timestep)
+        path = Path(self.mjcf_path)
+        return _mjcf_timestep(str(path), path.stat().st_mtime_ns)
 
     def control_dt(self) -> float:
         return self.physics_dt() * self.control_substeps
+
+
+@functools.lru_cache(maxsize=64)
+def _mjcf_timestep(path: str, mtime_ns: int) -> float:
+    """The MJCF's physics timestep, parsed once per file version (callers ask every step of a
+    SIL loop; compiling the model each time cost milliseconds)."""
+    import mujoco
+
+    del mtime_ns  # part of the cache key only: an edited file is parsed again
+    return float(mujoco.MjModel.from_xml_path(path).opt.timestep)
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:

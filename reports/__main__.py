@@ -83,7 +83,8 @@ def _main(argv: list[str]) -> int:
         for name, err in errors.items():
             print(f"  failed: {name}: {err}", file=sys.stderr)
     if args.command in ("report", "all"):
-        if (args.command == "report" and not args.from_tables and (out / "REPORT.md").is_file()
+        if (args.command == "report" and not args.from_tables and args.carry_over is None
+                and (out / "REPORT.md").is_file()
                 and not any((sweep_dir / "trials").glob("*/result.json"))):
             # a fresh checkout has the committed report but not the trials it was made from
             raise SweepError(f"{sweep_dir} holds no finished trial, so a new report would replace "

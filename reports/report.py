@@ -194,6 +194,24 @@ def _from_tables(out_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict, dict]
     return results, curves, costs, json.loads((out_dir / "report.json").read_text()).get("sweep", {})
 
 
+def _evaluation_states_note(curves: pd.DataFrame) -> list[str]:
+    """Which trials' evaluations drew fresh initial states (a seed per evaluation, ``eval_seed`` in
+    their metrics) and which replayed one fixed set (trials run before evaluations had seeds)."""
+    if "trial" not in curves or curves.empty:
+        return []
+    seeded = curves.groupby("trial")["eval_seed"].apply(lambda s: s.notna().any()) \
+        if "eval_seed" in curves else pd.Series(False, index=curves["trial"].unique())
+    fixed = sorted(seeded.index[~seeded.astype(bool)])
+    if not fixed:
+        return ["- Every evaluation drew fresh initial states (its seed is in the trial's "
+                "metrics.csv, `eval_seed`)."]
+    return [f"- {len(fixed)} of {len(seeded)} trials ran before evaluations had their own seeds: "
+            "each of their evaluations replayed one fixed set of initial states (training is "
+            "the same; only the evaluation that reads success, and so where a run stopped, can "
+            "differ). The others drew fresh initial states for every evaluation (`eval_seed` "
+            "in their metrics)."]
+
+
 def _prior_sweep(folder: Path) -> dict:
     """The provenance an earlier report recorded (report.json), {} when it has none."""
     p = Path(folder) / "report.json"
@@ -369,6 +387,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
           "target, which then decides (the thesis plots training success); env steps to 95% are "
           "those of the first evaluation at or above 95% (in runs that stop at 99%, a screen), "
           "so they are resolved to one evaluation interval.",
+          *_evaluation_states_note(curves),
           *([f"- {len(ext)} trial(s) first ran to a smaller env-step budget and were continued "
              "from their last checkpoint when the budget grew (fresh episodes and random stream "
              "from there; `extended_from` in their trial.json): " + ", ".join(ext) + "."]
