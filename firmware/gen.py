@@ -8,7 +8,6 @@ files are removed from the output folder, so the build sees one.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -27,20 +26,7 @@ def generate(system_name: str, out_dir: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    which = parser.add_mutually_exclusive_group(required=True)
-    which.add_argument("--system", help="a system name or dotted module path")
-    which.add_argument("--policy-dir", type=Path, help="an export: its export.json names the system")
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
-    args = parser.parse_args(argv)
-    try:
-        system = args.system or gen_link.system_of_export(args.policy_dir)
-        for path in generate(system, args.out):
-            print(path)
-    except ValueError as exc:
-        print(f"gen: {exc}", file=sys.stderr)
-        return 2
-    return 0
+    return gen_link.run_cli("gen", __doc__, generate, argv)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ node-signal decode table) that the legged firmware core (``firmware/core/fw_legs
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -332,17 +331,7 @@ def generate(system_name: str, out_dir: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--system", required=True, help="a system name or dotted module path")
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
-    args = parser.parse_args(argv)
-    try:
-        for path in generate(args.system, args.out):
-            print(path)
-    except ValueError as exc:
-        print(f"gen_legs: {exc}", file=sys.stderr)
-        return 2
-    return 0
+    return gen_link.run_cli("gen_legs", __doc__, generate, argv, policy_dir=False)
 
 
 if __name__ == "__main__":

@@ -261,21 +261,30 @@ def generate(system_name: str, out_dir: Path) -> list[Path]:
     return [dbc, *written, header]
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def run_cli(prog: str, doc: str, generate_fn, argv: list[str] | None = None,
+            policy_dir: bool = True) -> int:
+    """The generators' command line: ``--system`` (or ``--policy-dir``, an export naming its
+    system) and ``--out``; prints the files written, a bad system or export is one line, rc 2."""
+    parser = argparse.ArgumentParser(prog=prog, description=doc.splitlines()[0])
     which = parser.add_mutually_exclusive_group(required=True)
     which.add_argument("--system", help="a system name or dotted module path")
-    which.add_argument("--policy-dir", type=Path, help="an export: its export.json names the system")
+    if policy_dir:
+        which.add_argument("--policy-dir", type=Path,
+                           help="an export: its export.json names the system")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     args = parser.parse_args(argv)
     try:
         system = args.system or system_of_export(args.policy_dir)
-        for path in generate(system, args.out):
+        for path in generate_fn(system, args.out):
             print(path)
     except ValueError as exc:
-        print(f"gen_link: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli("gen_link", __doc__, generate, argv)
 
 
 if __name__ == "__main__":
