@@ -6,6 +6,7 @@ report and the tests; README.md quotes them. Change a number here, nowhere else.
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 PARITY_ATOL = 1e-5
@@ -63,3 +64,15 @@ def check(name: str, value: float, limit: float) -> tuple[bool, str]:
 
 def _num(v: float) -> str:
     return str(v) if isinstance(v, int) else f"{v:.3g}"
+
+
+def print_checks(checks: list[tuple[bool, str]], heading: str, prog: str) -> int:
+    """Print a bench's target lines under ``heading``; 1 (and one line on stderr naming how many)
+    when any was missed, else 0: the bench's exit status."""
+    print(f"{heading}:")
+    for _, line in checks:
+        print(f"  {line}")
+    missed = [line for ok, line in checks if not ok]
+    if missed:
+        print(f"{prog}: {len(missed)} target(s) missed", file=sys.stderr)
+    return 1 if missed else 0

@@ -228,14 +228,7 @@ def main(argv=None) -> int:
           f"onnxruntime {lat['onnxruntime_seconds'] * 1e6:.1f} us "
           f"({lat['onnxruntime_over_c']:.0f}x C; {lat['onnxruntime_model']})")
     print(f"  written to {args.out}")
-    checks = target_checks(result)
-    print("targets (common/targets.py):")
-    for _, line in checks:
-        print(f"  {line}")
-    missed = [line for ok, line in checks if not ok]
-    if missed:
-        print(f"export bench: {len(missed)} target(s) missed", file=sys.stderr)
-    return 1 if missed else 0
+    return targets.print_checks(target_checks(result), "targets (common/targets.py)", "export bench")
 
 
 def target_checks(result: dict) -> list[tuple[bool, str]]:

@@ -456,14 +456,7 @@ def main(argv=None) -> int:
           f"the fastest of {HOST_ROUNDS} interleaved rounds, an estimate on a busy machine)")
     print(table(results))
     print(f"  written to {args.out}")
-    checks = target_checks(results)
-    print("targets (issue 14):")
-    for _, line in checks:
-        print(f"  {line}")
-    missed = [line for ok, line in checks if not ok]
-    if missed:
-        print(f"export peers: {len(missed)} target(s) missed", file=sys.stderr)
-    return 1 if missed else 0
+    return targets.print_checks(target_checks(results), "targets (issue 14)", "export peers")
 
 
 if __name__ == "__main__":
