@@ -43,7 +43,8 @@ CHOICES = [
     "grid (2.95M env steps against 8.85M for naive 2x64 in the committed sweep), stopping at 95%; "
     "the thesis's comparable pair is its 3x128 row (120 vs 1142 iterations, ratio 0.11)",
     "the scale-reading ablation trains each knockout group with the swapped reading, beside the "
-    "knockout runs (spec reading) of the same group and seeds",
+    "knockout runs (spec reading) of the same group and seeds, and train-min's 1x14 actor (both "
+    "groups, stop at 95%) with each reading",
     "physically intuitive sigma_switch values: (0.2 rad)^2 (the +-4 N catch region), (0.2 pi)^2 "
     "(the success threshold on the pole angle) and pi (the width of r_theta)",
 ]
@@ -85,6 +86,9 @@ class Budget:
     full_actor: tuple[int, ...] = FULL_ACTOR
     control_actor: tuple[int, ...] = (32, 32, 32)
     """both arms of the architecture control (the fastest naive size of the capacity grid)"""
+    scale_actor: tuple[int, ...] | None = (14,)
+    """train-min's actor, trained with both groups and each scale reading too (stop at 95%, as
+    the capacity runs: the spec seed 0 is the capacity trial); None: the full-sized actor only"""
     trainer: dict = field(default_factory=dict)
     """extra TrainConfig values (the quick budget's toy rollout)"""
     cost: bool = True
@@ -197,6 +201,10 @@ def experiments(budget: Budget) -> dict[str, Experiment]:
     knock = tuple(make_config(GROUP_NAMES[g], g, fa, 0.99) for g in budget.knockout_groups)
     scale = tuple(make_config(f"{GROUP_NAMES[g]}, {r} reading", g, fa, 0.99, scale_reading=r)
                   for g in budget.knockout_groups if g in SCALE_GROUPS for r in SCALE_READINGS)
+    if budget.scale_actor is not None:
+        sa = budget.scale_actor
+        scale += tuple(make_config(f"{GROUP_NAMES['both']} {arch(sa)}, {r} reading", "both", sa,
+                                   0.95, scale_reading=r) for r in SCALE_READINGS)
     ca = budget.control_actor
     control = (make_config(f"augmented (both) {arch(ca)}", "both", ca, 0.95),
                make_config(f"naive {arch(ca)}", "none", ca, 0.95))

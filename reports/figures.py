@@ -102,14 +102,17 @@ def fig_knockouts(curves: pd.DataFrame, out: Path) -> Path:
     return _save(fig, out)
 
 
-def fig_scale(curves: pd.DataFrame, groups: list[str], out: Path) -> Path:
-    """One panel per knockout group: its spec-reading and swapped-reading runs."""
+def fig_scale(curves: pd.DataFrame, out: Path) -> Path:
+    """One panel per knockout group (and actor): its spec- and swapped-reading runs. Config names
+    end in ", <reading> reading" (reports.experiments)."""
     sub = curves[curves["experiment"] == "scale"] if "experiment" in curves else curves
     names = list(dict.fromkeys(sub["config"])) if "config" in sub else []
-    fig, axes = plt.subplots(1, max(len(groups), 1), figsize=(5 * max(len(groups), 1), 4), squeeze=False)
-    for ax, g in zip(axes[0], groups):
-        _panel(ax, sub, "scale", "eval_pole_stable", configs=[c for c in names if c.startswith(g)]
-               or ["-"], title=f"{g}: scale readings of Table 3.1")
+    panels = list(dict.fromkeys(c.rsplit(", ", 1)[0] for c in names)) or ["scale readings"]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
+    for ax, g in zip(axes[0], panels):
+        _panel(ax, sub, "scale", "eval_pole_stable",
+               configs=[c for c in names if c.rsplit(", ", 1)[0] == g] or ["-"],
+               title=f"{g}: scale readings of Table 3.1")
     return _save(fig, out)
 
 

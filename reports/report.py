@@ -148,7 +148,6 @@ def _scale_section(number: int, exp: E.Experiment, results: pd.DataFrame, curves
                    fig_dir: Path) -> list[str]:
     """Table 3.1's two readings of the theta_dot^2 / theta_dot^3 scales, per knockout group."""
     rows = thesis.compare_readings(results)
-    groups = list(dict.fromkeys(results.loc[results["experiment"] == "scale", "augmentation_group"]))
     p = lambda r: "-" if r.p_value is None or math.isnan(r.p_value) else f"{r.p_value:.2g}"  # noqa: E731
     default = E.PRESETS["train-min"].get("scale_reading", "spec")
     L = [f"## {number}. {exp.title} ({exp.thesis})", "",
@@ -158,12 +157,14 @@ def _scale_section(number: int, exp: E.Experiment, results: pd.DataFrame, curves
          "(0.0652 is theta_dot's own scale), so both terms are of order 1 at the speeds the pole "
          "reaches. The dynamics group holds theta_dot^2, the controls group theta_dot^3, both "
          "groups both. Each group trains with each reading on the same seeds; the spec rows are "
-         "the knockout runs. Not a thesis claim: the question is which reading to use, decided by "
-         "rules 1 and 2 (two-sided). The 1x14 actor's ablation (train-min's recipe) is in the "
-         f"README's tuning log (#10); `make train-min` uses the {default} reading, the thesis "
+         "the knockout runs, and train-min's 1x14 actor (both groups, stop at 95%, its spec seed 0 "
+         "the capacity trial) runs with each reading too. Not a thesis claim: the question is "
+         "which reading to use, decided by rules 1 and 2 (two-sided). The same ablation with "
+         "train-min's own recipe is in the README's tuning log (#10); `make train-min` uses the "
+         f"{default} reading, the thesis "
          f"comparisons above the preset `{E.PRESET}`'s "
          f"{E.PRESETS[E.PRESET].get('scale_reading', 'spec')} reading.", "",
-         f"![scale readings](figures/{figures.fig_scale(curves, [E.GROUP_NAMES.get(g, g) for g in groups], fig_dir / 'scale.png').name})", ""]
+         f"![scale readings](figures/{figures.fig_scale(curves, fig_dir / 'scale.png').name})", ""]
     L += _md_table(["group", "spec reading: env steps to 95% (min / median / max)",
                     "swapped reading", "ratio swapped / spec (medians)", "p (exact rank test)",
                     "verdict"],

@@ -327,10 +327,12 @@ def compare_readings(results: pd.DataFrame) -> list[ReadingRow]:
     decided by the seed and direction rules (rules 1 and 2), two-sided."""
     sub = results[results["experiment"] == "scale"]
     out = []
-    for g in dict.fromkeys(sub["augmentation_group"]):
-        v = {r: _vals(results, "scale", lambda d, r=r, g=g: (d["augmentation_group"] == g)
-                      & (d["scale_reading"].fillna("spec") == r)) for r in ("spec", "swapped")}
-        cap = sub[sub["augmentation_group"] == g]["env_steps"].max()
+    arms = list(dict.fromkeys(zip(sub["augmentation_group"], sub["actor"])))
+    for g, actor in arms:
+        v = {r: _vals(results, "scale", lambda d, r=r, g=g, a=actor: (d["augmentation_group"] == g)
+                      & (d["actor"] == a) & (d["scale_reading"].fillna("spec") == r))
+             for r in ("spec", "swapped")}
+        cap = sub[(sub["augmentation_group"] == g) & (sub["actor"] == actor)]["env_steps"].max()
         m = ratio_of_medians(v["swapped"], v["spec"], float(cap) if pd.notna(cap) else None)
         p = mann_whitney_exact(v["swapped"], v["spec"])
         n = min(len(v["spec"]), len(v["swapped"]))
@@ -344,7 +346,8 @@ def compare_readings(results: pd.DataFrame) -> list[ReadingRow]:
             verdict, faster = f"Open: the readings do not differ at p < {ALPHA:g}.", None
         else:
             verdict = f"The {faster} reading learns faster."
-        out.append(ReadingRow(GROUP_LABELS.get(g, g), _spread(v["spec"]), _spread(v["swapped"]),
+        label = GROUP_LABELS.get(g, g) + (f", {actor}" if len(arms) > 1 else "")
+        out.append(ReadingRow(label, _spread(v["spec"]), _spread(v["swapped"]),
                               m.fmt(lambda x: f"{x:.2f}"), p, verdict + _p_text(
                                   p, len(v["swapped"]), len(v["spec"])), faster))
     return out

@@ -15,7 +15,7 @@ from reports.sweep import trial_states
 from reports.tables import build_tables
 from tests.reports.synthetic import write_trial
 
-QUICK = dataclasses.replace(BUDGETS["quick"], max_env_steps=10_000)
+QUICK = dataclasses.replace(BUDGETS["quick"], max_env_steps=10_000, scale_actor=None)
 """the smoke budget, with room for the synthetic runs' 3,000 steps"""
 COMMITTED = Path(__file__).resolve().parents[2] / "reports" / "cartpole"
 
@@ -38,7 +38,7 @@ def test_the_committed_sweep_stands_for_its_31_trials_of_the_local_plan():
     carried = {n for n, s in states.items() if s.status == "carried"}
     committed = set(pd.read_csv(COMMITTED / "results.csv")["trial"])
     assert committed <= set(states)  # the committed trials keep their names in the new plan
-    assert carried == committed and len(states) - len(carried) == 39
+    assert carried == committed and len(states) - len(carried) == 48
     assert {s.status for n, s in states.items() if n not in carried} == {"todo"}
     assert "none-3x32-t95-s0" in carried  # capacity's trial, reached 95% within the larger budget
     assert not any("swapped" in n for n in carried)

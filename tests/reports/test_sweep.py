@@ -101,7 +101,10 @@ def test_local_budget_has_five_seeds_for_every_two_arm_claim():
             assert len(seeds) >= 5, (exp, cfg)
     names = lambda exp: {r.trial.name for r in rows if r.experiment == exp}  # noqa: E731
     spec = {n for n in names("scale") if "swapped" not in n}
-    assert spec and spec <= names("knockouts")
+    full = {n for n in spec if "-2x64-" in n}
+    assert full and full <= names("knockouts")  # the spec rows are the knockout trials
+    assert spec - full == {f"both-1x14-t95-s{s}" for s in range(5)}  # and train-min's actor
+    assert "both-1x14-t95-s0" in names("capacity")
     assert {n for n in names("scale") if "swapped" in n} and not names("scale") & names("coupled")
     arch_trials = names("architecture")
     assert "none-3x32-t95-s0" in arch_trials & names("capacity")  # one trial, the larger budget
