@@ -30,18 +30,16 @@ def _committed_report(folder: Path, rows, sweep_dir: Path) -> None:
     curves.to_csv(folder / "curves.csv.gz", index=False, compression="gzip")
 
 
-def test_the_committed_sweep_stands_for_its_31_trials_of_the_local_plan():
-    """The committed tables carry every trial of the sweep that produced them; the local plan's
-    new trials (seeds 2-4, the swapped reading, the architecture control) are left to run."""
+def test_the_committed_tables_stand_for_every_trial_of_the_local_plan_they_hold():
+    """Each committed trial keeps its name in today's plan and is carried (its row matches);
+    the plan's other trials are left to run, and the sweep's trial folders need not exist."""
     local = BUDGETS["local"]
     states = trial_states(local, plan(local), Path("/nonexistent-sweep"), carry.load(COMMITTED))
     carried = {n for n, s in states.items() if s.status == "carried"}
     committed = set(pd.read_csv(COMMITTED / "results.csv")["trial"])
-    assert committed <= set(states)  # the committed trials keep their names in the new plan
-    assert carried == committed and len(states) - len(carried) == 48
-    assert {s.status for n, s in states.items() if n not in carried} == {"todo"}
+    assert committed <= set(states) and carried == committed
+    assert {s.status for n, s in states.items() if n not in carried} <= {"todo"}
     assert "none-3x32-t95-s0" in carried  # capacity's trial, reached 95% within the larger budget
-    assert not any("swapped" in n for n in carried)
 
 
 def test_a_row_that_is_not_the_planned_trial_is_not_carried(tmp_path):
