@@ -6,7 +6,7 @@
     python -m reports plan --budget local             # what would run, without running it
 
 Budgets (reports/experiments.py): quick (smoke test, minutes), local (this 2-core machine,
-about two hours), full (thesis-like, for a cluster).
+about 4 hours from scratch), full (thesis-like, for a cluster).
 """
 from __future__ import annotations
 

@@ -122,7 +122,8 @@ BUDGETS: dict[str, Budget] = {
         trainer=dict(n_envs=16, n_steps=8, n_minibatches=2, eval_every=1, eval_episodes=16,
                      episode_seconds=1.0, checkpoint_every=1)),
     "local": Budget(
-        "local", "this 2-core machine, about two hours with 2 trials at a time: 10M env steps per "
+        "local", "this 2-core machine, 2 trials at a time (79 trials, about 8.4 h of trial "
+                 "wall-clock, so about 4 h from scratch; resumable): 10M env steps per "
                  "trial for learning speed, knockouts and coupled rewards, 6M for capacity "
                  "(610 and 366 of our iterations; 1% and 0.6% of the thesis's 5000 x 196,608 "
                  "steps), a 2x64 actor instead of 3x128 (1.4x faster per step here), 5 seeds for "
@@ -201,9 +202,10 @@ def experiments(budget: Budget) -> dict[str, Experiment]:
     speed = (make_config("augmented (both)", "both", fa, 0.99),
              make_config("naive", "none", fa, 0.99))
     knock = tuple(make_config(GROUP_NAMES[g], g, fa, 0.99) for g in budget.knockout_groups)
-    scale = tuple(make_config(f"{GROUP_NAMES[g]}, {r} reading", g, fa, 0.99, scale_reading=r)
+    scale = tuple(make_config(f"{GROUP_NAMES[g]} {arch(fa)}, {r} reading", g, fa, 0.99,
+                              scale_reading=r)
                   for g in budget.knockout_groups if g in SCALE_GROUPS for r in SCALE_READINGS)
-    if budget.scale_actor is not None:
+    if budget.scale_actor not in (None, fa):  # (the quick budget's full-sized actor is 1x14)
         sa = budget.scale_actor
         scale += tuple(make_config(f"{GROUP_NAMES['both']} {arch(sa)}, {r} reading", "both", sa,
                                    0.95, scale_reading=r) for r in SCALE_READINGS)

@@ -188,11 +188,17 @@ def _from_tables(out_dir: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict, dict]
     if "scale_reading" not in results:  # tables written before the reading was selectable
         results["scale_reading"] = "spec"
     results = with_plateau(results, curves)
+    return (results, curves, committed_costs(out_dir),
+            json.loads((out_dir / "report.json").read_text()).get("sweep", {}))
+
+
+def committed_costs(folder: Path) -> dict[str, dict]:
+    """{config: cost fields} from a report folder's committed capacity.csv ({} without one)."""
     costs = {}
-    if (out_dir / "capacity.csv").is_file():
-        for _, r in pd.read_csv(out_dir / "capacity.csv").iterrows():
+    if (Path(folder) / "capacity.csv").is_file():
+        for _, r in pd.read_csv(Path(folder) / "capacity.csv").iterrows():
             costs[r["config"]] = {k: r[k] for k in COST_FIELDS if k in r and pd.notna(r[k])}
-    return results, curves, costs, json.loads((out_dir / "report.json").read_text()).get("sweep", {})
+    return costs
 
 
 def _evaluation_states_note(curves: pd.DataFrame) -> list[str]:
@@ -211,6 +217,19 @@ def _evaluation_states_note(curves: pd.DataFrame) -> list[str]:
             "the same; only the evaluation that reads success, and so where a run stopped, can "
             "differ). The others drew fresh initial states for every evaluation (`eval_seed` "
             "in their metrics)."]
+
+
+def _carried_sources(carry_over: Path, names: list[str]) -> dict[str, list[str]]:
+    """{where a carried trial ran: its names}: a trial the earlier report had carried itself keeps
+    the source it named; the others ran in the earlier report's own sweep."""
+    prior = _prior_sweep(carry_over)
+    here = (f"{carry_over}, the tables of the sweep `{prior.get('sweep_dir', '?')}` at commit "
+            f"`{prior.get('commit', '?')}` ({prior.get('date', '?')})")
+    earlier = {n: src for src, ns in prior.get("carried", {}).items() for n in ns}
+    out: dict[str, list[str]] = {}
+    for n in names:
+        out.setdefault(earlier.get(n, here), []).append(n)
+    return out
 
 
 def _prior_sweep(folder: Path) -> dict:
@@ -251,15 +270,17 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
         measure = budget.cost if measure_cost is None else measure_cost
         costs, cost_note = capacity_costs(results, sweep_dir, measure, log=log) \
             if "capacity" in keys else ({}, "")
+        if carried is not None and "capacity" in keys:  # carried sizes: their committed costs
+            old = {k: v for k, v in committed_costs(carry_over).items() if k not in costs}
+            costs.update(old)
+            if old:
+                cost_note += (f"; for the {len(old)} carried size(s) the cost columns are "
+                              f"those of {carry_over}/capacity.csv")
         sweep = {"sweep_dir": str(sweep_dir), "commit": _git_commit(),
                  "date": dt.date.today().isoformat(),
                  "machine": f"{platform.node()}, {os.cpu_count()} CPUs", "cost_note": cost_note,
                  "extended_trials": ext,
-                 **({"carried_trials": carried_names,
-                     "carried_from": (f"{carry_over}, the tables of the sweep "
-                                      f"`{_prior_sweep(carry_over).get('sweep_dir', '?')}` at commit "
-                                      f"`{_prior_sweep(carry_over).get('commit', '?')}` "
-                                      f"({_prior_sweep(carry_over).get('date', '?')})")}
+                 **({"carried": _carried_sources(carry_over, carried_names)}
                     if carried_names else {}),
                  "recipe": {k: tv.get(k, getattr(base, k)) for k in
                             ("n_envs", "n_steps", "eval_every", "screen_episodes", "eval_episodes")}}
@@ -337,11 +358,12 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
     if "architecture" in keys:
         exp = exps["architecture"]
         L += [f"## {next(section)}. {exp.title} ({exp.thesis})", "",
-              "The headline A/B of section 1 uses 2x64 for both arms, a poor size for naive "
-              "observations (the capacity grid's naive 3x32 needs a third of naive 2x64's steps). "
-              f"Here both arms use {E.arch(budget.control_actor)}, the fastest naive size of that "
-              "grid, so a bad naive architecture cannot make the augmented arm look fast; runs stop "
-              "at 95%. Its verdict is in the table above.", "",
+              f"The headline A/B of section 1 uses {E.arch(budget.full_actor)} for both arms, which "
+              "need not suit naive observations (in the committed local sweep naive 3x32 needed a "
+              "third of naive 2x64's steps). "
+              f"Here both arms use {E.arch(budget.control_actor)}, the fastest naive size of the "
+              "capacity grid, so a bad naive architecture cannot make the augmented arm look fast; "
+              "runs stop at 95%. Its verdict is in the table above.", "",
               f"![architecture control](figures/"
               f"{figures.fig_architecture(curves, fig_dir / 'architecture.png').name})", ""]
         L += _speed_table(results, "architecture")
@@ -394,11 +416,10 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
              "from their last checkpoint when the budget grew (fresh episodes and random stream "
              "from there; `extended_from` in their trial.json): " + ", ".join(ext) + "."]
             if (ext := sweep.get("extended_trials")) else []),
-          *([f"- {len(car)} trial(s) were carried over from {sweep['carried_from']}, whose trial "
-             "folders were not at hand: their rows and curves are those tables' (same name, "
-             "observation group, scale reading, actor, reward and target, frozen preset; "
-             "reports/carry.py), the other trials ran in this sweep: " + ", ".join(car) + "."]
-            if (car := sweep.get("carried_trials")) else []),
+          *[f"- {len(names)} trial(s) were carried over from {source}, whose trial folders were "
+            "not at hand: their rows and curves are those tables' (same name, observation group, "
+            "scale reading, actor, reward and target, frozen preset; reports/carry.py): "
+            + ", ".join(names) + "." for source, names in sweep.get("carried", {}).items()],
           "- Curves: median over seeds, band from min to max; a run that stopped at its target is "
           "held at its last evaluation.",
           "- Choices the thesis leaves open, made here:", *[f"  - {c}" for c in E.CHOICES],
@@ -406,7 +427,8 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
              f"{E.arch(E.FULL_ACTOR)} (smaller, faster)"] if budget.full_actor != E.FULL_ACTOR else []),
           "",
           "## Reproduce", "",
-          "```", "make report          # local budget on this machine (about two hours; resumable)",
+          "```", "make report          # local budget on this machine (about 4 hours from scratch; resumable)",
+          "make report CARRY=reports/cartpole   # only the trials the committed tables do not hold",
           "make report FULL=1   # thesis-like budget; RAY_ADDRESS=... to run it on a cluster",
           "make report-quick    # the smoke version (build/report-quick/)", "```", ""]
     path = out_dir / "REPORT.md"

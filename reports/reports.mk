@@ -1,6 +1,6 @@
 # reports/: the thesis's cartpole experiments as Ray sweeps, and reports/cartpole/REPORT.md.
 # Included by the top-level Makefile, which defines PY and VENV_STAMP.
-# Budgets (reports/experiments.py): local (default, this 2-core machine, about two hours), full (FULL=1:
+# Budgets (reports/experiments.py): local (default, this 2-core machine, about 4 hours from scratch), full (FULL=1:
 # thesis-like, for a cluster: RAY_ADDRESS=ray://host:10001 make report FULL=1), quick (smoke).
 REPORT_BUDGET := $(if $(FULL),full,local)
 REPORT_OUT ?= reports/cartpole
