@@ -50,8 +50,9 @@ RULES = [
     "and none of the runs that reached 95% within 2M steps.",
     "**Wall-clock.** Reported, never judged: the trials shared the machine (several at a time, "
     "other work beside them), so their wall-clock ratios are not measurements of the method.",
-    "**Coupled rewards.** A success drop is judged only against a baseline that learned the task "
-    "(at least 50% in the mean), by the seed and direction rules above.",
+    "**Coupled rewards.** A success drop is the difference of the medians over seeds (one seed "
+    "stuck on the plateau does not move it), judged only against a baseline that learned the "
+    "task (a median of at least 50%), by the seed and direction rules above.",
 ]
 
 SPEED = {"augmented": 250, "naive": 1350}
@@ -500,10 +501,12 @@ def compare_coupled(results: pd.DataFrame) -> list[Comparison]:
     base = sub[~sub["coupled_reward"].astype(bool)]
     coup = sub[sub["coupled_reward"].astype(bool)]
     out = []
-    b_succ, b_term = base["final_pole_stable"].mean(), base["final_terminated"].mean()
+    # medians: a seed stuck on the plateau (success near 0) would carry a mean on its own
+    b_succ, b_term = base["final_pole_stable"].median(), base["final_terminated"].mean()
+    b_mean = base["final_pole_stable"].mean()
     learned = bool(len(base)) and b_succ >= BASELINE_LEARNED
     for (config, sigma), g in coup.groupby(["config", "sigma_switch"], sort=False):
-        s, t = g["final_pole_stable"].mean(), g["final_terminated"].mean()
+        s, t = g["final_pole_stable"].median(), g["final_terminated"].mean()
         drop = b_succ - s
         best = math.isclose(sigma, COUPLED["best_sigma"])
         t_drop = COUPLED["best_drop"] if best else COUPLED["intuitive_drop"]
@@ -538,8 +541,9 @@ def compare_coupled(results: pd.DataFrame) -> list[Comparison]:
                                 g["final_pole_stable"].to_numpy(float))
         out.append(Comparison(
             f"Success at the end of the budget, {config}", thesis,
-            f"{s * 100:.1f}% (baseline {b_succ * 100:.1f}%); rail terminations "
-            f"{t * 100:.1f}% (baseline {b_term * 100:.1f}%)", verdict, ok, p))
+            f"median {s * 100:.1f}% (baseline {b_succ * 100:.1f}%), mean "
+            f"{g['final_pole_stable'].mean() * 100:.1f}% (baseline {b_mean * 100:.1f}%); rail "
+            f"terminations {t * 100:.1f}% (baseline {b_term * 100:.1f}%)", verdict, ok, p))
     b_plat = base["spinning_plateau"].fillna(False).astype(bool)
     c_plat = coup["spinning_plateau"].fillna(False).astype(bool)
     ours = (f"plateau in {int(b_plat.sum())}/{len(base)} baseline runs and "

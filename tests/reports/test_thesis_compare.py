@@ -103,3 +103,9 @@ def test_coupled_needs_a_baseline_that_learned():
     assert thesis.compare_coupled(frame(0.95, 0.96, False))[0].reproduced is False
     two = thesis.compare_coupled(frame(0.95, 0.86, True, seeds=2))
     assert two[0].reproduced is None and two[0].verdict.startswith("Open: fewer than 5 seeds")
+    # the committed sweep's case: one baseline seed stuck on the plateau pulls the baseline's
+    # mean below a coupled reward that is lower on every other seed; the medians are not fooled
+    stuck = frame(0.995, 0.90, True)
+    stuck.loc[stuck.index[0], "final_pole_stable"] = 0.124
+    c = thesis.compare_coupled(stuck)[0]
+    assert "points below the baseline" in c.verdict and "median 90.2% (baseline 99.7%)" in c.ours
