@@ -95,8 +95,6 @@ class Budget:
     """measure the Cortex-M4F cost columns (ARM builds + emulation) in the report"""
     experiment_steps: dict[str, int] = field(default_factory=dict)
     """env-step budgets of single experiments, where they differ from ``max_env_steps``"""
-    config_seeds: dict[str, int] = field(default_factory=dict)
-    """seeds of single configs (by name), where they differ from their experiment's"""
 
     def env_steps(self, experiment: str | None = None) -> int:
         """The env-step budget of a trial of ``experiment`` (default: of the budget)."""
@@ -271,8 +269,7 @@ def plan(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS) -> list[PlanRo
         exp = exps[key]
         for cfg in exp.configs:
             # the knockouts' "both" and "none" are learning-speed trials: use all of their seeds
-            seeds = budget.config_seeds.get(cfg.name, exp.seeds)
-            seeds = max(seeds, exps["speed"].seeds) if cfg.label in speed_labels else seeds
+            seeds = max(exp.seeds, exps["speed"].seeds) if cfg.label in speed_labels else exp.seeds
             for seed in range(seeds):
                 rows.append(PlanRow(key, cfg.name,
                                     Trial(cfg, seed, budget.name, budget.env_steps(key))))

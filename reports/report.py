@@ -319,8 +319,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
               f"{', '.join(ks)}: {steps:,} (= {steps / (n_envs * n_steps):.0f} of our iterations of "
               f"{n_envs} envs x {n_steps} steps = {steps / E.THESIS_ITERATION_STEPS:.1f} thesis "
               "iterations of 196,608 steps)" for steps, ks in _steps_by_budget(budget, keys)),
-          "- seeds: " + ", ".join(f"{k} {v}" for k, v in budget.seeds.items() if k in keys)
-          + "".join(f"; {name}: {n}" for name, n in budget.config_seeds.items()),
+          "- seeds: " + ", ".join(f"{k} {v}" for k, v in budget.seeds.items() if k in keys),
           f"- trials finished: {n_done} of {len(done)} planned; their wall-clock adds up to "
           f"{_duration(total_wall)} ({sweep.get('machine', '?')})",
           f"- recipe: preset `{E.PRESET}` from training/presets.py, plain PPO frozen for the "
