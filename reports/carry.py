@@ -13,7 +13,7 @@ the committed ones; the report lists them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
@@ -33,6 +33,8 @@ class Carried:
     source: Path
     results: pd.DataFrame
     curves: pd.DataFrame
+    served: set[str] = field(default_factory=set)
+    """the trials whose committed rows the tables took (reports.tables.carried_row)"""
 
     def row(self, trial: Trial) -> dict | None:
         """The committed row standing for ``trial``, or None when there is none that matches."""

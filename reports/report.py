@@ -260,9 +260,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
         rows = E.plan(budget, tuple(keys))
         carried = load(carry_over) if carry_over is not None else None
         results, curves = build_tables(sweep_dir, rows, budget, write=False, carried=carried)
-        carried_names = sorted(set(results["trial"]) - {
-            t for t in results["trial"] if (sweep_dir / "trials" / t / "result.json").is_file()}
-            - set(results.loc[results["status"] != "done", "trial"])) if carried is not None else []
+        carried_names = sorted(carried.served) if carried is not None else []
         ext = _extended(sweep_dir, results.drop_duplicates("trial")["trial"])  # reads trial.json
         ext += [n for n in _prior_sweep(carry_over).get("extended_trials", []) if n in carried_names] \
             if carried_names else []

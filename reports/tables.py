@@ -223,6 +223,7 @@ def carried_row(row: PlanRow, carried, budget: Budget) -> tuple[dict, pd.DataFra
     rec = carried.row(row.trial) if carried is not None else None
     if rec is None:
         return None
+    carried.served.add(row.trial.name)
     out = {k: rec.get(k) for k in RESULT_COLUMNS}
     out.update(scale_reading=row.trial.config.values.get("scale_reading", "spec"),
                budget_env_steps=budget.env_steps(row.experiment))
