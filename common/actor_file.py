@@ -2,12 +2,22 @@
 Linear layers with the activation between them (the deterministic mean head last), plus what
 is needed to rebuild the observation it expects.
 
-Reading trusts nothing in the file: the zip's CRCs are checked, it is unpickled with
-``weights_only=True``, and the declared sizes and every tensor's shape are checked against a
-size limit before a network is allocated."""
+Reading trusts nothing in the file: the zip's CRCs and structure are checked, it is unpickled
+with ``weights_only=True``, what torch read is checked against the digest written at save
+(``content_sha256``: a reader bug or a flip that the CRCs miss is caught), and the declared
+sizes and every tensor's shape are checked against a size limit before a network is allocated.
+
+A file written before the digest existed is accepted only when every tensor torch read is, byte
+for byte, the CRC-checked ``data/N`` member that Python's own zip reader returns: the gap the
+digest closes (torch's reader skipping a member, issue 20) is then provably not there, and no
+run a user trained before is refused for its age."""
 from __future__ import annotations
 
+import hashlib
+import json
+import re
 import zipfile
+import zlib
 from pathlib import Path
 
 from common.atomic import atomic_path
@@ -21,6 +31,15 @@ MAX_WIDTH = 1024
 ``--max-width`` raises it. A 10,000-unit layer takes minutes to generate and emulate."""
 MAX_LAYERS = 16
 """limit on the number of Linear layers"""
+DIGEST_KEY = "content_sha256"
+"""payload key of the digest written at save (``content_digest``)"""
+TENSOR_KEYS = ("state_dict", "log_std")
+"""payload entries that hold tensors; everything else is metadata"""
+_MSDOS_DIRECTORY = 0x10
+"""the MS-DOS "directory" bit of a zip entry's external attributes: torch's reader skips such a
+member and leaves its tensor uninitialised"""
+_STORAGE_MEMBER = re.compile(r"[^/]+/data/\d+")
+"""a tensor storage's member in a torch.save zip: ``<archive>/data/<key>``"""
 
 
 class ActorFileError(UserError, ValueError):
@@ -75,6 +94,42 @@ def _expected_shapes(sizes: list[int]) -> dict[str, tuple[int, ...]]:
     return out
 
 
+def _tensor_bytes(t) -> bytes:
+    """A tensor's values as bytes, in the host's order (little-endian on every supported host)."""
+    import torch
+
+    return t.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes()
+
+
+def content_digest(payload: dict) -> str:
+    """sha256 over the payload's canonical bytes: the metadata as sorted JSON, then each tensor
+    (sorted by name) as name, dtype, shape and values; the zip's layout plays no part, so the
+    same actor always has the same digest. ValueError when the payload is not an actor's shape.
+
+    >>> import torch; from torch import nn
+    >>> a = {"system": "s", "state_dict": {"0.weight": torch.ones(2, 3)}, "log_std": torch.zeros(2)}
+    >>> content_digest(a) == content_digest({**a, "log_std": torch.zeros(2)})
+    True
+    >>> content_digest(a) == content_digest({**a, "log_std": torch.tensor([0.0, -0.0])})
+    False
+    """
+    import torch
+
+    h = hashlib.sha256()
+    meta = {k: v for k, v in payload.items() if k not in TENSOR_KEYS and k != DIGEST_KEY}
+    h.update(json.dumps(meta, sort_keys=True, default=repr).encode())
+    state = payload.get("state_dict")
+    if not isinstance(state, dict):
+        raise ValueError("state_dict is not a dict")
+    named = sorted(state.items()) + [("log_std", payload.get("log_std"))]
+    for name, t in named:
+        if not isinstance(name, str) or not isinstance(t, torch.Tensor):
+            raise ValueError(f"{name!r:.40} is not a named tensor")
+        h.update(f"\0{name}\0{t.dtype}\0{tuple(t.shape)}\0".encode())
+        h.update(_tensor_bytes(t))
+    return h.hexdigest()
+
+
 def save_actor(path: Path, mlp, *, system: str, augmentation_group: str,
                activation: str, log_std, scale_reading: str = "spec",
                extra: dict | None = None) -> None:
@@ -96,6 +151,7 @@ def save_actor(path: Path, mlp, *, system: str, augmentation_group: str,
         "log_std": log_std.detach().cpu().clone(),
         "extra": extra or {},
     }
+    payload[DIGEST_KEY] = content_digest(payload)
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
 
@@ -106,12 +162,60 @@ def check_zip(file, what: str = "torch file", where: str | None = None) -> None:
     where = where or str(file)
     try:
         with zipfile.ZipFile(file) as zf:
+            for info in zf.infolist():  # what torch's reader misreads without a word
+                if info.external_attr & _MSDOS_DIRECTORY or info.filename.endswith("/"):
+                    raise ActorFileError(f"{where}: corrupt {what}: member {info.filename} is "
+                                         f"marked as a folder")
+                if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+                    raise ActorFileError(f"{where}: corrupt {what}: member {info.filename} has "
+                                         f"compression method {info.compress_type}, not one a "
+                                         f"torch or SB3 file uses")
             bad = zf.testzip()
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError, RuntimeError,
+            zlib.error) as exc:
+        if isinstance(exc, ActorFileError):
+            raise
         raise ActorFileError(f"{where}: not a readable {what} (truncated or not a zip: "
                              f"{type(exc).__name__})") from None
     if bad is not None:
         raise ActorFileError(f"{where}: corrupt {what}: member {bad} fails its CRC check")
+
+
+def storages_match(file, tensors) -> bool:
+    """Whether the storages of ``tensors`` (as torch read them from the zip ``file``) are, byte
+    for byte, the zip's ``data/N`` members as Python's zip reader returns them (CRC-checked):
+    one storage per member, none missing, none left over (empty ones hold no values)."""
+    with zipfile.ZipFile(file) as zf:
+        members = sorted(zf.read(i) for i in zf.infolist()
+                         if _STORAGE_MEMBER.fullmatch(i.filename) and i.file_size)
+    storages = {}
+    for t in tensors:
+        s = t.untyped_storage()
+        if s.nbytes():
+            storages[s.data_ptr()] = _tensor_bytes(t.new_empty(0).set_(s).view(-1))
+    return sorted(storages.values()) == members
+
+
+def check_content(path: Path, payload: dict) -> None:
+    """What torch read is what was saved: the digest written at save, or (a file from before
+    the digest) the storages against the zip's own members; ActorFileError otherwise."""
+    import torch
+
+    if DIGEST_KEY in payload:
+        try:
+            same = content_digest(payload) == payload[DIGEST_KEY]
+        except ValueError:
+            same = False
+        if not same:
+            raise ActorFileError(f"{path}: contents differ from the digest written at save "
+                                 f"({DIGEST_KEY}): the file is damaged; restore or retrain it")
+        return
+    state = payload.get("state_dict")
+    tensors = [t for t in (state.values() if isinstance(state, dict) else ())] + \
+        [payload.get("log_std")]
+    if not all(isinstance(t, torch.Tensor) for t in tensors) or not storages_match(path, tensors):
+        raise ActorFileError(f"{path}: written before actor digests, and its tensors as read "
+                             f"differ from the file's data members: the file is damaged")
 
 
 def load_actor(path: Path, max_width: int = MAX_WIDTH) -> tuple[object, dict]:
@@ -159,6 +263,7 @@ def load_actor(path: Path, max_width: int = MAX_WIDTH) -> tuple[object, dict]:
         raise ActorFileError(f"{path}: log_std is not a tensor of {sizes[-1]} values")
     if not isinstance(payload.get("extra", {}), dict):
         raise ActorFileError(f"{path}: extra is not a dict")
+    check_content(path, payload)  # last: the checks above name what is wrong more precisely
     mlp = build_mlp(sizes, payload["activation"])
     mlp.load_state_dict({k: v.float() for k, v in state.items()})
     return mlp, payload

@@ -30,6 +30,43 @@ def flip_byte_in_member(path: Path, member_suffix: str = "data/0") -> None:
     path.write_bytes(bytes(raw))
 
 
+CENTRAL_EXTERNAL_ATTRIBUTES = 38
+"""offset of the external attributes in a zip central-directory entry"""
+CENTRAL_COMPRESSION_METHOD = 10
+"""offset of the compression method in a zip central-directory entry"""
+
+
+def central_entry(path: Path, member_suffix: str = "data/0") -> int:
+    """Offset of the central-directory entry of the first member whose name ends with
+    ``member_suffix``."""
+    raw = path.read_bytes()
+    at = raw.find(b"PK\x01\x02")
+    while at >= 0:
+        name_len = int.from_bytes(raw[at + 28:at + 30], "little")
+        if raw[at + 46:at + 46 + name_len].decode().endswith(member_suffix):
+            return at
+        at = raw.find(b"PK\x01\x02", at + 4)
+    raise LookupError(f"{path}: no member ending in {member_suffix}")
+
+
+def flip_at(path: Path, offset: int, bits: int) -> None:
+    raw = bytearray(path.read_bytes())
+    raw[offset] ^= bits
+    path.write_bytes(bytes(raw))
+
+
+def mark_member_as_folder(path: Path, member_suffix: str = "data/0") -> None:
+    """Issue 20's offset-3321 attack: bit 0x10 (MS-DOS "directory") of a member's external
+    attributes. The CRCs still hold; torch's reader skips the member, leaving its tensor
+    uninitialised."""
+    flip_at(path, central_entry(path, member_suffix) + CENTRAL_EXTERNAL_ATTRIBUTES, 0x10)
+
+
+def flip_compression_method(path: Path, member_suffix: str = "data/0") -> None:
+    """Issue 20's offset-2882 attack: stored (0) becomes method 1, which no reader supports."""
+    flip_at(path, central_entry(path, member_suffix) + CENTRAL_COMPRESSION_METHOD, 0x01)
+
+
 def truncate(path: Path, keep: float = 0.5) -> None:
     data = path.read_bytes()
     path.write_bytes(data[: int(len(data) * keep)])

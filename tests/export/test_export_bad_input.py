@@ -16,7 +16,8 @@ import pytest
 import torch
 from torch import nn
 
-from tests.bad_input import Hostile, assert_refused, flip_byte_in_member, truncate
+from tests.bad_input import (Hostile, assert_refused, flip_byte_in_member,
+                             flip_compression_method, mark_member_as_folder, truncate)
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -67,6 +68,29 @@ def _(run_dir, tmp):
     d = _run_copy(run_dir, tmp)
     flip_byte_in_member(d / "actor.pt")
     return [str(d)], "fails its CRC check"
+
+
+@case("actor.pt a weight member marked as a folder (CRCs hold, torch skips it)")
+def _(run_dir, tmp):
+    d = _run_copy(run_dir, tmp)
+    mark_member_as_folder(d / "actor.pt", "data/0")
+    return [str(d)], "/data/0 is marked as a folder"
+
+
+@case("actor.pt a member's compression method flipped")
+def _(run_dir, tmp):
+    d = _run_copy(run_dir, tmp)
+    flip_compression_method(d / "actor.pt", "data/1")
+    return [str(d)], "data/1 has compression method 1"
+
+
+@case("actor.pt weights changed under the digest written at save")
+def _(run_dir, tmp):
+    d = _run_copy(run_dir, tmp)
+    p = _actor_payload(d)
+    p["state_dict"]["0.bias"][0] += 1.0
+    torch.save(p, d / "actor.pt")
+    return [str(d)], "actor.pt: contents differ from the digest written at save"
 
 
 @case("actor.pt truncated")
@@ -191,6 +215,15 @@ def _(run_dir, tmp):
     z = shutil.copy(run_dir / "model.zip", tmp / "m.zip")
     flip_byte_in_member(Path(z), "policy.pth")
     return ["--sb3-zip", str(z)], "fails its CRC check"
+
+
+@case("sb3 zip policy.pth member marked as a folder")
+def _(run_dir, tmp):
+    pth = tmp / "policy.pth"
+    pth.write_bytes(zipfile.ZipFile(run_dir / "model.zip").read("policy.pth"))
+    mark_member_as_folder(pth, "data/0")
+    z = _sb3_zip(run_dir / "model.zip", tmp / "m.zip", policy=pth.read_bytes())
+    return ["--sb3-zip", str(z)], "policy.pth: corrupt policy.pth: member archive/data/0 is marked"
 
 
 @case("sb3 zip empty")
