@@ -19,6 +19,7 @@ import torch
 from common.atomic import remove_stale, temp_name
 from export import __version__, cgen, controlled, dropin, eigen, fastmath, stepeigen
 from export.deployable import DeployablePolicy
+from export.manifest import seal
 from export.names import check_prefix  # noqa: F401  (the export checks it; __main__ first)
 from export.network import ExportError, Network
 from export.sources import Source
@@ -223,6 +224,8 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
         result = Exported(tmp, source, full, options, calls, ctl)
         if cost:
             report.write(result)
+        # last, over everything written: what the SIL, the firmware build and the PIL verify
+        (tmp / "export.json").write_text(json.dumps(seal(manifest, tmp), indent=2) + "\n")
         _replace_dir(tmp, out_dir)
     except OSError as exc:
         raise ExportError(f"{out_dir}: cannot write the export ({exc.strerror or exc})") from None

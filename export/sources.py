@@ -78,6 +78,16 @@ def _check_crc(file, where: str, what: str) -> None:
         raise ExportError(str(exc)) from None
 
 
+def _check_storages(file, state: dict, where: str) -> None:
+    """The tensors torch read are the zip's CRC-checked members (common.actor_file)."""
+    from common.actor_file import storages_match
+
+    tensors = [t for t in state.values() if isinstance(t, torch.Tensor)]
+    if len(tensors) != len(state) or not storages_match(file, tensors):
+        raise ExportError(f"{where}: its tensors as read differ from the file's data members: "
+                          f"the file is damaged")
+
+
 # -- a training run ---------------------------------------------------------------------------
 def load_run(run_dir: Path, max_width: int = MAX_WIDTH) -> Source:
     """``runs/<name>/``: ``config.json`` plus ``actor.pt`` (or, lacking it, ``model.zip``)."""
@@ -203,6 +213,7 @@ def load_sb3_zip(path: Path, name: str | None = None, activation: str | None = N
                           f"({type(exc).__name__}; only plain tensors are loaded)") from None
     if not isinstance(data, dict) or not isinstance(state, dict):
         raise ExportError(f"{path}: not an SB3 zip (data or policy.pth is not a mapping)")
+    _check_storages(io.BytesIO(pth), state, f"{path}:policy.pth")
     stage, extra = None, {}
     if vec_normalize is not None:
         vn = _need_file(vec_normalize, "VecNormalize file")

@@ -58,6 +58,7 @@ firmware: fw-policy ## build the host firmware (slcan over TCP / SocketCAN; a le
 	else set -x; \
 		$(CC) $(FW_CFLAGS) $(FW_INC) -Ifirmware/ports/host $(FW_CORE_SRC) $(FW_HOST_SRC) \
 		$(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/host/firmware; fi
+	@$(PY) -m firmware.stamp --policy-dir $(POLICY_DIR) --binary $(FW_OUT)/host/firmware
 	@echo "built $(FW_OUT)/host/firmware: run it with --listen 127.0.0.1:PORT"
 
 firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405; a legged system: both bxCAN controllers) and report flash, RAM and worst-case stack
@@ -68,6 +69,8 @@ firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405; a legged system: 
 		firmware/ports/m4 firmware/protocols $(POLICY_DIR))) -c $$src -o $$(basename $$src .c).o \
 		|| exit 1; done
 	$(ARM_PREFIX)gcc $(M4_LDFLAGS) $(FW_OUT)/m4/*.o -lm -o $(FW_OUT)/m4/firmware.elf
+	@# firmware.elf.export.json: the export it was built from, which the PIL checks
+	$(PY) -m firmware.stamp --policy-dir $(POLICY_DIR) --binary $(FW_OUT)/m4/firmware.elf
 	$(PY) -m firmware.m4_report $(FW_OUT)/m4 --stack-limit $(M4_STACK_LIMIT) \
 		--json $(FW_OUT)/m4/report.json
 
@@ -128,10 +131,12 @@ fw-shim: fw-policy
 fw-policy:
 	@test -n "$(POLICY_DIR)" || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }
 	@test -f $(POLICY_DIR)/policy.c || $(PY) -m export $(RUN) --out $(POLICY_DIR)
-	@# RUN's own export (build/export/<run>) older than the run and actor hash in export.json
-	@# (which the SIL checks): redo it. A POLICY_DIR given by hand is never replaced.
+	@# RUN's own export (build/export/<run>) older than the run and actor hash or the file
+	@# digests in export.json (which the SIL checks): redo it. A POLICY_DIR given by hand is
+	@# never replaced. firmware.gen verifies the files against export.json before any build.
 	@test "$(POLICY_DIR)" != "build/export/$(notdir $(RUN))" || \
-		grep -qs '"actor_sha256": "' $(POLICY_DIR)/export.json || \
+		{ grep -qs '"actor_sha256": "' $(POLICY_DIR)/export.json && \
+		grep -qs '"export_sha256": "' $(POLICY_DIR)/export.json; } || \
 		$(PY) -m export $(RUN) --out $(POLICY_DIR)
 	@$(PY) -m firmware.gen --policy-dir $(POLICY_DIR) --out $(FW_LINK) >/dev/null
 

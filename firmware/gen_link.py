@@ -227,10 +227,17 @@ typedef struct {{
 
 
 def system_of_export(policy_dir: Path) -> str:
+    """The system an export names, once its files match export.json's digests (the first
+    step of every firmware build); a hand-written policy folder's export.json is taken as is."""
+    from export.manifest import is_ours, verify
+
     try:
-        system = json.loads((policy_dir / "export.json").read_text())["system"]
+        manifest = json.loads((policy_dir / "export.json").read_text())
+        system = manifest["system"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"{policy_dir}: no export.json naming its system ({exc})") from None
+    if is_ours(manifest):
+        verify(policy_dir)
     if not isinstance(system, str):
         raise ValueError(f"{policy_dir}: a bare-network export (no system); the firmware needs a "
                          "full-policy export (python -m export RUN)")

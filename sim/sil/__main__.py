@@ -11,9 +11,12 @@
     ... --tiers c,pil --pil-elf build/firmware/<name>/m4/firmware.elf
                        processor in the loop: the Cortex-M4F ELF under emulation (make pil)
 
-Exit status: 0; 1 when the firmware (or pil) tier's command differs from the C tier's by one bit, any
+Exit status: 0; 1 when any tier's action differs from torch's by more than the parity tolerance
+(common/targets.py), the firmware (or pil) tier's command differs from the C tier's by one bit, any
 tier raised a fault, or (--bench, --faults) a target or a scenario failed; 2 on bad input, with
-one line on stderr (--debug or TINYPOLICY_DEBUG=1 shows the traceback instead).
+one line on stderr (--debug or TINYPOLICY_DEBUG=1 shows the traceback instead): among them an
+export whose files differ from export.json's digests, or a firmware binary built from another
+export (its stamp, firmware/stamp.py).
 ``make sil`` / ``make bench-sil`` run this with RUN's export and host firmware.
 """
 from __future__ import annotations

@@ -22,6 +22,8 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
+from export.errors import ExportError
+from export.manifest import DIGEST_KEY as EXPORT_DIGEST, verify as verify_export
 from firmware.codec import Codec
 from sim.sil import loop, report
 from sim.sil.link import BusSpec, FirmwareProcess, Link, SilError
@@ -115,7 +117,25 @@ def check_policy_dir(run_dir: Path, policy_dir: Path) -> dict:
         raise SilError(f"{policy_dir} was exported from another actor.pt of {run_dir.name!r} "
                        f"(sha256 {manifest['actor_sha256'][:12]}, the run's is {digest[:12]}); "
                        f"{fix}")
-    return manifest
+    try:  # the files are the ones this export.json describes
+        return verify_export(policy_dir, fix)
+    except ExportError as exc:
+        raise SilError(str(exc)) from None
+
+
+def check_binaries(cfg: "SilConfig", manifest: dict) -> None:
+    """Before any tier flies: the pil ELF (and a host firmware that carries a stamp) was built
+    from this export (firmware/stamp.py)."""
+    from firmware.stamp import StampError, check
+
+    rebuild = f"rebuild it from {cfg.policy_dir} (make firmware firmware-m4 RUN={cfg.run_dir})"
+    try:
+        if "pil" in cfg.tiers and cfg.pil_elf is not None:
+            check(cfg.pil_elf, manifest[EXPORT_DIGEST], rebuild)
+        if "firmware" in cfg.tiers and cfg.firmware is not None:
+            check(cfg.firmware, manifest[EXPORT_DIGEST], rebuild, required=False)
+    except StampError as exc:
+        raise SilError(str(exc)) from None
 
 
 def link_codec(system) -> Codec:
@@ -186,7 +206,7 @@ def run_sil(cfg: SilConfig):
     unknown = [t for t in cfg.tiers if t not in TIER_FACTORIES]
     if unknown:
         raise SilError(f"unknown tier {unknown[0]!r}; choose from {', '.join(TIER_FACTORIES)}")
-    check_policy_dir(cfg.run_dir, cfg.policy_dir)
+    check_binaries(cfg, check_policy_dir(cfg.run_dir, cfg.policy_dir))
     torch_policy = load_torch_policy(cfg.run_dir)
     system = torch_policy.system
     cpolicy = load_c_policy(cfg.policy_dir)

@@ -118,10 +118,24 @@ def summarize(runs: dict[str, loop.TierRun], system, torch_policy, cpolicy,
     return out, diffs
 
 
-def verdict(rows: list[TierSummary]) -> list[str]:
-    """What makes a normal SIL run fail, each naming the tier, the episode and the step: a
-    command differing from the C tier's by even one bit, or any fault raised."""
+def torch_disagreements(rows: list[TierSummary]) -> list[str]:
+    """Tiers whose action differs from torch's on their own observations by more than the
+    parity tolerance (common.targets.PARITY_ATOL), each naming its first such episode."""
     fails = []
+    for r in rows:
+        bad = [i for i, p in enumerate(r.per_episode) if p.action_diff_to_torch > PARITY_ATOL]
+        if r.name != "torch" and bad:
+            fails.append(f"{r.name}: action differs from torch by {r.action_diff_to_torch:.3g} "
+                         f"> {PARITY_ATOL:g} on its own observations (first in episode "
+                         f"{bad[0]}, {len(bad)} episodes)")
+    return fails
+
+
+def verdict(rows: list[TierSummary]) -> list[str]:
+    """What makes a normal SIL run fail, each naming the tier, the episode and the step: a tier
+    that disagrees with torch beyond the parity tolerance, a command differing from the C
+    tier's by even one bit, or any fault raised."""
+    fails = torch_disagreements(rows)
     for r in rows:
         bad = [(i, p) for i, p in enumerate(r.per_episode) if p.c_bit_mismatches]
         if bad:
@@ -146,12 +160,8 @@ def fault_text(tier: str, bits: int) -> str:
 
 def check_targets(rows: list[TierSummary], *, rates: bool = True) -> list[str]:
     """The issue's targets; returns the failures (empty when all hold)."""
-    fails = []
+    fails = torch_disagreements(rows)
     by = {r.name: r for r in rows}
-    for r in rows:
-        if r.name != "torch" and r.action_diff_to_torch > PARITY_ATOL:
-            fails.append(f"{r.name}: action differs from torch by {r.action_diff_to_torch:.3g} "
-                         f"> {PARITY_ATOL:g} on its own observations")
     names = list(by)
     for metric in rows[0].success:
         values = [by[n].success[metric] for n in names]

@@ -16,6 +16,7 @@ import pytest
 
 from sim.sil.__main__ import main
 from tests.firmware.conftest import ROOT
+from training.untrained_run import make_run
 
 
 def run_main(capsys, argv) -> tuple[int, str]:
@@ -49,7 +50,53 @@ def other_run(sil_run_dir: Path, tmp_path: Path, name: str = "another-run") -> P
     return run
 
 
+def file_edited_after_export(sil_export: Path, tmp_path: Path, name: str = "policy.c",
+                             remove: bool = False) -> Path:
+    """A copy of the export with one file edited (or removed), export.json as it was."""
+    out = tmp_path / "export"
+    shutil.copytree(sil_export, out)
+    if remove:
+        (out / name).unlink()
+    else:
+        with open(out / name, "a") as f:
+            f.write("/* edited */\n")
+    return out
+
+
+def stamped_binary(built: Path, tmp_path: Path, export_sha256: str | None, name: str) -> Path:
+    """A copy of a built firmware binary with a stamp naming ``export_sha256`` (None: none)."""
+    from firmware.stamp import stamp_path
+
+    binary = tmp_path / name
+    shutil.copy(built, binary)
+    if export_sha256 is not None:
+        stamp = json.loads(stamp_path(built).read_text())
+        stamp_path(binary).write_text(json.dumps({**stamp, "export_sha256": export_sha256}))
+    return binary
+
+
 CASES = {
+    "an export file edited after the export": lambda r, e, f, t: (
+        [r, "--policy-dir", file_edited_after_export(e, t), "--firmware", f],
+        "policy.c: differs from the sha256 that export.json records"),
+    "an export file missing": lambda r, e, f, t: (
+        [r, "--policy-dir", file_edited_after_export(e, t, "policy.h", remove=True),
+         "--firmware", f], "export/policy.h: missing"),
+    "export.json edited (its own digest)": lambda r, e, f, t: (
+        [r, "--policy-dir", edited_export(e, t, math="edited"), "--firmware", f],
+        "export.json: differs from its own digest"),
+    "export without file digests (an older export)": lambda r, e, f, t: (
+        [r, "--policy-dir", edited_export(e, t, files=None, export_sha256=None), "--firmware", f],
+        "records no file digests"),
+    "pil ELF without the stamp of its export": lambda r, e, f, t: (
+        [r, "--policy-dir", e, "--tiers", "c,pil", "--pil-elf",
+         stamped_binary(f, t, None, "firmware.elf")], "no firmware.elf.export.json beside it"),
+    "pil ELF built from another export": lambda r, e, f, t: (
+        [r, "--policy-dir", e, "--tiers", "c,pil", "--pil-elf",
+         stamped_binary(f, t, "0" * 64, "firmware.elf")], "was built from another export"),
+    "host firmware built from another export": lambda r, e, f, t: (
+        [r, "--policy-dir", e, "--firmware", stamped_binary(f, t, "0" * 64, "firmware")],
+        "was built from another export"),
     "episode-steps 0": lambda r, e, f, t: ([r, "--policy-dir", e, "--episode-steps", "0"],
                                           "--episode-steps"),
     "episodes 0": lambda r, e, f, t: ([r, "--policy-dir", e, "--episodes", "0"], "--episodes"),
@@ -148,3 +195,24 @@ def test_firmware_killed_mid_run_is_named(sil_run_dir, sil_export, sil_firmware,
     lines = err.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1, err
     assert "killed by signal 9" in lines[0] and "firmware tier, episode" in lines[0], lines[0]
+
+
+def test_a_c_tier_that_disagrees_with_torch_fails(capsys, sil_run_dir, tmp_path):
+    """Issue 20, item 3: another run's C under an export.json that claims this run (sealed
+    again, so every digest holds): the SIL exits 1 naming the C tier's difference to torch,
+    without --bench."""
+    from export.manifest import DIGEST_KEY, FILES_KEY, seal
+    from export.pipeline import export
+    from export.sources import load_run, sha256
+
+    other = make_run(tmp_path / "runs" / "other-seed", seed=7)
+    out = export(load_run(other), tmp_path / "export", cost=False).out_dir
+    manifest = json.loads((out / "export.json").read_text())
+    manifest.update(run=sil_run_dir.name, actor_sha256=sha256(sil_run_dir / "actor.pt"))
+    manifest = {k: v for k, v in manifest.items() if k not in (DIGEST_KEY, FILES_KEY)}
+    (out / "export.json").write_text(json.dumps(seal(manifest, out)))
+    rc = main([str(sil_run_dir), "--policy-dir", str(out), "--tiers", "torch,c",
+               "--episodes", "2", "--episode-steps", "30"])
+    printed = capsys.readouterr().out
+    assert rc == 1, printed
+    assert "c: action differs from torch by" in printed and "> 1e-05" in printed, printed
