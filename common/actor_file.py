@@ -196,6 +196,13 @@ def storages_match(file, tensors) -> bool:
     return sorted(storages.values()) == members
 
 
+def check_storages(file, tensors, where: str) -> None:
+    """ActorFileError unless ``storages_match`` (a torch zip without a digest of its own)."""
+    if not storages_match(file, tensors):
+        raise ActorFileError(f"{where}: its tensors as read differ from the file's data "
+                             f"members: the file is damaged")
+
+
 def check_content(path: Path, payload: dict) -> None:
     """What torch read is what was saved: the digest written at save, or (a file from before
     the digest) the storages against the zip's own members; ActorFileError otherwise."""

@@ -80,12 +80,12 @@ def _check_crc(file, where: str, what: str) -> None:
 
 def _check_storages(file, state: dict, where: str) -> None:
     """The tensors torch read are the zip's CRC-checked members (common.actor_file)."""
-    from common.actor_file import storages_match
+    from common.actor_file import ActorFileError, check_storages
 
-    tensors = [t for t in state.values() if isinstance(t, torch.Tensor)]
-    if len(tensors) != len(state) or not storages_match(file, tensors):
-        raise ExportError(f"{where}: its tensors as read differ from the file's data members: "
-                          f"the file is damaged")
+    try:
+        check_storages(file, [t for t in state.values() if isinstance(t, torch.Tensor)], where)
+    except ActorFileError as exc:
+        raise ExportError(str(exc)) from None
 
 
 # -- a training run ---------------------------------------------------------------------------

@@ -4,6 +4,7 @@ progress, stops at the target success, saves on Ctrl-C and resumes with ``resume
 from __future__ import annotations
 
 import csv
+import io
 import json
 import random
 import shutil
@@ -17,7 +18,7 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 
-from common.actor_file import activations, save_actor
+from common.actor_file import ActorFileError, activations, check_storages, check_zip, save_actor
 from common.atomic import atomic_path, atomic_write
 from common.cli import UserError
 from plants.batch_env import BatchedTask, make_task
@@ -97,18 +98,24 @@ class Trainer:
     def _load_model(self, env: BatchedVecEnv) -> AdaptivePPO:
         path = self.run_dir / "model.zip"
         try:
-            with zipfile.ZipFile(path) as z:
-                bad = z.testzip()
-            if bad is not None:
-                raise zipfile.BadZipFile(f"member {bad} fails its CRC check")
+            check_zip(path, "checkpoint")
             with zipfile.ZipFile(path) as z:
                 data = json.loads(z.read("data"))
+                pth = z.read("policy.pth")
             if not isinstance(data, dict):
                 raise ValueError("data is not a mapping")
+            # the weights as torch will read them are the CRC-checked members (issue 20)
+            check_zip(io.BytesIO(pth), "policy.pth", f"{path}:policy.pth")
+            state = torch.load(io.BytesIO(pth), map_location="cpu", weights_only=True)
+            check_storages(io.BytesIO(pth), [t for t in state.values()
+                                             if isinstance(t, torch.Tensor)], f"{path}:policy.pth")
             model = AdaptivePPO.load(path, env=env, device="cpu",
                                      custom_objects=self._unpickled_objects(data, env))
         except RunError:
             raise
+        except ActorFileError as exc:  # it names the file: keep what follows the name
+            raise RunError(f"{path}: corrupt checkpoint ({str(exc).replace(f'{path}:', '', 1).strip()}"
+                           f"); delete the run folder or start a new --name") from None
         except Exception as exc:  # SB3 and torch raise many types for a damaged file
             raise RunError(f"{path}: corrupt checkpoint ({type(exc).__name__}: "
                            f"{str(exc).splitlines()[0] if str(exc) else 'unreadable'}); "

@@ -414,6 +414,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
 def load(run: Path, policy_dir: Path):
     """(system, group, mlp, cstep) of a run and its export (refusing a foreign export)."""
     from common.actor_file import load_actor
+    from export.manifest import verify
     from export.sources import sha256
     from plants.systems import get_system
 
@@ -425,10 +426,22 @@ def load(run: Path, policy_dir: Path):
     if not (policy_dir / "export.json").is_file():
         raise MotorLoopError(f"{policy_dir}: no export (run `python -m export {run} --out "
                              f"{policy_dir}` first)")
-    manifest = json.loads((policy_dir / "export.json").read_text())
+    manifest = verify(policy_dir)  # the files are the ones export.json describes
     if manifest.get("actor_sha256") not in (None, sha256(actor)):
         raise MotorLoopError(f"{policy_dir}: exported from another actor than {actor}")
     return system, meta["augmentation_group"], mlp, CStep.build(policy_dir)
+
+
+def check_binaries(a: argparse.Namespace, policy_dir: Path) -> None:
+    """Before flying: the PIL ELF (and a host firmware with a stamp) was built from this export."""
+    from firmware.stamp import check, policy_digest
+
+    digest = policy_digest(policy_dir)
+    rebuild = f"rebuild it from {policy_dir} (make firmware firmware-m4 RUN={a.run})"
+    if a.pil_elf is not None:
+        check(a.pil_elf, digest, rebuild)
+    if a.firmware is not None:
+        check(a.firmware, digest, rebuild, required=False)
 
 
 def summary(results: list[TierResult], metrics) -> list[str]:
@@ -487,6 +500,7 @@ def _main(argv: list[str]) -> int:
     policy_dir = a.policy_dir or Path("build/export") / run.name
     out = a.out or Path("build/motor_sil") / run.name
     system, group, mlp, cstep = load(run, policy_dir)
+    check_binaries(a, policy_dir)
     results = [
         fly_reference(system, mlp, group, a.episodes, a.seed, a.steps),
         fly_tier(system, lambda task, s: TorchJointTier(task, mlp, group, s), group, a.episodes,

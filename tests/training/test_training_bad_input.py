@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.bad_input import Hostile, assert_refused, flip_byte_in_member, truncate
+from tests.bad_input import (Hostile, assert_refused, flip_byte_in_member, mark_member_as_folder,
+                             truncate)
 from tests.training.test_run import TINY, tiny
 
 
@@ -53,10 +54,21 @@ def _hostile_policy(d: Path, marker: Path) -> None:
     _rewrite_zip(d / "model.zip", **{"policy.pth": buf.getvalue()})
 
 
+def _policy_member_as_folder(d: Path, t: Path) -> None:
+    """Issue 20: policy.pth's first tensor marked as a folder; the CRCs hold, torch skips it."""
+    pth = t / "policy.pth"
+    with zipfile.ZipFile(d / "model.zip") as z:
+        pth.write_bytes(z.read("policy.pth"))
+    mark_member_as_folder(pth, "data/0")
+    _rewrite_zip(d / "model.zip", **{"policy.pth": pth.read_bytes()})
+
+
 # name -> (damage(run_dir, tmp), words in the error line)
 RESUME_CASES = {
     "model.zip corrupted": (lambda d, t: flip_byte_in_member(d / "model.zip", "policy.pth"),
                             "fails its CRC check"),
+    "model.zip policy.pth member marked as a folder": (
+        _policy_member_as_folder, "corrupt checkpoint (policy.pth: corrupt policy.pth: member "),
     "model.zip truncated": (lambda d, t: truncate(d / "model.zip"), "corrupt checkpoint"),
     "model.zip empty": (lambda d, t: (d / "model.zip").write_bytes(b""), "corrupt checkpoint"),
     "model.zip wrong type": (lambda d, t: _rewrite_zip(d / "model.zip", data=b"[1, 2]"),
