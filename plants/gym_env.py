@@ -1,5 +1,10 @@
 """A single-simulation ``gymnasium`` environment over the same task, for users who want the
-plain API: ``gymnasium.make("tinypolicy/CartpoleSwingup-v0")`` (registered by ``import plants``)."""
+plain API (registered by ``import plants``):
+
+- ``gymnasium.make("tinypolicy/System-v0", system=NAME)`` for any system, a built-in name or a
+  dotted module path (``system="tests.plants.pendulum"``);
+- ``tinypolicy/<Name>-v0`` for each built-in system (``tinypolicy/Quadruped-v0``), and
+  ``tinypolicy/CartpoleSwingup-v0``, the cartpole's task by its thesis name."""
 from __future__ import annotations
 
 import gymnasium as gym
@@ -9,7 +14,21 @@ from plants.batch_env import make_task
 from plants.system import TaskParams
 from plants.systems import get_system
 
-ENV_ID = "tinypolicy/CartpoleSwingup-v0"
+ENV_ID = "tinypolicy/System-v0"
+"""any system, named by the ``system`` keyword"""
+CARTPOLE_ID = "tinypolicy/CartpoleSwingup-v0"
+
+
+def builtin_ids() -> dict[str, str]:
+    """gymnasium id -> built-in system name.
+
+    >>> builtin_ids()["tinypolicy/Cartpole-v0"]
+    'cartpole'
+    """
+    from plants.systems import SYSTEM_NAMES
+
+    ids = {f"tinypolicy/{n.title().replace('_', '')}-v0": n for n in SYSTEM_NAMES}
+    return {**ids, CARTPOLE_ID: "cartpole"}
 
 
 class SystemEnv(gym.Env):
@@ -43,5 +62,9 @@ class SystemEnv(gym.Env):
 
 
 def register() -> None:
+    entry = "plants.gym_env:SystemEnv"
     if ENV_ID not in gym.registry:
-        gym.register(ENV_ID, entry_point="plants.gym_env:SystemEnv")
+        gym.register(ENV_ID, entry_point=entry)
+    for env_id, name in builtin_ids().items():
+        if env_id not in gym.registry:
+            gym.register(env_id, entry_point=entry, kwargs={"system": name})

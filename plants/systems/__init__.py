@@ -3,6 +3,10 @@
 Adding a plant is one module and its model here; nothing else names it. A plant that lives
 elsewhere (a user's package, the test tree) is named by its dotted module path, e.g.
 ``--system tests.plants.pendulum``: that module must define ``SYSTEM`` too.
+
+A system's name is the one it is registered by (``registered_name``), whatever its ``SYSTEM``
+says: every stage records that name and finds the plant by it again (an export of
+``tests.plants.pendulum`` says so, and ``make firmware`` finds it).
 """
 from __future__ import annotations
 
@@ -32,6 +36,18 @@ def system_module(name: str) -> str:
     return f"{__name__}.{name}" if name in SYSTEM_NAMES else name
 
 
+def registered_name(name: str) -> str:
+    """The name a system is found by: a built-in's short name (also for its dotted path), else
+    the dotted module path.
+
+    >>> registered_name("plants.systems.cartpole"), registered_name("tests.plants.pendulum")
+    ('cartpole', 'tests.plants.pendulum')
+    """
+    prefix = f"{__name__}."
+    tail = name[len(prefix):] if name.startswith(prefix) else None
+    return tail if tail in SYSTEM_NAMES else name
+
+
 def _module(name: str):
     module_name = system_module(name)
     if name not in SYSTEM_NAMES and "." not in name:
@@ -54,16 +70,18 @@ def scale_readings(name: str) -> dict[str, Mapping[str, float]]:
 
 def get_system(name: str, scale_reading: str = DEFAULT_SCALE_READING) -> System:
     """The system definition called ``name`` (a built-in name or a dotted module path), its
-    augmentation scales as ``scale_reading`` reads them."""
+    augmentation scales as ``scale_reading`` reads them, named as it is registered."""
     system = _module(name).SYSTEM
     readings = scale_readings(name)
     if scale_reading not in readings:
         raise ValueError(f"system {name!r}: unknown scale reading {scale_reading!r}; "
                          f"choose from {list(readings)}")
-    if not readings[scale_reading]:
-        return system
-    return dataclasses.replace(system, augmentations=rescaled(system.augmentations,
-                                                              readings[scale_reading]))
+    changes: dict = {}
+    if system.name != registered_name(name):
+        changes["name"] = registered_name(name)
+    if readings[scale_reading]:
+        changes["augmentations"] = rescaled(system.augmentations, readings[scale_reading])
+    return dataclasses.replace(system, **changes) if changes else system
 
 
 def is_known(name: str) -> bool:

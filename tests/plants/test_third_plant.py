@@ -65,3 +65,13 @@ def test_it_trains_a_few_iterations_and_exports_to_c_matching_torch(tmp_path):
     t_action, _, _ = torch_policy.rollout_step(state, prev)
     assert (rc == 0).all()
     assert np.abs(c_action - t_action).max() <= 1e-5
+
+
+def test_a_system_is_named_by_its_registration_not_its_own_name_field():
+    """A plant whose SYSTEM says name="pendulum" is still named by the dotted path it was found
+    by, so what a stage records (export.json's "system") finds the plant again downstream."""
+    system = get_system("tests.plants.misnamed_pendulum")
+    assert system.name == "tests.plants.misnamed_pendulum"
+    assert get_system(system.name).name == system.name
+    assert get_system("plants.systems.cartpole").name == "cartpole"
+    assert get_system("cartpole") is get_system("cartpole")  # built-ins: the module's own SYSTEM

@@ -71,3 +71,17 @@ def test_single_env_passes_gymnasium_checker():
     check_env(env.unwrapped, warn=True)
     obs, info = env.reset(seed=1)
     assert obs.shape == (10,)
+
+
+def test_gymnasium_ids_for_any_system():
+    """One generic id takes any system, a plant from outside the project included; each built-in
+    system has its own id too."""
+    from plants.gym_env import builtin_ids
+
+    env = gym.make("tinypolicy/System-v0", system="tests.plants.pendulum", episode_seconds=0.2)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape
+    assert env.unwrapped.task.system.name == "tests.plants.pendulum"
+    for env_id, name in builtin_ids().items():
+        assert gym.spec(env_id).kwargs["system"] == name
+    assert gym.spec("tinypolicy/Quadruped-v0").kwargs["system"] == "quadruped"
