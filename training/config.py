@@ -86,8 +86,9 @@ class TrainConfig:
     """factor on the rewards the learner sees (reported returns stay unscaled). Not in the
     thesis: our rewards are ~10 per step, so unscaled values are ~1000 and the value clip of
     0.2 and the gradient-norm clip of 1.0 all but stop the critic from learning"""
-    episode_seconds: float = 10.0
-    """episode length (SPEC leaves it open); success is judged at this time-out"""
+    episode_seconds: float | None = None
+    """episode length; none: the system's default_episode_seconds (the cartpole's 10 s, our
+    choice: SPEC leaves it open). Success is judged at this time-out; the SIL flies the same"""
     coupled_reward: bool = False
     """use the coupled reward of Table 4.1"""
     sigma_switch: float = 4 * math.pi
@@ -165,6 +166,8 @@ class TrainConfig:
         for fld in ("learning_rate", "learning_rate_max", "init_std", "desired_kl", "clip_range", "episode_seconds",
                     "sigma_switch", "max_grad_norm", "reward_scale"):
             v = getattr(self, fld)
+            if v is None and fld == "episode_seconds":
+                continue
             need(math.isfinite(v) and v > 0, f"{fld}: must be a positive number, got {v}")
         for fld in ("ent_coef", "vf_coef"):
             v = getattr(self, fld)
@@ -177,6 +180,11 @@ class TrainConfig:
         need(self.name is None or (self.name and "/" not in self.name and self.name not in (".", "..")),
              f"name: {self.name!r} is not a folder name")
         return self
+
+    def episode_steps(self, system) -> int:
+        """Control steps per episode of this run on ``system`` (a plants.system.System)."""
+        seconds = system.default_episode_seconds if self.episode_seconds is None else self.episode_seconds
+        return max(1, int(round(seconds / system.control_dt())))
 
     @property
     def run_name(self) -> str:
@@ -227,6 +235,15 @@ class TrainConfig:
         except UnicodeDecodeError:
             raise ConfigError(f"{path}: not UTF-8 text") from None
         return cls.from_json(text, str(path))
+
+
+def run_episode_steps(run_dir: Path, system) -> int:
+    """The episode length a run trained and was evaluated with (its config.json), so that every
+    later stage flies the same episodes; a folder without a config: the system's default."""
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        return TrainConfig(system=system.name).episode_steps(system)
+    return TrainConfig.load(path).episode_steps(system)
 
 
 def _conforms(value: object, tp: object) -> bool:

@@ -83,7 +83,7 @@ def _main(argv: list[str]) -> int:
             raise ConfigError(f"{args.run}: config.json says {key}={getattr(cfg, key)!r} but "
                               f"actor.pt says {meta[key]!r}")
     system = get_system(meta["system"], meta["scale_reading"])
-    steps = int(round(cfg.episode_seconds / system.control_dt()))
+    steps = cfg.episode_steps(system)
     res = evaluate_policy(mlp_policy(mlp), system, meta["augmentation_group"],
                           episodes=args.episodes, seed=args.seed, episode_steps=steps,
                           task=TaskParams(cfg.coupled_reward, cfg.sigma_switch))

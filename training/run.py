@@ -66,7 +66,7 @@ class Trainer:
         self.run_dir = cfg.run_dir
         self.system = get_system(cfg.system, cfg.scale_reading)
         self.task_params = TaskParams(cfg.coupled_reward, cfg.sigma_switch)
-        self.episode_steps = int(round(cfg.episode_seconds / self.system.control_dt()))
+        self.episode_steps = cfg.episode_steps(self.system)
         self.wall_before = 0.0  # wall-clock of earlier sessions of a resumed run
         self.steps_to_target: int | None = None
         self.wall_to_target: float | None = None

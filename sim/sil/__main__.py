@@ -56,7 +56,7 @@ def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
     ap.add_argument("--realtime", action="store_true", help="the firmware's watchdog counts its "
                     "own clock, as on a board; the harness waits a short wall-clock deadline")
     ap.add_argument("--episodes", type=_positive, default=20)
-    ap.add_argument("--episode-steps", type=_positive, help="default: the system's episode length")
+    ap.add_argument("--episode-steps", type=_positive, help="default: the run's own episode length (its config.json)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tiers", default=",".join(TIERS), help="comma-separated subset of "
                     + ",".join(TIER_FACTORIES))

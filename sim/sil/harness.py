@@ -27,6 +27,7 @@ from sim.sil import loop, report
 from sim.sil.link import BusSpec, FirmwareProcess, Link, SilError
 from sim.sil.tiers import CTier, FirmwareTier, TorchTier, load_c_policy, load_torch_policy
 from plants.systems import get_system
+from training.config import run_episode_steps
 
 TIERS = ("torch", "c", "firmware")
 """the default tiers, in table order"""
@@ -190,7 +191,7 @@ def run_sil(cfg: SilConfig):
     torch_policy = load_torch_policy(cfg.run_dir)
     system = torch_policy.system
     cpolicy = load_c_policy(cfg.policy_dir)
-    steps = cfg.episode_steps or int(round(system.default_episode_seconds / system.control_dt()))
+    steps = cfg.episode_steps or run_episode_steps(cfg.run_dir, system)
     initials = loop.initial_states(system, cfg.episodes, cfg.seed)
     final = cfg.out
     if final is not None:  # write into a fresh folder beside it, which replaces it when complete

@@ -393,7 +393,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("run", type=Path, help="run directory (actor.pt)")
     ap.add_argument("--episodes", type=int, default=3, help="seeded episodes per tier")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--steps", type=int, help="control steps per episode (default: the system's)")
+    ap.add_argument("--steps", type=int, help="control steps per episode (default: the run's own, its config.json)")
     ap.add_argument("--policy-dir", type=Path, help="the run's C export (default "
                     "build/export/<run name>)")
     ap.add_argument("--out", type=Path, help="where the PNG and summary go (default "
@@ -487,6 +487,10 @@ def _main(argv: list[str]) -> int:
     policy_dir = a.policy_dir or Path("build/export") / run.name
     out = a.out or Path("build/motor_sil") / run.name
     system, group, mlp, cstep = load(run, policy_dir)
+    if a.steps is None:
+        from training.config import run_episode_steps
+
+        a.steps = run_episode_steps(run, system)
     results = [
         fly_reference(system, mlp, group, a.episodes, a.seed, a.steps),
         fly_tier(system, lambda task, s: TorchJointTier(task, mlp, group, s), group, a.episodes,
