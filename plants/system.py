@@ -85,6 +85,29 @@ class System:
     error_metrics: tuple[str, ...] = ()
     """names of the task's continuous per-episode errors (``final_errors``, lower is better),
     averaged over the episodes where they are defined and drawn beside the success curves"""
+    action_names: tuple[str, ...] = ()
+    """what each action commands, for plots and tables; () : "action 0", "action 1", ..."""
+    units: Mapping[str, str] = field(default_factory=dict)
+    """unit of a state entry or an action, by name, for plots and tables; an angle with none
+    given is in rad"""
+
+    def state_label(self, i: int) -> str:
+        """``state_names[i]`` with its unit.
+
+        >>> import dataclasses; from plants.systems import get_system
+        >>> cp = get_system("cartpole")
+        >>> cp.state_label(0), cp.state_label(1), cp.action_label(0)
+        ('x [m]', 'theta [rad]', 'force [N]')
+        >>> dataclasses.replace(cp, units={}, action_names=()).action_label(0)
+        'action 0'
+        """
+        name = self.state_names[i]
+        return _with_unit(name, self.units.get(name, "rad" if self.angle_state[i] else ""))
+
+    def action_label(self, i: int) -> str:
+        """The name of action ``i`` with its unit."""
+        name = self.action_names[i] if i < len(self.action_names) else f"action {i}"
+        return _with_unit(name, self.units.get(name, ""))
 
     @property
     def n_state(self) -> int:
@@ -104,6 +127,10 @@ class System:
 
     def control_dt(self) -> float:
         return self.physics_dt() * self.control_substeps
+
+
+def _with_unit(name: str, unit: str) -> str:
+    return f"{name} [{unit}]" if unit else name
 
 
 @functools.lru_cache(maxsize=64)

@@ -106,6 +106,8 @@ CARTPOLE = System(
     default_episode_seconds=EPISODE_SECONDS,
     extras={"m_cart": M_CART, "m_pole": M_POLE, "pole_length": POLE_LENGTH,
             "gravity": GRAVITY, "rail_limit": RAIL_LIMIT},
+    action_names=("force",),
+    units={"x": "m", "x_dot": "m/s", "theta_dot": "rad/s", "force": "N"},
 )
 
 

@@ -201,39 +201,68 @@ def worst_episode(row: TierSummary) -> tuple[int, str]:
     return i, why
 
 
+PLOTTED_POSITIONS = 2
+"""position-like state entries drawn per tier (the cartpole's x and theta); more would crowd"""
+
+
+def plot_rows(system) -> list[tuple[str, object]]:
+    """(label, episode -> (t, values, is_command)) of each row of ``plot_worst``, labelled from
+    the system's own state and action names: its first position-like entries (angles wrapped),
+    the commands, and the action differences.
+
+    >>> from plants.systems import get_system
+    >>> [label for label, _ in plot_rows(get_system("cartpole"))]
+    ['x [m]', 'theta [rad]', 'force [N]', '|da| (action units)']
+    """
+    rows = []
+    for i in range(min(PLOTTED_POSITIONS, len(system.qpos_index))):
+        wrap = system.angle_state[i]
+        rows.append((system.state_label(i), lambda e, i=i, wrap=wrap: (
+            (e.states[:, i] + np.pi) % (2 * np.pi) - np.pi) if wrap else e.states[:, i]))
+    labels = [system.action_label(j) for j in range(system.n_action)]
+    rows.append((labels[0] if len(labels) == 1 else "commands", None))
+    rows.append(("|da| (action units)", None))
+    return rows
+
+
 def plot_worst(runs: dict[str, loop.TierRun], rows: list[TierSummary], diffs: dict, system,
                path) -> None:
-    """Per tier (one column each) its worst episode: cart position, pole angle (wrapped),
-    force, and the action difference to torch and to the in-process C over time."""
+    """Per tier (one column each) its worst episode: the system's first position-like state
+    entries (angles wrapped), its commands, and the action difference to torch and to the
+    in-process C over time; rows labelled from the system's names (``plot_rows``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     dt = system.control_dt()
-    fig, axes = plt.subplots(4, len(runs), figsize=(4.2 * len(runs), 9), sharex=True,
-                             squeeze=False)
+    layout = plot_rows(system)
+    n_pos = len(layout) - 2
+    fig, axes = plt.subplots(len(layout), len(runs), figsize=(4.2 * len(runs), 2.25 * len(layout)),
+                             sharex=True, squeeze=False)
     for col, row in enumerate(rows):
         i, why = worst_episode(row)
         e = runs[row.name].episodes[i]
         t = np.arange(len(e.states)) * dt
-        axes[0, col].plot(t, e.states[:, 0])
-        axes[1, col].plot(t, (e.states[:, 1] + np.pi) % (2 * np.pi) - np.pi)
-        axes[2, col].step(t[:-1], e.commands, where="post")
+        for r in range(n_pos):
+            axes[r, col].plot(t, layout[r][1](e))
+        cmd = axes[n_pos, col]
+        cmd.step(t[:-1], e.commands, where="post")
         bad = np.flatnonzero(e.faults != 0)
         if len(bad):
-            axes[2, col].plot(t[bad], e.commands[bad], "rx", ms=4, label="fault")
-            axes[2, col].legend(loc="upper right", fontsize=7)
+            cmd.plot(t[bad], np.asarray(e.commands)[bad], "rx", ms=4, label="fault")
+            cmd.legend(loc="upper right", fontsize=7)
         to_torch, to_c = diffs[row.name][i]
-        axes[3, col].step(t[:-1], to_torch, where="post", label="vs torch")
-        axes[3, col].step(t[:-1], to_c, where="post", ls="--", label="vs C")
-        axes[3, col].set_yscale("symlog", linthresh=1e-7)
-        axes[3, col].legend(loc="upper right", fontsize=7)
+        d = axes[n_pos + 1, col]
+        d.step(t[:-1], to_torch, where="post", label="vs torch")
+        d.step(t[:-1], to_c, where="post", ls="--", label="vs C")
+        d.set_yscale("symlog", linthresh=1e-7)
+        d.legend(loc="upper right", fontsize=7)
         axes[0, col].set_title(f"{row.name}: episode {i}\n({why})", fontsize=9)
-        axes[3, col].set_xlabel("time [s]")
-    for r, label in enumerate(("x [m]", "theta [rad]", "force [N]", "|da| (action units)")):
+        d.set_xlabel("time [s]")
+    for r, (label, _) in enumerate(layout):
         axes[r, 0].set_ylabel(label)
-    fig.suptitle("SIL: the worst episode of each tier")
+    fig.suptitle(f"SIL ({system.name}): the worst episode of each tier")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

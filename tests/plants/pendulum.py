@@ -49,4 +49,6 @@ SYSTEM = System(
     augmentations=AUGMENTATIONS,
     augmentation_groups={"none": (), "both": ("sin_theta", "cos_theta")},
     default_episode_seconds=3.0,
+    action_names=("torque",),
+    units={"theta_dot": "rad/s", "torque": "N m"},
 )

@@ -37,3 +37,19 @@ def test_the_harness_flies_the_runs_episode_length(tmp_path):
     expected = round(0.3 / system.control_dt())
     assert expected != round(system.default_episode_seconds / system.control_dt())
     assert [len(e.commands) for e in runs["c"].episodes] == [expected, expected]
+
+
+def test_the_plots_are_labelled_from_the_systems_own_names():
+    """trajectories.png's rows come from the system: the pendulum's theta (wrapped) and torque,
+    not the cartpole's "x [m]" / "theta [rad]" / "force [N]"."""
+    import numpy as np
+
+    from sim.sil.report import plot_rows
+
+    rows = plot_rows(get_system(NAME))
+    assert [label for label, _ in rows] == ["theta [rad]", "torque [N m]", "|da| (action units)"]
+
+    class Episode:
+        states = np.array([[3 * np.pi / 2, 9.0], [0.1, 0.0]])
+
+    np.testing.assert_allclose(rows[0][1](Episode), [-np.pi / 2, 0.1])
