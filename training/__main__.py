@@ -46,6 +46,8 @@ def _main(argv: list[str]) -> int:
     trainer = Trainer(cfg)
     print(f"run folder: {cfg.run_dir}  ({cfg.n_envs} envs x {cfg.n_steps} steps per iteration,"
           f" actor {list(cfg.actor_hidden)}, augmentations {cfg.augmentation_group!r})", flush=True)
+    for note in cfg.budget_notes(trainer.system):
+        print(f"note: {note}", flush=True)
     try:
         result = trainer.run()
     except KeyboardInterrupt:

@@ -41,11 +41,11 @@ class TrainConfig:
     augmentation_group: str = "both"  # a str, not a Literal: each system declares its own groups
     """observation augmentations, one of the system's groups (the cartpole's: none, dynamics,
     controls, both)"""
-    scale_reading: Literal["spec", "swapped"] = "spec"
-    """which reading of the thesis's Table 3.1 sets the augmentation scales (the system's
-    SCALE_READINGS; cartpole: spec = theta_dot^2 x 0.0002, theta_dot^3 x 0.0045 as SPEC.md,
-    swapped = 0.0045 and 0.0002). Saved in the actor file, so export and SIL rebuild the same
-    observation"""
+    scale_reading: str = "spec"  # a str, not a Literal: each system declares its own readings
+    """a reading of the system's augmentation scales: spec (as declared) for every system, and
+    those of its SCALE_READINGS (cartpole only: swapped = Table 3.1's theta_dot^2 x 0.0045,
+    theta_dot^3 x 0.0002 instead of SPEC.md's 0.0002 and 0.0045). Saved in the actor file, so
+    export and SIL rebuild the same observation"""
     actor_hidden: tuple[int, ...] = (14,)
     """hidden layer widths of the actor"""
     critic_hidden: tuple[int, ...] = (64, 64)
@@ -98,7 +98,9 @@ class TrainConfig:
     max_env_steps: int = 60_000_000
     """stop after this many environment steps even if the target is not reached"""
     target_success: float | None = 0.95
-    """stop when the deterministic evaluation reaches this pole-stable rate; none: run the budget"""
+    """stop when the deterministic evaluation reaches this rate of the system's headline success
+    metric (its first: the cartpole's pole_stable, the quadruped's accurate_jump); none: run the
+    budget"""
     eval_every: int = 20
     """iterations between deterministic evaluations"""
     eval_episodes: int = 1000
@@ -185,6 +187,29 @@ class TrainConfig:
         """Control steps per episode of this run on ``system`` (a plants.system.System)."""
         seconds = system.default_episode_seconds if self.episode_seconds is None else self.episode_seconds
         return max(1, int(round(seconds / system.control_dt())))
+
+    def budget_notes(self, system) -> list[str]:
+        """What a short budget will not do, said before it runs (a 200k-step run of 1024 envs and
+        10 s episodes finishes no training episode and no evaluation, silently otherwise).
+
+        >>> from plants.systems import get_system
+        >>> TrainConfig(max_env_steps=200_000, n_envs=1024, n_steps=12).budget_notes(get_system("cartpole"))  # doctest: +NORMALIZE_WHITESPACE
+        ['no training episode will finish: an episode is 600 control steps, each of the 1024 envs
+          runs 195 within max_env_steps', 'no evaluation during training: eval_every is 20 iterations
+          of 1024 x 12 steps, the budget is 17; only the final evaluation runs']
+        """
+        notes = []
+        per_env = self.max_env_steps // self.n_envs
+        if per_env < self.episode_steps(system):
+            notes.append(f"no training episode will finish: an episode is {self.episode_steps(system)} "
+                         f"control steps, each of the {self.n_envs} envs runs {per_env} within "
+                         "max_env_steps")
+        iterations = -(-self.max_env_steps // (self.n_envs * self.n_steps))
+        if iterations < self.eval_every:
+            notes.append(f"no evaluation during training: eval_every is {self.eval_every} iterations "
+                         f"of {self.n_envs} x {self.n_steps} steps, the budget is {iterations}; only "
+                         "the final evaluation runs")
+        return notes
 
     @property
     def run_name(self) -> str:

@@ -47,3 +47,24 @@ def test_config_round_trips_through_json():
     d["bogus"] = 1
     with pytest.raises(ConfigError, match="unknown config fields"):
         TrainConfig.from_json(json.dumps(d))
+
+
+def test_a_short_budget_is_told_what_it_will_not_do():
+    """A budget in which no training episode finishes, or no periodic evaluation runs, says so
+    before it starts; train-min's budget says nothing."""
+    from plants.systems import get_system
+    from training.presets import PRESETS
+
+    cartpole = get_system("cartpole")
+    notes = TrainConfig(max_env_steps=200_000, n_envs=1024, n_steps=12).budget_notes(cartpole)
+    assert len(notes) == 2 and "no training episode will finish" in notes[0]
+    assert "no evaluation during training" in notes[1]
+    assert TrainConfig(**PRESETS["train-min"]).budget_notes(cartpole) == []
+
+
+def test_scale_readings_are_the_systems_own():
+    """--scale-reading takes the readings the system declares: swapped is the cartpole's only."""
+    TrainConfig(scale_reading="swapped").validate()
+    with pytest.raises(ConfigError, match="scale_reading: unknown 'swapped'; choose from \\['spec'\\]"):
+        TrainConfig(system="tests.plants.pendulum", augmentation_group="none",
+                    scale_reading="swapped").validate()
