@@ -20,7 +20,7 @@ FW_CFLAGS := $(FW_WARN) -O2 -ffp-contract=off
 FW_LINK = $(FW_OUT)/link
 FW_CORE_SRC = firmware/core/fw_core.c $(FW_LINK)/tpcan.c
 FW_INC = -Ifirmware/core -I$(FW_LINK) -I$(POLICY_DIR)
-FW_HOST_SRC := firmware/ports/host/main.c firmware/ports/host/slcan.c
+FW_HOST_SRC := firmware/ports/host/main.c firmware/ports/host/slcan.c firmware/ports/host/one_client.c
 # A legged PD system (its link has tplegs_link.h: python -m firmware.gen_legs) builds the legged
 # main controller instead: fw_legs over one bus per leg, the export's controlled step.
 FW_LEGS_SRC = firmware/core/fw_legs.c $(FW_LINK)/tplegs.c $(POLICY_DIR)/policy.c \
@@ -54,7 +54,7 @@ firmware: fw-policy ## build the host firmware (slcan over TCP / SocketCAN; a le
 	@mkdir -p $(FW_OUT)/host
 	@if $(FW_LEGGED); then set -x; \
 		$(CC) $(FW_CFLAGS) $(FW_LEGS_INC) -Ifirmware/ports/host $(FW_LEGS_SRC) \
-		firmware/ports/host/legs_main.c firmware/ports/host/slcan.c -lm -o $(FW_OUT)/host/firmware; \
+		firmware/ports/host/legs_main.c firmware/ports/host/slcan.c firmware/ports/host/one_client.c -lm -o $(FW_OUT)/host/firmware; \
 	else set -x; \
 		$(CC) $(FW_CFLAGS) $(FW_INC) -Ifirmware/ports/host $(FW_CORE_SRC) $(FW_HOST_SRC) \
 		$(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/host/firmware; fi

@@ -5,20 +5,24 @@
  *
  *   firmware --listen 127.0.0.1:PORT [--timeout-ms N] [--once] [--lockstep] [--verbose]
  *       listens on PORT, PORT+1, ... (one per bus, TPLEGS_BUS_NAMES order; PORT 0: free ports)
- *       and waits for a client on each. The first line on stdout names every port.
+ *       and waits for a client on each. The first line on stdout names every port. Another
+ *       client on a bus that has one is closed at once (it reads EOF; one_client.h says why).
  *
- * Frame order across the buses: each pass reads every bus (the node bus last) before the core
- * sees the frames, so a SIM_STEP on the node bus comes after whatever the other buses carried
- * before it was sent (the lockstep harness writes the leg buses first). Answers wait in a
- * bounded buffer per bus, written without blocking; when full, frames are dropped and counted.
+ * Frame order across the buses (read_pass): a step's SIM_STEP is sent on the node bus after
+ * everything the leg buses carry for that step (the lockstep harness writes the leg buses
+ * first, as a robot's motors answer before its step is due). So each pass reads the node bus
+ * first, then drains every leg bus to empty, and hands the leg frames to the core before the
+ * node bus's: whatever was on a leg bus before the SIM_STEP was sent is seen before it.
+ * Reading each leg bus once and the node bus last instead leaves a reply behind when it lands
+ * between the two reads, or behind more than one read's worth of traffic on its bus: a
+ * spurious MOTOR fault (tests/firmware/test_fw_legs_host_port.py). Answers wait in a bounded
+ * buffer per bus, written without blocking; when full, frames are dropped and counted.
  */
 #define _POSIX_C_SOURCE 200809L
 
 #include <arpa/inet.h>
 #include <errno.h>
-#include <fcntl.h>
 #include <netinet/in.h>
-#include <netinet/tcp.h>
 #include <poll.h>
 #include <signal.h>
 #include <stdio.h>
@@ -29,10 +33,13 @@
 #include <unistd.h>
 
 #include "fw_legs.h"
+#include "one_client.h"
 #include "slcan.h"
 
 #define RX_QUEUE 512u
 #define TX_BUFFER 4096u
+#define READ_CHUNK 2048u   /* bytes per read: at most 341 frames, fewer than RX_QUEUE */
+#define MAX_LEG_READS 64u  /* per leg bus and pass: a bus flooded without end still yields */
 #define IDLE_WAKE_US 100000u
 
 typedef struct {
@@ -50,6 +57,7 @@ static struct {
     uint32_t head, count, overflow;
 } g_rx;
 static uint32_t g_tx_dropped;
+static uint32_t g_refused;
 static fw_legs_t g_fw;
 static const char *const k_bus_name[TPLEGS_N_BUSES] = TPLEGS_BUS_NAMES;
 
@@ -108,20 +116,24 @@ static void rx_push(uint8_t bus, const fw_frame_t *frame)
     g_rx.count++;
 }
 
-/* Read what waits on one bus; 0, or -1 when its peer closed. */
-static int bus_read(uint8_t bus)
+/* Read what waits on one bus into buf: the byte count, 0 when nothing waits, -1 when its peer
+ * closed. */
+static ssize_t bus_receive(uint8_t bus, char buf[READ_CHUNK])
 {
-    bus_link_t *b = &g_bus[bus];
-    char buf[2048];
-    ssize_t n = read(b->fd, buf, sizeof(buf));
-    ssize_t i;
+    ssize_t n = read(g_bus[bus].fd, buf, READ_CHUNK);
 
     if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR)) {
         return 0;
     }
-    if (n <= 0) {
-        return -1;
-    }
+    return (n <= 0) ? -1 : n;
+}
+
+/* The frames of n bytes from one bus into the receive queue; commands answered on that bus. */
+static void bus_parse(uint8_t bus, const char *buf, ssize_t n)
+{
+    bus_link_t *b = &g_bus[bus];
+    ssize_t i;
+
     for (i = 0; i < n; i++) {
         int line = slcan_reader_push(&b->reader, buf[i]);
         if (line != 0) {
@@ -139,6 +151,42 @@ static int bus_read(uint8_t bus)
             slcan_reader_reset(&b->reader);
         }
     }
+}
+
+static void hand_to_core(void)
+{
+    while (g_rx.count > 0u) {  /* each poll takes at least one frame */
+        (void)fw_legs_poll(&g_fw);
+    }
+}
+
+/* One read pass, in the order the file's comment explains; 0, or -1 when a peer closed. */
+static int read_pass(void)
+{
+    char node[READ_CHUNK];
+    char buf[READ_CHUNK];
+    ssize_t node_n = bus_receive((uint8_t)TPLEGS_NODE_BUS, node);
+    uint32_t b;
+
+    if (node_n < 0) {
+        return -1;
+    }
+    for (b = 0u; b < TPLEGS_N_BUSES; b++) {
+        uint32_t r;
+        for (r = 0u; b != TPLEGS_NODE_BUS && r < MAX_LEG_READS; r++) {
+            ssize_t n = bus_receive((uint8_t)b, buf);
+            if (n <= 0) {
+                if (n < 0) {
+                    return -1;
+                }
+                break;
+            }
+            bus_parse((uint8_t)b, buf, n);
+            hand_to_core();
+        }
+    }
+    bus_parse((uint8_t)TPLEGS_NODE_BUS, node, node_n);
+    hand_to_core();
     return 0;
 }
 
@@ -164,34 +212,6 @@ static int bus_flush(bus_link_t *b)
     return 0;
 }
 
-static int set_nonblocking(int fd)
-{
-    int flags = fcntl(fd, F_GETFL, 0);
-    return (flags < 0 || fcntl(fd, F_SETFL, flags | O_NONBLOCK) != 0) ? -1 : 0;
-}
-
-static int listen_on(const char *host, long port)
-{
-    struct sockaddr_in addr;
-    socklen_t alen = sizeof(addr);
-    int one = 1;
-    int fd;
-
-    memset(&addr, 0, sizeof(addr));
-    addr.sin_family = AF_INET;
-    addr.sin_port = htons((uint16_t)port);
-    if (inet_pton(AF_INET, host, &addr.sin_addr) != 1) {
-        return -1;
-    }
-    fd = socket(AF_INET, SOCK_STREAM, 0);
-    if (fd < 0 || setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one)) != 0 ||
-        bind(fd, (struct sockaddr *)&addr, sizeof(addr)) != 0 || listen(fd, 1) != 0 ||
-        getsockname(fd, (struct sockaddr *)&addr, &alen) != 0) {
-        return -1;
-    }
-    return fd;
-}
-
 static int port_of(int fd)
 {
     struct sockaddr_in addr;
@@ -200,30 +220,81 @@ static int port_of(int fd)
     return (getsockname(fd, (struct sockaddr *)&addr, &alen) == 0) ? (int)ntohs(addr.sin_port) : -1;
 }
 
-/* Serve the connected buses until one closes. The node bus is read and written last. */
-static void serve(void)
+/* Close every newcomer waiting on a bus that is served (pfd: the listening sockets). */
+static void refuse_newcomers(const struct pollfd pfd[TPLEGS_N_BUSES], int verbose)
+{
+    uint32_t b;
+
+    for (b = 0u; b < TPLEGS_N_BUSES; b++) {
+        if ((pfd[b].revents & POLLIN) != 0 && g_bus[b].fd >= 0) {
+            uint32_t refused = one_client_refuse_waiting(g_bus[b].listen_fd);
+            g_refused += refused;
+            if (verbose && refused > 0u) {
+                fprintf(stderr, "firmware: refused %lu more client(s) on bus %s: one is being "
+                        "served\n", (unsigned long)refused, k_bus_name[b]);
+            }
+        }
+    }
+}
+
+/* Until every bus has its client: accept the first on each, refuse any other. */
+static void accept_all(int verbose)
 {
     struct pollfd pfd[TPLEGS_N_BUSES];
+    uint32_t connected = 0u;
+    uint32_t b;
+
+    for (b = 0u; b < TPLEGS_N_BUSES; b++) {
+        g_bus[b].fd = -1;
+        pfd[b].fd = g_bus[b].listen_fd;
+        pfd[b].events = POLLIN;
+    }
+    while (connected < TPLEGS_N_BUSES) {  /* a server: waits as long as the clients take */
+        for (b = 0u; b < TPLEGS_N_BUSES; b++) {
+            pfd[b].revents = 0;
+        }
+        if (poll(pfd, TPLEGS_N_BUSES, -1) < 0) {
+            continue;  /* EINTR */
+        }
+        refuse_newcomers(pfd, verbose);
+        for (b = 0u; b < TPLEGS_N_BUSES; b++) {
+            if ((pfd[b].revents & POLLIN) != 0 && g_bus[b].fd < 0) {
+                g_bus[b].fd = one_client_accept(g_bus[b].listen_fd);
+                if (g_bus[b].fd >= 0) {
+                    slcan_reader_reset(&g_bus[b].reader);
+                    g_bus[b].tx_len = 0u;
+                    connected++;
+                }
+            }
+        }
+    }
+}
+
+/* Serve the connected buses until one closes; newcomers are refused. The node bus is written
+ * last. */
+static void serve(int verbose)
+{
+    struct pollfd pfd[2u * TPLEGS_N_BUSES];  /* the listening sockets, then the clients */
     uint32_t b;
 
     for (;;) {
         uint32_t wait_us = fw_legs_next_deadline_us(&g_fw, fw_hal_time_us(), IDLE_WAKE_US);
         for (b = 0u; b < TPLEGS_N_BUSES; b++) {
-            pfd[b].fd = g_bus[b].fd;
-            pfd[b].events = (short)(POLLIN | ((g_bus[b].tx_len > 0u) ? POLLOUT : 0));
+            pfd[b].fd = g_bus[b].listen_fd;
+            pfd[b].events = POLLIN;
             pfd[b].revents = 0;
+            pfd[TPLEGS_N_BUSES + b].fd = g_bus[b].fd;
+            pfd[TPLEGS_N_BUSES + b].events =
+                (short)(POLLIN | ((g_bus[b].tx_len > 0u) ? POLLOUT : 0));
+            pfd[TPLEGS_N_BUSES + b].revents = 0;
         }
-        if (poll(pfd, TPLEGS_N_BUSES, (int)((wait_us + 999u) / 1000u)) < 0 && errno != EINTR) {
+        if (poll(pfd, 2u * TPLEGS_N_BUSES, (int)((wait_us + 999u) / 1000u)) < 0 &&
+            errno != EINTR) {
             return;
         }
-        for (b = 0u; b < TPLEGS_N_BUSES; b++) {
-            uint8_t bus = (uint8_t)((TPLEGS_NODE_BUS + 1u + b) % TPLEGS_N_BUSES);
-            if (bus_read(bus) != 0) {
-                return;
-            }
-        }
-        while (g_rx.count > 0u) {
-            (void)fw_legs_poll(&g_fw);
+        refuse_newcomers(pfd, verbose);
+        if (read_pass() != 0) {
+            return;
         }
         (void)fw_legs_poll(&g_fw);  /* watchdog */
         for (b = 0u; b < TPLEGS_N_BUSES; b++) {
@@ -296,7 +367,7 @@ int main(int argc, char **argv)
     }
     printf("firmware: listening on");
     for (b = 0u; b < TPLEGS_N_BUSES; b++) {
-        g_bus[b].listen_fd = listen_on(host, (port == 0) ? 0 : port + (long)b);
+        g_bus[b].listen_fd = one_client_listen(host, (port == 0) ? 0 : port + (long)b);
         if (g_bus[b].listen_fd < 0) {
             fprintf(stderr, "firmware: cannot listen on %s (bus %s): %s\n", spec, k_bus_name[b],
                     strerror(errno));
@@ -312,21 +383,9 @@ int main(int argc, char **argv)
            (double)g_fw.self_test_error);
     fflush(stdout);
     for (;;) {
-        for (b = 0u; b < TPLEGS_N_BUSES; b++) {
-            int one = 1;
-            do {
-                g_bus[b].fd = accept(g_bus[b].listen_fd, NULL, NULL);
-            } while (g_bus[b].fd < 0 && errno == EINTR);
-            if (g_bus[b].fd < 0 || set_nonblocking(g_bus[b].fd) != 0) {
-                fprintf(stderr, "firmware: accept on bus %s: %s\n", k_bus_name[b], strerror(errno));
-                return 1;
-            }
-            (void)setsockopt(g_bus[b].fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
-            slcan_reader_reset(&g_bus[b].reader);
-            g_bus[b].tx_len = 0u;
-        }
+        accept_all(verbose);
         g_rx.count = 0u;
-        serve();
+        serve(verbose);
         for (b = 0u; b < TPLEGS_N_BUSES; b++) {
             close(g_bus[b].fd);
         }
@@ -334,11 +393,12 @@ int main(int argc, char **argv)
             const fw_legs_counters_t *c = &g_fw.counters;
             fprintf(stderr, "firmware: clients left; steps %lu, rejected seq %lu, bad frames %lu, "
                     "missing node %lu, missing replies %lu, invalid %lu, timeouts %lu, rx overflow "
-                    "%lu, tx dropped %lu\n", (unsigned long)c->steps,
+                    "%lu, tx dropped %lu, refused %lu\n", (unsigned long)c->steps,
                     (unsigned long)c->rejected_seq, (unsigned long)c->bad_frame,
                     (unsigned long)c->missing_state, (unsigned long)c->missing_reply,
                     (unsigned long)c->invalid_state, (unsigned long)c->timeouts,
-                    (unsigned long)g_rx.overflow, (unsigned long)g_tx_dropped);
+                    (unsigned long)g_rx.overflow, (unsigned long)g_tx_dropped,
+                    (unsigned long)g_refused);
         }
         if (once) {
             return 0;

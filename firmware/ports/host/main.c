@@ -4,7 +4,8 @@
  *   firmware --listen 127.0.0.1:PORT [--timeout-ms N] [--once] [--lockstep] [--verbose]
  *       accept one TCP client at a time and speak slcan with it, as a USB-CAN adapter with the
  *       board behind it would (python-can: interface="slcan", channel="socket://HOST:PORT");
- *       PORT 0 picks a free port. The first line on stdout names the port.
+ *       PORT 0 picks a free port. The first line on stdout names the port. Another client
+ *       while one is served is closed at once (it reads EOF; one_client.h says why).
  *   firmware --socketcan IFACE [--timeout-ms N] [--lockstep] [--verbose]
  *       a node on a Linux SocketCAN interface (can0, vcan0).
  *   --lockstep  the simulator owns time: the watchdog counts SIM_STEP's SIM_TIME (fw_core.h), so
@@ -25,7 +26,6 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <netinet/in.h>
-#include <netinet/tcp.h>
 #include <arpa/inet.h>
 #include <poll.h>
 #include <signal.h>
@@ -43,6 +43,7 @@
 #endif
 
 #include "fw_core.h"
+#include "one_client.h"
 #include "slcan.h"
 
 #define RX_QUEUE 256u
@@ -55,6 +56,8 @@ typedef enum { LINK_SLCAN_TCP, LINK_SOCKETCAN } link_kind_t;
 static struct {
     link_kind_t kind;
     int fd;                        /* connected client or CAN socket */
+    int listen_fd;                 /* the TCP server while a client is served; -1: none */
+    uint32_t refused;              /* connections closed because a client was being served */
     fw_frame_t rx[RX_QUEUE];       /* frames parsed, not yet given to the core */
     uint32_t rx_head, rx_count;
     uint32_t rx_overflow;
@@ -231,8 +234,6 @@ static int listen_tcp(const char *spec)
     struct sockaddr_in addr;
     socklen_t alen = sizeof(addr);
     int fd;
-    int one = 1;
-    long port;
 
     if (colon == NULL || (size_t)(colon - spec) >= sizeof(host)) {
         fprintf(stderr, "firmware: --listen wants HOST:PORT, got '%s'\n", spec);
@@ -240,18 +241,8 @@ static int listen_tcp(const char *spec)
     }
     memcpy(host, spec, (size_t)(colon - spec));
     host[colon - spec] = '\0';
-    port = strtol(colon + 1, NULL, 10);
-    memset(&addr, 0, sizeof(addr));
-    addr.sin_family = AF_INET;
-    addr.sin_port = htons((uint16_t)port);
-    if (port < 0 || port > 65535 || inet_pton(AF_INET, host, &addr.sin_addr) != 1) {
-        fprintf(stderr, "firmware: bad address '%s'\n", spec);
-        return -1;
-    }
-    fd = socket(AF_INET, SOCK_STREAM, 0);
-    if (fd < 0 || setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one)) != 0 ||
-        bind(fd, (struct sockaddr *)&addr, sizeof(addr)) != 0 || listen(fd, 1) != 0 ||
-        getsockname(fd, (struct sockaddr *)&addr, &alen) != 0) {
+    fd = one_client_listen(host, strtol(colon + 1, NULL, 10));
+    if (fd < 0 || getsockname(fd, (struct sockaddr *)&addr, &alen) != 0) {
         fprintf(stderr, "firmware: cannot listen on %s: %s\n", spec, strerror(errno));
         return -1;
     }
@@ -259,6 +250,21 @@ static int listen_tcp(const char *spec)
            (unsigned)ntohs(addr.sin_port), clock_name(), (double)g_fw.self_test_error);
     fflush(stdout);
     return fd;
+}
+
+/* Wait for a client to connect; its descriptor, or -1 when the wake brought none (a
+ * connection reset before it was accepted, a signal). */
+static int wait_for_client(int server)
+{
+    struct pollfd pfd;
+
+    pfd.fd = server;
+    pfd.events = POLLIN;
+    pfd.revents = 0;
+    if (poll(&pfd, 1, -1) < 0) {
+        return -1;
+    }
+    return one_client_accept(server);
 }
 
 #ifdef __linux__
@@ -310,22 +316,36 @@ static void report_timeouts(uint32_t *seen)
     }
 }
 
-/* Serve the connected link until it closes. */
+/* Serve the connected link until it closes; newcomers on the TCP server are refused. */
 static void serve(void)
 {
-    struct pollfd pfd;
+    struct pollfd pfd[2];
+    nfds_t n_fds = (g_link.listen_fd >= 0) ? 2u : 1u;
     uint32_t timeouts = g_fw.counters.timeouts;
 
-    pfd.fd = g_link.fd;
+    pfd[0].fd = g_link.fd;
+    pfd[1].fd = g_link.listen_fd;
+    pfd[1].events = POLLIN;
     for (;;) {
         uint32_t wait_us = fw_next_deadline_us(&g_fw, fw_hal_time_us(), IDLE_WAKE_US);
         int ready;
-        pfd.events = (short)(POLLIN | ((g_link.tx_len > 0u) ? POLLOUT : 0));
-        ready = poll(&pfd, 1, (int)((wait_us + 999u) / 1000u));
+        pfd[0].events = (short)(POLLIN | ((g_link.tx_len > 0u) ? POLLOUT : 0));
+        pfd[0].revents = 0;
+        pfd[1].revents = 0;
+        ready = poll(pfd, n_fds, (int)((wait_us + 999u) / 1000u));
         if (ready < 0 && errno != EINTR) {
             return;
         }
-        if (ready > 0 && (pfd.revents & (POLLIN | POLLHUP | POLLERR)) != 0 && link_read() != 0) {
+        if (ready > 0 && (pfd[1].revents & POLLIN) != 0) {
+            uint32_t refused = one_client_refuse_waiting(g_link.listen_fd);
+            g_link.refused += refused;
+            if (g_link.verbose && refused > 0u) {
+                fprintf(stderr, "firmware: refused %lu more client(s): one is being served\n",
+                        (unsigned long)refused);
+            }
+        }
+        if (ready > 0 && (pfd[0].revents & (POLLIN | POLLHUP | POLLERR)) != 0 &&
+            link_read() != 0) {
             return;
         }
         while (g_link.rx_count > 0u) {
@@ -391,6 +411,7 @@ int main(int argc, char **argv)
     if (iface != NULL) {
 #ifdef __linux__
         g_link.kind = LINK_SOCKETCAN;
+        g_link.listen_fd = -1;
         g_link.fd = open_socketcan(iface);
         if (g_link.fd < 0) {
             return 1;
@@ -407,21 +428,16 @@ int main(int argc, char **argv)
             return 1;
         }
         g_link.kind = LINK_SLCAN_TCP;
+        g_link.listen_fd = server;
         for (;;) {
-            int one = 1;
             int sndbuf = (int)KERNEL_TX_BUFFER;
-            g_link.fd = accept(server, NULL, NULL);
+            g_link.fd = wait_for_client(server);
             if (g_link.fd < 0) {
                 continue;
             }
-            (void)setsockopt(g_link.fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
             /* A small kernel send buffer keeps the whole transmit path bounded, as a serial
              * adapter's is: answers a peer has not read for long are dropped, not delivered stale. */
             (void)setsockopt(g_link.fd, SOL_SOCKET, SO_SNDBUF, &sndbuf, sizeof(sndbuf));
-            if (set_nonblocking(g_link.fd) != 0) {
-                close(g_link.fd);
-                continue;
-            }
             slcan_reader_reset(&g_link.reader);
             g_link.rx_count = 0u;
             g_link.tx_len = 0u;
@@ -430,9 +446,10 @@ int main(int argc, char **argv)
             if (g_link.verbose) {
                 const fw_counters_t *c = &g_fw.counters;
                 fprintf(stderr, "firmware: client left; steps %lu, timeouts %lu, rx overflow %lu, "
-                        "tx dropped %lu, tx errors %lu\n", (unsigned long)c->steps,
+                        "tx dropped %lu, tx errors %lu, refused %lu\n", (unsigned long)c->steps,
                         (unsigned long)c->timeouts, (unsigned long)g_link.rx_overflow,
-                        (unsigned long)g_link.tx_dropped, (unsigned long)c->tx_error);
+                        (unsigned long)g_link.tx_dropped, (unsigned long)c->tx_error,
+                        (unsigned long)g_link.refused);
             }
             if (once) {
                 return 0;
