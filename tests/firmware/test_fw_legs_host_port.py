@@ -1,0 +1,161 @@
+"""The legged host firmware over raw sockets (firmware/ports/host/legs_main.c, issue 20 item 9):
+the read pass sees every leg bus's frames of a step before the step's SIM_STEP, whatever the
+other buses do. One leg bus is slow (every 10th step it carries more than one read's worth of
+other nodes' traffic before its replies) and one is never read by its client, while the others
+flow; 3,000 lockstep steps, each answered RUNNING with no fault. Reading each leg bus once and
+the node bus last latches a spurious MOTOR fault here (the slow bus's replies still queued).
+
+A second client on a bus that is served is closed at once (it reads EOF), and the held
+links keep working."""
+from __future__ import annotations
+
+import re
+import socket
+import subprocess
+
+import can
+import numpy as np
+import pytest
+
+from firmware.codec import Command, Mode
+from firmware.gen_legs import LegLink
+from firmware.protocols import mit_actuator as mit
+from plants.systems.quadruped import Q_DEFAULT
+from sim.sil.link import slcan_line
+from tests.firmware.conftest import make
+
+STEPS = 3000
+DT_US = 10_000
+SLOW_BUS, UNREAD_BUS = 1, 3
+BURST = b"".join(slcan_line(can.Message(arbitration_id=0x555, data=bytes([k % 256] * 8),
+                                        is_extended_id=False)) for k in range(3000))
+"""another node's frames on the slow bus: 66 kB, 32 reads' worth (the firmware drains up to 64
+per pass); it ignores them"""
+LINK_TIMEOUT_S = 30.0
+"""only ends a hung test: lockstep, so a slow machine changes nothing"""
+
+
+@pytest.fixture(scope="module")
+def legs_firmware(quadruped_export, fw_build):
+    _run, export = quadruped_export
+    make("firmware", POLICY_DIR=str(export), FW_BUILD=str(fw_build / "legs-host"))
+    return fw_build / "legs-host" / export.name / "host/firmware"
+
+
+def _state(link: LegLink, k: int) -> np.ndarray:
+    """A plausible standing state with small motion (as tests/firmware/test_fw_legs.py)."""
+    s = np.zeros(link.system.n_state)
+    names = link.system.state_names
+    s[names.index("z")], s[names.index("g_z")], s[names.index("z_cmd")] = 0.3, -1.0, 0.7
+    for m, (q, qd, tau) in enumerate(link.motor_state):
+        s[q] = Q_DEFAULT[m] + 0.01 * np.sin(k + m)
+        s[qd], s[tau] = 0.1 * np.cos(k + m), 0.5
+    s[47:51] = 1.0
+    return s
+
+
+class Buses:
+    """One raw TCP client per bus, speaking slcan lines."""
+
+    def __init__(self, ports: list[int]):
+        self.socks = [socket.create_connection(("127.0.0.1", p), timeout=LINK_TIMEOUT_S)
+                      for p in ports]
+        for s in self.socks:
+            s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.pending = b""
+
+    def status(self, codec, seq: int) -> dict:
+        """The node bus's FW_STATUS with SEQ ``seq`` (earlier lines skipped)."""
+        status_id = codec.ids["FW_STATUS"]
+        while True:
+            while b"\r" not in self.pending:
+                chunk = self.socks[0].recv(65536)
+                assert chunk, "the firmware closed the node bus"
+                self.pending += chunk
+            line, self.pending = self.pending.split(b"\r", 1)
+            m = re.fullmatch(rb"t([0-9A-F]{3})(\d)([0-9A-F]*)", line)
+            if m and int(m.group(1), 16) == status_id:
+                sig = codec.decode(can.Message(arbitration_id=status_id, is_extended_id=False,
+                                               data=bytes.fromhex(m.group(3).decode()))).signals
+                if sig["SEQ"] == seq:
+                    return sig
+
+    def close(self):
+        for s in self.socks:
+            s.close()
+
+
+def _banner_ports(proc) -> list[int]:
+    return [int(p) for p in re.findall(r"127\.0\.0\.1:(\d+)", proc.stdout.readline())]
+
+
+def test_a_slow_bus_and_an_unread_bus_give_no_spurious_motor_fault(legs_firmware):
+    link = LegLink("quadruped")
+    codec = link.codec
+    proc = subprocess.Popen([str(legs_firmware), "--listen", "127.0.0.1:0", "--lockstep",
+                             "--once"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    buses = None
+    try:
+        ports = _banner_ports(proc)
+        assert len(ports) == len(link.legs) == 4
+        buses = Buses(ports)
+        bus_of = {leg: b for b, leg in enumerate(link.legs)}
+        buses.socks[0].sendall(slcan_line(codec.command_frame(Command.ENABLE)))
+        faults = []
+        for seq in range(1, STEPS + 1):
+            state = _state(link, seq)
+            out = [b""] * len(ports)
+            if seq % 10 == 0:
+                out[SLOW_BUS] += BURST
+            for (leg, motor), (q, qd, tau) in zip(link.addresses, link.motor_state):
+                reply = mit.pack_reply(mit.MotorReply(motor, state[q], state[qd], state[tau]))
+                out[bus_of[leg]] += slcan_line(can.Message(arbitration_id=mit.REPLY_ID,
+                                                           data=reply, is_extended_id=False))
+            out[0] += b"".join(slcan_line(f) for f in link.node_frames(seq, state))
+            out[0] += slcan_line(codec.step_frame(seq, seq * DT_US, True))
+            for b in list(range(1, len(ports))) + [0]:  # the leg buses first, as the harness
+                buses.socks[b].sendall(out[b])
+            status = buses.status(codec, seq)
+            if status["MODE"] != Mode.RUNNING or status["FAULTS"] != 0:
+                faults.append((seq, status["FAULTS"], status["MISSING_MOTORS"]))
+                break
+        assert faults == [], f"step, FAULTS, MISSING_MOTORS: {faults}"
+    finally:
+        if buses is not None:
+            buses.close()
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def test_a_second_client_on_a_served_bus_is_closed_at_once(legs_firmware):
+    link = LegLink("quadruped")
+    proc = subprocess.Popen([str(legs_firmware), "--listen", "127.0.0.1:0", "--lockstep",
+                             "--once", "--verbose"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    buses = None
+    try:
+        ports = _banner_ports(proc)
+        buses = Buses(ports[:1])  # an idle client on the node bus, the others not yet there
+        for port in ports[:1] * 5:
+            extra = socket.create_connection(("127.0.0.1", port), timeout=LINK_TIMEOUT_S)
+            assert extra.recv(64) == b"", "a second client on a served bus was not closed"
+            extra.close()
+        buses.socks += [socket.create_connection(("127.0.0.1", p), timeout=LINK_TIMEOUT_S)
+                        for p in ports[1:]]
+        buses.socks[0].sendall(b"V\r")  # the held link still answers
+        buses.pending = b""
+        assert buses.socks[0].recv(64).startswith(b"V1013\r")
+        buses.socks[0].sendall(slcan_line(link.codec.command_frame(Command.ENABLE)))
+        assert buses.status(link.codec, 0)["MODE"] == Mode.RUNNING
+    finally:
+        if buses is not None:
+            buses.close()
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    assert re.search(r"refused 5\b", proc.stderr.read()), "refusals not counted"
