@@ -103,3 +103,31 @@ def test_tx_never_blocks_and_watchdog_fires_on_time(host_firmware):
     last = codec.decode(can.Message(arbitration_id=0x180, data=bytes.fromhex(line[5:].decode()),
                                     is_extended_id=False)).signals
     assert last["SEQ"] == seq & 0xFFFF and last["FAULTS"] & Fault.TIMEOUT and last["FORCE"] == 0.0
+
+
+def test_an_idle_first_client_starves_nobody(host_firmware):
+    """Issue 20 item 8: while an idle client holds the firmware, each later one is closed at
+    once (it reads EOF) instead of waiting in the listen backlog; the idle client's link still
+    works, and once it leaves the next client is served."""
+    proc = subprocess.Popen([str(host_firmware), "--listen", "127.0.0.1:0", "--verbose"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        port = int(re.search(r"127\.0\.0\.1:(\d+)", proc.stdout.readline()).group(1))
+        idle = socket.create_connection(("127.0.0.1", port), timeout=30)
+        for _ in range(50):
+            later = socket.create_connection(("127.0.0.1", port), timeout=30)
+            assert later.recv(64) == b"", "a later client was answered while one is served"
+            later.close()
+        idle.sendall(b"V\r")
+        assert idle.recv(64) == b"V1013\r"
+        idle.close()
+        while "client left" not in (line := proc.stderr.readline()):  # the firmware saw it go
+            assert line, "the firmware exited"
+        assert re.search(r"refused 50\b", line), line
+        served = socket.create_connection(("127.0.0.1", port), timeout=30)
+        served.sendall(b"V\r")
+        assert served.recv(64) == b"V1013\r"
+        served.close()
+    finally:
+        proc.kill()
+        proc.wait()
