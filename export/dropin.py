@@ -3,16 +3,22 @@ generated files, so that a firmware project (CMake, or an IDE that is given the 
 files and flags) needs nothing from this repository.
 
 The CMake file builds one static library target, ``<prefix>``, from ``<prefix>.c`` with C99
-and the include directory public; it stops at configure time when the compiler flags ask for
--ffast-math or -Ofast (the headers also refuse ``__FAST_MATH__`` with ``#error``, for every
-other build system and for per-target flags).
+and the include directory public; it stops at configure time when the compiler flags (or the
+directory's compile options, from ``add_compile_options`` before ``add_subdirectory``) ask for
+-ffast-math, -Ofast or one of the unsafe-math flags (the headers also refuse the macros those
+flags define with ``#error``, for every other build system and for per-target flags:
+``export.stages.FAST_MATH_GUARD`` says which compiler defines what).
 """
 from __future__ import annotations
 
 from export import cgen
 from export.network import Network
 
-FAST_MATH_RE = "-ffast-math|-Ofast|-funsafe-math-optimizations|-ffinite-math-only"
+UNSAFE_MATH_FLAGS = ("-ffast-math", "-Ofast", "-ffinite-math-only", "-funsafe-math-optimizations",
+                     "-fassociative-math", "-freciprocal-math", "-fno-signed-zeros",
+                     "-fno-honor-nans", "-fno-honor-infinities")
+"""refused at configure time; none is a substring of its -fno-/-f opposite"""
+FAST_MATH_RE = "|".join(UNSAFE_MATH_FLAGS)
 
 
 def cmake_lists(p: str, uses_libm: bool, banner: cgen.Banner,
@@ -27,8 +33,9 @@ def cmake_lists(p: str, uses_libm: bool, banner: cgen.Banner,
 cmake_minimum_required(VERSION 3.13)
 project({p} LANGUAGES C)
 
+get_directory_property(COMPILE_OPTIONS_OF_DIRECTORY COMPILE_OPTIONS)
 foreach(flags IN ITEMS CMAKE_C_FLAGS CMAKE_C_FLAGS_RELEASE CMAKE_C_FLAGS_RELWITHDEBINFO
-                       CMAKE_C_FLAGS_MINSIZEREL CMAKE_C_FLAGS_DEBUG)
+                       CMAKE_C_FLAGS_MINSIZEREL CMAKE_C_FLAGS_DEBUG COMPILE_OPTIONS_OF_DIRECTORY)
   if("${{${{flags}}}}" MATCHES "{FAST_MATH_RE}")
     message(FATAL_ERROR "{p}: ${{flags}} has -ffast-math or a flag like it: the policy needs "
       "IEEE float semantics (its NaN/Inf input checks and clip are folded away under it, so a "
@@ -103,8 +110,10 @@ target `{p}`).
 
 CMake: `add_subdirectory(path/to/this/folder)` then `target_link_libraries(app {p})`.
 Other build systems: compile `{p}.c` as C99 with this folder on the include path. Never with
-`-ffast-math`/`-Ofast`: the headers stop the build with `#error` (the NaN/Inf checks and the
-clip need IEEE semantics){libm}.
+`-ffast-math`/`-Ofast` or the unsafe-math flags (`-ffinite-math-only`,
+`-funsafe-math-optimizations`, `-fassociative-math`, `-freciprocal-math`, `-fno-signed-zeros`): the
+headers stop the build with `#error` where the compiler says so by a macro, and the CMake file
+at configure time (the NaN/Inf checks and the clip need IEEE semantics){libm}.
 
 ## Call it
 

@@ -14,10 +14,27 @@ FAST_MATH_GUARD = """#if defined(__FAST_MATH__)
 #error "built with -ffast-math (or -Ofast): the policy needs IEEE float semantics: its NaN/Inf \\
 input checks (x - x), the clip and the sin/cos/exp approximations are folded away or changed \\
 under it, so a NaN input returns OK with a NaN output. Build this file without -ffast-math."
+#elif defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__
+#error "built with -ffinite-math-only: the policy needs IEEE float semantics: its NaN/Inf input \\
+checks are folded away under it, so a NaN input returns OK with a made-up output. Build this \\
+file without it."
+#elif defined(__ASSOCIATIVE_MATH__) || defined(__RECIPROCAL_MATH__) || defined(__NO_SIGNED_ZEROS__)
+#error "built with -funsafe-math-optimizations (or -fassociative-math, -freciprocal-math, \\
+-fno-signed-zeros): the policy needs IEEE float semantics: reordered sums and approximate \\
+divisions change the outputs the self-test vectors and the torch reference agree on. Build this \\
+file without it."
 #endif
 
 """
-"""first thing in every generated header: refuse -ffast-math where the build sees it"""
+"""first thing in every generated header: refuse -ffast-math and the unsafe-math flags where the
+build sees them. gcc and arm-none-eabi-gcc define a macro for each (-ffinite-math-only:
+__FINITE_MATH_ONLY__ 1; -funsafe-math-optimizations, -freciprocal-math, -fno-signed-zeros and
+-fassociative-math, which gcc only honours with -fno-signed-zeros -fno-trapping-math: the
+others); clang 14 defines one for -ffast-math/-Ofast and -ffinite-math-only only, so its
+-funsafe-math-optimizations, -fassociative-math, -freciprocal-math, -fno-signed-zeros,
+-fno-honor-nans and -fno-honor-infinities cannot be seen here (the CMake check and the boot
+self-test are what is left). -fno-math-errno and -fno-trapping-math alone change nothing the
+policy relies on and pass."""
 
 
 def with_fast_math_guard(text: str, after: str) -> str:

@@ -60,6 +60,57 @@ def test_fast_math_fails_at_compile_time(export_dir, tmp_path):
     assert cc.returncode != 0 and "needs IEEE float semantics" in cc.stderr
 
 
+HEADER_REFUSES = {
+    "gcc": ["-ffast-math", "-Ofast", "-ffinite-math-only", "-funsafe-math-optimizations",
+            "-freciprocal-math", "-fno-signed-zeros",
+            "-fassociative-math -fno-signed-zeros -fno-trapping-math"],
+    "arm-none-eabi-gcc": ["-ffast-math", "-Ofast", "-ffinite-math-only",
+                          "-funsafe-math-optimizations", "-freciprocal-math", "-fno-signed-zeros",
+                          "-fassociative-math -fno-signed-zeros -fno-trapping-math"],
+    "clang": ["-ffast-math", "-Ofast", "-ffinite-math-only"],
+}
+"""the flags each compiler reveals by a macro (gcc -dM -E; export.stages.FAST_MATH_GUARD)"""
+ARCH = {"arm-none-eabi-gcc": ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16",
+                              "-mfloat-abi=hard"]}
+
+
+@pytest.mark.parametrize("cc", sorted(HEADER_REFUSES))
+def test_unsafe_math_flags_fail_at_compile_time(export_dir, tmp_path, cc):
+    """Issue 20 item 10: every unsafe-math flag the compiler reveals by a macro stops a plain
+    build of policy.c with the headers' #error, -ffinite-math-only included (it used to compile,
+    and a NaN input returned OK)."""
+    if shutil.which(cc) is None:
+        pytest.skip(f"{cc} not installed")
+    for flags in HEADER_REFUSES[cc]:
+        res = subprocess.run([cc, *ARCH.get(cc, []), "-std=c99", "-O2", *flags.split(), "-c",
+                              "policy.c", "-o", str(tmp_path / "p.o")], cwd=export_dir,
+                             capture_output=True, text=True)
+        assert res.returncode != 0 and "#error" in res.stderr, (cc, flags, res.stderr[-300:])
+        assert "needs IEEE float semantics" in res.stderr, (cc, flags)
+    plain = subprocess.run([cc, *ARCH.get(cc, []), "-std=c99", "-O2", "-fno-math-errno",
+                            "-fno-trapping-math", "-c", "policy.c", "-o", str(tmp_path / "p.o")],
+                           cwd=export_dir, capture_output=True, text=True)
+    assert plain.returncode == 0, plain.stderr  # the harmless ones pass
+
+
+@pytest.mark.parametrize("flag", ["-ffinite-math-only", "-funsafe-math-optimizations",
+                                  "-fassociative-math", "-freciprocal-math", "-fno-signed-zeros",
+                                  "-fno-honor-nans", "-fno-honor-infinities"])
+def test_unsafe_math_flags_refused_at_configure(export_dir, tmp_path, flag):
+    """Each unsafe-math flag, in CMAKE_C_FLAGS or by add_compile_options before
+    add_subdirectory, stops the configure with the reason: the route that also catches what
+    clang defines no macro for (-fno-honor-* are clang's: gcc refuses them itself)."""
+    compiler = []
+    if "honor" in flag:
+        if shutil.which("clang") is None:
+            pytest.skip("clang not installed")
+        compiler = ["-DCMAKE_C_COMPILER=clang"]
+    res = _cmake(tmp_path / "flags", export_dir, f"-DCMAKE_C_FLAGS=-O2 {flag}", *compiler)
+    assert res.returncode != 0 and "IEEE float semantics" in res.stderr, res.stderr[-500:]
+    res = _cmake(tmp_path / "dir", export_dir, f"-DDIRECTORY_OPTIONS={flag}", *compiler)
+    assert res.returncode != 0 and "IEEE float semantics" in res.stderr, res.stderr[-500:]
+
+
 def test_controlled_system_library_builds(tmp_path):
     """A system with its own controller (the quadruped): its controller and chaining step are
     sources of the same library, which builds and self-tests."""

@@ -6,7 +6,9 @@ project(policy_consumer LANGUAGES C)
 
 set(POLICY_DIR "" CACHE PATH "an export directory (python -m export ... --out DIR)")
 option(FORCE_FAST_MATH "build the policy target with -ffast-math (must fail)" OFF)
+set(DIRECTORY_OPTIONS "" CACHE STRING "add_compile_options before add_subdirectory (an unsafe-math flag must fail)")
 
+add_compile_options(${DIRECTORY_OPTIONS})
 add_subdirectory(${POLICY_DIR} policy)
 if(FORCE_FAST_MATH)
   target_compile_options(policy PRIVATE -ffast-math)

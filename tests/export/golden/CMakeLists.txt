@@ -7,9 +7,10 @@
 cmake_minimum_required(VERSION 3.13)
 project(policy LANGUAGES C)
 
+get_directory_property(COMPILE_OPTIONS_OF_DIRECTORY COMPILE_OPTIONS)
 foreach(flags IN ITEMS CMAKE_C_FLAGS CMAKE_C_FLAGS_RELEASE CMAKE_C_FLAGS_RELWITHDEBINFO
-                       CMAKE_C_FLAGS_MINSIZEREL CMAKE_C_FLAGS_DEBUG)
-  if("${${flags}}" MATCHES "-ffast-math|-Ofast|-funsafe-math-optimizations|-ffinite-math-only")
+                       CMAKE_C_FLAGS_MINSIZEREL CMAKE_C_FLAGS_DEBUG COMPILE_OPTIONS_OF_DIRECTORY)
+  if("${${flags}}" MATCHES "-ffast-math|-Ofast|-ffinite-math-only|-funsafe-math-optimizations|-fassociative-math|-freciprocal-math|-fno-signed-zeros|-fno-honor-nans|-fno-honor-infinities")
     message(FATAL_ERROR "policy: ${flags} has -ffast-math or a flag like it: the policy needs "
       "IEEE float semantics (its NaN/Inf input checks and clip are folded away under it, so a "
       "NaN input would return OK with a NaN output). Remove it for this library.")

@@ -18,6 +18,15 @@
 #error "built with -ffast-math (or -Ofast): the policy needs IEEE float semantics: its NaN/Inf \
 input checks (x - x), the clip and the sin/cos/exp approximations are folded away or changed \
 under it, so a NaN input returns OK with a NaN output. Build this file without -ffast-math."
+#elif defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__
+#error "built with -ffinite-math-only: the policy needs IEEE float semantics: its NaN/Inf input \
+checks are folded away under it, so a NaN input returns OK with a made-up output. Build this \
+file without it."
+#elif defined(__ASSOCIATIVE_MATH__) || defined(__RECIPROCAL_MATH__) || defined(__NO_SIGNED_ZEROS__)
+#error "built with -funsafe-math-optimizations (or -fassociative-math, -freciprocal-math, \
+-fno-signed-zeros): the policy needs IEEE float semantics: reordered sums and approximate \
+divisions change the outputs the self-test vectors and the torch reference agree on. Build this \
+file without it."
 #endif
 
 #include <Eigen/Core>
