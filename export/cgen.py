@@ -13,6 +13,7 @@ files, which ``tests/export/golden/`` pins down.
 from __future__ import annotations
 
 import re
+import textwrap
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -607,6 +608,28 @@ def _dims(net: Network, full: FullPolicy | None, P: str) -> str:
     return "".join(f"#define {d:<{width}} /**< {c} */\n" for d, c in rows)
 
 
+def _doc_lines(text: str) -> str:
+    """One doc-comment tag, wrapped at 96 columns with its continuation lines indented."""
+    return "".join(f"{line}\n" for line in textwrap.wrap(
+        text, 96, initial_indent=" * ", subsequent_indent=" *        "))
+
+
+def _infer_input_doc(net: Network, full: FullPolicy | None, p: str) -> tuple[str, str]:
+    """(what the network function takes, its @param line) for this export: raw observations
+    when the export folds a normaliser in, the network input built from the measured state for
+    a system export, else the input as trained."""
+    if net.input_stage is not None:
+        return (f"raw observations ({net.input_stage.what} is applied inside)",
+                "raw observations, as the environment gives them: not normalised (that is done "
+                "here)")
+    if full is not None:
+        return (f"the network input that {p}_act builds from the measured state",
+                f"network input: the scaled observation and augmentations (layout above), not "
+                f"the measured state ({p}_step and {p}_act take that)")
+    return ("its input as trained (this export has no normalisation stage)",
+            "network input, exactly as the network saw it in training")
+
+
 def header(net: Network, full: FullPolicy | None, banner: Banner, opt: Options) -> str:
     p, P = opt.prefix, opt.prefix.upper()
     full_api = ""
@@ -618,11 +641,15 @@ def header(net: Network, full: FullPolicy | None, banner: Banner, opt: Options) 
             p=p, P=P, system=s.name, group=full.augmentation_group,
             state_names=", ".join(s.state_names),
             action_scale=", ".join(f"{v:.9g}" for v in s.action_scale), input_layout=layout)
+    infer_input, infer_param = _infer_input_doc(net, full, p)
     brief = (f"The {full.system.name} policy {banner.name}: one control step from the measured "
              f"state." if full is not None else
-             f"The network {banner.name}: one forward pass on a scaled input.")
+             f"The network {banner.name}: one forward pass on "
+             f"{'raw observations' if net.input_stage is not None else 'its input as trained'}.")
     text = template("policy.h.in").substitute(
         banner=banner.text(f"{p}.h"), p=p, P=P, brief=brief, version=__version__,
+        infer_doc=_doc_lines(f"@brief The bare network: out = the mean head of the MLP on "
+                             f"{infer_input}.") + _doc_lines(f"@param in {infer_param}"),
         dims=_dims(net, full, P), self_test_tol=c_float(SELF_TEST_TOL),
         self_test_failed=c_float(SELF_TEST_FAILED), full_api=full_api)
     return stages.with_fast_math_guard(text, f"#define {P}_H\n")

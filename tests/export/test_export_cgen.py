@@ -204,3 +204,31 @@ def test_torch_reference_of_tiny_network():
     src = tiny_source()
     mod = src.network.to_torch()
     assert torch.equal(mod[0].weight, torch.from_numpy(src.network.layers[0].weight))
+
+
+def test_the_header_says_what_input_the_network_takes():
+    """Issue 20 item 12: policy.h documents the input of that export: raw observations when a
+    normaliser is folded in (VecNormalize, rsl_rl), the network input built from the measured
+    state for a system export, the input as trained otherwise; never "already scaled" for an
+    export that scales inside."""
+    from export.network import InputStage
+
+    src = tiny_source()
+    system = render(src, full_policy(src, "cartpole", "both"), cgen.Options())[0]["policy.h"]
+    bare = render(src, None, cgen.Options())[0]["policy.h"]
+    rng = np.random.default_rng(1)
+    layers = [(rng.normal(0, 0.7, (3, 10)), rng.normal(0, 0.3, 3), "elu"),
+              (rng.normal(0, 0.7, (1, 3)), rng.normal(0, 0.3, 1), "none")]
+    stage = InputStage(np.zeros(10, np.float32), np.ones(10, np.float32), 5.0,
+                       what="VecNormalize (epsilon 1e-08, clip_obs 5)")
+    normalised = Source("norm", make_network(layers, "norm", input_stage=stage), Path("n.zip"),
+                        "0" * 64, 1234, 567, kind="sb3-zip")
+    raw = render(normalised, None, cgen.Options())[0]["policy.h"]
+    flat = {k: " ".join(v.replace(" * ", " ").split()) for k, v in
+            {"system": system, "bare": bare, "raw": raw}.items()}
+    assert "on raw observations (VecNormalize (epsilon 1e-08, clip_obs 5) is applied inside)" \
+        in flat["raw"] and "not normalised (that is done here)" in flat["raw"]
+    assert "builds from the measured state" in flat["system"]
+    assert "not the measured state (policy_step and policy_act take that)" in flat["system"]
+    assert "this export has no normalisation stage" in flat["bare"]
+    assert all("already scaled" not in text for text in flat.values())

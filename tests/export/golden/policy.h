@@ -103,8 +103,10 @@ int policy_act(const float state[POLICY_STATE_DIM], const float prev_action[POLI
  */
 
 /**
- * @brief The bare network: out = the mean head of the MLP on the already scaled input.
- * @param in network input, scaled
+ * @brief The bare network: out = the mean head of the MLP on the network input that policy_act
+ *        builds from the measured state.
+ * @param in network input: the scaled observation and augmentations (layout above), not the
+ *        measured state (policy_step and policy_act take that)
  * @param out receives the network output; 0 after an error
  * @return POLICY_OK, POLICY_ERR_INPUT_NONFINITE or POLICY_ERR_OUTPUT_NONFINITE
  */
