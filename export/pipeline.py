@@ -193,6 +193,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
         files["CMakeLists.txt"] = dropin.cmake_lists(  # its sources in the library too
             options.prefix, "#include <math.h>" in "".join(files.values()),
             _banner(source), sorted(n for n in files if n.endswith(".c")))
+    files.update(dropin.toolchain_files())  # not the model's: the same in every export
     try:
         out_dir.parent.mkdir(parents=True, exist_ok=True)
         remove_stale(out_dir.parent, f".{out_dir.name}")

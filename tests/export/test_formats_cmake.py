@@ -4,6 +4,8 @@ refused with the reason, at configure time and, where the flag bypasses the chec
 time through the headers' #error."""
 from __future__ import annotations
 
+import re
+import shlex
 import shutil
 import subprocess
 from pathlib import Path
@@ -109,6 +111,37 @@ def test_unsafe_math_flags_refused_at_configure(export_dir, tmp_path, flag):
     assert res.returncode != 0 and "IEEE float semantics" in res.stderr, res.stderr[-500:]
     res = _cmake(tmp_path / "dir", export_dir, f"-DDIRECTORY_OPTIONS={flag}", *compiler)
     assert res.returncode != 0 and "IEEE float semantics" in res.stderr, res.stderr[-500:]
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None,
+                    reason="arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)")
+@pytest.mark.parametrize("cpu,arch", [("cortex-m4f", "v7E-M"), ("cortex-m0plus", "v6S-M")])
+def test_the_readme_recipe_cross_builds_from_outside_the_source_tree(export_dir, tmp_path, cpu,
+                                                                       arch):
+    """Issue 20 item 13: the README's add_subdirectory line and its two-line recipe, with the
+    export's own toolchain file, build the library for the Cortex-M part from a project whose
+    source tree does not hold the export folder."""
+    readme = (export_dir / "README.md").read_text()
+    sub = re.search(r"`(add_subdirectory\(path/to/this/folder \w+\))`", readme)
+    recipe = re.search(r"```sh\n(cmake -S [^\n]*)\n(cmake --build [^\n]*)\n```", readme)
+    assert sub and recipe, "the README has no add_subdirectory(DIR BINARY_DIR) or no recipe"
+    app = tmp_path / "app"
+    app.mkdir()
+    (app / "CMakeLists.txt").write_text(
+        "cmake_minimum_required(VERSION 3.13)\nproject(app LANGUAGES C)\n"
+        + sub.group(1).replace("path/to/this/folder", str(export_dir)) + "\n"
+        "add_library(app STATIC app.c)\ntarget_link_libraries(app PRIVATE policy)\n")
+    (app / "app.c").write_text('#include "policy.h"\nfloat boot(void);\n'
+                               "float boot(void) { return policy_self_test(); }\n")
+    for line in recipe.groups():
+        line = line.replace("path/to/this/folder", str(export_dir)).replace("cortex-m4f", cpu)
+        res = subprocess.run(shlex.split(line), cwd=app, capture_output=True, text=True,
+                             timeout=300)
+        assert res.returncode == 0, res.stdout[-1500:] + res.stderr[-1500:]
+    attrs = subprocess.run(["arm-none-eabi-readelf", "-A", str(app / "build/policy/libpolicy.a")],
+                           capture_output=True, text=True).stdout
+    assert f"Tag_CPU_arch: {arch}" in attrs, attrs
+    assert ("Tag_ABI_VFP_args: VFP registers" in attrs) == (cpu == "cortex-m4f"), attrs
 
 
 def test_controlled_system_library_builds(tmp_path):

@@ -2,7 +2,7 @@
 # From: tiny
 # Source checkpoint: tiny.pt
 #   sha256 0000000000000000000000000000000000000000000000000000000000000000
-# A static library: add_subdirectory(<this folder>) and
+# A static library: add_subdirectory(<this folder> policy) and
 # target_link_libraries(app policy).
 cmake_minimum_required(VERSION 3.13)
 project(policy LANGUAGES C)
