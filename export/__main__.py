@@ -85,7 +85,10 @@ def load(args):
     if args.sb3_zip is not None:
         return sources.load_sb3_zip(args.sb3_zip, activation=args.activation,
                                     vec_normalize=args.vec_normalize, max_width=w)
-    return sources.load_rsl_rl(args.rsl_rl, activation=args.activation or "elu", max_width=w)
+    source = sources.load_rsl_rl(args.rsl_rl, activation=args.activation, max_width=w)
+    print(f"{PROG}: rsl_rl hidden activation {source.activation} ({source.activation_from})",
+          file=sys.stderr)
+    return source
 
 
 def _main(argv: list[str]) -> int:

@@ -213,6 +213,8 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
                                            (ctl[1] if ctl else None)),
                     "scale_reading": (scale_reading or source.scale_reading or "spec") if full else None,
                     "sizes": source.network.sizes,
+                    "activation": source.activation,  # where the file holds none (rsl_rl)
+                    "activation_from": source.activation_from,
                     "input_stage": getattr(source.network.input_stage, "what", None),
                     "output_stage": getattr(source.network.output_stage, "what", None),
                     "checkpoint": source.checkpoint.name,

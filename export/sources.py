@@ -10,7 +10,7 @@ import io
 import json
 import re
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -40,6 +40,10 @@ class Source:
     """run | torch-module | torchscript | sb3-zip | rsl-rl"""
     extra_files: dict[str, str] = field(default_factory=dict)
     """other files that fed the export, name -> sha256 (for the banner)"""
+    activation: str | None = None
+    """the hidden activation where the file does not hold it (rsl_rl), and ``activation_from``:
+    what says so (recorded in export.json, printed by the CLI)"""
+    activation_from: str | None = None
 
 
 def sha256(path: Path) -> str:
@@ -217,19 +221,28 @@ def load_sb3_zip(path: Path, name: str | None = None, activation: str | None = N
 
 
 # -- rsl_rl -----------------------------------------------------------------------------------
-def load_rsl_rl(path: Path, name: str | None = None, activation: str = "elu",
+def load_rsl_rl(path: Path, name: str | None = None, activation: str | None = None,
                 max_width: int = MAX_WIDTH) -> Source:
     """An rsl_rl checkpoint as its runner saves it (1.x-5.x, both key layouts, the observation
     normaliser folded in; export/formats/rsl_rl.py), a bare actor state dict, or its TorchScript
-    export. The checkpoint does not record the activation: pass ``activation`` when it was not
-    rsl_rl's default ELU."""
+    export. The checkpoint does not record the activation: ``activation`` (--activation), or the
+    runner config Isaac Lab saves beside it, or rsl_rl's default ELU
+    (``rsl_rl.resolve_activation``; a config that contradicts ``activation`` is refused)."""
     path = _need_file(path, "rsl_rl checkpoint")
-    if _is_torchscript(path):  # export_policy_to_jit's policy.pt
-        return load_torchscript(path, name, max_width)
+    if _is_torchscript(path):  # export_policy_to_jit's policy.pt: its modules say
+        source = load_torchscript(path, name, max_width)
+        hidden = sorted({layer.activation for layer in source.network.layers[:-1]})
+        if activation is not None and hidden and hidden != [activation]:
+            raise ExportError(f"{path}: --activation {activation} contradicts the TorchScript "
+                              f"file's modules ({', '.join(hidden)})")
+        return replace(source, activation=", ".join(hidden) or None,
+                       activation_from="from the TorchScript file's modules")
     _check_crc(path, str(path), "torch file")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for corrupt files
         raise ExportError(f"{path}: not a readable torch file ({type(exc).__name__})") from None
+    activation, said_by = rsl_rl.resolve_activation(path, activation)
     network = rsl_rl.network(payload, str(path), activation, max_width=max_width)
-    return _source(name or path.stem, network, path, kind="rsl-rl")
+    return _source(name or path.stem, network, path, kind="rsl-rl", activation=activation,
+                   activation_from=said_by)

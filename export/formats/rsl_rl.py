@@ -12,12 +12,17 @@ Two key layouts (facts from rsl_rl's source, checked against rsl-rl-lib 5.5.2 in
   ``distribution.std_param`` or ``distribution.log_std_param``.
 
 The deterministic action is the MLP output on (obs - _mean) / (_std + eps), eps = 1e-2
-(EmpiricalNormalization's default; it is not saved). The activation is not saved either:
-rsl_rl's default is ELU.
+(EmpiricalNormalization's default; it is not saved). The activation is not saved either: no
+release's checkpoint holds a config or module types (state dicts only, the activations have
+no parameters; ``infos`` is whatever the caller passed). Isaac Lab, rsl_rl's main user, writes
+the runner config beside the checkpoints as ``params/agent.yaml`` (``policy.activation`` for
+1.x-3.x, ``actor.activation`` for 4.x/5.x): that is the one signal there is
+(``saved_activation``); without it the activation is rsl_rl's default, ELU, and said so.
 """
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import numpy as np
 
@@ -26,6 +31,58 @@ from export.network import ExportError, InputStage, Network, make_network
 
 NORMALIZER_EPS = 1e-2
 """EmpiricalNormalization(eps=1e-2) in every rsl_rl release"""
+DEFAULT_ACTIVATION = "elu"
+"""MLP(activation="elu") and every ActorCritic / MLPModel default"""
+SAVED_CONFIG = Path("params") / "agent.yaml"
+"""where Isaac Lab's train.py dumps the runner config, beside the model_<iter>.pt files"""
+SUPPORTED_ACTIVATIONS = ("elu", "relu", "tanh")
+
+
+def saved_activation(checkpoint: Path) -> tuple[str, Path] | None:
+    """(the actor's activation, the file that says so) from the runner config saved beside the
+    checkpoint, or None when there is none or it names no actor activation. Read as YAML data
+    only (python/tuple tags as lists, any other python tag as nothing: no object is built)."""
+    import yaml
+
+    class _DataOnly(yaml.SafeLoader):
+        pass
+
+    _DataOnly.add_constructor("tag:yaml.org,2002:python/tuple",
+                              lambda loader, node: loader.construct_sequence(node))
+    _DataOnly.add_multi_constructor("tag:yaml.org,2002:python/", lambda loader, suffix, node: None)
+    cfg_path = Path(checkpoint).parent / SAVED_CONFIG
+    if not cfg_path.is_file():
+        return None
+    try:
+        cfg = yaml.load(cfg_path.read_text(), Loader=_DataOnly)  # noqa: S506 (data only)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise ExportError(f"{cfg_path}: the runner config beside the checkpoint is not readable "
+                          f"YAML ({type(exc).__name__}); fix or move it") from None
+    for block in ("actor", "policy"):  # 4.x/5.x, then 1.x-3.x
+        section = cfg.get(block) if isinstance(cfg, dict) else None
+        if isinstance(section, dict) and isinstance(section.get("activation"), str):
+            return section["activation"].lower(), cfg_path
+    return None
+
+
+def resolve_activation(checkpoint: Path, given: str | None) -> tuple[str, str]:
+    """(activation, what says so) for an rsl_rl checkpoint: ``given`` (--activation) unless the
+    saved config contradicts it, else the saved config's, else rsl_rl's default."""
+    saved = saved_activation(checkpoint)
+    if saved is not None:
+        name, cfg_path = saved
+        if given is not None and given != name:
+            raise ExportError(f"{checkpoint}: --activation {given} contradicts {cfg_path} (actor "
+                              f"activation {name}); drop --activation or correct the file")
+        if name not in SUPPORTED_ACTIVATIONS:
+            raise ExportError(f"{cfg_path}: actor activation {name!r} is not supported (only "
+                              f"{', '.join(SUPPORTED_ACTIVATIONS)})")
+        return name, f"from {cfg_path}"
+    if given is not None:
+        return given, "given by --activation (the checkpoint does not record it)"
+    return DEFAULT_ACTIVATION, (f"assumed: rsl_rl's default; the checkpoint does not record it "
+                                f"and no {SAVED_CONFIG} is beside it: pass --activation if the "
+                                f"actor used another")
 
 
 def _layers(state: dict, prefix: str, activation: str) -> list[tuple]:
@@ -50,7 +107,7 @@ def _normalizer(stats: dict, prefix: str, where: str, eps: float) -> InputStage 
                       what=f"rsl_rl EmpiricalNormalization (eps {eps:g})")
 
 
-def network(payload: object, where: str, activation: str = "elu",
+def network(payload: object, where: str, activation: str = DEFAULT_ACTIVATION,
             eps: float = NORMALIZER_EPS, max_width: int = MAX_WIDTH) -> Network:
     if not isinstance(payload, dict):
         raise ExportError(f"{where}: not an rsl_rl checkpoint or state dict")

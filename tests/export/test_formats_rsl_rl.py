@@ -231,3 +231,78 @@ def test_stages_on_a_wide_input(tmp_path, build_c):
     with torch.no_grad():
         want = net.to_torch()(x).numpy()
     assert worst < TOL and (rc == 0).all() and np.abs(y - want).max() <= TOL
+
+
+# -- the activation: issue 20 item 11 ------------------------------------------------------
+def _tanh_checkpoint(folder, config: str | None = None):
+    """A 3.x checkpoint of a tanh actor in ``folder`` (Isaac Lab's log layout: model_<iter>.pt,
+    and params/agent.yaml when ``config`` is given); returns (checkpoint, the actor)."""
+    torch.manual_seed(9)
+    mlp = nn.Sequential(nn.Linear(N_OBS, 32), nn.Tanh(), nn.Linear(32, 16), nn.Tanh(),
+                        nn.Linear(16, N_ACT))
+    with torch.no_grad():
+        for p in mlp.parameters():
+            p.mul_(2.0)
+    sd = {f"actor.{k}": v for k, v in mlp.state_dict().items()}
+    sd["std"] = torch.ones(N_ACT)
+    folder.mkdir(parents=True, exist_ok=True)
+    torch.save({"model_state_dict": sd, "iter": 50, "infos": None}, folder / "model_50.pt")
+    if config is not None:
+        (folder / "params").mkdir()
+        (folder / "params" / "agent.yaml").write_text(config)
+    return folder / "model_50.pt", mlp.eval()
+
+
+def _cli(capsys, *args) -> tuple[int, str]:
+    from export.__main__ import main
+
+    rc = main([*args, "--no-cost", "--quiet"])
+    return rc, capsys.readouterr().err
+
+
+def test_assumed_activation_is_printed_and_recorded(tmp_path, capsys):
+    """No --activation and nothing beside the checkpoint: the assumed ELU is printed, saying
+    that the checkpoint does not record it, and recorded in export.json."""
+    import json
+
+    ckpt, _ = _tanh_checkpoint(tmp_path / "logs")
+    rc, err = _cli(capsys, "--rsl-rl", str(ckpt), "--out", str(tmp_path / "out"))
+    assert rc == 0, err
+    assert "rsl_rl hidden activation elu (assumed: rsl_rl's default; the checkpoint does not " \
+           "record it" in err and "pass --activation" in err
+    manifest = json.loads((tmp_path / "out" / "export.json").read_text())
+    assert manifest["activation"] == "elu" and "assumed" in manifest["activation_from"]
+    rc, err = _cli(capsys, "--rsl-rl", str(ckpt), "--out", str(tmp_path / "given"),
+                   "--activation", "tanh")
+    assert rc == 0 and "hidden activation tanh (given by --activation" in err
+    assert json.loads((tmp_path / "given" / "export.json").read_text())["activation"] == "tanh"
+
+
+@pytest.mark.parametrize("config", [
+    "actor:\n  class_name: MLPModel\n  hidden_dims: [32, 16]\n  activation: tanh\n"
+    "critic:\n  class_name: MLPModel\n  activation: elu\n",
+    "seed: 42\npolicy:\n  class_name: ActorCritic\n  actor_hidden_dims: !!python/tuple [32, 16]\n"
+    "  activation: tanh\nalgorithm:\n  class_name: PPO\n"], ids=["5.x", "3.x"])
+def test_saved_runner_config_gives_the_activation(tmp_path, build_c, config):
+    """Isaac Lab's params/agent.yaml beside the checkpoint names the actor's activation: the
+    tanh actor exports as tanh without --activation (it exported as ELU, silently wrong)."""
+    ckpt, mlp = _tanh_checkpoint(tmp_path / "logs", config)
+    source = load_rsl_rl(ckpt)
+    assert source.activation == "tanh" and "params/agent.yaml" in source.activation_from
+    _check(build_c, source, mlp, _observations(None))
+
+
+def test_contradicting_activation_refused(tmp_path, capsys):
+    """--activation against what the saved config or a TorchScript file's modules say: one
+    line, nothing written."""
+    ckpt, mlp = _tanh_checkpoint(tmp_path / "logs", "actor:\n  activation: tanh\n")
+    rc, err = _cli(capsys, "--rsl-rl", str(ckpt), "--out", str(tmp_path / "out"),
+                   "--activation", "elu")
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert "--activation elu contradicts" in err and "agent.yaml (actor activation tanh)" in err
+    assert not (tmp_path / "out").exists()
+    torch.jit.script(mlp).save(str(tmp_path / "policy.pt"))
+    with pytest.raises(ExportError, match=r"--activation relu contradicts the TorchScript file's "
+                                          r"modules \(tanh\)"):
+        load_rsl_rl(tmp_path / "policy.pt", activation="relu")
+    assert load_rsl_rl(tmp_path / "policy.pt").activation == "tanh"
