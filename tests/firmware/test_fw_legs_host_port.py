@@ -9,6 +9,7 @@ A second client on a bus that is served is closed at once (it reads EOF), and th
 links keep working."""
 from __future__ import annotations
 
+import contextlib
 import re
 import socket
 import subprocess
@@ -58,11 +59,16 @@ class Buses:
     """One raw TCP client per bus, speaking slcan lines."""
 
     def __init__(self, ports: list[int]):
-        self.socks = [socket.create_connection(("127.0.0.1", p), timeout=LINK_TIMEOUT_S)
-                      for p in ports]
-        for s in self.socks:
-            s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.socks: list[socket.socket] = []
         self.pending = b""
+        self.connect(ports)
+
+    def connect(self, ports: list[int]) -> None:
+        """Clients for the next buses, in bus order."""
+        for p in ports:
+            sock = socket.create_connection(("127.0.0.1", p), timeout=LINK_TIMEOUT_S)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.socks.append(sock)
 
     def status(self, codec, seq: int) -> dict:
         """The node bus's FW_STATUS with SEQ ``seq`` (earlier lines skipped)."""
@@ -85,20 +91,39 @@ class Buses:
             s.close()
 
 
-def _banner_ports(proc) -> list[int]:
-    return [int(p) for p in re.findall(r"127\.0\.0\.1:(\d+)", proc.stdout.readline())]
+@contextlib.contextmanager
+def _firmware(binary, *flags):
+    """(process, ports, buses) of a legged host firmware in lockstep serving one session; the
+    buses (Buses, filled in by the test) are closed and the process waited for on the way out."""
+    proc = subprocess.Popen([str(binary), "--listen", "127.0.0.1:0", "--lockstep", "--once",
+                             *flags], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ports = [int(p) for p in re.findall(r"127\.0\.0\.1:(\d+)", proc.stdout.readline())]
+    buses = Buses([])
+    try:
+        yield proc, ports, buses
+    finally:
+        buses.close()
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _refused_at_once(port: int) -> bool:
+    extra = socket.create_connection(("127.0.0.1", port), timeout=LINK_TIMEOUT_S)
+    try:
+        return extra.recv(64) == b""
+    finally:
+        extra.close()
 
 
 def test_a_slow_bus_and_an_unread_bus_give_no_spurious_motor_fault(legs_firmware):
     link = LegLink("quadruped")
     codec = link.codec
-    proc = subprocess.Popen([str(legs_firmware), "--listen", "127.0.0.1:0", "--lockstep",
-                             "--once"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    buses = None
-    try:
-        ports = _banner_ports(proc)
+    with _firmware(legs_firmware) as (_proc, ports, buses):
         assert len(ports) == len(link.legs) == 4
-        buses = Buses(ports)
+        buses.connect(ports)
         bus_of = {leg: b for b, leg in enumerate(link.legs)}
         buses.socks[0].sendall(slcan_line(codec.command_frame(Command.ENABLE)))
         faults = []
@@ -114,48 +139,24 @@ def test_a_slow_bus_and_an_unread_bus_give_no_spurious_motor_fault(legs_firmware
             out[0] += b"".join(slcan_line(f) for f in link.node_frames(seq, state))
             out[0] += slcan_line(codec.step_frame(seq, seq * DT_US, True))
             for b in list(range(1, len(ports))) + [0]:  # the leg buses first, as the harness
-                buses.socks[b].sendall(out[b])
+                buses.socks[b].sendall(out[b])  # never reads UNREAD_BUS
             status = buses.status(codec, seq)
             if status["MODE"] != Mode.RUNNING or status["FAULTS"] != 0:
                 faults.append((seq, status["FAULTS"], status["MISSING_MOTORS"]))
                 break
         assert faults == [], f"step, FAULTS, MISSING_MOTORS: {faults}"
-    finally:
-        if buses is not None:
-            buses.close()
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def test_a_second_client_on_a_served_bus_is_closed_at_once(legs_firmware):
+    """While the firmware waits for the other buses, and while it serves all of them."""
     link = LegLink("quadruped")
-    proc = subprocess.Popen([str(legs_firmware), "--listen", "127.0.0.1:0", "--lockstep",
-                             "--once", "--verbose"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    buses = None
-    try:
-        ports = _banner_ports(proc)
-        buses = Buses(ports[:1])  # an idle client on the node bus, the others not yet there
-        for port in ports[:1] * 5:
-            extra = socket.create_connection(("127.0.0.1", port), timeout=LINK_TIMEOUT_S)
-            assert extra.recv(64) == b"", "a second client on a served bus was not closed"
-            extra.close()
-        buses.socks += [socket.create_connection(("127.0.0.1", p), timeout=LINK_TIMEOUT_S)
-                        for p in ports[1:]]
+    with _firmware(legs_firmware, "--verbose") as (proc, ports, buses):
+        buses.connect(ports[:1])  # an idle client on the node bus, the others not yet there
+        assert all(_refused_at_once(ports[0]) for _ in range(5)), "not closed while waiting"
+        buses.connect(ports[1:])
+        assert all(_refused_at_once(port) for port in ports), "not closed while serving"
         buses.socks[0].sendall(b"V\r")  # the held link still answers
-        buses.pending = b""
         assert buses.socks[0].recv(64).startswith(b"V1013\r")
         buses.socks[0].sendall(slcan_line(link.codec.command_frame(Command.ENABLE)))
         assert buses.status(link.codec, 0)["MODE"] == Mode.RUNNING
-    finally:
-        if buses is not None:
-            buses.close()
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    assert re.search(r"refused 5\b", proc.stderr.read()), "refusals not counted"
+    assert re.search(r"refused 9\b", proc.stderr.read()), "refusals not counted"
