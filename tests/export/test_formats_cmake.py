@@ -95,6 +95,20 @@ def test_unsafe_math_flags_fail_at_compile_time(export_dir, tmp_path, cc):
     assert plain.returncode == 0, plain.stderr  # the harmless ones pass
 
 
+def test_a_build_that_assumes_no_nans_fails_its_self_test(export_dir, tmp_path):
+    """clang's -fno-honor-nans defines no macro, so the headers cannot refuse it; it folds the
+    NaN input check away (a NaN input returned OK and a NaN output, the self-test read 4.8e-7).
+    The self-test probes a NaN through the same check and reports the failure value."""
+    if shutil.which("clang") is None:
+        pytest.skip("clang not installed")
+    exe = tmp_path / "boot_check"
+    subprocess.run(["clang", "-std=c99", "-O2", "-fno-honor-nans", f"-I{export_dir}",
+                    str(export_dir / "policy.c"), str(CONSUMER / "boot_check.c"), "-lm", "-o",
+                    str(exe)], check=True, capture_output=True)
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+    assert run.returncode != 0 and run.stdout.startswith("self-test 3e+38"), run.stdout
+
+
 @pytest.mark.parametrize("flag", ["-ffinite-math-only", "-funsafe-math-optimizations",
                                   "-fassociative-math", "-freciprocal-math", "-fno-signed-zeros",
                                   "-fno-honor-nans", "-fno-honor-infinities"])

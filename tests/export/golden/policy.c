@@ -224,6 +224,13 @@ static float policy_self_test_act(float worst)
     return worst;
 }
 
+/* A quiet NaN: a build that assumes there are none (clang -fno-honor-nans, which defines no
+ * macro the header could refuse) folds tp_all_finite to 1, and the self-test then fails. */
+static const union {
+    uint32_t bits;
+    float value;
+} policy_nan_probe = {0x7FC00000u};
+
 float policy_self_test(void)
 {
     float out[POLICY_OUT_DIM];
@@ -231,6 +238,9 @@ float policy_self_test(void)
     unsigned int v;
     unsigned int k;
 
+    if (tp_all_finite(&policy_nan_probe.value, 1u)) {
+        return POLICY_SELF_TEST_FAILED;
+    }
     for (v = 0u; v < sizeof policy_tv_in / sizeof policy_tv_in[0]; ++v) {
         if (policy_infer(policy_tv_in[v], out) != POLICY_OK) {
             return POLICY_SELF_TEST_FAILED;
