@@ -32,8 +32,8 @@ __FINITE_MATH_ONLY__ 1; -funsafe-math-optimizations, -freciprocal-math, -fno-sig
 -fassociative-math, which gcc only honours with -fno-signed-zeros -fno-trapping-math: the
 others); clang 14 defines one for -ffast-math/-Ofast and -ffinite-math-only only, so its
 -funsafe-math-optimizations, -fassociative-math, -freciprocal-math, -fno-signed-zeros,
--fno-honor-nans and -fno-honor-infinities cannot be seen here (the CMake check and the boot
-self-test are what is left). -fno-math-errno and -fno-trapping-math alone change nothing the
+-fno-honor-nans and -fno-honor-infinities cannot be seen here: the CMake check refuses them,
+and the self-test's NaN probe (policy.c.in) fails a build that folds the NaN check away. -fno-math-errno and -fno-trapping-math alone change nothing the
 policy relies on and pass."""
 
 
