@@ -194,6 +194,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
         files["CMakeLists.txt"] = dropin.cmake_lists(  # its sources in the library too
             options.prefix, "#include <math.h>" in "".join(files.values()),
             _banner(source), sorted(n for n in files if n.endswith(".c")))
+    files.update(dropin.toolchain_files())  # not the model's: the same in every export
     try:
         out_dir.parent.mkdir(parents=True, exist_ok=True)
         remove_stale(out_dir.parent, f".{out_dir.name}")
@@ -213,6 +214,8 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
                                            (ctl[1] if ctl else None)),
                     "scale_reading": (scale_reading or source.scale_reading or "spec") if full else None,
                     "sizes": source.network.sizes,
+                    "activation": source.activation,  # where the file holds none (rsl_rl)
+                    "activation_from": source.activation_from,
                     "input_stage": getattr(source.network.input_stage, "what", None),
                     "output_stage": getattr(source.network.output_stage, "what", None),
                     "checkpoint": source.checkpoint.name,
