@@ -77,3 +77,75 @@ def test_a_wrong_elf_is_one_line(legged_elf, tmp_path):
                           env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "no firmware ELF" in proc.stderr
+
+
+
+def _can2_last(rng, can1, can2):
+    """CAN2's six replies land after all of CAN1's frames, the last just before SIM_STEP."""
+    return can1 + can2
+
+
+def _interleaved(rng, can1, can2):
+    """The two controllers' frames merged at random, each controller's in its own order."""
+    picks = sorted(rng.choice(len(can1) + len(can2), size=len(can2), replace=False))
+    out, a, b = [], iter(can1), iter(can2)
+    for k in range(len(can1) + len(can2)):
+        out.append(next(b) if picks and picks[0] == k else next(a))
+        if picks and picks[0] == k:
+            picks.pop(0)
+    return out
+
+
+def _late_tier(order, steps_seen: list):
+    """PilJointTier whose step frames land on the two controllers in ``order`` (SIM_STEP on CAN1
+    always last, after every reply of the step, as the harness sends it), so that the
+    firmware's next poll can find SIM_STEP in CAN1's FIFO while CAN2's FIFO still holds HR / HL
+    replies that landed before it (the cross-bus race of issue 20, item 9). ``steps_seen``
+    gets, per step, (SIM_STEP pending on CAN1, CAN2 frames pending) at that poll."""
+    from sim.sil.motor_pil import PilJointTier
+
+    rng = np.random.default_rng(20)
+
+    class LateCan2(PilJointTier):
+        def _answer(self, seq, what):
+            if seq is not None:
+                step = [p for p in self._pending if p[0] == 0 and p[1].id == self.link.step_id]
+                rest = [p for p in self._pending if p not in step]
+                self._pending = order(rng, [p for p in rest if p[0] == 0],
+                                      [p for p in rest if p[0] == 1]) + step
+                self._probe = True
+            out = super()._answer(seq, what)
+            if seq is not None and self._probe:
+                steps_seen.append((False, 0))  # no pass found SIM_STEP in CAN1's FIFO
+            return out
+
+        def _pass(self, figures):
+            can1, can2 = (c.fifo[0] for c in self.board.cans)
+            if getattr(self, "_probe", False) and any(f.id == self.link.step_id for f in can1):
+                self._probe = False  # the first pass after SIM_STEP landed
+                steps_seen.append((True, len(can2)))
+            return super()._pass(figures)
+
+    return LateCan2
+
+
+@pytest.mark.parametrize("order", [_can2_last, _interleaved])
+def test_sim_step_waits_for_the_replies_already_in_the_other_controllers_fifo(legged_elf, order):
+    """SIM_STEP on CAN1 is taken only after the leg replies that landed in CAN2's FIFO before it
+    (legs_hal_m4.c): the old round robin between the two FIFOs handed SIM_STEP to the core with
+    HR / HL replies still unread, a spurious MOTOR fault on the first step. CAN2's replies land
+    last on every step, or the two controllers' frames interleave at random (seeded); the
+    commands stay the C step's bit for bit."""
+    system, group, cstep, _export, _elf = legged_elf
+    steps, seen = 30, []
+    res = fly_legged(legged_elf, _late_tier(order, seen), steps, 2)
+    st = res.tier.stats
+    assert len(seen) == st.steps > 0 and all(s for s, _n in seen), seen
+    # the race's precondition: SIM_STEP and CAN2 replies pending together at one poll
+    together = sum(n > 0 for _s, n in seen)
+    assert together == st.steps if order is _can2_last else together >= st.steps // 4, seen
+    assert st.fault_steps == 0, (st.first_fault, st.statuses[:3])
+    assert st.bit_diff_steps == 0, st.first_diff
+    c = fly_tier(system, lambda task, s: CJointTier(cstep), group, 2, seed=5, episode_steps=steps)
+    for ep, ec in zip(res.episodes, c.episodes):
+        assert ep.steps == ec.steps and np.array_equal(ep.z, ec.z)

@@ -11,8 +11,19 @@
  * A tick sends more frames per controller (6 commands + FW_STATUS on CAN1) than bxCAN has
  * transmit mailboxes (3), so each controller has a software queue of TX_QUEUE frames, in order,
  * topped up into free mailboxes on every send and every receive poll (never blocking).
+ * Receive order across the controllers (fw_legs_hal_recv): a step's SIM_STEP lands on CAN1 after
+ * every reply of that step, CAN2's (HR, HL) included, but the two FIFOs fill independently, so
+ * a poll can find SIM_STEP in CAN1's FIFO while CAN2's still holds replies that landed before
+ * it. Taking the FIFOs in turn handed SIM_STEP to the core with those replies unread: a
+ * spurious MOTOR fault (tests/sil/test_motor_pil.py, CAN2's replies landing last). So, as the
+ * host port's read pass: CAN1's FIFO is looked at first; once its head frame has been seen
+ * pending, CAN2's FIFO is drained before it, up to RX_FIFO_DEPTH frames: whatever landed on
+ * CAN2 before CAN1's head did was in CAN2's FIFO when the head was seen (at most its depth,
+ * oldest first), so those frames reach the core first, and a frame landing later waits its
+ * turn (a flooded CAN2 cannot starve CAN1). The frames of one FIFO keep their order.
  * Registers: RM0090 sections 6, 8 and 32 (CAN2's filters are CAN1's banks from CAN2SB = 14).
  */
+#include <stdbool.h>
 #include <stdint.h>
 
 #include "fw_legs.h"
@@ -62,14 +73,19 @@
 #define CYCLES_PER_US (CPU_HZ / 1000000u)
 #define INIT_SPIN_LIMIT 1000000u
 #define TX_QUEUE 16u  /* per controller: a tick's frames with room to spare */
+#define RX_FIFO_DEPTH 3u  /* bxCAN: three mailboxes per receive FIFO */
+#define NODE_CAN 0u       /* CAN1: the node frames and SIM_STEP (bus 0, the node bus) */
+#define LEG_CAN 1u        /* CAN2: leg replies only */
 
 typedef char legs_fit_two_controllers[(LEGS_PER_CAN * TPLEGS_MOTORS_PER_BUS <= 127u) ? 1 : -1];
+typedef char legs_node_bus_on_can1[(TPLEGS_NODE_BUS / LEGS_PER_CAN == NODE_CAN) ? 1 : -1];
 
 static const uint32_t k_can_base[N_CAN] = {CAN1_BASE, CAN2_BASE};
 static uint32_t g_last_cycles;
 static uint32_t g_cycle_rest;
 static uint32_t g_time_us;
-static uint32_t g_next_can;  /* round robin between the receive FIFOs */
+static bool g_node_head_seen;   /* CAN1's head frame was seen pending (and is not read yet) */
+static uint32_t g_legs_before;  /* CAN2 frames read since: at most RX_FIFO_DEPTH go first */
 
 typedef struct {
     uint32_t id[TX_QUEUE];      /* standard id, already on the wire's numbering */
@@ -251,6 +267,38 @@ int fw_legs_hal_send(uint8_t bus, const fw_frame_t *frame)
     return 0;
 }
 
+/* Read the head of controller c's FIFO 0 into (bus, frame), the reply's motor id mapped. */
+static void rx_take(uint32_t c, uint8_t *bus, fw_frame_t *frame)
+{
+    uint32_t base = k_can_base[c];
+    uint32_t rir = CAN_RI0R(base);
+
+    frame->flags = (uint8_t)((((rir & (1u << 2)) != 0u) ? FW_FRAME_EXTENDED : 0u) |
+                             (((rir & (1u << 1)) != 0u) ? FW_FRAME_REMOTE : 0u));
+    frame->id = ((rir & (1u << 2)) != 0u) ? (rir >> 3) : (rir >> 21);
+    frame->len = (uint8_t)(CAN_RDT0R(base) & 0xFu);
+    if (frame->len > FW_FRAME_MAX_LEN) {
+        frame->len = FW_FRAME_MAX_LEN;
+    }
+    unpack_word(CAN_RDL0R(base), &frame->data[0]);
+    unpack_word(CAN_RDH0R(base), &frame->data[4]);
+    CAN_RF0R(base) = 1u << 5;  /* RFOM0 */
+    *bus = (uint8_t)(c * LEGS_PER_CAN);
+    if (frame->id == 0u && frame->len > 0u && frame->data[0] >= 1u &&
+        frame->data[0] <= LEGS_PER_CAN * TPLEGS_MOTORS_PER_BUS) {
+        /* a reply: its wire motor id names the leg */
+        uint32_t wire = (uint32_t)frame->data[0] - 1u;
+        *bus = (uint8_t)(c * LEGS_PER_CAN + wire / TPLEGS_MOTORS_PER_BUS);
+        frame->data[0] = (uint8_t)(wire % TPLEGS_MOTORS_PER_BUS + 1u);
+    }
+}
+
+static bool rx_pending(uint32_t c)
+{
+    return (CAN_RF0R(k_can_base[c]) & 3u) != 0u;  /* FMP0 */
+}
+
+/* One frame, CAN2's before CAN1's head when they landed before it (see the header). */
 int fw_legs_hal_recv(uint8_t *bus, fw_frame_t *frame)
 {
     uint32_t k;
@@ -258,33 +306,20 @@ int fw_legs_hal_recv(uint8_t *bus, fw_frame_t *frame)
     for (k = 0u; k < N_CAN; k++) {
         tx_pump(k);
     }
-    for (k = 0u; k < N_CAN; k++) {
-        uint32_t c = (g_next_can + k) % N_CAN;
-        uint32_t base = k_can_base[c];
-        uint32_t rir;
-        if ((CAN_RF0R(base) & 3u) == 0u) {
-            continue;
+    if (!g_node_head_seen && rx_pending(NODE_CAN)) {  /* CAN1 first: then CAN2 */
+        g_node_head_seen = true;
+        g_legs_before = 0u;
+    }
+    if (rx_pending(LEG_CAN) && (!g_node_head_seen || g_legs_before < RX_FIFO_DEPTH)) {
+        if (g_node_head_seen) {
+            g_legs_before++;
         }
-        rir = CAN_RI0R(base);
-        frame->flags = (uint8_t)((((rir & (1u << 2)) != 0u) ? FW_FRAME_EXTENDED : 0u) |
-                                 (((rir & (1u << 1)) != 0u) ? FW_FRAME_REMOTE : 0u));
-        frame->id = ((rir & (1u << 2)) != 0u) ? (rir >> 3) : (rir >> 21);
-        frame->len = (uint8_t)(CAN_RDT0R(base) & 0xFu);
-        if (frame->len > FW_FRAME_MAX_LEN) {
-            frame->len = FW_FRAME_MAX_LEN;
-        }
-        unpack_word(CAN_RDL0R(base), &frame->data[0]);
-        unpack_word(CAN_RDH0R(base), &frame->data[4]);
-        CAN_RF0R(base) = 1u << 5;  /* RFOM0 */
-        *bus = (uint8_t)(c * LEGS_PER_CAN);
-        if (frame->id == 0u && frame->len > 0u && frame->data[0] >= 1u &&
-            frame->data[0] <= LEGS_PER_CAN * TPLEGS_MOTORS_PER_BUS) {
-            /* a reply: its wire motor id names the leg */
-            uint32_t wire = (uint32_t)frame->data[0] - 1u;
-            *bus = (uint8_t)(c * LEGS_PER_CAN + wire / TPLEGS_MOTORS_PER_BUS);
-            frame->data[0] = (uint8_t)(wire % TPLEGS_MOTORS_PER_BUS + 1u);
-        }
-        g_next_can = (c + 1u) % N_CAN;
+        rx_take(LEG_CAN, bus, frame);
+        return 1;
+    }
+    if (g_node_head_seen) {
+        g_node_head_seen = false;  /* the next head landed later: it is looked at anew */
+        rx_take(NODE_CAN, bus, frame);
         return 1;
     }
     return 0;
