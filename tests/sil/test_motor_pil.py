@@ -96,12 +96,16 @@ def _interleaved(rng, can1, can2):
     return out
 
 
-def _late_tier(order, steps_seen: list):
+def _late_tier(order, steps_seen: list, babble: list | None = None):
     """PilJointTier whose step frames land on the two controllers in ``order`` (SIM_STEP on CAN1
     always last, after every reply of the step, as the harness sends it), so that the
     firmware's next poll can find SIM_STEP in CAN1's FIFO while CAN2's FIFO still holds HR / HL
     replies that landed before it (the cross-bus race of issue 20, item 9). ``steps_seen``
-    gets, per step, (SIM_STEP pending on CAN1, CAN2 frames pending) at that poll."""
+    gets, per step, (SIM_STEP pending on CAN1, CAN2 frames pending) at that poll. With
+    ``babble``, CAN2 babbles from that poll until the step is answered: a frame of an unknown id
+    lands in its FIFO each time the firmware releases one (the count per step goes to
+    ``babble``), so CAN2's FIFO is never empty."""
+    from sim.sil.bxcan import Frame
     from sim.sil.motor_pil import PilJointTier
 
     rng = np.random.default_rng(20)
@@ -114,16 +118,34 @@ def _late_tier(order, steps_seen: list):
                 self._pending = order(rng, [p for p in rest if p[0] == 0],
                                       [p for p in rest if p[0] == 1]) + step
                 self._probe = True
-            out = super()._answer(seq, what)
+            self._babbled = 0
+            try:
+                out = super()._answer(seq, what)
+            finally:
+                self.board.cans[1].__dict__.pop("_write_rf", None)
             if seq is not None and self._probe:
                 steps_seen.append((False, 0))  # no pass found SIM_STEP in CAN1's FIFO
+            if seq is not None and babble is not None:
+                babble.append(self._babbled)
             return out
+
+        def _babble(self):
+            ctl = self.board.cans[1]
+            release = ctl._write_rf
+
+            def write_rf(f, value):
+                release(f, value)
+                if f == 0 and value & 0x20:  # RFOM0: the firmware took a frame
+                    self._babbled += ctl.receive(Frame(0x7FF, bytes(8), False))
+            ctl._write_rf = write_rf
 
         def _pass(self, figures):
             can1, can2 = (c.fifo[0] for c in self.board.cans)
             if getattr(self, "_probe", False) and any(f.id == self.link.step_id for f in can1):
                 self._probe = False  # the first pass after SIM_STEP landed
                 steps_seen.append((True, len(can2)))
+                if babble is not None:
+                    self._babble()
             return super()._pass(figures)
 
     return LateCan2
@@ -149,3 +171,19 @@ def test_sim_step_waits_for_the_replies_already_in_the_other_controllers_fifo(le
     c = fly_tier(system, lambda task, s: CJointTier(cstep), group, 2, seed=5, episode_steps=steps)
     for ep, ec in zip(res.episodes, c.episodes):
         assert ep.steps == ec.steps and np.array_equal(ep.z, ec.z)
+
+
+def test_a_babbling_can2_does_not_starve_sim_step(legged_elf):
+    """CAN2 (HR, HL) babbling at its worst: from the poll that finds SIM_STEP in CAN1's FIFO
+    behind CAN2's late replies, a frame lands in CAN2's FIFO each time the firmware takes one, so
+    it is never empty. The firmware still takes those replies, then SIM_STEP (CAN2's frames go
+    first only up to a FIFO's depth: a drain-CAN2-first rule would never answer), and answers
+    every step in time and bit for bit (the babble is of an id the core ignores)."""
+    steps, seen, babble = 20, [], []
+    res = fly_legged(legged_elf, _late_tier(_can2_last, seen, babble), steps, 1)
+    st = res.tier.stats
+    assert len(seen) == st.steps > 0 and all(s and n == 3 for s, n in seen), seen
+    # more than one poll's receive bound each step: CAN2 never ran dry
+    assert len(babble) == st.steps and min(babble) > 64, babble
+    assert st.fault_steps == 0, (st.first_fault, st.statuses[:3])
+    assert st.bit_diff_steps == 0, st.first_diff
