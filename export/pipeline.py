@@ -8,7 +8,6 @@ aside, the new one renamed into place, the old one removed. Temporaries of a kil
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common.atomic import remove_stale, temp_name
+from common.outputs import check_output, make_staging, publish
 from export import __version__, cgen, controlled, dropin, eigen, fastmath, stepeigen
 from export.deployable import DeployablePolicy
 from export.names import check_prefix  # noqa: F401  (the export checks it; __main__ first)
@@ -24,6 +23,8 @@ from export.network import ExportError, Network
 from export.sources import Source
 from plants.system import System
 
+EXPORT_MARKS = ("export.json",)
+"""what marked an export folder as the tool's before common.outputs.MARKER"""
 N_VECTORS = 4
 """embedded self-test vectors per kind (kept small: they cost flash)"""
 
@@ -193,13 +194,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
         files["CMakeLists.txt"] = dropin.cmake_lists(  # its sources in the library too
             options.prefix, "#include <math.h>" in "".join(files.values()),
             _banner(source), sorted(n for n in files if n.endswith(".c")))
-    try:
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-        remove_stale(out_dir.parent, f".{out_dir.name}")
-        tmp = out_dir.parent / temp_name(f".{out_dir.name}")
-        tmp.mkdir(mode=0o777)  # the umask decides, as for any folder the user makes
-    except OSError as exc:
-        raise ExportError(f"{out_dir}: cannot create the output folder ({exc.strerror})") from None
+    tmp = make_staging(out_dir, EXPORT_MARKS, "an export")
     try:
         for name, text in files.items():
             (tmp / name).write_text(text)
@@ -223,7 +218,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
         result = Exported(tmp, source, full, options, calls, ctl)
         if cost:
             report.write(result)
-        _replace_dir(tmp, out_dir)
+        publish(tmp, out_dir, EXPORT_MARKS, "an export")
     except OSError as exc:
         raise ExportError(f"{out_dir}: cannot write the export ({exc.strerror or exc})") from None
     finally:
@@ -232,35 +227,6 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
 
 
 def check_destination(out_dir: Path) -> None:
-    """Refuse a destination that is not a folder, or a folder that is not an earlier export
-    (replacing it would delete the user's files)."""
-    if out_dir.is_symlink():
-        raise ExportError(f"{out_dir}: is a symlink; give the folder it points to")
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ExportError(f"{out_dir}: exists and is not a folder")
-    if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / "export.json").is_file():
-        raise ExportError(f"{out_dir}: a folder that is not an export (no export.json); "
-                          f"refusing to replace it, choose another --out")
-    for parent in out_dir.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ExportError(f"{out_dir}: {parent} is not a folder")
-            if not os.access(parent, os.W_OK | os.X_OK):
-                raise ExportError(f"{out_dir}: {parent} is not writable")
-            break
-
-
-def _replace_dir(new: Path, dest: Path) -> None:
-    """``new`` becomes ``dest``; an old ``dest`` is moved aside first, removed last."""
-    old = None
-    if dest.exists():
-        old = dest.parent / temp_name(f".{dest.name}")
-        os.replace(dest, old)
-    try:
-        os.replace(new, dest)
-    except OSError:
-        if old is not None:
-            os.replace(old, dest)
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    """Refuse a destination that is not a folder, a run folder, or a folder that is not an
+    earlier export (replacing it would delete the user's files)."""
+    check_output(out_dir, EXPORT_MARKS, "an export")

@@ -30,7 +30,6 @@ import dataclasses
 import datetime as dt
 import json
 import os
-import shutil
 import socket
 import sys
 import time
@@ -40,7 +39,9 @@ from pathlib import Path
 
 from common.atomic import atomic_write
 from common.cli import UserError
+from common.outputs import remove_named
 from reports.tables import read_result, read_trial
+from training.run_folder import WRITTEN
 from reports.experiments import (EXPERIMENT_KEYS, PRESET, Budget, PlanRow, Trial, plan,
                                  unique_trials)
 
@@ -98,7 +99,8 @@ def prepare(cfg) -> tuple[object, bool]:
             # it had reached the target when it was cut off: evaluate, do not train on
             cfg = dataclasses.replace(cfg, max_env_steps=max(state["env_steps"], 1))
         return dataclasses.replace(cfg, resume=True), True
-    shutil.rmtree(d)  # a start that never reached a checkpoint: nothing worth keeping
+    # a start that never reached a checkpoint: nothing worth keeping of what it wrote
+    remove_named(d, (*WRITTEN, TRIAL, ERROR))
     return cfg, False
 
 

@@ -182,9 +182,9 @@ def _main(argv: list[str]) -> int:
         row = finished_row(run_dir, seed, timings.get(str(seed)))
         if row is None:
             if run_dir.exists():  # an unfinished run: start it again from nothing
-                import shutil
+                from training.run_folder import clear
 
-                shutil.rmtree(run_dir)
+                clear(run_dir)  # what the training wrote, nothing else
             timings[str(seed)] = train_seed(args.preset, seed, runs, extra)
             atomic_write(timings_path, json.dumps(saved, indent=2))
             row = finished_row(run_dir, seed, timings[str(seed)])

@@ -15,13 +15,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import shutil
-import tempfile
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
+from common.outputs import check_output, staged_output
 from firmware.codec import Codec
 from sim.sil import loop, report
 from sim.sil.link import BusSpec, FirmwareProcess, Link, SilError
@@ -38,6 +36,8 @@ board's 50 ms on a shared machine; the 50 ms watchdog is tested by the fault sce
 LOCKSTEP_ANSWER_S = 120.0
 """lockstep: how long the harness waits for one answer before it names what it waited for"""
 REALTIME_ANSWER_S = 1.0
+SIL_MARKS = ("summary.json",)
+"""what marked a SIL output folder as the tool's before common.outputs.MARKER"""
 
 
 @dataclass
@@ -182,31 +182,23 @@ def _tier_extra(tier) -> dict:
 
 def run_sil(cfg: SilConfig):
     """(runs, summaries); writes summary.json, can.blf and trajectories.png into cfg.out, which
-    appears (or is replaced) only when the run completes."""
+    appears (or replaces an earlier SIL output, never anything else) only when the run
+    completes."""
     unknown = [t for t in cfg.tiers if t not in TIER_FACTORIES]
     if unknown:
         raise SilError(f"unknown tier {unknown[0]!r}; choose from {', '.join(TIER_FACTORIES)}")
+    if cfg.out is not None:  # before any work: never replace what the tool did not write
+        check_output(cfg.out, SIL_MARKS, "a SIL output")
     check_policy_dir(cfg.run_dir, cfg.policy_dir)
     torch_policy = load_torch_policy(cfg.run_dir)
     system = torch_policy.system
     cpolicy = load_c_policy(cfg.policy_dir)
     steps = cfg.episode_steps or int(round(system.default_episode_seconds / system.control_dt()))
     initials = loop.initial_states(system, cfg.episodes, cfg.seed)
-    final = cfg.out
-    if final is not None:  # write into a fresh folder beside it, which replaces it when complete
-        final.parent.mkdir(parents=True, exist_ok=True)
-        cfg = replace(cfg, out=Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent)))
-        cfg.out.chmod(0o755)
-    try:
-        runs, rows = _fly(cfg, torch_policy, cpolicy, system, initials, steps)
-        if final is not None:
-            if final.exists():
-                shutil.rmtree(final)
-            os.replace(cfg.out, final)
-    finally:
-        if final is not None and cfg.out.exists():
-            shutil.rmtree(cfg.out, ignore_errors=True)
-    return runs, rows
+    if cfg.out is None:
+        return _fly(cfg, torch_policy, cpolicy, system, initials, steps)
+    with staged_output(cfg.out, SIL_MARKS, "a SIL output") as tmp:  # replaces it when complete
+        return _fly(replace(cfg, out=tmp), torch_policy, cpolicy, system, initials, steps)
 
 
 def _fly(cfg: SilConfig, torch_policy, cpolicy, system, initials, steps):

@@ -51,3 +51,34 @@ def test_atomic_write_replaces_whole_and_cleans_a_killed_writers_temporary(tmp_p
             raise RuntimeError("writer failed")
     assert (tmp_path / "a.json").read_text() == "{}"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json"]
+
+
+def test_outputs_replace_only_what_the_tool_marked(tmp_path):
+    """Issue 20 item 2: a marked (or empty, or new) folder is replaced by a complete output; a
+    user's folder, a file, a symlink and a run folder are refused and left untouched; a failed
+    output leaves the old one and no temporary."""
+    from common.outputs import MARKER, OutputError, check_output, staged_output
+
+    with staged_output(tmp_path / "out") as tmp:
+        (tmp / "a.txt").write_text("1")
+    assert (tmp_path / "out" / MARKER).is_file()
+    with pytest.raises(RuntimeError), staged_output(tmp_path / "out") as tmp:
+        (tmp / "a.txt").write_text("half")
+        raise RuntimeError
+    assert (tmp_path / "out" / "a.txt").read_text() == "1"
+    with staged_output(tmp_path / "out") as tmp:
+        (tmp / "a.txt").write_text("2")
+    assert (tmp_path / "out" / "a.txt").read_text() == "2"
+    (tmp_path / "user").mkdir()
+    (tmp_path / "user" / "thesis.tex").write_text("mine")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "config.json").write_text("{}")
+    (tmp_path / "run" / MARKER).write_text("")
+    (tmp_path / "file").write_text("mine")
+    (tmp_path / "link").symlink_to(tmp_path / "out")
+    for name, says in (("user", "not an output"), ("run", "run folder"),
+                       ("file", "not a folder"), ("link", "symlink")):
+        with pytest.raises(OutputError, match=says):
+            check_output(tmp_path / name)
+    assert (tmp_path / "user" / "thesis.tex").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "link", "out", "run", "user"]

@@ -261,8 +261,17 @@ def _read_only_fs(run_dir, tmp):
     return [str(run_dir), "--out", "/proc/tinypolicy-export"], "cannot create the output folder"
 
 
+def _out_is_a_run(run_dir, tmp):
+    run = tmp / "a-run"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    (run / "export.json").write_text("{}")  # even one that looks like an export
+    return [str(run_dir), "--out", str(run)], "is a run folder"
+
+
 OUTPUT_CASES = {"--out is a file": _out_is_file, "--out's parent is a file": _parent_is_file,
                 "--out a folder that is not an export": _not_an_export,
+                "--out a run folder": _out_is_a_run,
                 "--out on a read-only filesystem": _read_only_fs}
 PREFIXES = {"stdint": "C standard header", "assert": "C standard header",
             "math": "C standard header", "vector": "C++ header", "_x": "leading underscore",

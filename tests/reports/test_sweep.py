@@ -148,6 +148,17 @@ def test_prepare_starts_afresh_without_a_checkpoint(tmp_path):
     assert not resumed and not cfg.run_dir.exists()
 
 
+def test_prepare_removes_only_what_a_trial_wrote(tmp_path):
+    """Issue 20 item 2: starting a trial afresh deletes the run's own files, never others."""
+    cfg = trial_config(unique_trials(plan(QUICK, ("speed",)))[0], QUICK, tmp_path)
+    cfg.run_dir.mkdir(parents=True)
+    (cfg.run_dir / "config.json").write_text(cfg.to_json())
+    (cfg.run_dir / "metrics.csv").write_text("iteration\n")
+    (cfg.run_dir / "notes.md").write_text("mine")
+    prepare(cfg)
+    assert sorted(p.name for p in cfg.run_dir.iterdir()) == ["notes.md"]
+
+
 @pytest.mark.timeout(1800)  # a hang guard, not a speed test: CI may share the cores
 @pytest.mark.slow
 def test_quick_sweep_on_local_ray(tmp_path, ray_cleanup):

@@ -148,3 +148,62 @@ def test_firmware_killed_mid_run_is_named(sil_run_dir, sil_export, sil_firmware,
     lines = err.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1, err
     assert "killed by signal 9" in lines[0] and "firmware tier, episode" in lines[0], lines[0]
+
+
+def _out_user_folder(run, t):
+    (t / "mine").mkdir()
+    (t / "mine" / "thesis.tex").write_text("mine")
+    return t / "mine", "not a SIL output"
+
+
+def _out_file(run, t):
+    (t / "notes.txt").write_text("mine")
+    return t / "notes.txt", "exists and is not a folder"
+
+
+def _out_symlink(run, t):
+    (t / "real").mkdir()
+    (t / "real" / "thesis.tex").write_text("mine")
+    (t / "link").symlink_to(t / "real")
+    return t / "link", "is a symlink"
+
+
+def _out_run_folder(run, t):
+    return run, "is a run folder"
+
+
+OUT_CASES = {"--out a folder of the user's": _out_user_folder, "--out a file": _out_file,
+             "--out a symlink": _out_symlink, "--out the run folder itself": _out_run_folder}
+
+
+@pytest.mark.parametrize("case", list(OUT_CASES))
+def test_out_the_tool_did_not_make_is_refused_before_any_work(capsys, tmp_path, monkeypatch,
+                                                              case):
+    """Issue 20 item 2: --out is checked first (the policy dir here does not even exist), in
+    one line, and every file there is left exactly as it was."""
+    from training.untrained_run import make_run
+
+    monkeypatch.delenv("TINYPOLICY_DEBUG", raising=False)
+    run = make_run(tmp_path / "runs" / "fixture")
+    out, says = OUT_CASES[case](run, tmp_path)
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    rc, err = run_main(capsys, [run, "--policy-dir", tmp_path / "no-export", "--out", out,
+                                "--tiers", "torch", "--episodes", "1", "--episode-steps", "5"])
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("sil: "), err
+    assert says in lines[0] and str(out) in lines[0], lines[0]
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+    assert not list(tmp_path.glob(".*"))
+
+
+def test_an_earlier_sil_output_is_replaced(capsys, sil_run_dir, sil_export, tmp_path):
+    """The folder a SIL run made (marked as the tool's) is the one kind it replaces."""
+    out = tmp_path / "out"
+    argv = [sil_run_dir, "--policy-dir", sil_export, "--out", out, "--tiers", "torch,c",
+            "--episodes", "1", "--episode-steps", "5"]
+    assert run_main(capsys, argv)[0] == 0
+    assert (out / "summary.json").is_file() and (out / ".tinypolicy-output").is_file()
+    (out / "summary.json").write_text("old")
+    assert run_main(capsys, argv)[0] == 0
+    assert (out / "summary.json").read_text() != "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
