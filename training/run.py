@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import random
-import shutil
 import time
 import zipfile
 from dataclasses import dataclass
@@ -20,6 +20,7 @@ from stable_baselines3.common.logger import configure
 from common.actor_file import activations, save_actor
 from common.atomic import atomic_path, atomic_write
 from common.cli import UserError
+from common.outputs import remove_named
 from plants.batch_env import BatchedTask, make_task
 from plants.system import TaskParams
 from plants.systems import get_system
@@ -28,12 +29,12 @@ from training.actor import actor_from_sb3
 from training.checkpoint import (CHECKPOINT_ATTR, METRIC_FIELDS, checkpoint_state,
                                  metric_fields, truncate_metrics)
 from training.config import TrainConfig
+from training import run_folder
+from training.run_folder import RUN_FILES
 from training.evaluate import EvalResult, evaluate_policy, mlp_policy
 from training.ppo import AdaptivePPO
 
 __all__ = ["METRIC_FIELDS", "RunError", "RunResult", "Trainer"]
-RUN_FILES = ("model.zip", "actor.pt", "checkpoint.json", "metrics.csv", "curve.png", "tb")
-"""what a run writes besides config.json (removed when a run without a checkpoint restarts)"""
 
 # what an evaluation is for, mixed into its seed so that no two evaluations share initial states
 SCREEN, DECIDE, FINAL = 0, 1, 2
@@ -161,12 +162,7 @@ class Trainer:
         """Remove what a run without a checkpoint left (metrics of unsaved iterations)."""
         if not (self.run_dir / "config.json").is_file():
             return  # not a run folder: touch nothing in it
-        for name in RUN_FILES:
-            p = self.run_dir / name
-            if p.is_dir() and not p.is_symlink():
-                shutil.rmtree(p)
-            else:
-                p.unlink(missing_ok=True)
+        remove_named(self.run_dir, RUN_FILES)
 
     # -- saving ------------------------------------------------------------------------------
     def save_checkpoint(self, model: AdaptivePPO, wall_s: float) -> None:
@@ -201,9 +197,23 @@ class Trainer:
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self) -> RunResult:
+        """Train in the run folder, holding its lock (``training.run_folder``) throughout."""
+        created = not self.run_dir.exists()
+        fd = run_folder.lock(self.run_dir)
+        try:
+            try:
+                resume = self._prepare_dir()
+            except BaseException:
+                if created:  # a refusal leaves no folder behind
+                    run_folder.remove_lock(self.run_dir)
+                raise
+            return self._run(resume)
+        finally:
+            os.close(fd)
+
+    def _run(self, resume: bool) -> RunResult:
         cfg = self.cfg
         torch.set_num_threads(cfg.torch_threads)
-        resume = self._prepare_dir()
         _seed_everything(cfg.seed)
         task, env = self._make_env()
         model = self._load_model(env) if resume else self._new_model(env)

@@ -100,6 +100,13 @@ def test_resume_of_a_damaged_run_is_one_line(name, trained, tmp_path, capsys):
     assert _snapshot(d) == before
 
 
+def tiny_flags() -> list[str]:
+    """The TINY config as command-line flags."""
+    return [a for k, v in TINY.items() if k != "target_success"
+            for a in ((f"--{k.replace('_', '-')}" if v else f"--no-{k.replace('_', '-')}",)
+                      if isinstance(v, bool) else (f"--{k.replace('_', '-')}", str(v)))]
+
+
 @pytest.mark.parametrize("where", ["a file", "inside a file", "read-only filesystem"])
 def test_unwritable_runs_dir_is_one_line(where, tmp_path, capsys):
     from training.__main__ import main
@@ -107,10 +114,7 @@ def test_unwritable_runs_dir_is_one_line(where, tmp_path, capsys):
     (tmp_path / "f").write_text("mine")
     runs = {"a file": tmp_path / "f", "inside a file": tmp_path / "f" / "runs",
             "read-only filesystem": Path("/proc/tinypolicy-runs")}[where]
-    flags = [a for k, v in TINY.items() if k != "target_success"
-             for a in ((f"--{k.replace('_', '-')}" if v else f"--no-{k.replace('_', '-')}",)
-                       if isinstance(v, bool) else (f"--{k.replace('_', '-')}", str(v)))]
-    rc = main(["--runs-dir", str(runs), "--name", "x", "--max-env-steps", "128", *flags])
+    rc = main(["--runs-dir", str(runs), "--name", "x", "--max-env-steps", "128", *tiny_flags()])
     assert_refused(rc, capsys.readouterr().err, str(runs), "training", [])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]
 
@@ -158,3 +162,44 @@ def test_evaluate_hostile_actor_does_not_run(trained, tmp_path, capsys):
     rc = main([str(d), "--episodes", "4"])
     assert_refused(rc, capsys.readouterr().err, "not a readable torch file", "training.evaluate",
                    [tmp_path / "pwned"])
+
+
+def test_a_run_in_training_is_locked_and_a_killed_holder_does_not_block(tmp_path, capsys):
+    """Issue 20 item 4: while a training process runs in runs/tiny, a second one with the same
+    --name, fresh or --resume, is refused in one line naming the holder's pid, and its files are
+    untouched; once the holder is killed (kill -9) the lock is free again."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from training.__main__ import main
+    from training.run_folder import LOCK, lock
+
+    root = Path(__file__).resolve().parents[2]
+    holder = subprocess.Popen(
+        [sys.executable, "-m", "training", "--runs-dir", str(tmp_path), "--name", "tiny",
+         "--max-env-steps", "100000000", *tiny_flags()], cwd=root,
+        env={**os.environ, "PYTHONPATH": str(root)}, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL)
+    try:
+        d = tmp_path / "tiny"
+        for _ in range(1200):  # until it holds the lock and has written its config
+            if ((d / LOCK).is_file() and (d / LOCK).read_text().strip() == str(holder.pid)
+                    and (d / "config.json").is_file()):
+                break
+            assert holder.poll() is None, "the first training ended early"
+            time.sleep(0.1)
+        else:
+            pytest.fail("the first training never took the lock")
+        config = (d / "config.json").read_bytes()
+        for extra in ([], ["--resume"]):
+            rc = main(["--runs-dir", str(tmp_path), "--name", "tiny", "--max-env-steps", "128",
+                       *tiny_flags(), *extra])
+            assert_refused(rc, capsys.readouterr().err, f"pid {holder.pid}", "training", [])
+        assert (d / "config.json").read_bytes() == config
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    os.close(lock(d))  # the kernel dropped the dead holder's lock
