@@ -9,7 +9,12 @@ VENV_STAMP := $(VENV)/.installed
 APT_LIST := .ci/apt-packages.txt
 APT_STAMP := build/.system-packages
 CC ?= cc
-RUN ?= $(shell ls -td runs/train-min* 2>/dev/null | head -1)
+# the newest train-min run whose name is in the safe set of common/run_name.py (any other
+# folder under runs/ is never picked: its name could be shell code)
+RUN ?= $(shell ls -td runs/train-min* 2>/dev/null | grep -xE 'runs/[A-Za-z0-9][A-Za-z0-9._-]*' | head -1)
+# $(call q,VALUE): VALUE as one single-quoted shell word; every value a user can set (RUN and
+# the paths made from it, SEEDS, ...) reaches a recipe's shell line through it
+q = '$(subst ','\'',$(1))'
 export PYTHONPATH := $(CURDIR)
 
 .DEFAULT_GOAL := help
@@ -66,7 +71,7 @@ train-min: $(VENV_STAMP) ## train the 1x14 augmented actor to >=95% pole-stable 
 
 SEEDS ?= 0-9
 seed-table: $(VENV_STAMP) ## train-min on seeds 0-9 one after another, table of steps/wall-clock/CPU-s to 95% (runs/seed-table; SEEDS=0-3; run again to continue)
-	$(PY) -m training.seed_table --seeds $(SEEDS) --out runs/seed-table
+	$(PY) -m training.seed_table --seeds $(call q,$(SEEDS)) --out runs/seed-table
 
 QUADRUPED_SEEDS ?= 0
 train-quadruped: $(VENV_STAMP) ## the Mini Cheetah jump: augmented then naive actor, local budget (~2 h per seed here; run again to resume; QUADRUPED_SEEDS="0 1")
@@ -78,7 +83,7 @@ train: $(VENV_STAMP) ## train with your own options: make train ARGS="--actor-hi
 	$(PY) -m training $(ARGS)
 
 evaluate: $(VENV_STAMP) ## deterministic evaluation of a run on 1000 fresh episodes: make evaluate RUN=runs/<name>
-	$(PY) -m training.evaluate $(RUN)
+	$(PY) -m training.evaluate $(if $(RUN),$(call q,$(RUN)))
 
 baseline: $(VENV_STAMP) ## the model-based reference controller (energy pumping + LQR), same success metrics
 	$(PY) -m plants.reference_controller
@@ -86,7 +91,7 @@ baseline: $(VENV_STAMP) ## the model-based reference controller (energy pumping 
 bench: $(VENV_STAMP) ## all benchmarks: env throughput ratio, a fresh train-min to 95%, export parity/cost/latency, SIL
 	$(PY) -m sim.bench
 	$(PY) -m training --preset train-min --name train-min-bench-$$(date +%Y%m%d-%H%M%S)
-	$(MAKE) --no-print-directory bench-export bench-sil RUN=$$(ls -td runs/train-min* | head -1)
+	$(MAKE) --no-print-directory bench-export bench-sil "RUN=$$(ls -td runs/train-min* | head -1)"
 
 clean: ## remove build/ (runs/ and .venv are kept)
 	rm -rf build
@@ -94,5 +99,11 @@ clean: ## remove build/ (runs/ and .venv are kept)
 -include export/export.mk
 -include firmware/firmware.mk
 -include reports/reports.mk
+
+# A path that reaches a shell line outside the safe set is refused before any recipe runs (the
+# compiler lines of firmware.mk paste POLICY_DIR into flags, where one quote cannot cover it).
+unsafe_path = $(shell printf '%s' $(call q,$(1)) | tr -d 'A-Za-z0-9._/+-')
+$(foreach v,RUN POLICY_DIR FW_BUILD EXPORT_OUT,$(if $(call unsafe_path,$($(v))),\
+  $(error $(v)=$($(v)): only letters, digits and . _ / + - may reach the shell lines)))
 
 .PHONY: help demo test test-fast venv system-packages train-min seed-table train-quadruped train evaluate baseline bench clean

@@ -10,6 +10,7 @@ saying so, exit status 1 (the bad-input tests assert 2, so a missing check shows
 """
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import traceback
@@ -33,6 +34,51 @@ def one_line(exc: BaseException) -> str:
     else:
         text = str(exc) or type(exc).__name__
     return " ".join(part.strip() for part in text.splitlines() if part.strip())
+
+
+SEE_HELP = "(see --help)"
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse whose errors are one line, ``<name>: error: <problem> (see --help)``, exit 2,
+    instead of the usage block; ``name`` defaults to ``prog``."""
+
+    def __init__(self, *args, name: str | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.name = name
+
+    def error(self, message: str):
+        print(f"{self.name or self.prog}: error: {one_line(ValueError(message))} {SEE_HELP}",
+              file=sys.stderr)
+        sys.exit(2)
+
+
+def fold_box(text: str) -> str:
+    """The message of a boxed error (tyro's, drawn by rich with or without a box): its title and
+    text up to the rule after it, as one line.
+
+    >>> fold_box("╭─ Value error ──╮\\n│ Error parsing --n: 'x' │\\n│ ──── │\\n│ helptext │\\n╰──╯")
+    "Value error: Error parsing --n: 'x'"
+    """
+    parts = []
+    for n, raw in enumerate(text.strip().splitlines()):
+        line = raw.strip()
+        if n == 0:  # the title in the top border (rich draws ASCII when it cannot draw lines)
+            parts.append(line.strip("╭╮+-─ "))
+            continue
+        line = line.strip("│|").strip()
+        if line and set(line) <= set("─-=+╰╯ "):  # a rule: after the text, the rest is help
+            if len(parts) > 1:
+                break
+            continue
+        if line and not line.startswith("For full helptext"):
+            parts.append(line)
+    parts = [p for p in parts if p]
+    if not parts:
+        return one_line(ValueError(text))
+    if len(parts) > 1 and parts[1].startswith(parts[0]):  # the title repeated as the text
+        parts = parts[1:]
+    return parts[0] + (": " + " ".join(parts[1:]) if len(parts) > 1 else "")
 
 
 def debug_requested(argv: Sequence[str]) -> bool:

@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 from common import cli
+from common.run_name import run_dir_arg
 from common.actor_file import MAX_WIDTH
 from export.errors import ExportError
 from export.names import check_prefix
@@ -29,9 +30,10 @@ PROG = "export"
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m export", description=__doc__.splitlines()[0])
+    ap = cli.ArgumentParser(prog="python -m export", name=PROG,
+                            description=__doc__.splitlines()[0])
     src = ap.add_mutually_exclusive_group()
-    ap.add_argument("run", nargs="?", type=Path, help="run directory (runs/<name>)")
+    ap.add_argument("run", nargs="?", type=run_dir_arg, help="run directory (runs/<name>)")
     src.add_argument("--torch-module", type=Path, help="torch.save(nn.Sequential) file")
     src.add_argument("--torchscript", type=Path, help="TorchScript module (torch.jit.save)")
     src.add_argument("--sb3-zip", type=Path, help="stable-baselines3 PPO/A2C/SAC/TD3 .zip")

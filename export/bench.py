@@ -16,7 +16,6 @@ in one run on this machine. onnx/onnxruntime are benchmark-only peers, imported 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -26,7 +25,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from common import cli
 from common import targets
+from common.run_name import run_dir_arg
 from export.cpolicy import CPolicy
 from export.deployable import DeployablePolicy, rollout_states
 from export.pipeline import edge_states, export, input_ranges
@@ -181,8 +182,8 @@ def onnxruntime_latency(policy: DeployablePolicy, s: np.ndarray):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m export.bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--run", type=Path, help="run directory (default: a fixture actor)")
+    ap = cli.ArgumentParser(prog="python -m export.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--run", type=run_dir_arg, help="run directory (default: a fixture actor)")
     ap.add_argument("--out", type=Path, default=REPO / "build/export/bench.json")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:

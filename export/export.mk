@@ -4,11 +4,11 @@ EXPORT_OUT ?= build/export
 
 ##@ Export
 export-c: $(VENV_STAMP) ## C99 + Eigen export of the latest train-min run (RUN=runs/<name> picks another) into build/export/<name>/, prints its cost table
-	@test -n "$(RUN)" || { echo "export-c: no run found: run 'make train-min' first or pass RUN=runs/<name>" >&2; exit 2; }
-	$(PY) -m export $(RUN) --out $(EXPORT_OUT)/$(notdir $(RUN))
+	@test -n $(call q,$(RUN)) || { echo "export-c: no run found: run 'make train-min' first or pass RUN=runs/<name>" >&2; exit 2; }
+	$(PY) -m export $(call q,$(RUN)) --out $(call q,$(EXPORT_OUT)/$(notdir $(RUN)))
 
 bench-export: $(VENV_STAMP) ## export parity (C, Eigen, emulated ARM vs torch, >=1e4 inputs), cost, host latency (RUN=... or a fixture actor), and the generated C vs emlearn, emx-onnx-cgen and a naive loop
-	$(PY) -m export.bench $(if $(RUN),--run $(RUN))
+	$(PY) -m export.bench $(if $(RUN),--run $(call q,$(RUN)))
 	$(PY) -m export.peers
 
 .PHONY: export-c bench-export

@@ -21,7 +21,6 @@ The peers are bench-only (pyproject's ``bench`` extra) and imported only here, l
 """
 from __future__ import annotations
 
-import argparse
 import ctypes
 import json
 import shutil
@@ -34,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common import cli
 from common import targets
 from export.cgen import c_float
 from export.emulate import SCRATCH, Machine
@@ -421,7 +421,7 @@ def target_checks(results: list[dict]) -> list[tuple[bool, str]]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m export.peers", description=__doc__.splitlines()[0])
+    ap = cli.ArgumentParser(prog="python -m export.peers", description=__doc__.splitlines()[0])
     ap.add_argument("--nets", default=DEFAULT_NETS, help=f"SIZES:ACT,... (default {DEFAULT_NETS})")
     ap.add_argument("--out", type=Path, default=REPO / "build/export/peers.json")
     args = ap.parse_args(argv)

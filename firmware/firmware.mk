@@ -94,26 +94,26 @@ fuzz: ## fuzz the frame decoder, slcan parser, state machine, MIT actuator codec
 sil: firmware ## fly RUN's policy in MuJoCo in lockstep: torch, in-process C, firmware over CAN (a legged system: over its motor controllers, one bus per leg, and the M4F ELF as PIL; SIL_EPISODES=20, SIL_ARGS=--realtime)
 	@if $(FW_LEGGED); then \
 		$(MAKE) --no-print-directory firmware-m4 && set -x && \
-		$(PY) -m sim.sil.motor_loop $(RUN) --policy-dir $(POLICY_DIR) \
-		--firmware $(FW_OUT)/host/firmware --pil-elf $(FW_OUT)/m4/firmware.elf \
-		--episodes $(SIL_EPISODES) --out build/sil/$(notdir $(RUN)) $(SIL_ARGS); \
+		$(PY) -m sim.sil.motor_loop $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) \
+		--firmware $(call q,$(FW_OUT)/host/firmware) --pil-elf $(call q,$(FW_OUT)/m4/firmware.elf) \
+		--episodes $(call q,$(SIL_EPISODES)) --out $(call q,build/sil/$(notdir $(RUN))) $(SIL_ARGS); \
 	else set -x; \
-		$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --firmware $(FW_OUT)/host/firmware \
-		--episodes $(SIL_EPISODES) --out build/sil/$(notdir $(RUN)) $(SIL_ARGS); fi
+		$(PY) -m sim.sil $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) --firmware $(call q,$(FW_OUT)/host/firmware) \
+		--episodes $(call q,$(SIL_EPISODES)) --out $(call q,build/sil/$(notdir $(RUN))) $(SIL_ARGS); fi
 
 pil: firmware firmware-m4 ## processor in the loop: RUN's Cortex-M4F firmware.elf under unicorn vs the C tier (a legged system: every tier of make sil plus pil in one table; SIL_EPISODES=20)
 	@if $(FW_LEGGED); then set -x; \
-		$(PY) -m sim.sil.motor_loop $(RUN) --policy-dir $(POLICY_DIR) \
-		--firmware $(FW_OUT)/host/firmware --pil-elf $(FW_OUT)/m4/firmware.elf \
-		--episodes $(SIL_EPISODES) --out build/sil/$(notdir $(RUN))-pil $(SIL_ARGS); \
+		$(PY) -m sim.sil.motor_loop $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) \
+		--firmware $(call q,$(FW_OUT)/host/firmware) --pil-elf $(call q,$(FW_OUT)/m4/firmware.elf) \
+		--episodes $(call q,$(SIL_EPISODES)) --out $(call q,build/sil/$(notdir $(RUN))-pil) $(SIL_ARGS); \
 	else set -x; \
-		$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --tiers c,pil \
-		--pil-elf $(FW_OUT)/m4/firmware.elf --episodes $(SIL_EPISODES) \
-		--out build/sil/$(notdir $(RUN))-pil $(SIL_ARGS); fi
+		$(PY) -m sim.sil $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) --tiers c,pil \
+		--pil-elf $(call q,$(FW_OUT)/m4/firmware.elf) --episodes $(call q,$(SIL_EPISODES)) \
+		--out $(call q,build/sil/$(notdir $(RUN))-pil) $(SIL_ARGS); fi
 
 bench-sil: firmware ## SIL targets over 100 episodes (parity, 1 pp success, firmware vs C loop rates in one run), then a 5-minute fuzz
-	$(PY) -m sim.sil $(RUN) --policy-dir $(POLICY_DIR) --firmware $(FW_OUT)/host/firmware \
-		--episodes 100 --bench --out build/sil/$(notdir $(RUN))-bench $(SIL_ARGS)
+	$(PY) -m sim.sil $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) --firmware $(call q,$(FW_OUT)/host/firmware) \
+		--episodes 100 --bench --out $(call q,build/sil/$(notdir $(RUN))-bench) $(SIL_ARGS)
 	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=300
 
 fw-shim: fw-policy
@@ -126,13 +126,13 @@ fw-shim: fw-policy
 		$(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/shim/libfwshim.so; fi
 
 fw-policy:
-	@test -n "$(POLICY_DIR)" || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }
-	@test -f $(POLICY_DIR)/policy.c || $(PY) -m export $(RUN) --out $(POLICY_DIR)
+	@test -n $(call q,$(POLICY_DIR)) || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }
+	@test -f $(call q,$(POLICY_DIR)/policy.c) || $(PY) -m export $(call q,$(RUN)) --out $(call q,$(POLICY_DIR))
 	@# RUN's own export (build/export/<run>) older than the run and actor hash in export.json
 	@# (which the SIL checks): redo it. A POLICY_DIR given by hand is never replaced.
-	@test "$(POLICY_DIR)" != "build/export/$(notdir $(RUN))" || \
-		grep -qs '"actor_sha256": "' $(POLICY_DIR)/export.json || \
-		$(PY) -m export $(RUN) --out $(POLICY_DIR)
-	@$(PY) -m firmware.gen --policy-dir $(POLICY_DIR) --out $(FW_LINK) >/dev/null
+	@test $(call q,$(POLICY_DIR)) != $(call q,build/export/$(notdir $(RUN))) || \
+		grep -qs '"actor_sha256": "' $(call q,$(POLICY_DIR)/export.json) || \
+		$(PY) -m export $(call q,$(RUN)) --out $(call q,$(POLICY_DIR))
+	@$(PY) -m firmware.gen --policy-dir $(call q,$(POLICY_DIR)) --out $(call q,$(FW_LINK)) >/dev/null
 
 .PHONY: firmware firmware-m4 fuzz sil pil bench-sil fw-shim fw-policy

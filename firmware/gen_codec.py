@@ -7,13 +7,14 @@ output is deterministic and the committed copy can be diffed against a fresh one
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import re
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from common import cli
 
 DBC_PATH = Path(__file__).with_name("tinypolicy.dbc")
 """the cartpole's link, the committed copy of python -m firmware.gen_link --system cartpole"""
@@ -44,7 +45,7 @@ def generate(out_dir: Path, dbc: Path = DBC_PATH, database_name: str = DATABASE_
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = cli.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=GEN_DIR, help="output folder")
     args = parser.parse_args()
     for path in generate(args.out):

@@ -13,13 +13,13 @@ diffs it against a fresh one, so its link stays bit for bit what it was.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
 import tempfile
 from pathlib import Path
 
+from common import cli
 from plants.link import Link, link_of
 
 DBC_NAME = "tinypolicy.dbc"
@@ -265,7 +265,7 @@ def run_cli(prog: str, doc: str, generate_fn, argv: list[str] | None = None,
             policy_dir: bool = True) -> int:
     """The generators' command line: ``--system`` (or ``--policy-dir``, an export naming its
     system) and ``--out``; prints the files written, a bad system or export is one line, rc 2."""
-    parser = argparse.ArgumentParser(prog=prog, description=doc.splitlines()[0])
+    parser = cli.ArgumentParser(prog=prog, description=doc.splitlines()[0])
     which = parser.add_mutually_exclusive_group(required=True)
     which.add_argument("--system", help="a system name or dotted module path")
     if policy_dir:

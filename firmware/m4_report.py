@@ -9,12 +9,12 @@ with FPU state (104 bytes), as a fault handler may run on top of the deepest cal
 """
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+from common import cli
 from export.stack import StackError, read_callgraph, read_disassembly, worst_stack
 
 HEAP_SYMBOLS = ("malloc", "free", "calloc", "realloc", "_malloc_r", "_free_r", "_calloc_r",
@@ -72,7 +72,7 @@ def report(m4_dir: Path, stack_limit: int, prefix: str = "arm-none-eabi-") -> di
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = cli.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("m4_dir", type=Path, help="folder with firmware.elf and the .su/.ci files")
     parser.add_argument("--stack-limit", type=int, default=4096, help="bytes reserved for stack")
     parser.add_argument("--json", type=Path, help="also write the report here")

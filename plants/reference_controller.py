@@ -62,13 +62,13 @@ cart past 3 m.
 """
 from __future__ import annotations
 
-import argparse
 import itertools
 import sys
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from common import cli
 from plants.system import wrap_angle
 from plants.systems import cartpole as cp
 
@@ -216,7 +216,7 @@ def search(episodes: int = 200, seed: int = 777) -> list[tuple[EnergyLqrControll
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m plants.reference_controller",
+    p = cli.ArgumentParser(prog="python -m plants.reference_controller",
                                 description="evaluate the energy-pumping + LQR reference controller")
     p.add_argument("--episodes", type=int, default=None,
                    help="episodes to evaluate (default 1000; 200 per grid point with --search)")

@@ -10,7 +10,6 @@ about 4 hours from scratch), full (thesis-like, for a cluster).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -19,7 +18,8 @@ from reports.experiments import BUDGETS, EXPERIMENT_KEYS, plan, unique_trials
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="python -m reports", description=__doc__.splitlines()[0])
+    ap = cli.ArgumentParser(prog="python -m reports", name="reports",
+                            description=__doc__.splitlines()[0])
     ap.add_argument("command", choices=("plan", "sweep", "report", "all"))
     ap.add_argument("--budget", choices=sorted(BUDGETS), default="local")
     ap.add_argument("--full", action="store_true", help="same as --budget full")

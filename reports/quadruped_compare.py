@@ -14,13 +14,13 @@ any difference reads "open" (the verdict rules of reports/thesis.py).
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from common import cli
 from common.atomic import atomic_path, atomic_write
 from common.cli import UserError
 
@@ -124,8 +124,8 @@ def plot(runs, out_png: Path) -> None:
 
 
 def _main(argv: list[str] | None) -> int:
-    p = argparse.ArgumentParser(prog="python -m reports.quadruped_compare",
-                                description=__doc__.splitlines()[0])
+    p = cli.ArgumentParser(prog="python -m reports.quadruped_compare",
+                           name="reports.quadruped_compare", description=__doc__.splitlines()[0])
     p.add_argument("runs", type=Path, nargs="+", help="quadruped run folders")
     p.add_argument("--out", type=Path, default=Path("reports/quadruped"))
     args = p.parse_args(argv)

@@ -9,28 +9,29 @@ REPORT_ARGS ?=
 # CARRY=reports/cartpole: trials matching a row of that report's committed tables are not re-run
 # (reports/carry.py), e.g. to add seeds or experiments to the committed sweep without its folders
 CARRY ?=
-CARRY_ARGS := $(if $(CARRY),--carry-over $(CARRY))
+CARRY_ARGS = $(if $(CARRY),--carry-over $(call q,$(CARRY)))
 
 ##@ Reports
 report: $(VENV_STAMP) ## run (or resume) the cartpole sweeps on Ray and write reports/cartpole/REPORT.md (FULL=1: thesis-like budget; CARRY=reports/cartpole: keep its committed trials)
-	$(PY) -m reports all --budget $(REPORT_BUDGET) --out $(REPORT_OUT) $(CARRY_ARGS) $(REPORT_ARGS)
+	$(PY) -m reports all --budget $(REPORT_BUDGET) --out $(call q,$(REPORT_OUT)) $(CARRY_ARGS) $(REPORT_ARGS)
 
 report-only: $(VENV_STAMP) ## rebuild REPORT.md, tables and figures from the finished trials, without training
-	$(PY) -m reports report --budget $(REPORT_BUDGET) --out $(REPORT_OUT) $(CARRY_ARGS) $(REPORT_ARGS)
+	$(PY) -m reports report --budget $(REPORT_BUDGET) --out $(call q,$(REPORT_OUT)) $(CARRY_ARGS) $(REPORT_ARGS)
 
 report-tables: $(VENV_STAMP) ## rebuild REPORT.md and figures from the tables committed beside it (no trial folders needed)
-	$(PY) -m reports report --budget $(REPORT_BUDGET) --out $(REPORT_OUT) --from-tables $(REPORT_ARGS)
+	$(PY) -m reports report --budget $(REPORT_BUDGET) --out $(call q,$(REPORT_OUT)) --from-tables $(REPORT_ARGS)
 
 report-plan: $(VENV_STAMP) ## list the trials `make report` would run, and its budget
 	$(PY) -m reports plan --budget $(REPORT_BUDGET) $(REPORT_ARGS)
 
 report-quick: $(VENV_STAMP) ## smoke version of `make report` (toy budget, minutes) into build/report-quick/
-	rm -rf $(REPORT_QUICK_DIR)
-	$(PY) -m reports all --budget quick --sweep-dir $(REPORT_QUICK_DIR)/sweep --out $(REPORT_QUICK_DIR) --no-progress $(REPORT_ARGS)
+	rm -rf $(call q,$(REPORT_QUICK_DIR))
+	$(PY) -m reports all --budget quick --sweep-dir $(call q,$(REPORT_QUICK_DIR)/sweep) --out $(call q,$(REPORT_QUICK_DIR)) --no-progress $(REPORT_ARGS)
 
 QUADRUPED_RUNS ?= $(sort $(wildcard runs/quadruped-aug-s* runs/quadruped-naive-s*))
+QUADRUPED_RUNS_Q = $(foreach r,$(filter-out %.log,$(QUADRUPED_RUNS)),$(call q,$(r)))
 report-quadruped: $(VENV_STAMP) ## the Mini Cheetah jump, augmented vs naive at equal env steps, from the runs of `make train-quadruped` (reports/quadruped/)
-	@[ -n "$(filter-out %.log,$(QUADRUPED_RUNS))" ] || { echo "error: no runs/quadruped-* folders: run make train-quadruped first"; exit 2; }
-	$(PY) -m reports.quadruped_compare $(filter-out %.log,$(QUADRUPED_RUNS)) --out reports/quadruped
+	@[ -n "$(strip $(QUADRUPED_RUNS_Q))" ] || { echo "error: no runs/quadruped-* folders: run make train-quadruped first"; exit 2; }
+	$(PY) -m reports.quadruped_compare $(QUADRUPED_RUNS_Q) --out reports/quadruped
 
 .PHONY: report-quadruped report report-only report-tables report-plan report-quick

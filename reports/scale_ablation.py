@@ -15,12 +15,12 @@ reference only: it depends on what else the machine was doing.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
 from pathlib import Path
 
+from common import cli
 from reports.ranktest import mann_whitney_exact
 
 
@@ -44,7 +44,7 @@ def collect(folder: Path, by: str = "scale_reading",
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m reports.scale_ablation", description=__doc__.splitlines()[0])
+    ap = cli.ArgumentParser(prog="python -m reports.scale_ablation", description=__doc__.splitlines()[0])
     ap.add_argument("folder", type=Path)
     ap.add_argument("--by", default="scale_reading", help="config.json key naming the arms")
     args = ap.parse_args(argv)

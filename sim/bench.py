@@ -8,7 +8,6 @@ Exits 1 when the ratio misses its target (common/targets.py).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
@@ -17,6 +16,7 @@ import mujoco.batch
 import numpy as np
 import torch
 
+from common import cli
 from plants.batch_env import make_task
 from plants.systems import get_system
 from plants.vec_env import BatchedVecEnv
@@ -71,7 +71,7 @@ def measure(n_envs: int = 1024, seconds: float = 6.0, nthread: int = 0,
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n")[0])
+    p = cli.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n")[0])
     p.add_argument("--envs", type=int, default=1024)
     p.add_argument("--seconds", type=float, default=6.0)
     p.add_argument("--system", default="cartpole", help="plant (a name or a dotted module path)")

@@ -1,7 +1,9 @@
 """python -m training [--preset train-min] [--field value ...]: train one run (see --help)."""
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import sys
 import time
 from pathlib import Path
@@ -24,8 +26,16 @@ def parse(argv: list[str]):
     from training.presets import PRESETS
 
     def cli_parse(default: TrainConfig) -> TrainConfig:
-        return tyro.cli(TrainConfig, args=argv, default=default, prog=PROG,
-                        description=DESCRIPTION)
+        """tyro's parse; its error box (on stderr) becomes the boundary's one line."""
+        box = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(box):
+                return tyro.cli(TrainConfig, args=argv, default=default, prog=PROG,
+                                description=DESCRIPTION)
+        except SystemExit as exc:
+            if exc.code in (0, None):  # --help
+                raise
+            raise cli.UserError(f"{cli.fold_box(box.getvalue())} {cli.SEE_HELP}") from None
 
     first = cli_parse(TrainConfig())
     if first.resume and first.name is not None:

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Literal
 
 from common.cli import UserError
+from common.run_name import RULE, is_run_name
 from training.presets import PRESETS
 
 MAX_BATCH = 131_072
@@ -176,6 +177,9 @@ class TrainConfig:
             need(0 < self.target_success <= 1, f"target_success: must be in (0, 1], got {self.target_success}")
         need(self.name is None or (self.name and "/" not in self.name and self.name not in (".", "..")),
              f"name: {self.name!r} is not a folder name")
+        # a name reaches shell lines (make export-c RUN=runs/<name>): the safe set only
+        need(self.name is None or is_run_name(self.name), f"name: {self.name!r} is not a run "
+             f"name ({RULE})")
         return self
 
     @property

@@ -8,7 +8,6 @@ iteration, never 12345 itself, so this command's default states are fresh for an
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 from typing import Callable
@@ -16,6 +15,8 @@ from typing import Callable
 import numpy as np
 import torch
 
+from common import cli
+from common.run_name import run_dir_arg
 from plants.batch_env import make_task
 from plants.results import EvalResult
 from plants.system import System, TaskParams
@@ -64,8 +65,9 @@ def _main(argv: list[str]) -> int:
     from plants.systems import get_system
     from training.config import MAX_BATCH, ConfigError, TrainConfig
 
-    p = argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
-    p.add_argument("run", type=Path, nargs="?", help="run directory (holds actor.pt)")
+    p = cli.ArgumentParser(prog="python -m training.evaluate", name="training.evaluate",
+                           description=__doc__.split("\n")[0])
+    p.add_argument("run", type=run_dir_arg, nargs="?", help="run directory (holds actor.pt)")
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seed", type=int, default=12345)
     p.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)

@@ -14,7 +14,6 @@ env steps and CPU-seconds.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import json
@@ -26,6 +25,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from common import cli
 from common.atomic import atomic_write
 from common.cli import UserError
 
@@ -160,7 +160,7 @@ def _main(argv: list[str]) -> int:
     if "--" in argv:
         cut = argv.index("--")
         argv, extra = argv[:cut], argv[cut + 1:]
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = cli.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0-9", help="seeds to train, e.g. 0-9 or 0,3,5-7 (default 0-9)")
     ap.add_argument("--out", type=Path, default=Path("runs/seed-table"),
                     help="folder for the table and the runs (default runs/seed-table)")

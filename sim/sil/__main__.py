@@ -23,15 +23,11 @@ import os
 import sys
 from pathlib import Path
 
+from common import cli
+from common.run_name import run_dir_arg
 from sim.sil.harness import TIER_FACTORIES, TIERS, SilConfig, fault_report, run_sil
 from sim.sil.link import BusSpec, SilError
 from sim.sil.report import check_targets, table, verdict
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, rc 2, as every other bad input
-        print(f"sil: {message} (see --help)", file=sys.stderr)
-        sys.exit(2)
 
 
 def _positive(text: str) -> int:
@@ -45,8 +41,9 @@ def _positive(text: str) -> int:
 
 
 def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
-    ap = _Parser(prog="python -m sim.sil", description=__doc__.splitlines()[0])
-    ap.add_argument("run", type=Path, help="run directory (runs/<name>) with actor.pt")
+    ap = cli.ArgumentParser(prog="python -m sim.sil", name="sil",
+                            description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=run_dir_arg, help="run directory (runs/<name>) with actor.pt")
     ap.add_argument("--policy-dir", type=Path, help="the run's C export (default: "
                     "build/export/<run name>)")
     ap.add_argument("--firmware", type=Path, help="host firmware binary to start (default: "

@@ -42,6 +42,7 @@ import mujoco
 import numpy as np
 
 from common import cli
+from common.run_name import run_dir_arg
 from export.cstep import CStep
 from firmware import gen_legs
 from firmware.protocols import mit_actuator as mit
@@ -388,9 +389,9 @@ def fly_tier(system, make_tier, group: str, episodes: int, seed: int,
 
 # -- the command line ------------------------------------------------------------------------
 def parse(argv: list[str]) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog=PROG, description="Fly a joint-target system's run over "
+    ap = cli.ArgumentParser(prog=PROG, description="Fly a joint-target system's run over "
                                  "simulated MIT-protocol motor controllers (torch and C tiers).")
-    ap.add_argument("run", type=Path, help="run directory (actor.pt)")
+    ap.add_argument("run", type=run_dir_arg, help="run directory (actor.pt)")
     ap.add_argument("--episodes", type=int, default=3, help="seeded episodes per tier")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--steps", type=int, help="control steps per episode (default: the system's)")

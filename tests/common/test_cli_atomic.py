@@ -82,3 +82,23 @@ def test_outputs_replace_only_what_the_tool_marked(tmp_path):
             check_output(tmp_path / name)
     assert (tmp_path / "user" / "thesis.tex").read_text() == "mine"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "link", "out", "run", "user"]
+
+
+@pytest.mark.parametrize("box", [
+    "╭─ Unrecognized options ─╮\n│ Unrecognized options: --x │\n│ ───── │\n│ For full helptext, run p --help │\n╰──╯",
+    " Unrecognized options \n -------- \n  Unrecognized options: --x \n  ------\n  For full helptext, run p --help \n",
+])
+def test_a_boxed_error_folds_into_one_line(box):
+    """Issue 20 item 7: tyro's box, drawn with lines (a terminal) or without (a pipe)."""
+    assert cli.fold_box(box) == "Unrecognized options: --x"
+
+
+def test_argparse_errors_are_one_line(capsys):
+    """Issue 20 item 7: no usage block, the problem and a pointer to --help, exit 2."""
+    ap = cli.ArgumentParser(prog="python -m thing", name="thing")
+    ap.add_argument("--n", type=int)
+    with pytest.raises(SystemExit) as exc:
+        ap.parse_args(["--n", "x"])
+    assert exc.value.code == 2
+    assert capsys.readouterr().err == ("thing: error: argument --n: invalid int value: 'x' "
+                                       "(see --help)\n")

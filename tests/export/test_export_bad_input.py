@@ -241,6 +241,18 @@ def _(run_dir, tmp):
     return ["--rsl-rl", str(tmp / "r.pt")], "not a readable torch file"
 
 
+@case("unknown flag")
+def _(run_dir, tmp):
+    return [str(run_dir), "--nosuch"], "unrecognized arguments: --nosuch (see --help)"
+
+
+@case("run folder with a name that is shell code")
+def _(run_dir, tmp):
+    hostile = tmp / "zz;touch pwned;"
+    shutil.copytree(run_dir, hostile)
+    return [str(hostile)], "is not a run name"
+
+
 def _out_is_file(run_dir, tmp):
     (tmp / "out").write_text("mine")
     return [str(run_dir)], "exists and is not a folder"
@@ -285,7 +297,10 @@ def test_bad_input_is_one_line(name, run_dir, tmp_path, capsys):
 
     args, words = CASES[name](run_dir, tmp_path)
     out = tmp_path / "out"
-    rc = main([*args, "--out", str(out), "--quiet"])
+    try:
+        rc = main([*args, "--out", str(out), "--quiet"])
+    except SystemExit as exc:  # argparse's refusals
+        rc = exc.code
     assert_refused(rc, capsys.readouterr().err, words, "export",
                    [out, *tmp_path.glob(".out*"), tmp_path / "pwned"])
 

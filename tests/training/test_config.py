@@ -19,6 +19,7 @@ from training.config import ConfigError, TrainConfig
     ("activation", "gelu", "activation: unknown 'gelu'"),
     ("system", "quadcopter", "system: unknown 'quadcopter'"),
     ("name", "../escape", "name: '../escape' is not a folder name"),
+    ("name", "train-min-zz;touch PWNED;", "name: 'train-min-zz;touch PWNED;' is not a run name"),
 ])
 def test_invalid_values_are_refused(field, value, message):
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):

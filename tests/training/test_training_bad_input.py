@@ -119,6 +119,25 @@ def test_unwritable_runs_dir_is_one_line(where, tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]
 
 
+FLAG_CASES = {
+    "unknown flag": (["--nosuch"], "Unrecognized options: --nosuch (see --help)"),
+    "not a number": (["--n-envs", "abc"], "Error parsing --n-envs"),
+    "unknown choice": (["--activation", "gelu"], "invalid choice 'gelu'"),
+    "run name that is shell code": (["--name", "zz;touch PWNED;"], "is not a run name"),
+}
+
+
+@pytest.mark.parametrize("name", list(FLAG_CASES))
+def test_bad_flag_is_one_line(name, tmp_path, capsys):
+    """Issue 20 items 5 and 7: tyro's error box folded into the boundary's one line, rc 2, and
+    no run folder made."""
+    from training.__main__ import main
+
+    args, words = FLAG_CASES[name]
+    rc = main(["--runs-dir", str(tmp_path / "runs"), *args])
+    assert_refused(rc, capsys.readouterr().err, words, "training", [tmp_path / "runs"])
+
+
 EVAL_CASES = {
     "actor.pt corrupted": (lambda d: flip_byte_in_member(d / "actor.pt"), "fails its CRC check"),
     "actor.pt truncated": (lambda d: truncate(d / "actor.pt"), "not a readable actor file"),
@@ -149,6 +168,29 @@ def test_evaluate_of_a_damaged_run_is_one_line(name, trained, tmp_path, capsys):
     rc = main([str(d), "--episodes", "4"])
     assert_refused(rc, capsys.readouterr().err, words, "training.evaluate", [])
     assert _snapshot(d) == before
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--nosuch"], "unrecognized arguments: --nosuch (see --help)"),
+    (["--episodes", "x"], "invalid int value"),
+])
+def test_evaluate_bad_flag_is_one_line(args, words, trained, capsys):
+    from training.evaluate import main
+
+    with pytest.raises(SystemExit) as exc:
+        main([str(trained), *args])
+    assert_refused(exc.value.code, capsys.readouterr().err, words, "training.evaluate", [])
+
+
+def test_evaluate_of_a_run_named_as_shell_code_is_one_line(trained, tmp_path, capsys):
+    from training.evaluate import main
+
+    d = tmp_path / "zz;touch PWNED;"
+    shutil.copytree(trained, d)
+    with pytest.raises(SystemExit) as exc:
+        main([str(d), "--episodes", "4"])
+    assert_refused(exc.value.code, capsys.readouterr().err, "is not a run name",
+                   "training.evaluate", [])
 
 
 def test_evaluate_hostile_actor_does_not_run(trained, tmp_path, capsys):

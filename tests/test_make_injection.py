@@ -1,0 +1,57 @@
+"""Issue 20 item 5: a run name never reaches make's shell lines as code. A copy of the Makefiles
+in a temporary folder, with a run folder named ``train-min-zz;touch PWNED;``, runs the targets
+for real (PY=true: nothing but the shell lines themselves runs) and PWNED must never appear."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MAKEFILES = ("Makefile", "export/export.mk", "firmware/firmware.mk", "reports/reports.mk")
+HOSTILE = "train-min-zz;touch PWNED;"
+
+
+@pytest.fixture
+def tree(tmp_path) -> Path:
+    for name in MAKEFILES:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(ROOT / name, tmp_path / name)
+    (tmp_path / "runs" / "train-min-ok").mkdir(parents=True)
+    time.sleep(0.01)  # the hostile folder is the newest: the one `ls -td` lists first
+    (tmp_path / "runs" / HOSTILE).mkdir()
+    (tmp_path / "runs" / "quadruped-aug-s0;>PWNED;").mkdir()  # make's wildcard splits at spaces
+    return tmp_path
+
+
+def make(tree: Path, *args: str) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MAKE")}
+    return subprocess.run(["make", "--no-print-directory", "PY=true", "VENV_STAMP=", *args],
+                          cwd=tree, capture_output=True, text=True, env=env, timeout=120)
+
+
+@pytest.mark.parametrize("target", ["export-c", "evaluate", "bench-export", "report-quadruped"])
+def test_the_default_run_is_never_a_hostile_folder(tree, target):
+    proc = make(tree, target)
+    assert not (tree / "PWNED").exists(), proc.stdout + proc.stderr
+    assert HOSTILE not in proc.stdout or f"'runs/{HOSTILE}'" in proc.stdout
+
+
+@pytest.mark.parametrize("target", ["export-c", "evaluate", "firmware", "sil", "pil", "bench-sil"])
+def test_a_hostile_run_given_by_hand_is_refused_before_any_shell_line(tree, target):
+    proc = make(tree, target, f"RUN=runs/{HOSTILE}")
+    assert not (tree / "PWNED").exists(), proc.stdout + proc.stderr
+    assert proc.returncode == 2 and "only letters, digits" in proc.stderr, proc.stderr
+    assert proc.stdout == "", proc.stdout
+
+
+def test_values_are_quoted_as_one_shell_word(tree):
+    """The quoting itself, on a value the guard lets through: a single quote."""
+    proc = make(tree, "-n", "report-only", "REPORT_OUT=it's here;touch PWNED")
+    assert "--out 'it'\\''s here;touch PWNED'" in proc.stdout, proc.stdout
+    proc = make(tree, "report-only", "REPORT_OUT=it's here;touch PWNED")
+    assert proc.returncode == 0 and not (tree / "PWNED").exists(), proc.stderr
