@@ -14,6 +14,7 @@ import argparse
 import os
 import sys
 import traceback
+import warnings
 from typing import Callable, Sequence
 
 DEBUG_ENV = "TINYPOLICY_DEBUG"
@@ -92,6 +93,18 @@ def run(prog: str, main: Callable[[list[str]], int], argv: Sequence[str] | None 
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = debug_requested(argv)
     argv = [a for a in argv if a != DEBUG_FLAG]
+    # a library's warnings (torch's deprecations) are shown after the command, and dropped on
+    # a refusal (exit 2), whose one line is the whole answer
+    with warnings.catch_warnings(record=True) as caught:
+        rc = _guarded(prog, main, argv, expected, debug)
+    if rc != 2 or debug:
+        for w in caught:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    return rc
+
+
+def _guarded(prog: str, main: Callable[[list[str]], int], argv: list[str],
+             expected: tuple[type[BaseException], ...], debug: bool) -> int:
     try:
         return main(argv)
     except BrokenPipeError:  # stdout closed early (`| head`): not an error of the input

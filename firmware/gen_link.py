@@ -247,9 +247,11 @@ def generate(system_name: str, out_dir: Path) -> list[Path]:
     """Write the DBC, the cantools C codec and tplink.h of ``system_name`` into ``out_dir``."""
     from firmware import gen_codec
 
+    # both texts first: a bad system is refused before the folder exists
+    text, header_text = dbc_text(system_name), config_header(system_name)
     out_dir.mkdir(parents=True, exist_ok=True)
     dbc = out_dir / DBC_NAME
-    _write(dbc, dbc_text(system_name))
+    _write(dbc, text)
     with tempfile.TemporaryDirectory() as tmp:
         paths = gen_codec.generate(Path(tmp), dbc)
         written = []
@@ -257,7 +259,7 @@ def generate(system_name: str, out_dir: Path) -> list[Path]:
             _write(out_dir / path.name, path.read_text())
             written.append(out_dir / path.name)
     header = out_dir / "tplink.h"
-    _write(header, config_header(system_name))
+    _write(header, header_text)
     return [dbc, *written, header]
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -337,6 +338,18 @@ def test_the_process_prints_one_line_and_debug_the_traceback(run_dir, tmp_path):
     assert_refused(res.returncode, res.stderr, words, "export", [tmp_path / "out"])
     res = subprocess.run([*cmd, "--debug"], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert res.returncode == 2 and "Traceback (most recent call last)" in res.stderr
+
+
+def test_a_refusal_shows_no_library_warning(tmp_path):
+    """Issue 20 item 7: torch.jit.load's deprecation warning (2 lines on stderr) is dropped when
+    the command refuses the file: the one error line is all it prints."""
+    (tmp_path / "empty.pt").write_bytes(b"")
+    res = subprocess.run([sys.executable, "-m", "export", "--torchscript", str(tmp_path / "empty.pt"),
+                          "--out", str(tmp_path / "out"), "--no-cost"], cwd=REPO,
+                         capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "PYTHONPATH": str(REPO), "PYTHONWARNINGS": "default"})
+    assert_refused(res.returncode, res.stderr, "not a readable TorchScript file", "export",
+                   [tmp_path / "out"])
 
 
 def test_export_folder_is_world_readable_and_a_killed_export_is_cleaned(run_dir, tmp_path):

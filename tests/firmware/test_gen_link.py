@@ -71,3 +71,4 @@ def test_bad_input_is_one_line(tmp_path, args, needle):
     proc = gen_link(*args, "--out", str(tmp_path / "out"))
     assert proc.returncode == 2 and needle in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert not (tmp_path / "out").exists()  # issue 20 item 7: a refusal leaves no folder

@@ -245,3 +245,25 @@ def test_a_run_in_training_is_locked_and_a_killed_holder_does_not_block(tmp_path
         holder.send_signal(signal.SIGKILL)
         holder.wait()
     os.close(lock(d))  # the kernel dropped the dead holder's lock
+
+
+def test_a_full_disk_at_a_checkpoint_names_the_file(tmp_path):
+    """Issue 20 item 7: a write that fails for lack of room (here RLIMIT_FSIZE: EFBIG, "File
+    too large", which names no file) is one line naming the file it was writing."""
+    import os
+    import resource
+    import signal
+    import subprocess
+    import sys
+
+    def small_files():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG instead of the signal's kill
+        resource.setrlimit(resource.RLIMIT_FSIZE, (30_000, 30_000))  # model.zip is larger
+
+    root = Path(__file__).resolve().parents[2]
+    res = subprocess.run(
+        [sys.executable, "-m", "training", "--runs-dir", str(tmp_path), "--name", "tiny",
+         "--max-env-steps", "128", *tiny_flags()], cwd=root, preexec_fn=small_files,
+        env={**os.environ, "PYTHONPATH": str(root)}, capture_output=True, text=True, timeout=600)
+    assert_refused(res.returncode, res.stderr, f"{tmp_path / 'tiny' / 'model.zip'}: File too large",
+                   "training", [])
