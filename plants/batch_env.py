@@ -14,6 +14,10 @@ import numpy as np
 from plants.observation import Observer
 from plants.system import System, TaskParams
 
+ENV_BYTES = 16_384
+"""memory one simulation of a batch takes, rounded up (measured: 0.5 kB a cart-pole, 11 kB a
+quadruped): what an episode count is checked against before a batch is made"""
+
 
 @dataclass
 class EpisodeStats:

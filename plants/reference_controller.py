@@ -69,6 +69,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from common import cli
+from common.memory import check_request
 from plants.system import wrap_angle
 from plants.systems import cartpole as cp
 
@@ -215,14 +216,27 @@ def search(episodes: int = 200, seed: int = 777) -> list[tuple[EnergyLqrControll
     return sorted(out, key=lambda cr: (-cr[1].rates["pole_stable"], -cr[1].rates["cart_centered"]))
 
 
+PROG = "plants.reference_controller"
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = cli.ArgumentParser(prog="python -m plants.reference_controller",
-                                description="evaluate the energy-pumping + LQR reference controller")
+    return cli.run(PROG, _main, argv)
+
+
+def _main(argv: list[str]) -> int:
+    p = cli.ArgumentParser(prog="python -m plants.reference_controller", name=PROG,
+                           description="evaluate the energy-pumping + LQR reference controller")
     p.add_argument("--episodes", type=int, default=None,
                    help="episodes to evaluate (default 1000; 200 per grid point with --search)")
     p.add_argument("--seed", type=int, default=None, help="default 12345 (777 with --search)")
     p.add_argument("--search", action="store_true", help="run the docstring's gain grid")
     args = p.parse_args(argv)
+    if args.episodes is not None and args.episodes < 1:
+        p.error(f"--episodes {args.episodes}: must be at least 1")
+    if args.episodes is not None:  # one simulation each, all at once
+        from plants.batch_env import ENV_BYTES
+
+        check_request(f"--episodes {args.episodes}", args.episodes * ENV_BYTES)
     if args.search:
         episodes = args.episodes or 200
         best = search(episodes, 777 if args.seed is None else args.seed)

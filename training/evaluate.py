@@ -17,7 +17,8 @@ import torch
 
 from common import cli
 from common.run_name import run_dir_arg
-from plants.batch_env import make_task
+from common.memory import check_request
+from plants.batch_env import ENV_BYTES, make_task
 from plants.results import EvalResult
 from plants.system import System, TaskParams
 
@@ -76,6 +77,7 @@ def _main(argv: list[str]) -> int:
         p.error("no run given and no runs/train-min-* found: train one with `make train-min`")
     if not 1 <= args.episodes <= MAX_BATCH:
         p.error(f"--episodes must be from 1 to {MAX_BATCH} (one simulation each, all at once)")
+    check_request(f"--episodes {args.episodes}", args.episodes * ENV_BYTES)
     if not args.run.is_dir():
         raise ConfigError(f"{args.run}: no such run directory")
     cfg = TrainConfig.load(args.run / "config.json")

@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
+from common.memory import check_request
 from common.outputs import check_output, staged_output
 from firmware.codec import Codec
 from sim.sil import loop, report
@@ -192,8 +193,10 @@ def run_sil(cfg: SilConfig):
     check_policy_dir(cfg.run_dir, cfg.policy_dir)
     torch_policy = load_torch_policy(cfg.run_dir)
     system = torch_policy.system
-    cpolicy = load_c_policy(cfg.policy_dir)
     steps = cfg.episode_steps or int(round(system.default_episode_seconds / system.control_dt()))
+    check_request(f"--episodes {cfg.episodes} of {steps} steps, tiers {','.join(cfg.tiers)}",
+                  len(cfg.tiers) * cfg.episodes * loop.episode_bytes(system.n_state, steps))
+    cpolicy = load_c_policy(cfg.policy_dir)
     initials = loop.initial_states(system, cfg.episodes, cfg.seed)
     if cfg.out is None:
         return _fly(cfg, torch_policy, cpolicy, system, initials, steps)

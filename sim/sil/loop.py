@@ -96,6 +96,11 @@ class TierRun:
         return sum(e.steps for e in self.episodes)
 
 
+def episode_bytes(n_state: int, episode_steps: int) -> int:
+    """What ``run_episode`` allocates for one episode (its arrays below)."""
+    return (episode_steps + 1) * n_state * 8 + episode_steps * (n_state * 4 + 4 + 8 + 8)
+
+
 def run_episode(tier, plant: Plant, initial: np.ndarray, episode_steps: int, episode: int = 0,
                 on_step=None) -> Episode:
     """One episode; ``on_step(tier, episode, step)`` runs before each step's action (the

@@ -42,6 +42,8 @@ import mujoco
 import numpy as np
 
 from common import cli
+from common.memory import check_request
+from common.outputs import check_output, staged_output
 from common.run_name import run_dir_arg
 from export.cstep import CStep
 from firmware import gen_legs
@@ -245,6 +247,13 @@ class CJointTier:
         rc, out = self.cstep.step(measured)
         self.errors += rc != 0
         return out.astype(np.float64)
+
+
+STEP_BYTES = 256
+"""what one tier keeps per control step (base height and 12 targets in Python lists), rounded
+up: the bound ``--episodes`` x ``--steps`` is checked against before flying"""
+MOTOR_MARKS = ("summary.txt",)
+"""what marked a motor-loop output folder as the tool's before common.outputs.MARKER"""
 
 
 # -- episodes --------------------------------------------------------------------------------
@@ -487,7 +496,12 @@ def _main(argv: list[str]) -> int:
     run = a.run
     policy_dir = a.policy_dir or Path("build/export") / run.name
     out = a.out or Path("build/motor_sil") / run.name
+    check_output(out, MOTOR_MARKS, "a motor-loop output")  # before any work
     system, group, mlp, cstep = load(run, policy_dir)
+    steps = a.steps or int(round(system.default_episode_seconds / system.control_dt()))
+    tiers = 3 + (a.firmware is not None) + (a.pil_elf is not None)
+    check_request(f"--episodes {a.episodes} of {steps} steps in {tiers} tiers",
+                  tiers * a.episodes * steps * STEP_BYTES)
     results = [
         fly_reference(system, mlp, group, a.episodes, a.seed, a.steps),
         fly_tier(system, lambda task, s: TorchJointTier(task, mlp, group, s), group, a.episodes,
@@ -532,11 +546,9 @@ def _main(argv: list[str]) -> int:
             lines += report_lines(r.tier.summary(), system.control_dt())
         failed = failed or st.bit_diff_steps > 0 or st.fault_steps > 0 or same != a.episodes
     print("\n".join(lines))
-    out.mkdir(parents=True, exist_ok=True)
-    plot(results, system.control_dt(), out / "height.png")
-    from common.atomic import atomic_write
-
-    atomic_write(out / "summary.txt", "\n".join(lines) + "\n")
+    with staged_output(out, MOTOR_MARKS, "a motor-loop output") as tmp:
+        plot(results, system.control_dt(), tmp / "height.png")
+        (tmp / "summary.txt").write_text("\n".join(lines) + "\n")
     print(f"wrote {out / 'height.png'}, {out / 'summary.txt'}")
     return 1 if failed else 0
 

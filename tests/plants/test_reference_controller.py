@@ -97,3 +97,13 @@ def test_force_never_exceeds_limit(ctrl, random_run):
     u = ctrl(s, ctrl.gain(DT))
     assert u.shape == (4000,)
     assert np.all(np.abs(u) <= cp.FORCE_LIMIT)
+
+
+def test_an_episode_count_beyond_memory_is_one_line(capsys):
+    """Issue 20 item 6: checked before the batch is allocated (it was numpy's MemoryError)."""
+    from plants.reference_controller import main
+    from tests.bad_input import assert_refused
+
+    rc = main(["--episodes", "1000000000"])
+    assert_refused(rc, capsys.readouterr().err, "--episodes 1000000000: needs about",
+                   "plants.reference_controller", [])

@@ -53,6 +53,12 @@ CASES = {
     "episode-steps 0": lambda r, e, f, t: ([r, "--policy-dir", e, "--episode-steps", "0"],
                                           "--episode-steps"),
     "episodes 0": lambda r, e, f, t: ([r, "--policy-dir", e, "--episodes", "0"], "--episodes"),
+    "episodes beyond memory": lambda r, e, f, t: (
+        [r, "--policy-dir", e, "--episodes", "1000000000", "--tiers", "torch"],
+        "--episodes 1000000000 of 600 steps, tiers torch: needs about"),
+    "episode steps beyond memory": lambda r, e, f, t: (
+        [r, "--policy-dir", e, "--episode-steps", "1000000000", "--tiers", "torch"],
+        "needs about"),
     "unknown tier": lambda r, e, f, t: ([r, "--policy-dir", e, "--tiers", "c,gpu"], "--tiers"),
     "unknown flag": lambda r, e, f, t: ([r, "--policy-dir", e, "--nosuch"],
                                         "unrecognized arguments: --nosuch (see --help)"),
