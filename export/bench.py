@@ -22,18 +22,30 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
-
 from common import cli
-from common import targets
 from common.run_name import run_dir_arg
-from export.cpolicy import CPolicy
-from export.deployable import DeployablePolicy, rollout_states
-from export.pipeline import edge_states, export, input_ranges
-from export.sources import load_run
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def build_parser() -> cli.ArgumentParser:
+    ap = cli.ArgumentParser(prog="python -m export.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--run", type=run_dir_arg, help="run directory (default: a fixture actor)")
+    ap.add_argument("--out", type=Path, default=REPO / "build/export/bench.json")
+    return ap
+
+
+if __name__ == "__main__":  # --help and a bad flag answer before the heavy imports below
+    build_parser().parse_args()
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from common import targets  # noqa: E402
+from export.cpolicy import CPolicy  # noqa: E402
+from export.deployable import DeployablePolicy, rollout_states  # noqa: E402
+from export.pipeline import edge_states, export, input_ranges  # noqa: E402
+from export.sources import load_run  # noqa: E402
 
 
 def fixture_run(root: Path) -> Path:
@@ -182,10 +194,7 @@ def onnxruntime_latency(policy: DeployablePolicy, s: np.ndarray):
 
 
 def main(argv=None) -> int:
-    ap = cli.ArgumentParser(prog="python -m export.bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--run", type=run_dir_arg, help="run directory (default: a fixture actor)")
-    ap.add_argument("--out", type=Path, default=REPO / "build/export/bench.json")
-    args = ap.parse_args(argv)
+    args = build_parser().parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         run = args.run or fixture_run(Path(tmp))
         source = load_run(run)

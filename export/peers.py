@@ -31,19 +31,32 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from common import cli
-from common import targets
-from export.cgen import c_float
-from export.emulate import SCRATCH, Machine
-from export.network import ExportError, Network, make_network
-from export.sources import Source
-from export.target import (ARM_GCC, LINKER_SCRIPT, OPT, TARGETS, cycle_estimate_blocks,
-                           section_sizes)
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_NETS = "10-14-1:elu,10-64-64-1:tanh,48-128-128-12:elu,173-128-128-12:elu"
+
+
+def build_parser() -> cli.ArgumentParser:
+    ap = cli.ArgumentParser(prog="python -m export.peers", description=__doc__.splitlines()[0])
+    ap.add_argument("--nets", default=DEFAULT_NETS, help=f"SIZES:ACT,... (default {DEFAULT_NETS})")
+    ap.add_argument("--out", type=Path, default=REPO / "build/export/peers.json")
+    return ap
+
+
+if __name__ == "__main__":  # --help and a bad flag answer before the heavy imports below
+    build_parser().parse_args()
+
+import numpy as np  # noqa: E402
+
+from common import targets  # noqa: E402
+from export.cgen import c_float  # noqa: E402
+from export.emulate import SCRATCH, Machine  # noqa: E402
+from export.network import ExportError, Network, make_network  # noqa: E402
+from export.sources import Source  # noqa: E402
+from export.target import (ARM_GCC, LINKER_SCRIPT, OPT, TARGETS,  # noqa: E402
+                           cycle_estimate_blocks, section_sizes)
+
 N_ARM_INPUTS = 8
 N_HOST_INPUTS = 256
 HOST_ROUNDS = 21
@@ -421,10 +434,7 @@ def target_checks(results: list[dict]) -> list[tuple[bool, str]]:
 
 
 def main(argv=None) -> int:
-    ap = cli.ArgumentParser(prog="python -m export.peers", description=__doc__.splitlines()[0])
-    ap.add_argument("--nets", default=DEFAULT_NETS, help=f"SIZES:ACT,... (default {DEFAULT_NETS})")
-    ap.add_argument("--out", type=Path, default=REPO / "build/export/peers.json")
-    args = ap.parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         specs = parse_nets(args.nets)
         for mod in ("emlearn", "emx_onnx_cgen"):

@@ -18,9 +18,11 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from common import cli
-from plants.link import Link, link_of
+if TYPE_CHECKING:  # the plant layer (MuJoCo, sympy) loads when a link is made, not for --help
+    from plants.link import Link
 
 DBC_NAME = "tinypolicy.dbc"
 STATE_BASE_ID, ACTION_BASE_ID, COMMAND_ID = 0x100, 0x180, 0x010
@@ -38,6 +40,8 @@ class _Plan:
     """Names and ids of one system's frames."""
 
     def __init__(self, system_name: str):
+        from plants.link import link_of
+
         self.system, self.link = link_of(system_name)
         link: Link = self.link
         n_frames = -(-self.system.n_state // SIGNALS_PER_FRAME)

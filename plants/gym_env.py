@@ -9,8 +9,6 @@ from plants.batch_env import make_task
 from plants.system import TaskParams
 from plants.systems import get_system
 
-ENV_ID = "tinypolicy/CartpoleSwingup-v0"
-
 
 class SystemEnv(gym.Env):
     metadata = {"render_modes": []}
@@ -40,8 +38,3 @@ class SystemEnv(gym.Env):
             final = self.task.final_success(state, np.array([0]))
             info["success"] = {k: bool(v[0]) for k, v in final.items()}
         return self.task.observe()[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
-
-
-def register() -> None:
-    if ENV_ID not in gym.registry:
-        gym.register(ENV_ID, entry_point="plants.gym_env:SystemEnv")

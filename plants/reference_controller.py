@@ -66,12 +66,29 @@ import itertools
 import sys
 from dataclasses import dataclass, replace
 
-import numpy as np
-
 from common import cli
-from common.memory import check_request
-from plants.system import wrap_angle
-from plants.systems import cartpole as cp
+
+PROG = "plants.reference_controller"
+
+
+def build_parser() -> cli.ArgumentParser:
+    p = cli.ArgumentParser(prog="python -m plants.reference_controller", name=PROG,
+                           description="evaluate the energy-pumping + LQR reference controller")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes to evaluate (default 1000; 200 per grid point with --search)")
+    p.add_argument("--seed", type=int, default=None, help="default 12345 (777 with --search)")
+    p.add_argument("--search", action="store_true", help="run the docstring's gain grid")
+    return p
+
+
+if __name__ == "__main__":  # --help and a bad flag answer before the heavy imports below
+    build_parser().parse_args()
+
+import numpy as np  # noqa: E402
+
+from common.memory import check_request  # noqa: E402
+from plants.system import wrap_angle  # noqa: E402
+from plants.systems import cartpole as cp  # noqa: E402
 
 TOTAL_MASS = cp.M_CART + cp.M_POLE
 OMEGA = float(np.sqrt(cp.GRAVITY * TOTAL_MASS / (cp.M_CART * cp.POLE_LENGTH)))
@@ -216,20 +233,12 @@ def search(episodes: int = 200, seed: int = 777) -> list[tuple[EnergyLqrControll
     return sorted(out, key=lambda cr: (-cr[1].rates["pole_stable"], -cr[1].rates["cart_centered"]))
 
 
-PROG = "plants.reference_controller"
-
-
 def main(argv: list[str] | None = None) -> int:
     return cli.run(PROG, _main, argv)
 
 
 def _main(argv: list[str]) -> int:
-    p = cli.ArgumentParser(prog="python -m plants.reference_controller", name=PROG,
-                           description="evaluate the energy-pumping + LQR reference controller")
-    p.add_argument("--episodes", type=int, default=None,
-                   help="episodes to evaluate (default 1000; 200 per grid point with --search)")
-    p.add_argument("--seed", type=int, default=None, help="default 12345 (777 with --search)")
-    p.add_argument("--search", action="store_true", help="run the docstring's gain grid")
+    p = build_parser()
     args = p.parse_args(argv)
     if args.episodes is not None and args.episodes < 1:
         p.error(f"--episodes {args.episodes}: must be at least 1")

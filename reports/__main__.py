@@ -54,10 +54,10 @@ def parse(argv):
 
 
 def _main(argv: list[str]) -> int:
+    args = parse(argv)  # first: --help and a bad flag answer without pandas and matplotlib
     from reports.report import DEFAULT_OUT, write_report
     from reports.sweep import SweepError, default_sweep_dir, run_sweep
 
-    args = parse(argv)
     budget = BUDGETS[args.budget]
     sweep_dir = args.sweep_dir or default_sweep_dir(budget)
     if args.command == "plan":

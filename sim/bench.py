@@ -11,17 +11,32 @@ from __future__ import annotations
 import sys
 import time
 
-import mujoco
-import mujoco.batch
-import numpy as np
-import torch
-
 from common import cli
-from plants.batch_env import make_task
-from plants.systems import get_system
-from plants.vec_env import BatchedVecEnv
-from common.actor_file import build_mlp
-from common.targets import ENV_THROUGHPUT_MIN_RATIO
+
+
+def build_parser() -> cli.ArgumentParser:
+    p = cli.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n")[0])
+    p.add_argument("--envs", type=int, default=1024)
+    p.add_argument("--seconds", type=float, default=6.0)
+    p.add_argument("--system", default="cartpole", help="plant (a name or a dotted module path)")
+    p.add_argument("--actor-hidden", type=int, nargs="+", default=[14])
+    p.add_argument("--threads", type=int, default=0, help="MuJoCo batch threads (0: all cores)")
+    return p
+
+
+if __name__ == "__main__":  # --help and a bad flag answer before the heavy imports below
+    build_parser().parse_args()
+
+import mujoco  # noqa: E402
+import mujoco.batch  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from common.actor_file import build_mlp  # noqa: E402
+from common.targets import ENV_THROUGHPUT_MIN_RATIO  # noqa: E402
+from plants.batch_env import make_task  # noqa: E402
+from plants.systems import get_system  # noqa: E402
+from plants.vec_env import BatchedVecEnv  # noqa: E402
 
 
 def _rate(fn, seconds: float, per_call: int) -> float:
@@ -71,13 +86,7 @@ def measure(n_envs: int = 1024, seconds: float = 6.0, nthread: int = 0,
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = cli.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n")[0])
-    p.add_argument("--envs", type=int, default=1024)
-    p.add_argument("--seconds", type=float, default=6.0)
-    p.add_argument("--system", default="cartpole", help="plant (a name or a dotted module path)")
-    p.add_argument("--actor-hidden", type=int, nargs="+", default=[14])
-    p.add_argument("--threads", type=int, default=0, help="MuJoCo batch threads (0: all cores)")
-    args = p.parse_args(argv)
+    args = build_parser().parse_args(argv)
     r = measure(args.envs, args.seconds, args.threads, args.system, tuple(args.actor_hidden))
     size = "x".join(map(str, args.actor_hidden))
     print(f"## Environment throughput ({r['n_envs']} x {r['system']}, {size} actor in the loop)\n")

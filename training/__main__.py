@@ -49,13 +49,14 @@ def parse(argv: list[str]):
 
 def _main(argv: list[str]) -> int:
     cfg = parse(argv).validate()
-    from training.run import Trainer
-
     if cfg.name is None:  # a fresh folder per invocation; --name X --resume continues one
         cfg.name = f"{cfg.preset or 'run'}-{time.strftime('%Y%m%d-%H%M%S')}-s{cfg.seed}"
-    trainer = Trainer(cfg)
+    # the first line before torch and MuJoCo load (seconds): the user sees at once where it goes
     print(f"run folder: {cfg.run_dir}  ({cfg.n_envs} envs x {cfg.n_steps} steps per iteration,"
           f" actor {list(cfg.actor_hidden)}, augmentations {cfg.augmentation_group!r})", flush=True)
+    from training.run import Trainer
+
+    trainer = Trainer(cfg)
     try:
         result = trainer.run()
     except KeyboardInterrupt:

@@ -10,17 +10,19 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
-import torch
 
 from common import cli
-from common.run_name import run_dir_arg
 from common.memory import check_request
-from plants.batch_env import ENV_BYTES, make_task
+from common.run_name import run_dir_arg
 from plants.results import EvalResult
-from plants.system import System, TaskParams
+
+if TYPE_CHECKING:  # torch, MuJoCo and sympy load where used: --help answers without them
+    import torch
+
+    from plants.system import System, TaskParams
 
 # observation batch (n, n_obs) float32 -> action batch (n, n_act) in [-1, 1]
 PolicyFn = Callable[[np.ndarray], np.ndarray]
@@ -28,9 +30,13 @@ PolicyFn = Callable[[np.ndarray], np.ndarray]
 
 def evaluate_policy(policy: PolicyFn, system: System, augmentation_group: str, *,
                     episodes: int = 1000, seed: int = 12345, episode_steps: int | None = None,
-                    task: TaskParams = TaskParams(), noise: bool = True,
+                    task: TaskParams | None = None, noise: bool = True,
                     nthread: int = 0) -> EvalResult:
     """Run ``episodes`` episodes at once, one each per simulation, for a full episode length."""
+    from plants.batch_env import make_task
+    from plants.system import TaskParams
+
+    task = TaskParams() if task is None else task
     sim = make_task(system, episodes, augmentation_group, episode_steps, task, seed=seed,
                       nthread=nthread, noise=noise)
     sim.reset()
@@ -52,6 +58,7 @@ def evaluate_policy(policy: PolicyFn, system: System, augmentation_group: str, *
 
 def mlp_policy(mlp: torch.nn.Module) -> PolicyFn:
     """Deterministic policy of an actor MLP: its mean, clipped to [-1, 1]."""
+    import torch
 
     @torch.no_grad()
     def act(obs: np.ndarray) -> np.ndarray:
@@ -61,9 +68,6 @@ def mlp_policy(mlp: torch.nn.Module) -> PolicyFn:
 
 
 def _main(argv: list[str]) -> int:
-    from common import cli
-    from common.actor_file import load_actor
-    from plants.systems import get_system
     from training.config import MAX_BATCH, ConfigError, TrainConfig
 
     p = cli.ArgumentParser(prog="python -m training.evaluate", name="training.evaluate",
@@ -77,6 +81,11 @@ def _main(argv: list[str]) -> int:
         p.error("no run given and no runs/train-min-* found: train one with `make train-min`")
     if not 1 <= args.episodes <= MAX_BATCH:
         p.error(f"--episodes must be from 1 to {MAX_BATCH} (one simulation each, all at once)")
+    from common.actor_file import load_actor
+    from plants.batch_env import ENV_BYTES
+    from plants.system import TaskParams
+    from plants.systems import get_system
+
     check_request(f"--episodes {args.episodes}", args.episodes * ENV_BYTES)
     if not args.run.is_dir():
         raise ConfigError(f"{args.run}: no such run directory")
@@ -97,8 +106,6 @@ def _main(argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from common import cli
-
     return cli.run("training.evaluate", _main, argv)
 
 

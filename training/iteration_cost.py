@@ -33,12 +33,8 @@ class _Clock:
 
 
 def _main(argv: list[str]) -> int:
-    import torch
-    from stable_baselines3.common.logger import configure
-
     from training.__main__ import parse
     from training.config import ConfigError
-    from training.run import Trainer, _seed_everything
 
     iterations = 6
     if "--iterations" in argv:
@@ -51,6 +47,11 @@ def _main(argv: list[str]) -> int:
             raise ConfigError("--iterations: must be >= 1")
         argv = argv[:i] + argv[i + 2:]
     cfg = parse(argv).validate()
+    import torch  # after the parse: --help and a bad flag answer without torch
+    from stable_baselines3.common.logger import configure
+
+    from training.run import Trainer, _seed_everything
+
     torch.set_num_threads(cfg.torch_threads)
     trainer = Trainer(cfg)
     _seed_everything(cfg.seed)

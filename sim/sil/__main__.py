@@ -22,12 +22,16 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from common import cli
 from common.run_name import run_dir_arg
-from sim.sil.harness import TIER_FACTORIES, TIERS, SilConfig, fault_report, run_sil
-from sim.sil.link import BusSpec, SilError
-from sim.sil.report import check_targets, table, verdict
+
+if TYPE_CHECKING:  # the harness (MuJoCo, torch, sympy) loads after the parse: --help is quick
+    from sim.sil.harness import SilConfig
+
+TIER_NAMES = "torch,c,firmware"
+"""the default tiers (sim.sil.harness.TIERS; the help test checks that the two agree)"""
 
 
 def _positive(text: str) -> int:
@@ -55,8 +59,8 @@ def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
     ap.add_argument("--episodes", type=_positive, default=20)
     ap.add_argument("--episode-steps", type=_positive, help="default: the system's episode length")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--tiers", default=",".join(TIERS), help="comma-separated subset of "
-                    + ",".join(TIER_FACTORIES))
+    ap.add_argument("--tiers", default=TIER_NAMES, help=f"comma-separated subset of "
+                    f"{TIER_NAMES},pil")
     ap.add_argument("--pil-elf", type=Path, help="Cortex-M4F firmware.elf for the pil tier "
                     "(default: build/firmware/<run name>/m4/firmware.elf)")
     ap.add_argument("--interface", default="slcan", help="python-can interface (slcan, socketcan)")
@@ -71,6 +75,9 @@ def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
     ap.add_argument("--faults", action="store_true", help="run the fault-injection scenarios")
     ap.add_argument("--debug", action="store_true", help="show tracebacks (or TINYPOLICY_DEBUG=1)")
     a = ap.parse_args(argv)
+    from sim.sil.harness import TIER_FACTORIES, SilConfig
+    from sim.sil.link import BusSpec
+
     tiers = tuple(t for t in a.tiers.split(",") if t)
     if not tiers or any(t not in TIER_FACTORIES for t in tiers):
         ap.error(f"--tiers {a.tiers!r}: choose from {','.join(TIER_FACTORIES)}")
@@ -92,6 +99,9 @@ def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
 
 
 def sil(cfg: SilConfig, args: argparse.Namespace) -> int:
+    from sim.sil.harness import fault_report, run_sil
+    from sim.sil.report import check_targets, table, verdict
+
     runs, rows = run_sil(cfg)
     mode = ("lockstep: the firmware counts simulated time" if cfg.lockstep
             else "real time: the firmware counts its own clock")
@@ -135,6 +145,8 @@ def sil(cfg: SilConfig, args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     cfg, args = parse(sys.argv[1:] if argv is None else argv)
+    from sim.sil.link import SilError
+
     debug = args.debug or os.environ.get("TINYPOLICY_DEBUG", "") not in ("", "0")
     try:
         return sil(cfg, args)

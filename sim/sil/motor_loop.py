@@ -34,24 +34,55 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import mujoco
-import numpy as np
-
 from common import cli
-from common.memory import check_request
-from common.outputs import check_output, staged_output
 from common.run_name import run_dir_arg
-from export.cstep import CStep
-from firmware import gen_legs
-from firmware.protocols import mit_actuator as mit
-from sim.sil.busload import BusLoad
-from sim.sil.motors import MotorBank
 
 PROG = "python -m sim.sil.motor_loop"
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    ap = cli.ArgumentParser(prog=PROG, description="Fly a joint-target system's run over "
+                            "simulated MIT-protocol motor controllers (torch and C tiers).")
+    ap.add_argument("run", type=run_dir_arg, help="run directory (actor.pt)")
+    ap.add_argument("--episodes", type=int, default=3, help="seeded episodes per tier")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--steps", type=int, help="control steps per episode (default: the system's)")
+    ap.add_argument("--policy-dir", type=Path, help="the run's C export (default "
+                    "build/export/<run name>)")
+    ap.add_argument("--out", type=Path, help="where the PNG and summary go (default "
+                    "build/motor_sil/<run name>)")
+    ap.add_argument("--firmware", type=Path, help="the legged host firmware of this export "
+                    "(make firmware RUN=...): adds the firmware tier over one slcan bus per leg")
+    ap.add_argument("--pil-elf", type=Path, help="the legged Cortex-M4F firmware.elf of this "
+                    "export (make firmware-m4 RUN=...): adds the PIL tier under unicorn")
+    ap.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)
+    a = ap.parse_args(argv)
+    if a.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    if a.steps is not None and a.steps < 1:
+        ap.error("--steps must be >= 1")
+    return a
+
+
+if __name__ == "__main__":  # --help and a bad flag answer before the heavy imports below
+    parse(sys.argv[1:])
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from common.memory import check_request  # noqa: E402
+from common.outputs import check_output, staged_output  # noqa: E402
+from export.cstep import CStep  # noqa: E402
+from firmware import gen_legs  # noqa: E402
+from firmware.protocols import mit_actuator as mit  # noqa: E402
+from sim.sil.busload import BusLoad  # noqa: E402
+from sim.sil.motors import MotorBank  # noqa: E402
+
 BITRATE = 1_000_000.0
 
 
@@ -397,30 +428,6 @@ def fly_tier(system, make_tier, group: str, episodes: int, seed: int,
 
 
 # -- the command line ------------------------------------------------------------------------
-def parse(argv: list[str]) -> argparse.Namespace:
-    ap = cli.ArgumentParser(prog=PROG, description="Fly a joint-target system's run over "
-                                 "simulated MIT-protocol motor controllers (torch and C tiers).")
-    ap.add_argument("run", type=run_dir_arg, help="run directory (actor.pt)")
-    ap.add_argument("--episodes", type=int, default=3, help="seeded episodes per tier")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--steps", type=int, help="control steps per episode (default: the system's)")
-    ap.add_argument("--policy-dir", type=Path, help="the run's C export (default "
-                    "build/export/<run name>)")
-    ap.add_argument("--out", type=Path, help="where the PNG and summary go (default "
-                    "build/motor_sil/<run name>)")
-    ap.add_argument("--firmware", type=Path, help="the legged host firmware of this export "
-                    "(make firmware RUN=...): adds the firmware tier over one slcan bus per leg")
-    ap.add_argument("--pil-elf", type=Path, help="the legged Cortex-M4F firmware.elf of this "
-                    "export (make firmware-m4 RUN=...): adds the PIL tier under unicorn")
-    ap.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)
-    a = ap.parse_args(argv)
-    if a.episodes < 1:
-        ap.error("--episodes must be >= 1")
-    if a.steps is not None and a.steps < 1:
-        ap.error("--steps must be >= 1")
-    return a
-
-
 def load(run: Path, policy_dir: Path):
     """(system, group, mlp, cstep) of a run and its export (refusing a foreign export)."""
     from common.actor_file import load_actor
