@@ -71,6 +71,10 @@ def _main(argv: list[str]) -> int:
     else:
         print(f"did not reach the target within {result.env_steps:,} env steps "
               f"({result.wall_s:.1f} s)")
+    if result.env_steps > cfg.max_env_steps:  # SB3 trains whole rollouts: never silently
+        print(f"note: the last iteration ended {result.env_steps - cfg.max_env_steps:,} env steps "
+              f"past --max-env-steps {cfg.max_env_steps:,} (an iteration is {cfg.n_envs} envs x "
+              f"{cfg.n_steps} steps)")
     if result.final_eval is not None:
         print(result.final_eval.table())
     print(f"artefacts: {result.run_dir}/ (model.zip, actor.pt, config.json, metrics.csv, curve.png, tb/)")

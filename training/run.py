@@ -324,16 +324,8 @@ class _MetricsCallback(BaseCallback):
         self.writer.writerow(row)
         self.csv_file.flush()
         if self.bar is not None:
-            ev = self.trainer.last_eval
-            steps = int(self.model.num_timesteps)
-            if self.cfg.target_success is None:
-                self.bar.update(steps - self.bar.n)
-            elif ev is not None:  # it may fall as well as rise
-                _show_success(self.bar, ev.success)
-            self.bar.set_postfix_str(
-                f"it {self.iteration} {steps / 1e6:.2f}M/{self.cfg.max_env_steps / 1e6:g}M steps "
-                f"train {rates.get(self.headline, 0) * 100:.0f}%"
-                + (f" eval {ev.success * 100:.1f}%" if ev else ""))
+            _show_progress(self.bar, self.cfg, self.iteration, int(self.model.num_timesteps),
+                           rates.get(self.headline, 0), self.trainer.last_eval)
         if self.iteration % self.cfg.checkpoint_every == 0:
             self.trainer.save_checkpoint(self.model, self.wall_s())
 
@@ -343,20 +335,26 @@ class _MetricsCallback(BaseCallback):
         self.csv_file.close()
 
 
-def _show_success(bar, success: float) -> None:
-    """The bar at an evaluation's success, full at the target: tqdm drops a total that n passes,
-    and the bar's {total:.0f} then fails to format."""
-    bar.n = min(round(success * 100, 1), bar.total)
-
-
 def _progress_bar(cfg: TrainConfig, steps: int):
-    """Toward what stops the run: the target success of the deterministic evaluation (the step
-    budget is only a cap there, shown beside it), or the step budget when there is no target."""
+    """Toward the step budget, with tqdm's rate and ETA; the latest evaluation's success toward
+    the target (which ends the run first when it is reached) goes beside it."""
     from tqdm import tqdm
 
-    if cfg.target_success is None:
-        return tqdm(total=cfg.max_env_steps, initial=steps, unit="step", unit_scale=True,
-                    dynamic_ncols=True, desc=cfg.run_name)
-    return tqdm(total=round(cfg.target_success * 100, 1), initial=0, dynamic_ncols=True,
-                desc=f"{cfg.run_name} eval success", unit="%",
-                bar_format="{desc}: {n:.1f}/{total:.0f}% |{bar}| {elapsed} {postfix}")
+    return tqdm(total=cfg.max_env_steps, initial=min(steps, cfg.max_env_steps), unit="step",
+                unit_scale=True, dynamic_ncols=True, desc=cfg.run_name)
+
+
+def _show_progress(bar, cfg: TrainConfig, iteration: int, steps: int, train_success: float,
+                   ev: EvalResult | None) -> None:
+    """The bar at ``steps``. An iteration is a whole rollout (n_envs x n_steps), so the last one
+    may end past the budget: the bar then grows to it and says by how much."""
+    if steps > bar.total:
+        bar.total = steps
+    bar.update(steps - bar.n)
+    parts = [f"it {iteration}", f"train {train_success * 100:.0f}%"]
+    if ev is not None:  # it may fall as well as rise
+        target = f" of {cfg.target_success * 100:g}% target" if cfg.target_success else ""
+        parts.append(f"eval {ev.success * 100:.1f}%{target}")
+    if steps > cfg.max_env_steps:
+        parts.append(f"{steps - cfg.max_env_steps:,} steps past the budget (whole iterations)")
+    bar.set_postfix_str(" ".join(parts))

@@ -18,6 +18,13 @@ def tiny(tmp_path, **kw):
     return TrainConfig(runs_dir=tmp_path, **{"name": "tiny", **TINY, **kw})
 
 
+def tiny_flags() -> list[str]:
+    """The TINY config (but its target) as command-line flags."""
+    return [a for k, v in TINY.items() if k != "target_success"
+            for a in ((f"--{k.replace('_', '-')}" if v else f"--no-{k.replace('_', '-')}",)
+                      if isinstance(v, bool) else (f"--{k.replace('_', '-')}", str(v)))]
+
+
 def test_run_writes_config_checkpoints_metrics_and_plot(tmp_path):
     """3 iterations of 128 steps: config.json, model.zip, actor.pt, metrics.csv (one row per
     iteration, eval every 2), curve.png."""
@@ -190,25 +197,44 @@ def test_help_is_fast_to_import_and_names_the_module():
 
 
 def test_progress_bar_counts_toward_the_stop_condition(tmp_path):
-    """With a target the run stops at it, not at max_env_steps: the bar counts eval success."""
+    """Issue 20 item 15: the bar counts env steps toward the budget (so tqdm shows a rate and an
+    ETA) with or without a target; the target's success goes beside it (next test). Before, a
+    run with a target had a bar of success (total 95, unit %) that stayed empty with no ETA."""
     from training.run import _progress_bar
 
     bar = _progress_bar(tiny(tmp_path, target_success=0.95, max_env_steps=60_000_000), 0)
-    assert bar.total == 95 and bar.unit == "%"
+    assert bar.total == 60_000_000 and bar.unit == "step"
     bar.close()
     bar = _progress_bar(tiny(tmp_path, max_env_steps=1000), 0)
     assert bar.total == 1000
     bar.close()
 
 
-def test_an_evaluation_above_the_target_leaves_the_bar_full_and_closable(tmp_path):
-    """96% on a 95% bar: tqdm drops a total that n passes, and formatting {total:.0f} then
-    failed at the very end of make train-min (found on a real run)."""
-    from training.run import _progress_bar, _show_success
+def test_the_bar_shows_success_toward_the_target_and_says_when_it_passes_the_budget(tmp_path):
+    """An evaluation's success of the target beside the steps; the last whole iteration past
+    the budget grows the bar to it (a bar whose n passes its total once failed to format at
+    the very end of make train-min) and says by how much."""
+    from plants.results import EvalResult
+    from training.run import _progress_bar, _show_progress
 
-    bar = _progress_bar(tiny(tmp_path, target_success=0.95, max_env_steps=60_000_000), 0)
-    _show_success(bar, 0.962)
-    assert bar.n == 95
-    bar.close()  # raised TypeError before
-    _show_success(bar, 0.41)
-    assert bar.n == 41
+    cfg = tiny(tmp_path, target_success=0.95, max_env_steps=1000)
+    bar = _progress_bar(cfg, 0)
+    ev = EvalResult(100, 0, {"pole_stable": 0.962}, 0.0, {})
+    _show_progress(bar, cfg, 1, 512, 0.5, ev)
+    assert bar.n == 512 and "eval 96.2% of 95% target" in bar.postfix
+    assert "ETA" in str(bar) or "<" in str(bar)  # tqdm's remaining time
+    _show_progress(bar, cfg, 2, 1024, 0.5, ev)
+    assert bar.n == bar.total == 1024 and "24 steps past the budget" in bar.postfix
+    bar.close()
+
+
+def test_a_run_that_passes_its_budget_says_so(tmp_path, capsys):
+    """An iteration is a whole rollout (16 envs x 8 steps = 128): a budget of 200 ends at 256,
+    and the command says it went 56 steps past, not silently."""
+    from training.__main__ import main
+
+    rc = main(["--runs-dir", str(tmp_path), "--name", "t", "--max-env-steps", "200",
+               *tiny_flags()])
+    assert rc == 1  # the default target (95%) is not reached in 256 steps
+    assert ("note: the last iteration ended 56 env steps past --max-env-steps 200"
+            in capsys.readouterr().out)

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from tests.bad_input import Hostile, assert_refused, flip_byte_in_member, truncate
-from tests.training.test_run import TINY, tiny
+from tests.training.test_run import tiny, tiny_flags
 
 
 @pytest.fixture(scope="module")
@@ -98,13 +98,6 @@ def test_resume_of_a_damaged_run_is_one_line(name, trained, tmp_path, capsys):
     rc = main(["--runs-dir", str(tmp_path), "--name", "tiny", "--resume"])
     assert_refused(rc, capsys.readouterr().err, words, "training", [tmp_path / "pwned"])
     assert _snapshot(d) == before
-
-
-def tiny_flags() -> list[str]:
-    """The TINY config as command-line flags."""
-    return [a for k, v in TINY.items() if k != "target_success"
-            for a in ((f"--{k.replace('_', '-')}" if v else f"--no-{k.replace('_', '-')}",)
-                      if isinstance(v, bool) else (f"--{k.replace('_', '-')}", str(v)))]
 
 
 @pytest.mark.parametrize("where", ["a file", "inside a file", "read-only filesystem"])
