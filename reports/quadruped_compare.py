@@ -23,6 +23,7 @@ import numpy as np
 from common import cli
 from common.atomic import atomic_path, atomic_write
 from common.cli import UserError
+from common.run_name import run_dir_arg
 
 ARMS = {"both": "augmented", "none": "naive"}
 COLUMNS = ("eval_accurate_jump", "eval_height_reached", "eval_apex_error", "eval_terminated")
@@ -126,7 +127,7 @@ def plot(runs, out_png: Path) -> None:
 def _main(argv: list[str] | None) -> int:
     p = cli.ArgumentParser(prog="python -m reports.quadruped_compare",
                            name="reports.quadruped_compare", description=__doc__.splitlines()[0])
-    p.add_argument("runs", type=Path, nargs="+", help="quadruped run folders")
+    p.add_argument("runs", type=run_dir_arg, nargs="+", help="quadruped run folders")
     p.add_argument("--out", type=Path, default=Path("reports/quadruped"))
     args = p.parse_args(argv)
     runs = load_runs(args.runs)

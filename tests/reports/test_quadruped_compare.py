@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from reports import quadruped_compare as qc
 
@@ -41,3 +42,15 @@ def test_a_folder_that_is_not_a_quadruped_run_is_one_clear_error(tmp_path, capsy
     err = capsys.readouterr().err
     assert "not a quadruped one" in err and "Traceback" not in err
     assert qc.main([str(tmp_path / "missing")]) == 2
+
+
+def test_a_run_named_as_shell_code_is_one_line(tmp_path, capsys):
+    """Issue 20 item 5: every command that takes a run folder checks its name."""
+    from tests.bad_input import assert_refused
+
+    d = tmp_path / "quadruped-aug-s0;touch PWNED;"
+    d.mkdir()
+    with pytest.raises(SystemExit) as exc:
+        qc.main([str(d), "--out", str(tmp_path / "o")])
+    assert_refused(exc.value.code, capsys.readouterr().err, "is not a run name",
+                   "reports.quadruped_compare", [tmp_path / "o"])
