@@ -25,7 +25,11 @@ report-plan: $(VENV_STAMP) ## list the trials `make report` would run, and its b
 	$(PY) -m reports plan --budget $(REPORT_BUDGET) $(REPORT_ARGS)
 
 report-quick: $(VENV_STAMP) ## smoke version of `make report` (toy budget, minutes) into build/report-quick/
-	rm -rf $(call q,$(REPORT_QUICK_DIR))
+	@d=$(call q,$(REPORT_QUICK_DIR)); if [ -L "$$d" ] || { [ -e "$$d" ] && [ -n "$$(ls -A "$$d")" ] \
+	  && [ ! -f "$$d/.tinypolicy-output" ] && [ ! -f "$$d/REPORT.md" ]; }; then \
+	  echo "report-quick: $$d holds files it did not write; refusing to remove it" >&2; exit 2; fi
+	rm -rf $(call q,$(REPORT_QUICK_DIR)) && mkdir -p $(call q,$(REPORT_QUICK_DIR)) \
+	  && touch $(call q,$(REPORT_QUICK_DIR)/.tinypolicy-output)
 	$(PY) -m reports all --budget quick --sweep-dir $(call q,$(REPORT_QUICK_DIR)/sweep) --out $(call q,$(REPORT_QUICK_DIR)) --no-progress $(REPORT_ARGS)
 
 QUADRUPED_RUNS ?= $(sort $(wildcard runs/quadruped-aug-s* runs/quadruped-naive-s*))

@@ -55,3 +55,18 @@ def test_values_are_quoted_as_one_shell_word(tree):
     assert "--out 'it'\\''s here;touch PWNED'" in proc.stdout, proc.stdout
     proc = make(tree, "report-only", "REPORT_OUT=it's here;touch PWNED")
     assert proc.returncode == 0 and not (tree / "PWNED").exists(), proc.stderr
+
+
+def test_report_quick_removes_only_its_own_folder(tree):
+    """Issue 20 item 2 in the Makefile: make report-quick starts from a fresh folder, removing
+    the last one only when it wrote it (its marker, or an older run's REPORT.md)."""
+    mine = tree / "notes"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("mine")
+    proc = make(tree, "report-quick", "REPORT_QUICK_DIR=notes")
+    assert proc.returncode == 2 and "refusing to remove it" in proc.stderr, proc.stderr
+    assert (mine / "thesis.tex").read_text() == "mine"
+    assert make(tree, "report-quick", "REPORT_QUICK_DIR=quick").returncode == 0
+    (tree / "quick" / "REPORT.md").write_text("old")
+    assert make(tree, "report-quick", "REPORT_QUICK_DIR=quick").returncode == 0
+    assert sorted(p.name for p in (tree / "quick").iterdir()) == [".tinypolicy-output"]
