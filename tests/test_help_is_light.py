@@ -30,14 +30,11 @@ print("HEAVY", sorted(m for m in {heavy!r} if m in sys.modules))
 def test_every_command_is_listed():
     """A new command module (one with a ``__main__`` block) must join COMMANDS."""
     found = set()
-    for path in ROOT.glob("*/**/*.py"):
-        rel = path.relative_to(ROOT)
-        if rel.parts[0] in ("tests", ".venv") or rel.parts[0].startswith("."):
-            continue
-        text = path.read_text()
-        if 'if __name__ == "__main__":' in text and path.name != "__init__.py":
-            name = ".".join(rel.with_suffix("").parts)
-            found.add(name.removesuffix(".__main__"))
+    for package in ("common", "plants", "training", "export", "firmware", "sim", "reports"):
+        for path in (ROOT / package).rglob("*.py"):
+            if 'if __name__ == "__main__":' in path.read_text():
+                name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+                found.add(name.removesuffix(".__main__"))
     assert found <= set(COMMANDS), sorted(found - set(COMMANDS))
 
 
