@@ -10,9 +10,11 @@ saying so, exit status 1 (the bad-input tests assert 2, so a missing check shows
 """
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import traceback
+import warnings
 from typing import Callable, Sequence
 
 DEBUG_ENV = "TINYPOLICY_DEBUG"
@@ -35,6 +37,51 @@ def one_line(exc: BaseException) -> str:
     return " ".join(part.strip() for part in text.splitlines() if part.strip())
 
 
+SEE_HELP = "(see --help)"
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse whose errors are one line, ``<name>: error: <problem> (see --help)``, exit 2,
+    instead of the usage block; ``name`` defaults to ``prog``."""
+
+    def __init__(self, *args, name: str | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.name = name
+
+    def error(self, message: str):
+        print(f"{self.name or self.prog}: error: {one_line(ValueError(message))} {SEE_HELP}",
+              file=sys.stderr)
+        sys.exit(2)
+
+
+def fold_box(text: str) -> str:
+    """The message of a boxed error (tyro's, drawn by rich with or without a box): its title and
+    text up to the rule after it, as one line.
+
+    >>> fold_box("╭─ Value error ──╮\\n│ Error parsing --n: 'x' │\\n│ ──── │\\n│ helptext │\\n╰──╯")
+    "Value error: Error parsing --n: 'x'"
+    """
+    parts = []
+    for n, raw in enumerate(text.strip().splitlines()):
+        line = raw.strip()
+        if n == 0:  # the title in the top border (rich draws ASCII when it cannot draw lines)
+            parts.append(line.strip("╭╮+-─ "))
+            continue
+        line = line.strip("│|").strip()
+        if line and set(line) <= set("─-=+╰╯ "):  # a rule: after the text, the rest is help
+            if len(parts) > 1:
+                break
+            continue
+        if line and not line.startswith("For full helptext"):
+            parts.append(line)
+    parts = [p for p in parts if p]
+    if not parts:
+        return one_line(ValueError(text))
+    if len(parts) > 1 and parts[1].startswith(parts[0]):  # the title repeated as the text
+        parts = parts[1:]
+    return parts[0] + (": " + " ".join(parts[1:]) if len(parts) > 1 else "")
+
+
 def debug_requested(argv: Sequence[str]) -> bool:
     return DEBUG_FLAG in argv or os.environ.get(DEBUG_ENV, "") not in ("", "0")
 
@@ -46,6 +93,18 @@ def run(prog: str, main: Callable[[list[str]], int], argv: Sequence[str] | None 
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = debug_requested(argv)
     argv = [a for a in argv if a != DEBUG_FLAG]
+    # a library's warnings (torch's deprecations) are shown after the command, and dropped on
+    # a refusal (exit 2), whose one line is the whole answer
+    with warnings.catch_warnings(record=True) as caught:
+        rc = _guarded(prog, main, argv, expected, debug)
+    if rc != 2 or debug:
+        for w in caught:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    return rc
+
+
+def _guarded(prog: str, main: Callable[[list[str]], int], argv: list[str],
+             expected: tuple[type[BaseException], ...], debug: bool) -> int:
     try:
         return main(argv)
     except BrokenPipeError:  # stdout closed early (`| head`): not an error of the input

@@ -13,14 +13,16 @@ diffs it against a fresh one, so its link stays bit for bit what it was.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from plants.link import Link, link_of
+from common import cli
+if TYPE_CHECKING:  # the plant layer (MuJoCo, sympy) loads when a link is made, not for --help
+    from plants.link import Link
 
 DBC_NAME = "tinypolicy.dbc"
 STATE_BASE_ID, ACTION_BASE_ID, COMMAND_ID = 0x100, 0x180, 0x010
@@ -38,6 +40,8 @@ class _Plan:
     """Names and ids of one system's frames."""
 
     def __init__(self, system_name: str):
+        from plants.link import link_of
+
         self.system, self.link = link_of(system_name)
         link: Link = self.link
         n_frames = -(-self.system.n_state // SIGNALS_PER_FRAME)
@@ -254,9 +258,11 @@ def generate(system_name: str, out_dir: Path) -> list[Path]:
     """Write the DBC, the cantools C codec and tplink.h of ``system_name`` into ``out_dir``."""
     from firmware import gen_codec
 
+    # both texts first: a bad system is refused before the folder exists
+    text, header_text = dbc_text(system_name), config_header(system_name)
     out_dir.mkdir(parents=True, exist_ok=True)
     dbc = out_dir / DBC_NAME
-    _write(dbc, dbc_text(system_name))
+    _write(dbc, text)
     with tempfile.TemporaryDirectory() as tmp:
         paths = gen_codec.generate(Path(tmp), dbc)
         written = []
@@ -264,7 +270,7 @@ def generate(system_name: str, out_dir: Path) -> list[Path]:
             _write(out_dir / path.name, path.read_text())
             written.append(out_dir / path.name)
     header = out_dir / "tplink.h"
-    _write(header, config_header(system_name))
+    _write(header, header_text)
     return [dbc, *written, header]
 
 
@@ -272,7 +278,7 @@ def run_cli(prog: str, doc: str, generate_fn, argv: list[str] | None = None,
             policy_dir: bool = True) -> int:
     """The generators' command line: ``--system`` (or ``--policy-dir``, an export naming its
     system) and ``--out``; prints the files written, a bad system or export is one line, rc 2."""
-    parser = argparse.ArgumentParser(prog=prog, description=doc.splitlines()[0])
+    parser = cli.ArgumentParser(prog=prog, description=doc.splitlines()[0])
     which = parser.add_mutually_exclusive_group(required=True)
     which.add_argument("--system", help="a system name or dotted module path")
     if policy_dir:

@@ -1,5 +1,5 @@
 """A single-simulation ``gymnasium`` environment over the same task, for users who want the
-plain API (registered by ``import plants``):
+plain API (registered by name in ``plants/__init__.py``):
 
 - ``gymnasium.make("tinypolicy/System-v0", system=NAME)`` for any system, a built-in name or a
   dotted module path (``system="tests.plants.pendulum"``);
@@ -13,22 +13,6 @@ import numpy as np
 from plants.batch_env import make_task
 from plants.system import TaskParams
 from plants.systems import get_system
-
-ENV_ID = "tinypolicy/System-v0"
-"""any system, named by the ``system`` keyword"""
-CARTPOLE_ID = "tinypolicy/CartpoleSwingup-v0"
-
-
-def builtin_ids() -> dict[str, str]:
-    """gymnasium id -> built-in system name.
-
-    >>> builtin_ids()["tinypolicy/Cartpole-v0"]
-    'cartpole'
-    """
-    from plants.systems import SYSTEM_NAMES
-
-    ids = {f"tinypolicy/{n.title().replace('_', '')}-v0": n for n in SYSTEM_NAMES}
-    return {**ids, CARTPOLE_ID: "cartpole"}
 
 
 class SystemEnv(gym.Env):
@@ -59,12 +43,3 @@ class SystemEnv(gym.Env):
             final = self.task.final_success(state, np.array([0]))
             info["success"] = {k: bool(v[0]) for k, v in final.items()}
         return self.task.observe()[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
-
-
-def register() -> None:
-    entry = "plants.gym_env:SystemEnv"
-    if ENV_ID not in gym.registry:
-        gym.register(ENV_ID, entry_point=entry)
-    for env_id, name in builtin_ids().items():
-        if env_id not in gym.registry:
-            gym.register(env_id, entry_point=entry, kwargs={"system": name})

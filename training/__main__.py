@@ -1,7 +1,9 @@
 """python -m training [--preset train-min] [--field value ...]: train one run (see --help)."""
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import sys
 import time
 from pathlib import Path
@@ -24,8 +26,16 @@ def parse(argv: list[str]):
     from training.presets import PRESETS
 
     def cli_parse(default: TrainConfig) -> TrainConfig:
-        return tyro.cli(TrainConfig, args=argv, default=default, prog=PROG,
-                        description=DESCRIPTION)
+        """tyro's parse; its error box (on stderr) becomes the boundary's one line."""
+        box = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(box):
+                return tyro.cli(TrainConfig, args=argv, default=default, prog=PROG,
+                                description=DESCRIPTION)
+        except SystemExit as exc:
+            if exc.code in (0, None):  # --help
+                raise
+            raise cli.UserError(f"{cli.fold_box(box.getvalue())} {cli.SEE_HELP}") from None
 
     first = cli_parse(TrainConfig())
     if first.resume and first.name is not None:
@@ -39,13 +49,14 @@ def parse(argv: list[str]):
 
 def _main(argv: list[str]) -> int:
     cfg = parse(argv).validate()
-    from training.run import Trainer
-
     if cfg.name is None:  # a fresh folder per invocation; --name X --resume continues one
         cfg.name = f"{cfg.preset or 'run'}-{time.strftime('%Y%m%d-%H%M%S')}-s{cfg.seed}"
-    trainer = Trainer(cfg)
+    # the first line before torch and MuJoCo load (seconds): the user sees at once where it goes
     print(f"run folder: {cfg.run_dir}  ({cfg.n_envs} envs x {cfg.n_steps} steps per iteration,"
           f" actor {list(cfg.actor_hidden)}, augmentations {cfg.augmentation_group!r})", flush=True)
+    from training.run import Trainer
+
+    trainer = Trainer(cfg)
     for note in cfg.budget_notes(trainer.system):
         print(f"note: {note}", flush=True)
     try:
@@ -62,6 +73,10 @@ def _main(argv: list[str]) -> int:
     else:
         print(f"did not reach the target within {result.env_steps:,} env steps "
               f"({result.wall_s:.1f} s)")
+    if result.env_steps > cfg.max_env_steps:  # SB3 trains whole rollouts: never silently
+        print(f"note: the last iteration ended {result.env_steps - cfg.max_env_steps:,} env steps "
+              f"past --max-env-steps {cfg.max_env_steps:,} (an iteration is {cfg.n_envs} envs x "
+              f"{cfg.n_steps} steps)")
     if result.final_eval is not None:
         print(result.final_eval.table())
     print(f"artefacts: {result.run_dir}/ (model.zip, actor.pt, config.json, metrics.csv, curve.png, tb/)")

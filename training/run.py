@@ -6,8 +6,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import random
-import shutil
 import time
 import zipfile
 from dataclasses import dataclass
@@ -21,6 +21,7 @@ from stable_baselines3.common.logger import configure
 from common.actor_file import ActorFileError, activations, check_storages, check_zip, save_actor
 from common.atomic import atomic_path, atomic_write
 from common.cli import UserError
+from common.outputs import remove_named
 from plants.batch_env import BatchedTask, make_task
 from plants.system import TaskParams
 from plants.systems import get_system
@@ -29,12 +30,12 @@ from training.actor import actor_from_sb3
 from training.checkpoint import (CHECKPOINT_ATTR, METRIC_FIELDS, checkpoint_state,
                                  metric_fields, truncate_metrics)
 from training.config import TrainConfig
+from training import run_folder
+from training.run_folder import RUN_FILES
 from training.evaluate import EvalResult, evaluate_policy, mlp_policy
 from training.ppo import AdaptivePPO
 
 __all__ = ["METRIC_FIELDS", "RunError", "RunResult", "Trainer"]
-RUN_FILES = ("model.zip", "actor.pt", "checkpoint.json", "metrics.csv", "curve.png", "tb")
-"""what a run writes besides config.json (removed when a run without a checkpoint restarts)"""
 
 # what an evaluation is for, mixed into its seed so that no two evaluations share initial states
 SCREEN, DECIDE, FINAL = 0, 1, 2
@@ -168,12 +169,7 @@ class Trainer:
         """Remove what a run without a checkpoint left (metrics of unsaved iterations)."""
         if not (self.run_dir / "config.json").is_file():
             return  # not a run folder: touch nothing in it
-        for name in RUN_FILES:
-            p = self.run_dir / name
-            if p.is_dir() and not p.is_symlink():
-                shutil.rmtree(p)
-            else:
-                p.unlink(missing_ok=True)
+        remove_named(self.run_dir, RUN_FILES)
 
     # -- saving ------------------------------------------------------------------------------
     def save_checkpoint(self, model: AdaptivePPO, wall_s: float) -> None:
@@ -208,9 +204,23 @@ class Trainer:
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self) -> RunResult:
+        """Train in the run folder, holding its lock (``training.run_folder``) throughout."""
+        created = not self.run_dir.exists()
+        fd = run_folder.lock(self.run_dir)
+        try:
+            try:
+                resume = self._prepare_dir()
+            except BaseException:
+                if created:  # a refusal leaves no folder behind
+                    run_folder.remove_lock(self.run_dir)
+                raise
+            return self._run(resume)
+        finally:
+            os.close(fd)
+
+    def _run(self, resume: bool) -> RunResult:
         cfg = self.cfg
         torch.set_num_threads(cfg.torch_threads)
-        resume = self._prepare_dir()
         _seed_everything(cfg.seed)
         task, env = self._make_env()
         model = self._load_model(env) if resume else self._new_model(env)
@@ -321,16 +331,8 @@ class _MetricsCallback(BaseCallback):
         self.writer.writerow(row)
         self.csv_file.flush()
         if self.bar is not None:
-            ev = self.trainer.last_eval
-            steps = int(self.model.num_timesteps)
-            if self.cfg.target_success is None:
-                self.bar.update(steps - self.bar.n)
-            elif ev is not None:  # it may fall as well as rise
-                _show_success(self.bar, ev.success)
-            self.bar.set_postfix_str(
-                f"it {self.iteration} {steps / 1e6:.2f}M/{self.cfg.max_env_steps / 1e6:g}M steps "
-                f"train {rates.get(self.headline, 0) * 100:.0f}%"
-                + (f" eval {ev.success * 100:.1f}%" if ev else ""))
+            _show_progress(self.bar, self.cfg, self.iteration, int(self.model.num_timesteps),
+                           rates.get(self.headline, 0), self.trainer.last_eval)
         if self.iteration % self.cfg.checkpoint_every == 0:
             self.trainer.save_checkpoint(self.model, self.wall_s())
 
@@ -340,20 +342,26 @@ class _MetricsCallback(BaseCallback):
         self.csv_file.close()
 
 
-def _show_success(bar, success: float) -> None:
-    """The bar at an evaluation's success, full at the target: tqdm drops a total that n passes,
-    and the bar's {total:.0f} then fails to format."""
-    bar.n = min(round(success * 100, 1), bar.total)
-
-
 def _progress_bar(cfg: TrainConfig, steps: int):
-    """Toward what stops the run: the target success of the deterministic evaluation (the step
-    budget is only a cap there, shown beside it), or the step budget when there is no target."""
+    """Toward the step budget, with tqdm's rate and ETA; the latest evaluation's success toward
+    the target (which ends the run first when it is reached) goes beside it."""
     from tqdm import tqdm
 
-    if cfg.target_success is None:
-        return tqdm(total=cfg.max_env_steps, initial=steps, unit="step", unit_scale=True,
-                    dynamic_ncols=True, desc=cfg.run_name)
-    return tqdm(total=round(cfg.target_success * 100, 1), initial=0, dynamic_ncols=True,
-                desc=f"{cfg.run_name} eval success", unit="%",
-                bar_format="{desc}: {n:.1f}/{total:.0f}% |{bar}| {elapsed} {postfix}")
+    return tqdm(total=cfg.max_env_steps, initial=min(steps, cfg.max_env_steps), unit="step",
+                unit_scale=True, dynamic_ncols=True, desc=cfg.run_name)
+
+
+def _show_progress(bar, cfg: TrainConfig, iteration: int, steps: int, train_success: float,
+                   ev: EvalResult | None) -> None:
+    """The bar at ``steps``. An iteration is a whole rollout (n_envs x n_steps), so the last one
+    may end past the budget: the bar then grows to it and says by how much."""
+    if steps > bar.total:
+        bar.total = steps
+    bar.update(steps - bar.n)
+    parts = [f"it {iteration}", f"train {train_success * 100:.0f}%"]
+    if ev is not None:  # it may fall as well as rise
+        target = f" of {cfg.target_success * 100:g}% target" if cfg.target_success else ""
+        parts.append(f"eval {ev.success * 100:.1f}%{target}")
+    if steps > cfg.max_env_steps:
+        parts.append(f"{steps - cfg.max_env_steps:,} steps past the budget (whole iterations)")
+    bar.set_postfix_str(" ".join(parts))

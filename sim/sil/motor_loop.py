@@ -34,21 +34,55 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import mujoco
-import numpy as np
-
 from common import cli
-from export.cstep import CStep
-from firmware import gen_legs
-from firmware.protocols import mit_actuator as mit
-from sim.sil.busload import BusLoad
-from sim.sil.motors import MotorBank
+from common.run_name import run_dir_arg
 
 PROG = "python -m sim.sil.motor_loop"
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    ap = cli.ArgumentParser(prog=PROG, description="Fly a joint-target system's run over "
+                            "simulated MIT-protocol motor controllers (torch and C tiers).")
+    ap.add_argument("run", type=run_dir_arg, help="run directory (actor.pt)")
+    ap.add_argument("--episodes", type=int, default=3, help="seeded episodes per tier")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--steps", type=int, help="control steps per episode (default: the run's own, its config.json)")
+    ap.add_argument("--policy-dir", type=Path, help="the run's C export (default "
+                    "build/export/<run name>)")
+    ap.add_argument("--out", type=Path, help="where the PNG and summary go (default "
+                    "build/motor_sil/<run name>)")
+    ap.add_argument("--firmware", type=Path, help="the legged host firmware of this export "
+                    "(make firmware RUN=...): adds the firmware tier over one slcan bus per leg")
+    ap.add_argument("--pil-elf", type=Path, help="the legged Cortex-M4F firmware.elf of this "
+                    "export (make firmware-m4 RUN=...): adds the PIL tier under unicorn")
+    ap.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)
+    a = ap.parse_args(argv)
+    if a.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    if a.steps is not None and a.steps < 1:
+        ap.error("--steps must be >= 1")
+    return a
+
+
+if __name__ == "__main__":  # --help and a bad flag answer before the heavy imports below
+    parse(sys.argv[1:])
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from common.memory import check_request  # noqa: E402
+from common.outputs import check_output, staged_output  # noqa: E402
+from export.cstep import CStep  # noqa: E402
+from firmware import gen_legs  # noqa: E402
+from firmware.protocols import mit_actuator as mit  # noqa: E402
+from sim.sil.busload import BusLoad  # noqa: E402
+from sim.sil.motors import MotorBank  # noqa: E402
+
 BITRATE = 1_000_000.0
 
 
@@ -246,6 +280,13 @@ class CJointTier:
         return out.astype(np.float64)
 
 
+STEP_BYTES = 256
+"""what one tier keeps per control step (base height and 12 targets in Python lists), rounded
+up: the bound ``--episodes`` x ``--steps`` is checked against before flying"""
+MOTOR_MARKS = ("summary.txt",)
+"""what marked a motor-loop output folder as the tool's before common.outputs.MARKER"""
+
+
 # -- episodes --------------------------------------------------------------------------------
 @dataclass
 class Episode:
@@ -387,30 +428,6 @@ def fly_tier(system, make_tier, group: str, episodes: int, seed: int,
 
 
 # -- the command line ------------------------------------------------------------------------
-def parse(argv: list[str]) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog=PROG, description="Fly a joint-target system's run over "
-                                 "simulated MIT-protocol motor controllers (torch and C tiers).")
-    ap.add_argument("run", type=Path, help="run directory (actor.pt)")
-    ap.add_argument("--episodes", type=int, default=3, help="seeded episodes per tier")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--steps", type=int, help="control steps per episode (default: the run's own, its config.json)")
-    ap.add_argument("--policy-dir", type=Path, help="the run's C export (default "
-                    "build/export/<run name>)")
-    ap.add_argument("--out", type=Path, help="where the PNG and summary go (default "
-                    "build/motor_sil/<run name>)")
-    ap.add_argument("--firmware", type=Path, help="the legged host firmware of this export "
-                    "(make firmware RUN=...): adds the firmware tier over one slcan bus per leg")
-    ap.add_argument("--pil-elf", type=Path, help="the legged Cortex-M4F firmware.elf of this "
-                    "export (make firmware-m4 RUN=...): adds the PIL tier under unicorn")
-    ap.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)
-    a = ap.parse_args(argv)
-    if a.episodes < 1:
-        ap.error("--episodes must be >= 1")
-    if a.steps is not None and a.steps < 1:
-        ap.error("--steps must be >= 1")
-    return a
-
-
 def load(run: Path, policy_dir: Path):
     """(system, group, mlp, cstep) of a run and its export (refusing a foreign export)."""
     from common.actor_file import load_actor
@@ -499,12 +516,16 @@ def _main(argv: list[str]) -> int:
     run = a.run
     policy_dir = a.policy_dir or Path("build/export") / run.name
     out = a.out or Path("build/motor_sil") / run.name
+    check_output(out, MOTOR_MARKS, "a motor-loop output")  # before any work
     system, group, mlp, cstep = load(run, policy_dir)
     check_binaries(a, policy_dir)
     if a.steps is None:
         from training.config import run_episode_steps
 
         a.steps = run_episode_steps(run, system)
+    tiers = 3 + (a.firmware is not None) + (a.pil_elf is not None)
+    check_request(f"--episodes {a.episodes} of {a.steps} steps in {tiers} tiers",
+                  tiers * a.episodes * a.steps * STEP_BYTES)
     results = [
         fly_reference(system, mlp, group, a.episodes, a.seed, a.steps),
         fly_tier(system, lambda task, s: TorchJointTier(task, mlp, group, s), group, a.episodes,
@@ -549,11 +570,9 @@ def _main(argv: list[str]) -> int:
             lines += report_lines(r.tier.summary(), system.control_dt())
         failed = failed or st.bit_diff_steps > 0 or st.fault_steps > 0 or same != a.episodes
     print("\n".join(lines))
-    out.mkdir(parents=True, exist_ok=True)
-    plot(results, system.control_dt(), out / "height.png")
-    from common.atomic import atomic_write
-
-    atomic_write(out / "summary.txt", "\n".join(lines) + "\n")
+    with staged_output(out, MOTOR_MARKS, "a motor-loop output") as tmp:
+        plot(results, system.control_dt(), tmp / "height.png")
+        (tmp / "summary.txt").write_text("\n".join(lines) + "\n")
     print(f"wrote {out / 'height.png'}, {out / 'summary.txt'}")
     return 1 if failed else 0
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -274,6 +275,18 @@ def _(run_dir, tmp):
     return ["--rsl-rl", str(tmp / "r.pt")], "not a readable torch file"
 
 
+@case("unknown flag")
+def _(run_dir, tmp):
+    return [str(run_dir), "--nosuch"], "unrecognized arguments: --nosuch (see --help)"
+
+
+@case("run folder with a name that is shell code")
+def _(run_dir, tmp):
+    hostile = tmp / "zz;touch pwned;"
+    shutil.copytree(run_dir, hostile)
+    return [str(hostile)], "is not a run name"
+
+
 def _out_is_file(run_dir, tmp):
     (tmp / "out").write_text("mine")
     return [str(run_dir)], "exists and is not a folder"
@@ -294,8 +307,17 @@ def _read_only_fs(run_dir, tmp):
     return [str(run_dir), "--out", "/proc/tinypolicy-export"], "cannot create the output folder"
 
 
+def _out_is_a_run(run_dir, tmp):
+    run = tmp / "a-run"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    (run / "export.json").write_text("{}")  # even one that looks like an export
+    return [str(run_dir), "--out", str(run)], "is a run folder"
+
+
 OUTPUT_CASES = {"--out is a file": _out_is_file, "--out's parent is a file": _parent_is_file,
                 "--out a folder that is not an export": _not_an_export,
+                "--out a run folder": _out_is_a_run,
                 "--out on a read-only filesystem": _read_only_fs}
 PREFIXES = {"stdint": "C standard header", "assert": "C standard header",
             "math": "C standard header", "vector": "C++ header", "_x": "leading underscore",
@@ -309,7 +331,10 @@ def test_bad_input_is_one_line(name, run_dir, tmp_path, capsys):
 
     args, words = CASES[name](run_dir, tmp_path)
     out = tmp_path / "out"
-    rc = main([*args, "--out", str(out), "--quiet"])
+    try:
+        rc = main([*args, "--out", str(out), "--quiet"])
+    except SystemExit as exc:  # argparse's refusals
+        rc = exc.code
     assert_refused(rc, capsys.readouterr().err, words, "export",
                    [out, *tmp_path.glob(".out*"), tmp_path / "pwned"])
 
@@ -346,6 +371,18 @@ def test_the_process_prints_one_line_and_debug_the_traceback(run_dir, tmp_path):
     assert_refused(res.returncode, res.stderr, words, "export", [tmp_path / "out"])
     res = subprocess.run([*cmd, "--debug"], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert res.returncode == 2 and "Traceback (most recent call last)" in res.stderr
+
+
+def test_a_refusal_shows_no_library_warning(tmp_path):
+    """Issue 20 item 7: torch.jit.load's deprecation warning (2 lines on stderr) is dropped when
+    the command refuses the file: the one error line is all it prints."""
+    (tmp_path / "empty.pt").write_bytes(b"")
+    res = subprocess.run([sys.executable, "-m", "export", "--torchscript", str(tmp_path / "empty.pt"),
+                          "--out", str(tmp_path / "out"), "--no-cost"], cwd=REPO,
+                         capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "PYTHONPATH": str(REPO), "PYTHONWARNINGS": "default"})
+    assert_refused(res.returncode, res.stderr, "not a readable TorchScript file", "export",
+                   [tmp_path / "out"])
 
 
 def test_export_folder_is_world_readable_and_a_killed_export_is_cleaned(run_dir, tmp_path):

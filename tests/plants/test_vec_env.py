@@ -76,7 +76,7 @@ def test_single_env_passes_gymnasium_checker():
 def test_gymnasium_ids_for_any_system():
     """One generic id takes any system, a plant from outside the project included; each built-in
     system has its own id too."""
-    from plants.gym_env import builtin_ids
+    from plants import builtin_ids
 
     env = gym.make("tinypolicy/System-v0", system="tests.plants.pendulum", episode_seconds=0.2)
     obs, _ = env.reset(seed=0)

@@ -13,7 +13,7 @@ import pytest
 
 from tests.bad_input import (Hostile, assert_refused, flip_byte_in_member, mark_member_as_folder,
                              truncate)
-from tests.training.test_run import TINY, tiny
+from tests.training.test_run import TINY, tiny, tiny_flags
 
 
 @pytest.fixture(scope="module")
@@ -119,12 +119,28 @@ def test_unwritable_runs_dir_is_one_line(where, tmp_path, capsys):
     (tmp_path / "f").write_text("mine")
     runs = {"a file": tmp_path / "f", "inside a file": tmp_path / "f" / "runs",
             "read-only filesystem": Path("/proc/tinypolicy-runs")}[where]
-    flags = [a for k, v in TINY.items() if k != "target_success"
-             for a in ((f"--{k.replace('_', '-')}" if v else f"--no-{k.replace('_', '-')}",)
-                       if isinstance(v, bool) else (f"--{k.replace('_', '-')}", str(v)))]
-    rc = main(["--runs-dir", str(runs), "--name", "x", "--max-env-steps", "128", *flags])
+    rc = main(["--runs-dir", str(runs), "--name", "x", "--max-env-steps", "128", *tiny_flags()])
     assert_refused(rc, capsys.readouterr().err, str(runs), "training", [])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]
+
+
+FLAG_CASES = {
+    "unknown flag": (["--nosuch"], "Unrecognized options: --nosuch (see --help)"),
+    "not a number": (["--n-envs", "abc"], "Error parsing --n-envs"),
+    "unknown choice": (["--activation", "gelu"], "invalid choice 'gelu'"),
+    "run name that is shell code": (["--name", "zz;touch PWNED;"], "is not a run name"),
+}
+
+
+@pytest.mark.parametrize("name", list(FLAG_CASES))
+def test_bad_flag_is_one_line(name, tmp_path, capsys):
+    """Issue 20 items 5 and 7: tyro's error box folded into the boundary's one line, rc 2, and
+    no run folder made."""
+    from training.__main__ import main
+
+    args, words = FLAG_CASES[name]
+    rc = main(["--runs-dir", str(tmp_path / "runs"), *args])
+    assert_refused(rc, capsys.readouterr().err, words, "training", [tmp_path / "runs"])
 
 
 EVAL_CASES = {
@@ -159,6 +175,29 @@ def test_evaluate_of_a_damaged_run_is_one_line(name, trained, tmp_path, capsys):
     assert _snapshot(d) == before
 
 
+@pytest.mark.parametrize("args,words", [
+    (["--nosuch"], "unrecognized arguments: --nosuch (see --help)"),
+    (["--episodes", "x"], "invalid int value"),
+])
+def test_evaluate_bad_flag_is_one_line(args, words, trained, capsys):
+    from training.evaluate import main
+
+    with pytest.raises(SystemExit) as exc:
+        main([str(trained), *args])
+    assert_refused(exc.value.code, capsys.readouterr().err, words, "training.evaluate", [])
+
+
+def test_evaluate_of_a_run_named_as_shell_code_is_one_line(trained, tmp_path, capsys):
+    from training.evaluate import main
+
+    d = tmp_path / "zz;touch PWNED;"
+    shutil.copytree(trained, d)
+    with pytest.raises(SystemExit) as exc:
+        main([str(d), "--episodes", "4"])
+    assert_refused(exc.value.code, capsys.readouterr().err, "is not a run name",
+                   "training.evaluate", [])
+
+
 def test_evaluate_hostile_actor_does_not_run(trained, tmp_path, capsys):
     import torch
 
@@ -170,3 +209,66 @@ def test_evaluate_hostile_actor_does_not_run(trained, tmp_path, capsys):
     rc = main([str(d), "--episodes", "4"])
     assert_refused(rc, capsys.readouterr().err, "not a readable torch file", "training.evaluate",
                    [tmp_path / "pwned"])
+
+
+def test_a_run_in_training_is_locked_and_a_killed_holder_does_not_block(tmp_path, capsys):
+    """Issue 20 item 4: while a training process runs in runs/tiny, a second one with the same
+    --name, fresh or --resume, is refused in one line naming the holder's pid, and its files are
+    untouched; once the holder is killed (kill -9) the lock is free again."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from training.__main__ import main
+    from training.run_folder import LOCK, lock
+
+    root = Path(__file__).resolve().parents[2]
+    holder = subprocess.Popen(
+        [sys.executable, "-m", "training", "--runs-dir", str(tmp_path), "--name", "tiny",
+         "--max-env-steps", "100000000", *tiny_flags()], cwd=root,
+        env={**os.environ, "PYTHONPATH": str(root)}, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL)
+    try:
+        d = tmp_path / "tiny"
+        for _ in range(1200):  # until it holds the lock and has written its config
+            if ((d / LOCK).is_file() and (d / LOCK).read_text().strip() == str(holder.pid)
+                    and (d / "config.json").is_file()):
+                break
+            assert holder.poll() is None, "the first training ended early"
+            time.sleep(0.1)
+        else:
+            pytest.fail("the first training never took the lock")
+        config = (d / "config.json").read_bytes()
+        for extra in ([], ["--resume"]):
+            rc = main(["--runs-dir", str(tmp_path), "--name", "tiny", "--max-env-steps", "128",
+                       *tiny_flags(), *extra])
+            assert_refused(rc, capsys.readouterr().err, f"pid {holder.pid}", "training", [])
+        assert (d / "config.json").read_bytes() == config
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    os.close(lock(d))  # the kernel dropped the dead holder's lock
+
+
+def test_a_full_disk_at_a_checkpoint_names_the_file(tmp_path):
+    """Issue 20 item 7: a write that fails for lack of room (here RLIMIT_FSIZE: EFBIG, "File
+    too large", which names no file) is one line naming the file it was writing."""
+    import os
+    import resource
+    import signal
+    import subprocess
+    import sys
+
+    def small_files():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG instead of the signal's kill
+        resource.setrlimit(resource.RLIMIT_FSIZE, (30_000, 30_000))  # model.zip is larger
+
+    root = Path(__file__).resolve().parents[2]
+    res = subprocess.run(
+        [sys.executable, "-m", "training", "--runs-dir", str(tmp_path), "--name", "tiny",
+         "--max-env-steps", "128", *tiny_flags()], cwd=root, preexec_fn=small_files,
+        env={**os.environ, "PYTHONPATH": str(root)}, capture_output=True, text=True, timeout=600)
+    assert_refused(res.returncode, res.stderr, f"{tmp_path / 'tiny' / 'model.zip'}: File too large",
+                   "training", [])
