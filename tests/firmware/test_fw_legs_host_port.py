@@ -10,9 +10,12 @@ links keep working."""
 from __future__ import annotations
 
 import contextlib
+import os
 import re
+import signal
 import socket
 import subprocess
+import time
 
 import can
 import numpy as np
@@ -32,6 +35,7 @@ BURST = b"".join(slcan_line(can.Message(arbitration_id=0x555, data=bytes([k % 25
                                         is_extended_id=False)) for k in range(3000))
 """another node's frames on the slow bus: 66 kB, 32 reads' worth (the firmware drains up to 64
 per pass); it ignores them"""
+MOTOR = 0x200
 LINK_TIMEOUT_S = 30.0
 """only ends a hung test: lockstep, so a slow machine changes nothing"""
 
@@ -145,6 +149,105 @@ def test_a_slow_bus_and_an_unread_bus_give_no_spurious_motor_fault(legs_firmware
                 faults.append((seq, status["FAULTS"], status["MISSING_MOTORS"]))
                 break
         assert faults == [], f"step, FAULTS, MISSING_MOTORS: {faults}"
+
+
+def _step_lines(link: LegLink, seq: int, *, skip_bus: int | None = None) -> list[bytes]:
+    """Per bus, the slcan bytes of lockstep step ``seq``: each leg bus its motors' replies, the
+    node bus its replies, the node frames and SIM_STEP (``skip_bus``: that bus's motors send
+    nothing)."""
+    codec, state = link.codec, _state(link, seq)
+    bus_of = {leg: b for b, leg in enumerate(link.legs)}
+    out = [b""] * len(link.legs)
+    for (leg, motor), (q, qd, tau) in zip(link.addresses, link.motor_state):
+        if bus_of[leg] != skip_bus:
+            reply = mit.pack_reply(mit.MotorReply(motor, state[q], state[qd], state[tau]))
+            out[bus_of[leg]] += slcan_line(can.Message(arbitration_id=mit.REPLY_ID, data=reply,
+                                                       is_extended_id=False))
+    out[0] += b"".join(slcan_line(f) for f in link.node_frames(seq, state))
+    out[0] += slcan_line(codec.step_frame(seq, seq * DT_US, True))
+    return out
+
+
+def _verdict(buses: Buses, codec, seq: int) -> tuple[int, int, int]:
+    status = buses.status(codec, seq)
+    return status["MODE"], status["FAULTS"], status["MISSING_MOTORS"]
+
+
+@contextlib.contextmanager
+def _paused(proc):
+    """The firmware process stopped (SIGSTOP) for the block, and for 0.2 s more: what the block
+    sent is all readable when it goes on."""
+    os.kill(proc.pid, signal.SIGSTOP)
+    try:
+        yield
+        time.sleep(0.2)
+    finally:
+        os.kill(proc.pid, signal.SIGCONT)
+
+
+def test_frames_read_in_one_pass_keep_their_order_across_the_buses(legs_firmware):
+    """COMMAND enable, then the first step (leg buses, then the node bus), all waiting when the
+    firmware next reads: enable first (it forgets earlier replies), then the replies, then
+    SIM_STEP. Handing every leg bus's frames to the core before the node bus's (read earlier)
+    made enable forget the step's replies: MOTOR with buses 1-3's motors missing, the failure
+    once seen on a loaded machine (step 1, FAULTS 512, MISSING_MOTORS 4088)."""
+    link = LegLink("quadruped")
+    with _firmware(legs_firmware) as (proc, ports, buses):
+        buses.connect(ports)
+        for seq in (1, 2, 3):
+            out = _step_lines(link, seq)
+            with _paused(proc):
+                if seq == 1:
+                    buses.socks[0].sendall(slcan_line(link.codec.command_frame(Command.ENABLE)))
+                for b in [1, 2, 3, 0]:
+                    buses.socks[b].sendall(out[b])
+            assert _verdict(buses, link.codec, seq) == (Mode.RUNNING, 0, 0), f"step {seq}"
+
+
+def test_replies_still_in_flight_at_sim_step_are_waited_for(legs_firmware):
+    """In lockstep the replies of a step are sent before its SIM_STEP, but across sockets the
+    kernel may deliver them after it (a busy machine). Here the last leg bus's replies are
+    written 0-20 ms after SIM_STEP, and for a few steps while the firmware is stopped for longer
+    than its grace (--reply-grace-ms 100): each step is still RUNNING with no fault. Judging
+    SIM_STEP on what was readable when it was read latched MOTOR (bus 3's motors missing)."""
+    link = LegLink("quadruped")
+    with _firmware(legs_firmware, "--reply-grace-ms", "100") as (proc, ports, buses):
+        buses.connect(ports)
+        buses.socks[0].sendall(slcan_line(link.codec.command_frame(Command.ENABLE)))
+        assert _verdict(buses, link.codec, 0)[:2] == (Mode.RUNNING, 0)
+        verdicts = []
+        for seq in range(1, 61):
+            out = _step_lines(link, seq)
+            for b in [1, 2, 0]:
+                buses.socks[b].sendall(out[b])
+            if seq % 20 == 0:  # the firmware stopped while it waits: after the grace, it reads
+                time.sleep(0.01)
+                with _paused(proc):
+                    time.sleep(0.2)
+                    buses.socks[3].sendall(out[3])
+            else:
+                time.sleep((seq % 5) * 0.005)
+                buses.socks[3].sendall(out[3])
+            verdicts.append((seq, *_verdict(buses, link.codec, seq)))
+        assert [v for v in verdicts if v[1:] != (Mode.RUNNING, 0, 0)] == []
+
+
+def test_a_bus_that_does_not_reply_still_latches_motor(legs_firmware):
+    """The wait is bounded: a leg bus that sends nothing for a step is judged after the grace,
+    MOTOR with that bus's motors missing, every later step FAULT."""
+    link = LegLink("quadruped")
+    with _firmware(legs_firmware, "--reply-grace-ms", "100") as (_proc, ports, buses):
+        buses.connect(ports)
+        buses.socks[0].sendall(slcan_line(link.codec.command_frame(Command.ENABLE)))
+        verdicts = []
+        for seq in range(1, 8):
+            out = _step_lines(link, seq, skip_bus=2 if seq >= 4 else None)
+            for b in [1, 2, 3, 0]:
+                buses.socks[b].sendall(out[b])
+            verdicts.append(_verdict(buses, link.codec, seq))
+        bus2 = sum(1 << m for m, (leg, _id) in enumerate(link.addresses) if leg == link.legs[2])
+        assert verdicts[:3] == [(Mode.RUNNING, 0, 0)] * 3
+        assert verdicts[3:] == [(Mode.FAULT, MOTOR, bus2)] * 4
 
 
 def test_a_second_client_on_a_served_bus_is_closed_at_once(legs_firmware):
