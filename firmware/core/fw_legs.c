@@ -360,6 +360,21 @@ uint32_t fw_legs_next_deadline_us(const fw_legs_t *fw, uint32_t now_us, uint32_t
     return fw_clock_deadline_us(now_us, fw->last_valid_us, fw->config.timeout_us, cap_us);
 }
 
+bool fw_legs_replies_complete(const fw_legs_t *fw)
+{
+    uint32_t m;
+
+    if (fw->mode != FW_LEGS_RUNNING) {
+        return true;  /* only RUNNING judges the replies (gather) */
+    }
+    for (m = 0u; m < TPLEGS_N_MOTORS; m++) {
+        if (!fw->have_reply[m]) {
+            return false;
+        }
+    }
+    return true;
+}
+
 void fw_legs_handle_frame(fw_legs_t *fw, uint8_t bus, const fw_frame_t *frame, uint32_t now_us)
 {
     uint32_t f;

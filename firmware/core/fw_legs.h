@@ -116,6 +116,11 @@ void fw_legs_handle_frame(fw_legs_t *fw, uint8_t bus, const fw_frame_t *frame, u
 void fw_legs_tick(fw_legs_t *fw, uint32_t now_us);
 uint32_t fw_legs_poll(fw_legs_t *fw);
 uint32_t fw_legs_next_deadline_us(const fw_legs_t *fw, uint32_t now_us, uint32_t cap_us);
+/* false when a SIM_STEP handed now would be judged with a motor's reply missing (RUNNING, and a
+ * motor sent none since the previous step); true otherwise. A port that cannot know the order of
+ * frames across its buses (one socket per bus: ports/host/legs_main.c) reads its leg buses on
+ * while this is false, up to a grace, before it hands the node bus's SIM_STEP over. */
+bool fw_legs_replies_complete(const fw_legs_t *fw);
 
 #ifdef __cplusplus
 }

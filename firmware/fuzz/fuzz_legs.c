@@ -18,6 +18,9 @@
  *   - a command that is not a special frame is damping (kp 0, kd 1.0, p 0, v 0, t_ff 0) or the
  *     RUNNING command (kp 20, kd 0.5, v 0, t_ff 0), and the latter only while RUNNING;
  *   - FAULT is left only through an intact enable command, and no latched bit clears in FAULT;
+ *   - a frame latches MOTOR only when fw_legs_replies_complete said false before it, and a
+ *     SIM_STEP accepted while RUNNING after it said false latches MOTOR unless it latched CLOCK
+ *     or TIMEOUT (the host port waits on it: a port must be able to trust it both ways);
  *   - the counters never decrease.
  */
 #include <stddef.h>
@@ -74,6 +77,10 @@ static void deliver(fw_legs_t *fw, uint8_t bus, uint32_t id, uint8_t flags, uint
                     const uint8_t *data)
 {
     fw_frame_t f;
+    bool complete;
+    bool running;
+    uint32_t steps;
+    uint16_t latched;
 
     memset(&f, 0, sizeof(f));
     f.id = id;
@@ -84,7 +91,18 @@ static void deliver(fw_legs_t *fw, uint8_t bus, uint32_t id, uint8_t flags, uint
         f.data[0] == FW_LEGS_COMMAND_ENABLE && fw_crc8_j1850(id, f.data, 1u) == f.data[1]) {
         g_enable_sent = 1;
     }
+    complete = fw_legs_replies_complete(fw);
+    running = fw->mode == FW_LEGS_RUNNING;
+    steps = fw->counters.steps;
+    latched = fw->latched;
     fw_legs_handle_frame(fw, bus, &f, g_now);
+    if ((fw->latched & (uint16_t)~latched & FW_LEGS_MOTOR) != 0u) {
+        check(!complete);
+    }
+    if (running && !complete && fw->counters.steps != steps &&
+        (fw->latched & (uint16_t)~latched & (FW_LEGS_CLOCK | FW_LEGS_TIMEOUT)) == 0u) {
+        check((fw->latched & FW_LEGS_MOTOR) != 0u);
+    }
 }
 
 static void sealed(fw_legs_t *fw, uint32_t id, uint8_t len, uint8_t *data)
