@@ -5,6 +5,11 @@ other nodes' traffic before its replies) and one is never read by its client, wh
 flow; 3,000 lockstep steps, each answered RUNNING with no fault. Reading each leg bus once and
 the node bus last latches a spurious MOTOR fault here (the slow bus's replies still queued).
 
+In lockstep the verdict must not depend on the machine: frames read in one pass keep their
+order across the buses (COMMAND enable before the step's replies), replies the kernel delivers
+after SIM_STEP, or while the firmware is stopped, are waited for (a bounded grace), and a bus
+that does not reply still latches MOTOR.
+
 A second client on a bus that is served is closed at once (it reads EOF), and the held
 links keep working."""
 from __future__ import annotations

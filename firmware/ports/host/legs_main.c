@@ -464,6 +464,12 @@ static void serve(int verbose, bool lockstep)
             return;
         }
         refuse_newcomers(pfd, verbose);
+        for (b = 0u; b < TPLEGS_N_BUSES; b++) {  /* a reset seen while the bus's reads wait */
+            if ((pfd[TPLEGS_N_BUSES + b].events & POLLIN) == 0 &&
+                (pfd[TPLEGS_N_BUSES + b].revents & (POLLHUP | POLLERR)) != 0) {
+                return;
+            }
+        }
         if ((lockstep ? lockstep_pass() : read_pass()) != 0) {
             return;
         }
