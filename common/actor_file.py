@@ -77,9 +77,10 @@ def _expected_shapes(sizes: list[int]) -> dict[str, tuple[int, ...]]:
 
 def save_actor(path: Path, mlp, *, system: str, augmentation_group: str,
                activation: str, log_std, scale_reading: str = "spec",
-               extra: dict | None = None) -> None:
+               extra: dict | None = None, obs_normalizer=None) -> None:
     """Write atomically: a reader never sees half a file. ``scale_reading`` names the system's
-    reading of its augmentation scales (plants.systems.scale_readings)."""
+    reading of its augmentation scales (plants.systems.scale_readings); ``obs_normalizer``: the
+    ``common.obs_normalizer.ObsNormalizer`` the actor was trained behind, if any."""
     import torch
     from torch import nn
 
@@ -96,6 +97,8 @@ def save_actor(path: Path, mlp, *, system: str, augmentation_group: str,
         "log_std": log_std.detach().cpu().clone(),
         "extra": extra or {},
     }
+    if obs_normalizer is not None:
+        payload["obs_normalizer"] = obs_normalizer.payload()
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
 
@@ -115,7 +118,9 @@ def check_zip(file, what: str = "torch file", where: str | None = None) -> None:
 
 
 def load_actor(path: Path, max_width: int = MAX_WIDTH) -> tuple[object, dict]:
-    """(mlp, metadata); any problem is an ActorFileError naming the file and the problem."""
+    """(mlp, metadata); any problem is an ActorFileError naming the file and the problem. An
+    actor trained behind an observation normaliser comes with it frozen as the Sequential's
+    first module (``common.obs_normalizer.Normalize``): mlp(raw observation) is the action."""
     import torch
 
     path = Path(path)
@@ -161,4 +166,14 @@ def load_actor(path: Path, max_width: int = MAX_WIDTH) -> tuple[object, dict]:
         raise ActorFileError(f"{path}: extra is not a dict")
     mlp = build_mlp(sizes, payload["activation"])
     mlp.load_state_dict({k: v.float() for k, v in state.items()})
+    if "obs_normalizer" in payload:
+        from torch import nn
+
+        from common.obs_normalizer import NormalizerError, ObsNormalizer
+
+        try:
+            norm = ObsNormalizer.from_dict(payload["obs_normalizer"], sizes[0], str(path))
+        except NormalizerError as exc:
+            raise ActorFileError(str(exc)) from None
+        mlp = nn.Sequential(norm.module(), *mlp)
     return mlp, payload

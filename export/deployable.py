@@ -78,7 +78,8 @@ class DeployablePolicy(nn.Module):
         mean = self.mlp(self.observation(safe_state, safe_prev))
         finite_out = torch.isfinite(mean).all(-1)
         ok = finite_in & finite_out
-        action = torch.where(ok[:, None], mean.clamp(-1.0, 1.0), torch.zeros_like(mean))
+        bound = self.system.action_bound
+        action = torch.where(ok[:, None], mean.clamp(-bound, bound), torch.zeros_like(mean))
         status = torch.where(finite_in, torch.where(finite_out, OK, ERR_OUTPUT_NONFINITE),
                              ERR_INPUT_NONFINITE)
         return action, action * self.action_scale, status

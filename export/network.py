@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from common.actor_file import MAX_LAYERS, MAX_WIDTH
+from common.obs_normalizer import Normalize
 from export.errors import ExportError
 
 ACTIVATIONS = ("elu", "relu", "tanh", "none")
@@ -119,7 +120,8 @@ class Network:
         and output stages included."""
         modules: list[nn.Module] = []
         if self.input_stage is not None:
-            modules.append(Normalize(self.input_stage))
+            st = self.input_stage
+            modules.append(Normalize(st.mean, st.inv_std, st.clip))
         for layer in self.layers:
             lin = nn.Linear(layer.n_in, layer.n_out)
             with torch.no_grad():
@@ -131,20 +133,6 @@ class Network:
         if self.output_stage is not None:
             modules.append(Rescale(self.output_stage))
         return nn.Sequential(*modules).float().eval()
-
-
-class Normalize(nn.Module):
-    """The InputStage in torch, computed as the C computes it."""
-
-    def __init__(self, stage: InputStage):
-        super().__init__()
-        self.register_buffer("mean", torch.from_numpy(stage.mean.copy()))
-        self.register_buffer("inv_std", torch.from_numpy(stage.inv_std.copy()))
-        self.clip = stage.clip
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = (x - self.mean) * self.inv_std
-        return y if self.clip is None else y.clamp(-self.clip, self.clip)
 
 
 class Rescale(nn.Module):
@@ -248,13 +236,22 @@ def _as_array(t: object, what: str) -> np.ndarray:
 
 
 def from_sequential(module: nn.Module, where: str, max_width: int = MAX_WIDTH) -> Network:
-    """A ``torch.nn.Sequential`` of Linear layers, each optionally followed by one activation."""
+    """A ``torch.nn.Sequential`` of Linear layers, each optionally followed by one activation,
+    optionally led by the observation normaliser a run trained with (``common.obs_normalizer``,
+    which becomes the input stage)."""
     if not isinstance(module, nn.Sequential):
         raise ExportError(f"{where}: expected a torch.nn.Sequential, got {type(module).__name__}")
     layers: list[list] = []
-    for child in module:
+    stage = None
+    for i, child in enumerate(module):
         kind = type(child)
-        if kind is nn.Linear:
+        if kind is Normalize:
+            if i != 0:
+                raise ExportError(f"{where}: the observation normaliser is not the first module")
+            stage = InputStage(child.mean.detach().numpy(), child.inv_std.detach().numpy(),
+                               child.clip, what=f"running observation normalisation of training "
+                                                f"(frozen, clip {child.clip})")
+        elif kind is nn.Linear:
             layers.append([child.weight, child.bias, "none"])
         elif kind in _MODULE_ACTIVATIONS:
             if not layers or layers[-1][2] != "none":
@@ -266,4 +263,4 @@ def from_sequential(module: nn.Module, where: str, max_width: int = MAX_WIDTH) -
         else:
             raise ExportError(f"{where}: unsupported layer {kind.__name__} "
                               f"(supported: Linear, ELU, ReLU, Tanh)")
-    return make_network([tuple(layer) for layer in layers], where, max_width)
+    return make_network([tuple(layer) for layer in layers], where, max_width, input_stage=stage)

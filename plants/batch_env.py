@@ -96,12 +96,13 @@ class BatchedTask:
 
     # -- stepping --------------------------------------------------------------------------
     def step(self, action: np.ndarray):
-        """Apply actions in [-1, 1] for one control step; returns (reward, terminated, truncated,
+        """Apply actions (clipped to +-``system.action_bound``) for one control step; returns (reward, terminated, truncated,
         state), each per simulation, ``state`` the measured state after the step.
 
         Finished episodes are counted in ``stats`` but not reset here: the caller observes them
         and resets them (``reset(ids)``, as ``plants.vec_env`` does)."""
-        action = np.clip(np.asarray(action, dtype=np.float64).reshape(self.n_envs, -1), -1.0, 1.0)
+        bound = self.system.action_bound
+        action = np.clip(np.asarray(action, dtype=np.float64).reshape(self.n_envs, -1), -bound, bound)
         self._ctrl[:] = action * self.system.action_scale
         self.batch.step(nstep=self.system.control_substeps)
         state = self.state()

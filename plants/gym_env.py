@@ -23,7 +23,8 @@ class SystemEnv(gym.Env):
         self.task = make_task(sysdef, 1, augmentation_group, steps,
                                 TaskParams(coupled_reward, sigma_switch), nthread=1, noise=noise)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.task.observer.dim,), np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (sysdef.n_action,), np.float32)
+        self.action_space = gym.spaces.Box(-sysdef.action_bound, sysdef.action_bound,
+                                           (sysdef.n_action,), np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -54,7 +54,7 @@ class System:
     init_high: np.ndarray
     """uniform initial state ranges"""
     action_scale: np.ndarray
-    """actuator command = clip(action, -1, 1) * action_scale"""
+    """actuator command = clip(action, -action_bound, action_bound) * action_scale"""
     control_substeps: int
     """physics steps per control step"""
     reward: RewardFn
@@ -82,6 +82,9 @@ class System:
     ``plants.augment.runtime_math`` puts rendered augmentations on it) instead of libm"""
     metric_help: Mapping[str, str] = field(default_factory=dict)
     """one line per success (and error) metric, for plots and reports"""
+    action_bound: float = 1.0
+    """the policy's actions are clipped to [-action_bound, action_bound] (training's action
+    space, the evaluations, the deployable policy and its C)"""
     error_metrics: tuple[str, ...] = ()
     """names of the task's continuous per-episode errors (``final_errors``, lower is better),
     averaged over the episodes where they are defined and drawn beside the success curves"""

@@ -21,7 +21,8 @@ class BatchedVecEnv(VecEnv):
         self.reward_scale = reward_scale
         n_obs = task.observer.dim
         obs_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
-        act_space = gym.spaces.Box(-1.0, 1.0, (task.system.n_action,), np.float32)
+        bound = task.system.action_bound
+        act_space = gym.spaces.Box(-bound, bound, (task.system.n_action,), np.float32)
         super().__init__(task.n_envs, obs_space, act_space)
         self._actions: np.ndarray | None = None
         self._t0 = time.time()

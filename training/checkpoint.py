@@ -30,11 +30,13 @@ def metric_fields(success_metrics: Sequence[str], error_metrics: Sequence[str] =
 METRIC_FIELDS = metric_fields(get_system(TrainConfig.system).success_metrics)
 """the columns for the default system"""
 CHECKPOINT_ATTR = "tinypolicy_checkpoint"
-"""model attribute SB3 saves in model.zip's ``data``: {wall_s, steps_to_target, wall_to_target}"""
+"""model attribute SB3 saves in model.zip's ``data``: {wall_s, steps_to_target, wall_to_target,
+obs_normalizer (when the run normalises observations)}"""
 
 
 def checkpoint_state(run_dir: Path) -> dict | None:
-    """{env_steps, wall_s, steps_to_target, wall_to_target} of the run's checkpoint, or None
+    """{env_steps, wall_s, steps_to_target, wall_to_target, obs_normalizer (the running
+    observation statistics as ``ObsNormalizer.as_json``, or None)} of the run's checkpoint, or None
     when it has none (or only one it cannot read: ``Trainer`` says what is wrong with it)."""
     run_dir = Path(run_dir)
     try:
@@ -50,7 +52,8 @@ def checkpoint_state(run_dir: Path) -> dict | None:
             state = {"wall_s": last_wall_s(run_dir / "metrics.csv", steps)}
     return {"env_steps": steps, "wall_s": float(state.get("wall_s") or 0.0),
             "steps_to_target": state.get("steps_to_target"),
-            "wall_to_target": state.get("wall_to_target")}
+            "wall_to_target": state.get("wall_to_target"),
+            "obs_normalizer": state.get("obs_normalizer")}
 
 
 def _read_json(path: Path) -> dict:

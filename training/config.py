@@ -82,6 +82,13 @@ class TrainConfig:
     """GAE lambda"""
     max_grad_norm: float = 1.0
     """gradient norm clip"""
+    obs_normalization: bool = False
+    """rsl_rl-style empirical observation normalisation: a running mean and variance per input
+    (SB3's VecNormalize, observations only), inputs clipped to +-``obs_norm_clip``; applied in the
+    rollouts and the evaluations, saved in actor.pt, restored on resume, frozen at export and
+    folded into the generated C (common/obs_normalizer.py)"""
+    obs_norm_clip: float = 10.0
+    """clamp of the normalised inputs"""
     reward_scale: float = 0.01
     """factor on the rewards the learner sees (reported returns stay unscaled). Not in the
     thesis: our rewards are ~10 per step, so unscaled values are ~1000 and the value clip of
@@ -163,7 +170,7 @@ class TrainConfig:
              f"{self.n_envs} x {self.n_steps} = {self.n_envs * self.n_steps} samples")
         need(self.n_envs * self.n_steps // self.n_minibatches > 1, "minibatches must hold > 1 sample")
         for fld in ("learning_rate", "learning_rate_max", "init_std", "desired_kl", "clip_range", "episode_seconds",
-                    "sigma_switch", "max_grad_norm", "reward_scale"):
+                    "sigma_switch", "max_grad_norm", "reward_scale", "obs_norm_clip"):
             v = getattr(self, fld)
             need(math.isfinite(v) and v > 0, f"{fld}: must be a positive number, got {v}")
         for fld in ("ent_coef", "vf_coef"):

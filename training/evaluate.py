@@ -48,12 +48,13 @@ def evaluate_policy(policy: PolicyFn, system: System, augmentation_group: str, *
                       float(returns.mean()), errors)
 
 
-def mlp_policy(mlp: torch.nn.Module) -> PolicyFn:
-    """Deterministic policy of an actor MLP: its mean, clipped to [-1, 1]."""
+def mlp_policy(mlp: torch.nn.Module, bound: float = 1.0) -> PolicyFn:
+    """Deterministic policy of an actor MLP (led by its observation normaliser, if any): its
+    mean, clipped to [-bound, bound] (the system's ``action_bound``)."""
 
     @torch.no_grad()
     def act(obs: np.ndarray) -> np.ndarray:
-        return np.clip(mlp(torch.as_tensor(obs)).numpy(), -1.0, 1.0)
+        return np.clip(mlp(torch.as_tensor(obs)).numpy(), -bound, bound)
 
     return act
 
@@ -84,7 +85,7 @@ def _main(argv: list[str]) -> int:
                               f"actor.pt says {meta[key]!r}")
     system = get_system(meta["system"], meta["scale_reading"])
     steps = int(round(cfg.episode_seconds / system.control_dt()))
-    res = evaluate_policy(mlp_policy(mlp), system, meta["augmentation_group"],
+    res = evaluate_policy(mlp_policy(mlp, system.action_bound), system, meta["augmentation_group"],
                           episodes=args.episodes, seed=args.seed, episode_steps=steps,
                           task=TaskParams(cfg.coupled_reward, cfg.sigma_switch))
     print(f"deterministic evaluation of {args.run} on {res.episodes} fresh episodes (seed {args.seed})")

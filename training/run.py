@@ -16,9 +16,12 @@ import numpy as np
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from common.actor_file import activations, save_actor
 from common.atomic import atomic_path, atomic_write
+from common.obs_normalizer import EPSILON as OBS_NORM_EPSILON
+from common.obs_normalizer import NormalizerError, ObsNormalizer
 from common.cli import UserError
 from plants.batch_env import BatchedTask, make_task
 from plants.system import TaskParams
@@ -71,15 +74,37 @@ class Trainer:
         self.steps_to_target: int | None = None
         self.wall_to_target: float | None = None
         self.last_eval: EvalResult | None = None
+        self.normalizer: VecNormalize | None = None
 
     # -- set-up ------------------------------------------------------------------------------
-    def _make_env(self) -> tuple[BatchedTask, BatchedVecEnv]:
+    def _make_env(self) -> tuple[BatchedTask, VecEnv]:
+        """The task and what the learner steps: the VecEnv, behind a running observation
+        normaliser when the config asks for one (``self.normalizer``, else None)."""
         cfg = self.cfg
         task = make_task(self.system, cfg.n_envs, cfg.augmentation_group, self.episode_steps,
                            self.task_params, seed=cfg.seed, nthread=cfg.sim_threads)
-        return task, BatchedVecEnv(task, cfg.reward_scale)
+        env: VecEnv = BatchedVecEnv(task, cfg.reward_scale)
+        self.normalizer = None
+        if cfg.obs_normalization:
+            env = self.normalizer = VecNormalize(env, norm_obs=True, norm_reward=False,
+                                                 clip_obs=cfg.obs_norm_clip,
+                                                 epsilon=OBS_NORM_EPSILON)
+        return task, env
 
-    def _new_model(self, env: BatchedVecEnv) -> AdaptivePPO:
+    def obs_normalizer(self) -> ObsNormalizer | None:
+        """The running statistics as they stand (frozen for the actor file and evaluations)."""
+        if self.normalizer is None:
+            return None
+        return ObsNormalizer.from_running(self.normalizer.obs_rms, OBS_NORM_EPSILON,
+                                          self.cfg.obs_norm_clip)
+
+    def actor(self, model: AdaptivePPO):
+        """The deterministic actor as deployed: the frozen normaliser (if any), then the MLP."""
+        mlp = actor_from_sb3(model.policy)
+        norm = self.obs_normalizer()
+        return mlp if norm is None else torch.nn.Sequential(norm.module(), *mlp)
+
+    def _new_model(self, env: VecEnv) -> AdaptivePPO:
         cfg = self.cfg
         rollout = cfg.n_envs * cfg.n_steps
         return AdaptivePPO(
@@ -94,7 +119,7 @@ class Trainer:
                                activation_fn=activations()[cfg.activation],
                                log_std_init=float(np.log(cfg.init_std))))
 
-    def _load_model(self, env: BatchedVecEnv) -> AdaptivePPO:
+    def _load_model(self, env: VecEnv) -> AdaptivePPO:
         path = self.run_dir / "model.zip"
         try:
             with zipfile.ZipFile(path) as z:
@@ -117,13 +142,30 @@ class Trainer:
         if state is None or state["env_steps"] != int(model.num_timesteps):
             raise RunError(f"{path}: corrupt checkpoint (no step count); delete the run folder "
                            f"or start a new --name")
+        self._restore_normalizer(state, path)
         self.wall_before = state["wall_s"]
         self.steps_to_target = state["steps_to_target"]
         self.wall_to_target = state["wall_to_target"]
         truncate_metrics(self.run_dir / "metrics.csv", state["env_steps"])
         return model
 
-    def _unpickled_objects(self, data: dict, env: BatchedVecEnv) -> dict:
+    def _restore_normalizer(self, state: dict, path: Path) -> None:
+        """The statistics saved with the checkpoint (inside model.zip, so they cannot disagree
+        with the weights), or a refusal when the run should have them and does not."""
+        if self.normalizer is None:
+            return
+        saved = state.get("obs_normalizer")
+        if saved is None:
+            raise RunError(f"{path}: the run normalises observations but its checkpoint holds no "
+                           f"statistics; delete the run folder or start a new --name")
+        try:
+            norm = ObsNormalizer.from_dict(saved, self.normalizer.observation_space.shape[0],
+                                           str(path))
+        except NormalizerError as exc:
+            raise RunError(f"{exc}; delete the run folder or start a new --name") from None
+        norm.restore(self.normalizer.obs_rms)
+
+    def _unpickled_objects(self, data: dict, env: VecEnv) -> dict:
         """SB3 keeps some attributes (spaces, schedules, the policy class) cloudpickled in
         model.zip and would unpickle them on load, running whatever code the file holds. They
         all follow from the config, so a fresh model supplies them and nothing is unpickled."""
@@ -148,7 +190,7 @@ class Trainer:
                                f"without --resume")
             saved = TrainConfig.load(config_path)
             for fld in ("system", "augmentation_group", "scale_reading", "actor_hidden", "critic_hidden",
-                        "activation", "n_envs", "n_steps"):
+                        "activation", "n_envs", "n_steps", "obs_normalization", "obs_norm_clip"):
                 if getattr(saved, fld) != getattr(cfg, fld):
                     raise RunError(f"--resume: {fld} is {getattr(cfg, fld)} but the run was "
                                    f"trained with {getattr(saved, fld)}")
@@ -174,6 +216,9 @@ class Trainer:
         and checkpoint.json; each file atomically, so a kill at any moment leaves a usable run."""
         state = {"wall_s": wall_s, "steps_to_target": self.steps_to_target,
                  "wall_to_target": self.wall_to_target}
+        norm = self.obs_normalizer()
+        if norm is not None:
+            state["obs_normalizer"] = norm.as_json()
         setattr(model, CHECKPOINT_ATTR, state)
         with atomic_path(self.run_dir / "model.zip") as tmp:
             model.save(tmp)
@@ -181,9 +226,11 @@ class Trainer:
                    augmentation_group=self.cfg.augmentation_group,
                    scale_reading=self.cfg.scale_reading, activation=self.cfg.activation,
                    log_std=model.policy.log_std,
-                   extra={"env_steps": int(model.num_timesteps), "episode_steps": self.episode_steps})
+                   extra={"env_steps": int(model.num_timesteps), "episode_steps": self.episode_steps},
+                   obs_normalizer=norm)
+        readable = {k: v for k, v in state.items() if k != "obs_normalizer"}
         atomic_write(self.run_dir / "checkpoint.json",
-                     json.dumps({"env_steps": int(model.num_timesteps), **state}, indent=2))
+                     json.dumps({"env_steps": int(model.num_timesteps), **readable}, indent=2))
 
     def eval_seed(self, iteration: int, purpose: int) -> int:
         """A different seed for every evaluation (from ``eval_seed``, the run's seed, the
@@ -194,7 +241,7 @@ class Trainer:
 
     def evaluate(self, model: AdaptivePPO, seed: int, episodes: int | None = None) -> EvalResult:
         """Deterministic evaluation on the initial states of ``seed``."""
-        return evaluate_policy(mlp_policy(actor_from_sb3(model.policy)), self.system,
+        return evaluate_policy(mlp_policy(self.actor(model), self.system.action_bound), self.system,
                                self.cfg.augmentation_group, episodes=episodes or self.cfg.eval_episodes,
                                seed=seed, episode_steps=self.episode_steps,
                                task=self.task_params, nthread=self.cfg.sim_threads)
