@@ -77,12 +77,23 @@ GRF_REGULARISATION = 1e-8
 large, finite value instead of inf; det(J)^2 of a Mini Cheetah leg in its stance is ~1e-5"""
 
 
-def static_force_sq(jac: sympy.Matrix, torques: Sequence[sympy.Symbol]) -> sympy.Expr:
+def static_force_sq(jac: sympy.Matrix, torques: Sequence[sympy.Symbol],
+                    f_max: float | None = None) -> sympy.Expr:
     """||F||^2 of the foot force that balances the joint torques statically: tau = -J^T F, so
     F = -J^-T tau = -adj(J)^T tau / det J. This is what firmware can compute from the motors'
     torque replies (the robot has no force plates); it neglects the legs' own inertia and gravity,
-    and in the air it reads the torques that hold the leg as a force."""
+    and in the air it reads the torques that hold the leg as a force.
+
+    With ``f_max`` (N) the estimate saturates smoothly: ||F||^2 f_max^2 / (f_max^2 + ||F||^2),
+    written as one fraction, f_max^2 |adj^T tau|^2 / (f_max^2 (det^2 + eps) + |adj^T tau|^2), so
+    that it is below f_max^2 for every joint angle and torque, a stretched leg (det J -> 0)
+    included, where the plain estimate reaches 1e6 N^2 and more. A force well below f_max reads
+    almost unchanged (within (F / f_max)^2 relative)."""
     tau = sympy.Matrix(list(torques))
     num = jac.adjugate().T * tau
     det = jac.det()
-    return (num.T * num)[0, 0] / (det**2 + GRF_REGULARISATION)
+    num_sq = (num.T * num)[0, 0]
+    if f_max is None:
+        return num_sq / (det**2 + GRF_REGULARISATION)
+    f2 = _num(f_max**2)
+    return f2 * num_sq / (f2 * (det**2 + GRF_REGULARISATION) + num_sq)

@@ -16,14 +16,18 @@ _QUADRUPED: dict[str, object] = dict(
     n_steps=24,  # Table 2.2, Mini Cheetah
     # 512 simulations, not 16,384: what two cores step at a useful rate (README, "Quadruped")
     n_envs=512,
-    episode_seconds=5.0,
+    episode_seconds=10.0,  # the lab's ORCAgym (episode_length_s = 10); the plant's default
     # rewards are ~80 per step (Table 2.10's weights), so 1e-3 keeps the values O(10)
     reward_scale=1e-3,
+    # issue 23: per-input running normalisation (clipped). Without it the force inputs' scale
+    # (std 60-80 against <= 0.66 for the rest, before they were bounded) sent the first
+    # update's KL to 1.7 and the adaptive rate to its floor
+    obs_normalization=True,
     target_success=None,  # run the budget; the thesis's 85% is out of reach locally
     max_env_steps=QUADRUPED_LOCAL_STEPS,
     eval_every=25,
-    eval_episodes=256,  # 256 x 500 steps: ~1 min here, every 25 iterations (~5 min)
-    screen_episodes=256,
+    eval_episodes=256,  # the final evaluation: 256 x 1000 steps
+    screen_episodes=64,  # every 25 iterations: 64 x 1000 steps, a fifth of 25 iterations' steps
     checkpoint_every=10,
 )
 

@@ -41,12 +41,16 @@ Q_DEFAULT = np.tile([0.0, -0.785398, 1.596976], 4)
 CONTROL_SUBSTEPS = 5  # 500 Hz physics, 100 Hz policy
 CONTROL_DT = 0.01
 ACTION_SCALE = 0.25  # sigma_a, Table 2.9
+ACTION_BOUND = 4.0
+"""choice: actions are clipped to [-4, 4], +-1 rad after the 0.25 scale. The thesis gives no
+clip; the lab's ORCAgym (mini_cheetah_config.py) uses clip_actions = 1000. Within [-1, 1]
+(+-0.25 rad) the best open-loop apex we found was 0.80 m and every such try fell (NOTES.md)"""
 LPF_ALPHA = 0.85  # Table 2.9, eq. 2.9
 KP, KD = 20.0, 0.5  # Table 2.9 (in the MJCF's position actuators, eq. 2.10)
 Z_CMD_RANGE = (0.5, 0.9)  # m, section 2.2.2
-EPISODE_SECONDS = 5.0
-"""choice: the thesis gives no episode length; 5 s is room for several jumps and for the
-100-step (1 s) windows of Table 2.11 after one"""
+EPISODE_SECONDS = 10.0
+"""choice: the thesis gives no episode length; 10 s as the lab's ORCAgym (episode_length_s),
+room for several jumps and for the 100-step (1 s) windows of Table 2.11 after one"""
 
 # -- the nominal-pose state machine (figure 2-3) -------------------------------------------------
 SKETCH_PERIOD = 0.5
@@ -55,11 +59,26 @@ SKETCH_AMPLITUDE = np.tile([0.0, -0.4, 0.8], 4)
 """choice: rad added to the default pose times sin(phi): the knee folds by up to 0.8 rad and the
 hip follows by half of it, which keeps the foot under the hip (crouch for 0 < phi < pi, push for
 pi < phi < 2 pi); the leg then spans 0.15-0.37 m below the hip, against 0.28 m standing"""
+SKETCH_GAIN_APEX = (0.39, 0.55, 0.72, 0.92)
+SKETCH_GAIN = (0.5, 1.0, 1.5, 2.0)
+"""choice: the sketch's amplitude is scaled per robot by the commanded height, interpolating
+(clamped at the ends) the measured open-loop mapping: the sketch alone at amplitude x0.5 / 1 /
+1.5 / 2 gives a first-hop apex of 0.39 / 0.55 / 0.72 / 0.92 m (NOTES.md). The thesis's sketch
+has no amplitude; with one for every command no probe tracked the command (slope ~0)"""
 
 
-def nominal_pose(phase: np.ndarray, on_ground: np.ndarray) -> np.ndarray:
-    """q_nom (n, 12): on the ground the sketch at ``phase``, in the air the default pose."""
-    sketch = Q_DEFAULT + np.sin(phase)[:, None] * SKETCH_AMPLITUDE
+def sketch_gain(z_cmd: np.ndarray) -> np.ndarray:
+    """The sketch amplitude's factor for commanded heights ``z_cmd`` (n,): piecewise linear
+    through (SKETCH_GAIN_APEX, SKETCH_GAIN), constant beyond the ends (the C computes the same
+    segments, ``controller_c``)."""
+    return np.interp(z_cmd, SKETCH_GAIN_APEX, SKETCH_GAIN)
+
+
+def nominal_pose(phase: np.ndarray, on_ground: np.ndarray, z_cmd: np.ndarray) -> np.ndarray:
+    """q_nom (n, 12): on the ground the sketch at ``phase``, its amplitude scaled for the
+    command, in the air the default pose."""
+    gain = sketch_gain(z_cmd)
+    sketch = Q_DEFAULT + (np.sin(phase) * gain)[:, None] * SKETCH_AMPLITUDE
     return np.where(on_ground[:, None], sketch, Q_DEFAULT)
 
 
@@ -91,7 +110,7 @@ STATE_NAMES = (OBS_NAMES[:11] + tuple(f"q_{j}" for j in JOINTS) + tuple(f"qd_{j}
 STATE_NOISE = np.concatenate([OBS_NOISE[:35], np.zeros(12 + 4)])
 """noise on the measured state, Table 2.8's. choice: tau (the motor controllers' reply) and the
 contact flags get none: Table 2.8 has no row for them"""
-Q0, QD0, TAU0, CONTACT0 = 11, 23, 35, 47  # offsets in the measured state
+Z_CMD, Q0, QD0, TAU0, CONTACT0 = 10, 11, 23, 35, 47  # offsets in the measured state
 N_STATE = len(STATE_NAMES)
 QP0 = N_STATE  # q_prev follows the measured state in the augmentations' input
 AUG_INPUT_NAMES = STATE_NAMES + tuple(f"qprev_{j}" for j in JOINTS)
@@ -106,6 +125,12 @@ _TAU = AUG_SYMBOLS[TAU0:TAU0 + N_J]
 
 
 # -- augmentations: Table 3.2 --------------------------------------------------------------------
+GRF_MAX = 300.0
+"""N: choice: the static force estimate saturates smoothly at 300 N per foot (plants.legged.
+static_force_sq), so its scaled input stays below 300^2 x 1e-3 = 90 for every state. Unbounded,
+it divides by det(J)^2 + 1e-8 and reached 4,060 under the initial policy (p99.9 ~800), which
+drove the first PPO update's KL to 1.7 against the 0.01 target (issue 23). 300 N is ~3.4 times
+the robot's weight on one foot: standing (~22 N) reads 0.5% low, a 150 N push-off 20% low"""
 def _augmentations() -> dict[str, Augmentation]:
     model = mujoco.MjModel.from_xml_path(str(MJCF))
     augs: list[Augmentation] = []
@@ -121,7 +146,8 @@ def _augmentations() -> dict[str, Augmentation]:
         fk += [Augmentation(f"foot_{leg}_{a}", pos[k], 0.609) for k, a in enumerate("xyz")]
         fk_prev += [Augmentation(f"foot_prev_{leg}_{a}", pos_prev[k], 0.609)
                     for k, a in enumerate("xyz")]
-        grf.append(Augmentation(f"grf_sq_{leg}", static_force_sq(jl, _TAU[3 * i:3 * i + 3]), 1e-3))
+        grf.append(Augmentation(f"grf_sq_{leg}",
+                                static_force_sq(jl, _TAU[3 * i:3 * i + 3], GRF_MAX), 1e-3))
         jac += [Augmentation(f"jac_{leg}_{r}{c}", jl[r, c], 1.0)
                 for r in range(3) for c in range(3)]
     return {a.name: a for a in augs + fk + fk_prev + grf + jac}
@@ -151,6 +177,18 @@ W_RATE = -0.001
 W_RATE2 = -0.001
 W_JUMP, S_JUMP = 10.0, 0.25
 W_POSE, S_POSE = 2.0, 0.318
+W_APEX, S_APEX = 2000.0, 0.05
+"""choice, not the thesis's: once per flight, at the first step in flight after a touchdown with
+|V_z| < 0.1 m/s (the apex of Table 2.11), add W_APEX exp(-((z - z_cmd) / S_APEX)^2). Table 2.10's
+r_jump is dense: read as exp(-(z - z_cmd)^2 / 0.25) it changes by < 1 per step (of ~50) between
+hop heights for a 0.5 m command, and for 0.7 m it slightly prefers 0.9 m, so it does not
+discriminate heights (NOTES.md). Given to every arm alike"""
+
+
+def apex_reward(z: np.ndarray, z_cmd: np.ndarray, at_apex: np.ndarray) -> np.ndarray:
+    """The once-per-flight apex term (W_APEX) for robots ``at_apex`` (their first apex since the
+    last touchdown), 0 for the rest."""
+    return np.where(at_apex, W_APEX * np.exp(-((z - z_cmd) / S_APEX) ** 2), 0.0)
 
 
 def reward_terms(v_body, w_body, euler, tau, foot_step_sq, foot_contact, target, target_1,
@@ -193,7 +231,7 @@ SUCCESS_METRICS = ("accurate_jump", "height_reached", "jump_apex", "upright", "l
 METRIC_HELP = {
     "accurate_jump": "height reached at a jump apex, at some step (Table 2.11)",
     "height_reached": "|z - z_cmd| < 5 cm at some step",
-    "jump_apex": "|V_z| < 0.1 m/s in flight at some step",
+    "jump_apex": "|V_z| < 0.1 m/s in flight, after a touchdown, at some step",
     "upright": "mean |g_xy|^2 < 0.2 over the last 100 steps",
     "lin_vel": "mean |V_xy|^2 < 0.25 over the last 100 steps",
     "ang_vel": "mean |Omega|^2 < 0.25 pi over the last 100 steps",
@@ -279,7 +317,7 @@ class JumpController:
         on_ground = measured[:, CONTACT0:CONTACT0 + 4].max(1) > 0.5
         self.phase[ids] = advance_phase(self.phase[ids], on_ground)
         self.on_ground[ids] = on_ground
-        self.q_nom[ids] = nominal_pose(self.phase[ids], on_ground)
+        self.q_nom[ids] = nominal_pose(self.phase[ids], on_ground, measured[:, Z_CMD])
         aug_in = np.concatenate([measured, self.q_prev[ids]], 1)
         self.q_prev[ids] = measured[:, Q0:Q0 + N_J]
         phase = self.phase[ids]
@@ -289,9 +327,9 @@ class JumpController:
         return np.concatenate([raw * OBS_SCALES, self._augment(aug_in)], 1).astype(np.float32)
 
     def targets(self, action: np.ndarray) -> np.ndarray:
-        """One tick's second half for all robots: actions (n, 12), clipped to [-1, 1] ->
+        """One tick's second half for all robots: actions (n, 12), clipped to +-ACTION_BOUND ->
         joint position targets (n, 12); the filter and the action history advance."""
-        a = np.clip(action, -1.0, 1.0)
+        a = np.clip(action, -ACTION_BOUND, ACTION_BOUND)
         self.a_ave = LPF_ALPHA * a + (1 - LPF_ALPHA) * self.a_ave  # eq. 2.9
         self.a2, self.a1 = self.a1, a
         return self.q_nom + ACTION_SCALE * self.a_ave  # eq. 2.10's target
@@ -299,6 +337,20 @@ class JumpController:
 
 def _c_floats(values) -> str:
     return ", ".join(f"{float(np.float32(v))!r}f" for v in np.asarray(values, dtype=np.float64))
+
+
+def _c_sketch_gain() -> str:
+    """The body of ``<p>_sketch_gain``: sketch_gain's segments as float32 C."""
+    x, g = SKETCH_GAIN_APEX, SKETCH_GAIN
+    lines = [f"    if (z_cmd <= {float(np.float32(x[0]))!r}f) {{",
+             f"        return {float(np.float32(g[0]))!r}f;", "    }"]
+    for k in range(len(x) - 1):
+        slope = (g[k + 1] - g[k]) / (x[k + 1] - x[k])
+        lines += [f"    if (z_cmd < {float(np.float32(x[k + 1]))!r}f) {{",
+                  f"        return {float(np.float32(g[k]))!r}f + (z_cmd - "
+                  f"{float(np.float32(x[k]))!r}f) * {float(np.float32(slope))!r}f;", "    }"]
+    lines.append(f"    return {float(np.float32(g[-1]))!r}f;")
+    return "\n".join(lines)
 
 
 RUNTIME_MATH = {"sinf": "tp_sinf", "cosf": "tp_cosf"}
@@ -335,6 +387,7 @@ def controller_c(augmentation_group: str, prefix: str = "jump") -> tuple[str, st
     step, two_pi = (float(np.float32(v))
                     for v in (2 * np.pi * CONTROL_DT / SKETCH_PERIOD, 2 * np.pi))
     alpha, beta = float(np.float32(LPF_ALPHA)), float(np.float32(1 - LPF_ALPHA))
+    bound = float(np.float32(ACTION_BOUND))
     inputs = "\n".join(f" *   state[{k:2d}] {n}" for k, n in enumerate(STATE_NAMES))
     header = f"""/* JumpController of plants/systems/quadruped.py in C99 (generated: do not edit).
  * Measured state, SI units:
@@ -367,6 +420,13 @@ static const float {p}_q_default[12] = {{{_c_floats(Q_DEFAULT)}}};
 static const float {p}_sketch[12] = {{{_c_floats(SKETCH_AMPLITUDE)}}};
 static const float {p}_obs_scale[{n_obs}] = {{{_c_floats(OBS_SCALES)}}};
 
+/* the sketch amplitude's factor for the commanded height (sketch_gain): piecewise linear,
+   constant beyond the ends */
+static float {p}_sketch_gain(float z_cmd)
+{{
+{_c_sketch_gain()}
+}}
+
 void {p}_reset({p}_ctx_t *c, const float state[{P}_STATE_DIM])
 {{
     int32_t j;
@@ -388,6 +448,7 @@ void {p}_observe({p}_ctx_t *c, const float state[{P}_STATE_DIM], float obs[{P}_O
     float s;
     float co;
     float ph;
+    float gain;
 {chr(10).join(loads)}
 {chr(10).join(temps)}
     /* the state machine of figure 2-3, from the feet's contacts */
@@ -397,8 +458,9 @@ void {p}_observe({p}_ctx_t *c, const float state[{P}_STATE_DIM], float obs[{P}_O
     ph = ph >= {two_pi!r}f ? ph - {two_pi!r}f : ph; /* exact: fmod of it */
     c->phase = c->on_ground ? ph : 0.0f;
     {RUNTIME_SINCOS}(c->phase, &s, &co);
+    gain = s * {p}_sketch_gain(state[{Z_CMD}]);
     for (j = 0; j < 12; ++j) {{
-        c->q_nom[j] = c->on_ground ? {p}_q_default[j] + s * {p}_sketch[j] : {p}_q_default[j];
+        c->q_nom[j] = c->on_ground ? {p}_q_default[j] + gain * {p}_sketch[j] : {p}_q_default[j];
     }}
     /* eq. 2.8, scaled (Table 2.8) */
     for (j = 0; j < {Q0 + 2 * N_J}; ++j) {{
@@ -422,7 +484,8 @@ void {p}_output({p}_ctx_t *c, const float action[{P}_ACT_DIM], float out[{P}_OUT
 {{
     int32_t j;
     for (j = 0; j < 12; ++j) {{
-        const float a = action[j] > 1.0f ? 1.0f : (action[j] < -1.0f ? -1.0f : action[j]);
+        const float a = action[j] > {bound!r}f ? {bound!r}f
+                        : (action[j] < -{bound!r}f ? -{bound!r}f : action[j]);
         c->a_ave[j] = {alpha!r}f * a + {beta!r}f * c->a_ave[j];
         c->a2[j] = c->a1[j];
         c->a1[j] = a;
@@ -467,6 +530,7 @@ class JumpTask(BatchedTask):
         self._apex_z = np.full(n, -np.inf)  # highest apex so far
         self._ended = np.zeros(n, dtype=bool)  # terminated (an evaluation steps on without reset)
         self._landed = np.zeros(n, dtype=bool)  # a foot has touched the ground
+        self._apex_due = np.zeros(n, dtype=bool)  # touched down since the last apex reward
         self.last_terms: dict[str, np.ndarray] = {}
 
     def make_observer(self, augmentation_group: str) -> JumpController:
@@ -510,6 +574,7 @@ class JumpTask(BatchedTask):
         self.foot_prev[ids] = self._xpos[ids][:, self._feet]
         self._window[ids], self._hit[ids] = 0.0, False
         self._apex_z[ids], self._ended[ids], self._landed[ids] = -np.inf, False, False
+        self._apex_due[ids] = False
         self.t[ids] = 0
         self.returns[ids] = 0.0
 
@@ -524,7 +589,8 @@ class JumpTask(BatchedTask):
     # -- stepping --------------------------------------------------------------------------
     def step(self, action: np.ndarray):
         ctl = self.controller
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(self.n_envs, N_J), -1.0, 1.0)
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(self.n_envs, N_J), -ACTION_BOUND,
+                    ACTION_BOUND)
         a1, a2, q_nom = ctl.a1, ctl.a2, ctl.q_nom.copy()
         self._ctrl[:] = ctl.targets(a)
         pushed = (self.t > 0) & (self.t % self._push_every == 0)
@@ -546,14 +612,18 @@ class JumpTask(BatchedTask):
             ((feet - self.foot_prev) ** 2).sum(2), foot_contact, ACTION_SCALE * a,
             ACTION_SCALE * a1, ACTION_SCALE * a2, qpos[:, 2], self.z_cmd, qpos[:, 7:], q_nom,
             terminated)
+        # bookkeeping of Table 2.11 (judged on the true state). An apex counts only after a
+        # touchdown: robots start at rest in the air, and that is no jump
+        self._landed |= foot_contact.any(1)
+        height = np.abs(qpos[:, 2] - self.z_cmd) < T_Z
+        apex = (np.abs(qvel[:, 2]) < T_VZ) & ~foot_contact.any(1) & self._landed
+        first_apex = apex & self._apex_due
+        self._apex_due = (self._apex_due & ~apex) | foot_contact.any(1)
+        terms["apex"] = apex_reward(qpos[:, 2], self.z_cmd, first_apex)
         reward = sum(terms.values())
         self.last_terms = terms
-        # bookkeeping of Table 2.11 (judged on the true state)
-        height = np.abs(qpos[:, 2] - self.z_cmd) < T_Z
-        apex = (np.abs(qvel[:, 2]) < T_VZ) & ~foot_contact.any(1)
         self._hit |= np.stack([height, apex, height & apex], 1)
         self._ended |= terminated
-        self._landed |= foot_contact.any(1)
         self._apex_z = np.where(apex & self._landed & ~self._ended, np.maximum(self._apex_z, qpos[:, 2]),
                                 self._apex_z)
         self._window[np.arange(self.n_envs), :, self.t % WINDOW] = np.stack([
@@ -618,6 +688,7 @@ QUADRUPED = System(
     augmentations=AUGMENTATIONS,
     augmentation_groups=AUGMENTATION_GROUPS,
     default_episode_seconds=EPISODE_SECONDS,
+    action_bound=ACTION_BOUND,
     extras={"q_default": Q_DEFAULT, "kp": KP, "kd": KD, "lpf_alpha": LPF_ALPHA,
             "legs": LEGS, "joints": JOINTS, "obs_names": OBS_NAMES,
             "aug_input_names": AUG_INPUT_NAMES, "aug_symbols": AUG_SYMBOLS},

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from plants.batch_env import make_task
-from plants.systems.quadruped import N_STATE, OBS_NAMES, QUADRUPED, controller_c
+from plants.systems.quadruped import ACTION_BOUND, N_STATE, OBS_NAMES, QUADRUPED, controller_c
 
 N_ROBOTS, N_TICKS = 6, 150
 RUNTIME = Path(__file__).resolve().parents[2] / "export" / "runtime"
@@ -57,7 +57,9 @@ def test_c_controller_equals_the_numpy_controller_over_rollouts(tmp_path, group)
     for _ in range(N_TICKS):
         states.append(task.state().astype(np.float32))
         obs.append(task.observe())
-        actions.append(rng.uniform(-1.2, 1.2, (N_ROBOTS, 12)).astype(np.float32))
+        # beyond the clip at +-ACTION_BOUND, and inside it
+        actions.append((rng.uniform(-1.2, 1.2, (N_ROBOTS, 12))
+                        * rng.choice([1.0, ACTION_BOUND], (N_ROBOTS, 1))).astype(np.float32))
         task.step(actions[-1].astype(np.float64))
         targets.append(task._ctrl.copy())
     assert task.controller.on_ground.any() and task.controller.phase.max() > 0
@@ -88,7 +90,8 @@ def test_c_controller_calls_no_libm(group):
     _, c = controller_c(group)
     assert "#include <math.h>" not in c
     calls = set(re.findall(r"\b([A-Za-z_]\w*)\(", c)) - {"for", "if"}
-    assert calls == {"jump_reset", "jump_observe", "jump_output", "tp_sincosf"}, calls
+    assert calls == {"jump_reset", "jump_observe", "jump_output", "jump_sketch_gain",
+                     "tp_sincosf"}, calls
 
 
 def test_c_controller_compiles_clean_for_clang_and_the_cortex_m4f(tmp_path):

@@ -56,6 +56,8 @@ def test_export_of_a_quadruped_run_matches_the_controller_and_torch(tmp_path):
     assert proc.returncode == 0, proc.stderr
     manifest = json.loads((out / "export.json").read_text())
     assert manifest["controller"] and manifest["system"] == "quadruped"
+    # the preset normalises observations: its statistics are folded into the C's input stage
+    assert "running observation normalisation" in manifest["input_stage"]
     srcs = [str(out / f) for f in ("policy.c", "policy_ctl.c", "policy_step.c")]
     for cc, extra in (("clang", []), ("arm-none-eabi-gcc", M4F)):
         for src in srcs:

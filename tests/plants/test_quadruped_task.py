@@ -6,7 +6,7 @@ import pytest
 
 from plants.batch_env import make_task
 from plants.systems import get_system
-from plants.systems.quadruped import (ACTION_SCALE, CONTROL_DT, LPF_ALPHA, OBS_NAMES, OBS_NOISE,
+from plants.systems.quadruped import (ACTION_BOUND, ACTION_SCALE, CONTROL_DT, LPF_ALPHA, OBS_NAMES, OBS_NOISE,
                                       OBS_SCALES, Q_DEFAULT, SKETCH_PERIOD, JumpTask,
                                       reward_terms)
 
@@ -49,14 +49,16 @@ def test_noise_is_added_before_scaling_within_table_2_8():
 
 def test_actions_are_low_pass_filtered_targets_around_the_nominal_pose():
     """a_ave = 0.85 a + 0.15 a_ave; PD target = q_nom + 0.25 a_ave (eq. 2.9, 2.10); actions are
-    clipped to [-1, 1]; the observation's action history is a_{t-1}, a_{t-2}."""
+    clipped to +-ACTION_BOUND (4: +-1 rad after the scale); the observation's action history is
+    a_{t-1}, a_{t-2}."""
     t = task(1)
     t.reset(initial_state=np.concatenate([[0.9, 0.8], Q_DEFAULT])[None])  # in the air
     c = t.controller
     t.observe()
-    a = np.linspace(-1.5, 1.5, 12)[None]
+    assert ACTION_BOUND == 4.0 and QUAD.action_bound == ACTION_BOUND
+    a = np.linspace(-1.5, 1.5, 12)[None] * ACTION_BOUND
     t.step(a)
-    ac = np.clip(a, -1, 1)
+    ac = np.clip(a, -ACTION_BOUND, ACTION_BOUND)
     np.testing.assert_allclose(t._ctrl, Q_DEFAULT + ACTION_SCALE * LPF_ALPHA * ac)
     obs = t.observe()
     q_nom = c.q_nom.copy()
@@ -72,9 +74,11 @@ def test_actions_are_low_pass_filtered_targets_around_the_nominal_pose():
 def test_state_machine_advances_the_phase_on_the_ground_and_resets_it_in_the_air():
     """Each tick the controller reads the feet's contacts first. Standing: phi grows by
     2 pi dt / T per tick and q_nom follows the sketch; dropped from 0.8 m: phi stays 0 and q_nom
-    is the default pose until a foot lands."""
+    is the default pose until a foot lands. (Commanded 0.55 m: the sketch at its unscaled
+    amplitude, which keeps the feet down over these ticks.)"""
     t = task(2)
-    t.reset(initial_state=np.stack([STAND, np.concatenate([[0.9, 0.8], Q_DEFAULT])]))
+    stand = np.concatenate([[0.55, 0.31], Q_DEFAULT])
+    t.reset(initial_state=np.stack([stand, np.concatenate([[0.9, 0.8], Q_DEFAULT])]))
     c = t.controller
     for _ in range(10):  # the standing robot starts 8 mm above the floor
         t.observe()

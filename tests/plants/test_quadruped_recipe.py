@@ -1,0 +1,81 @@
+"""The recipe levers of issue 23 in the plant, given to every arm alike: the sketch amplitude
+scaled by the command, the once-per-flight apex reward, ``jump_apex`` false at spawn (robots
+start at rest in the air), 10 s episodes, actions clipped at +-1 rad after the 0.25 scale."""
+import numpy as np
+import pytest
+
+from plants.batch_env import make_task
+from plants.systems.quadruped import (ACTION_BOUND, ACTION_SCALE, Q_DEFAULT, QUADRUPED,
+                                      SKETCH_AMPLITUDE, S_APEX, W_APEX, nominal_pose, sketch_gain)
+from training.presets import PRESETS
+
+
+def test_the_sketch_amplitude_follows_the_measured_open_loop_mapping():
+    z = np.array([0.3, 0.39, 0.55, 0.635, 0.72, 0.92, 1.2])
+    np.testing.assert_allclose(sketch_gain(z), [0.5, 0.5, 1.0, 1.25, 1.5, 2.0, 2.0])
+    phase, ground = np.full(2, np.pi / 2), np.array([True, True])
+    q = nominal_pose(phase, ground, np.array([0.55, 0.92]))
+    np.testing.assert_allclose(q[0], Q_DEFAULT + SKETCH_AMPLITUDE)
+    np.testing.assert_allclose(q[1], Q_DEFAULT + 2 * SKETCH_AMPLITUDE)
+    np.testing.assert_allclose(nominal_pose(phase, ~ground, np.array([0.55, 0.92])),
+                               np.tile(Q_DEFAULT, (2, 1)))
+
+
+def test_the_controller_scales_the_sketch_by_each_robots_command():
+    t = make_task(QUADRUPED, 2, "none", seed=0, nthread=1, noise=False)
+    t.reset(initial_state=np.stack([np.concatenate([[z, 0.31], Q_DEFAULT]) for z in (0.55, 0.9)]))
+    for _ in range(10):
+        t.observe()
+        if t.controller.on_ground.all():
+            break
+        t.step(np.zeros((2, 12)))
+    c = t.controller
+    assert c.on_ground.all() and (c.phase > 0).all()
+    offset = (c.q_nom - Q_DEFAULT)[:, 1] / (np.sin(c.phase) * SKETCH_AMPLITUDE[1])  # the hip
+    np.testing.assert_allclose(offset, sketch_gain(np.array([0.55, 0.9])))
+
+
+def test_no_jump_apex_at_spawn():
+    """Released at rest in the air, a robot's first steps are at |V_z| < 0.1 m/s in flight: no
+    apex (and no apex reward) until it has touched down."""
+    t = make_task(QUADRUPED, 8, "none", seed=1, nthread=1, noise=False)
+    t.reset()
+    t.observe()
+    t.step(np.zeros((8, 12)))
+    assert not t.final_success(t.state(), np.arange(8))["jump_apex"].any()
+    assert (t.last_terms["apex"] == 0).all()
+
+
+def test_the_apex_reward_is_paid_once_per_flight_at_its_first_apex():
+    """After a touchdown, the first step in flight at |V_z| < 0.1 m/s earns
+    W_APEX exp(-((z - z_cmd) / S_APEX)^2); the next steps of the same apex earn nothing; a new
+    touchdown makes the next apex pay again."""
+    t = make_task(QUADRUPED, 2, "none", seed=0, nthread=1, noise=False)
+    air = np.concatenate([[0.8, 0.75], Q_DEFAULT])
+    t.reset(initial_state=np.tile(air, (2, 1)))
+    t._push_every = 10**9
+    t._qvel[:, 2] = 0.049  # rising slowly: at the apex over the next step
+    t._apex_due[:] = True  # as if both had just left the ground
+    t._landed[:] = True
+    t.observe()
+    t.step(np.zeros((2, 12)))
+    z = t._qpos[:, 2]
+    np.testing.assert_allclose(t.last_terms["apex"], W_APEX * np.exp(-((z - 0.8) / S_APEX) ** 2))
+    assert (t.last_terms["apex"] > 0.3 * W_APEX).all()  # 5 cm low: exp(-1)
+    t.observe()
+    t.step(np.zeros((2, 12)))
+    assert (t.last_terms["apex"] == 0).all()  # same flight: paid already
+    t._apex_due[0] = True  # a touchdown in between
+    t._qvel[:, 2] = 0.049
+    t.observe()
+    t.step(np.zeros((2, 12)))
+    assert t.last_terms["apex"][0] > 0 and t.last_terms["apex"][1] == 0
+
+
+def test_episodes_are_ten_seconds_and_actions_reach_one_radian():
+    assert QUADRUPED.default_episode_seconds == 10.0
+    for arm in ("quadruped-aug", "quadruped-naive"):
+        assert PRESETS[arm]["episode_seconds"] == 10.0 and PRESETS[arm]["obs_normalization"]
+    assert ACTION_BOUND * ACTION_SCALE == pytest.approx(1.0) and QUADRUPED.action_bound == 4.0
+    aug, naive = PRESETS["quadruped-aug"], PRESETS["quadruped-naive"]
+    assert {k for k in aug if aug[k] != naive.get(k)} == {"augmentation_group"}
