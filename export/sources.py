@@ -103,7 +103,15 @@ def load_run(run_dir: Path, max_width: int = MAX_WIDTH) -> Source:
             raise ExportError(str(exc)) from None
         network = from_sequential(mlp, str(actor_path), max_width)
         system, group, reading = meta["system"], meta["augmentation_group"], meta["scale_reading"]
+        if config.get("obs_normalization") and network.input_stage is None:
+            raise ExportError(f"{actor_path}: the run normalises observations (config.json) but "
+                              f"the actor holds no statistics: the C would be fed raw "
+                              f"observations; re-save it from the run's checkpoint")
     elif model_path.is_file():
+        if config.get("obs_normalization"):
+            raise ExportError(f"{run_dir}: no actor.pt, and the run normalises observations: "
+                              f"model.zip alone would give the C without its input stage; "
+                              f"resume the run briefly to write actor.pt")
         network = load_sb3_zip(model_path, max_width=max_width).network
         system, group = config.get("system"), config.get("augmentation_group")
         reading = config.get("scale_reading", "spec")

@@ -54,7 +54,10 @@ def make_actor_run(run_dir: Path, system: str, preset: str | None = None, hidden
                    group: str = "both", seed: int = 0, gain: float = 0.1) -> Path:
     """A run directory (config.json, actor.pt; no model.zip) with an untrained seeded actor of
     any system, for SIL checks of systems that SB3 is not wired to here (e.g. the quadruped).
-    ``gain`` scales the last layer: the presets' initial actor outputs of std ~1, some clipped."""
+    ``gain`` scales the last layer: the presets' initial actor outputs of std ~1, some clipped.
+    A preset that normalises observations gets the statistics of a short seeded rollout of the
+    actor (as training's running normaliser would have them), so the export folds a real input
+    stage."""
     from common.actor_file import build_mlp, save_actor
     from plants.batch_env import make_task
     from plants.systems import get_system
@@ -67,12 +70,35 @@ def make_actor_run(run_dir: Path, system: str, preset: str | None = None, hidden
     mlp = build_mlp([n_in, *hidden, sysdef.n_action], "elu")
     with torch.no_grad():
         mlp[-1].weight.mul_(gain)
+    base = dict(PRESETS[preset]) if preset else {"system": system}
+    norm = _rollout_statistics(sysdef, group, mlp, seed) if base.get("obs_normalization") else None
     run_dir.mkdir(parents=True, exist_ok=True)
     save_actor(run_dir / "actor.pt", mlp, system=system, augmentation_group=group,
-               activation="elu", log_std=torch.zeros(sysdef.n_action))
-    base = dict(PRESETS[preset]) if preset else {"system": system}
+               activation="elu", log_std=torch.zeros(sysdef.n_action), obs_normalizer=norm)
     base.update(augmentation_group=group, actor_hidden=tuple(hidden), activation="elu",
                 seed=seed, progress=False, tensorboard=False)
     cfg = TrainConfig(**base, name=run_dir.name, runs_dir=run_dir.parent)
     (run_dir / "config.json").write_text(cfg.to_json())
     return run_dir
+
+
+def _rollout_statistics(system, group: str, mlp, seed: int, n_envs: int = 16, steps: int = 60):
+    """An ObsNormalizer of the raw observations of a noisy seeded rollout under ``mlp``."""
+    import numpy as np
+
+    from common.obs_normalizer import ObsNormalizer
+    from plants.batch_env import make_task
+
+    task = make_task(system, n_envs, group, seed=seed, nthread=1)
+    task.reset()
+    seen = []
+    with torch.no_grad():
+        for _ in range(steps):
+            obs = task.observe()
+            seen.append(obs)
+            _, term, trunc, _ = task.step(mlp(torch.as_tensor(obs)).numpy().astype(np.float64))
+            done = np.flatnonzero(term | trunc)
+            if len(done):
+                task.reset(done)
+    x = np.concatenate(seen).astype(np.float64)
+    return ObsNormalizer(x.mean(0), x.var(0), float(len(x)))

@@ -29,6 +29,7 @@ def exported(tmp_path_factory):
     root = tmp_path_factory.mktemp("controlled")
     run = make_actor_run(root / "quad", "quadruped", "quadruped-aug")  # 2x64, 173 inputs
     source = load_run(run)
+    assert source.network.input_stage is not None  # the preset normalises: folded into the C
     return export(source, root / "export", cost=False), source
 
 
