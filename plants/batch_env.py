@@ -137,6 +137,11 @@ class BatchedTask:
         none; a task with error metrics overrides it."""
         return {}
 
+    def final_summary(self, ids: np.ndarray) -> dict[str, float]:
+        """The system's ``summary_metrics`` over the simulations ``ids`` (one evaluation, one
+        episode each); a task with summary metrics overrides it."""
+        return {}
+
     def pop_stats(self) -> EpisodeStats:
         stats, self.stats = self.stats, EpisodeStats(
             successes={m: 0 for m in self.system.success_metrics})

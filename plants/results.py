@@ -14,6 +14,8 @@ class EvalResult:
     mean_return: float
     errors: dict[str, float] = field(default_factory=dict)
     """mean of each error metric over the episodes where it is defined (NaN where none is)"""
+    summary: dict[str, float] = field(default_factory=dict)
+    """the system's statistics over the whole evaluation (``summary_metrics``)"""
 
     @property
     def success(self) -> float:
@@ -23,4 +25,5 @@ class EvalResult:
         rows = [f"| {name} | {rate * 100:.1f}% |" for name, rate in self.rates.items()]
         rows.append(f"| terminated | {self.terminated / self.episodes * 100:.1f}% |")
         rows += [f"| {name} (mean) | {value:.4g} |" for name, value in self.errors.items()]
+        rows += [f"| {name} | {value:.4g} |" for name, value in self.summary.items()]
         return "\n".join(["| metric | rate |", "|---|---|", *rows])

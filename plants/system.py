@@ -85,6 +85,9 @@ class System:
     action_bound: float = 1.0
     """the policy's actions are clipped to [-action_bound, action_bound] (training's action
     space, the evaluations, the deployable policy and its C)"""
+    summary_metrics: tuple[str, ...] = ()
+    """names of statistics over a whole evaluation (``final_summary``; e.g. the quadruped's
+    slope of apex height against command), recorded beside the rates"""
     error_metrics: tuple[str, ...] = ()
     """names of the task's continuous per-episode errors (``final_errors``, lower is better),
     averaged over the episodes where they are defined and drawn beside the success curves"""

@@ -18,12 +18,13 @@ from common.atomic import atomic_write
 from plants.systems import get_system
 from training.config import TrainConfig
 
-def metric_fields(success_metrics: Sequence[str], error_metrics: Sequence[str] = ()) -> list[str]:
-    """metrics.csv's columns for a system with these success metrics (headline first) and
-    error metrics (evaluated only)."""
+def metric_fields(success_metrics: Sequence[str], error_metrics: Sequence[str] = (),
+                  summary_metrics: Sequence[str] = ()) -> list[str]:
+    """metrics.csv's columns for a system with these success metrics (headline first), error
+    metrics and summary metrics (both evaluated only)."""
     return (["iteration", "env_steps", "wall_s", "ep_return", "ep_length", "terminated"]
             + [f"train_{m}" for m in success_metrics] + [f"eval_{m}" for m in success_metrics]
-            + [f"eval_{m}" for m in error_metrics]
+            + [f"eval_{m}" for m in error_metrics] + [f"eval_{m}" for m in summary_metrics]
             + ["eval_terminated", "eval_episodes", "learning_rate", "kl", "action_std", "eval_seed"])
 
 
@@ -86,15 +87,15 @@ def last_wall_s(metrics_csv: Path, env_steps: int) -> float:
     return float(kept[-1]["wall_s"]) if kept else 0.0
 
 
-def truncate_metrics(metrics_csv: Path, env_steps: int) -> None:
-    """Keep the rows up to ``env_steps`` (and drop any that do not parse)."""
+def truncate_metrics(metrics_csv: Path, env_steps: int, columns: Sequence[str] = ()) -> None:
+    """Keep the rows up to ``env_steps`` (and drop any that do not parse); ``columns`` the file
+    lacks (a run from before they were recorded) are added, empty."""
     if not Path(metrics_csv).is_file():
         return
     kept = [r for r in _rows(metrics_csv) if int(float(r["env_steps"])) <= env_steps]
     with open(metrics_csv, newline="") as f:  # the run's own columns (they follow its system)
         fields = next(csv.reader(f), None) or METRIC_FIELDS
-    if "eval_seed" not in fields:  # a run from before each evaluation had its own seed
-        fields = fields + ["eval_seed"]
+    fields = fields + [c for c in dict.fromkeys(["eval_seed", *columns]) if c not in fields]
     out = io.StringIO()
     writer = csv.DictWriter(out, fieldnames=fields, extrasaction="ignore")
     writer.writeheader()

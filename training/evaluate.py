@@ -45,7 +45,7 @@ def evaluate_policy(policy: PolicyFn, system: System, augmentation_group: str, *
     errors = {k: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
               for k, v in sim.final_errors(np.arange(episodes)).items()}
     return EvalResult(episodes, int(failed.sum()), {k: float(v.mean()) for k, v in ok.items()},
-                      float(returns.mean()), errors)
+                      float(returns.mean()), errors, sim.final_summary(np.arange(episodes)))
 
 
 def mlp_policy(mlp: torch.nn.Module, bound: float = 1.0) -> PolicyFn:

@@ -23,6 +23,10 @@ def _wall_axis(ax, steps_m: np.ndarray, wall_s: np.ndarray) -> None:
     top.set_xlabel("wall-clock (min)")
 
 
+SUMMARY_SUFFIXES = ("_slope",)
+"""eval_ columns that are statistics of an evaluation, not errors in metres (kept off that axis)"""
+
+
 def plot_learning_curve(metrics_csv: Path, out_png: Path, target: float | None = 0.95) -> None:
     if not Path(metrics_csv).is_file():
         return
@@ -50,7 +54,8 @@ def plot_learning_curve(metrics_csv: Path, out_png: Path, target: float | None =
             title=f"{head.replace('_', ' ')} success")
     _wall_axis(ax1, steps, df["wall_s"].to_numpy(dtype=float))
     # a system's error metrics (eval_ columns that are not success rates), on a metre axis
-    bookkeeping = {"eval_terminated", "eval_episodes", "eval_seed"}
+    bookkeeping = {"eval_terminated", "eval_episodes", "eval_seed"} | {
+        c for c in df.columns if c.endswith(SUMMARY_SUFFIXES)}
     errors = [c for c in df.columns if c.startswith("eval_") and c not in bookkeeping
               and c[len("eval_"):] not in metrics]
     ax1b = None

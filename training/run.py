@@ -146,7 +146,9 @@ class Trainer:
         self.wall_before = state["wall_s"]
         self.steps_to_target = state["steps_to_target"]
         self.wall_to_target = state["wall_to_target"]
-        truncate_metrics(self.run_dir / "metrics.csv", state["env_steps"])
+        truncate_metrics(self.run_dir / "metrics.csv", state["env_steps"],
+                         metric_fields(self.system.success_metrics, self.system.error_metrics,
+                                       self.system.summary_metrics))
         return model
 
     def _restore_normalizer(self, state: dict, path: Path) -> None:
@@ -300,11 +302,14 @@ class _MetricsCallback(BaseCallback):
         self.done = False
         path = trainer.run_dir / "metrics.csv"
         new = not path.exists()
+        fields = metric_fields(trainer.system.success_metrics, trainer.system.error_metrics,
+                               trainer.system.summary_metrics)
+        if not new:  # a resumed run appends in its file's own column order
+            with open(path, newline="") as f:
+                fields = next(csv.reader(f), None) or fields
         self.csv_file = open(path, "a", newline="")
         self.headline = trainer.system.success_metrics[0]
-        self.writer = csv.DictWriter(self.csv_file,
-                                     fieldnames=metric_fields(trainer.system.success_metrics,
-                                                             trainer.system.error_metrics))
+        self.writer = csv.DictWriter(self.csv_file, fieldnames=fields, extrasaction="ignore")
         if new:
             self.writer.writeheader()
         self.bar = None
@@ -342,6 +347,7 @@ class _MetricsCallback(BaseCallback):
             self.trainer.last_eval = res
             row.update({f"eval_{k}": v for k, v in res.rates.items()})
             row.update({f"eval_{k}": v for k, v in res.errors.items()})
+            row.update({f"eval_{k}": v for k, v in res.summary.items()})
             for k, v in res.errors.items():
                 self.logger.record(f"eval/{k}", v)
             row["eval_terminated"] = res.terminated / res.episodes

@@ -236,8 +236,20 @@ METRIC_HELP = {
     "lin_vel": "mean |V_xy|^2 < 0.25 over the last 100 steps",
     "ang_vel": "mean |Omega|^2 < 0.25 pi over the last 100 steps",
     "apex_error": "|z at the episode's highest apex - z_cmd| (m), episodes with an apex",
+    "apex_slope": "slope of the highest apex against z_cmd over an evaluation's episodes",
 }
 ERROR_METRICS = ("apex_error",)
+SUMMARY_METRICS = ("apex_slope",)
+
+
+def apex_slope(apex_z: np.ndarray, z_cmd: np.ndarray) -> float:
+    """Least-squares slope of the highest apex against the commanded height over the episodes
+    that had an apex (the apex error's): 1 tracks the command, 0 is a fixed hop; NaN with fewer
+    than 3 such episodes."""
+    ok = np.isfinite(apex_z)
+    if ok.sum() < 3 or np.ptp(z_cmd[ok]) == 0:
+        return float("nan")
+    return float(np.polyfit(z_cmd[ok], apex_z[ok], 1)[0])
 """choice: the apex error is taken at the highest apex (in flight, |V_z| < 0.1 m/s) after the
 first touchdown (robots start in the air, at rest: that is no jump) and before any
 termination, over every episode that had one (a jump that then falls still shows its height);
@@ -650,6 +662,9 @@ class JumpTask(BatchedTask):
         }
 
 
+    def final_summary(self, ids: np.ndarray) -> dict[str, float]:
+        return {"apex_slope": apex_slope(self._apex_z[ids], self.z_cmd[ids])}
+
     def final_errors(self, ids: np.ndarray) -> dict[str, np.ndarray]:
         z = self._apex_z[ids]
         return {"apex_error": np.where(np.isfinite(z), np.abs(z - self.z_cmd[ids]), np.nan)}
@@ -696,6 +711,7 @@ QUADRUPED = System(
     controller_c=controller_c,
     metric_help=METRIC_HELP,
     error_metrics=ERROR_METRICS,
+    summary_metrics=SUMMARY_METRICS,
 )
 
 SYSTEM = QUADRUPED

@@ -79,3 +79,21 @@ def test_episodes_are_ten_seconds_and_actions_reach_one_radian():
     assert ACTION_BOUND * ACTION_SCALE == pytest.approx(1.0) and QUADRUPED.action_bound == 4.0
     aug, naive = PRESETS["quadruped-aug"], PRESETS["quadruped-naive"]
     assert {k for k in aug if aug[k] != naive.get(k)} == {"augmentation_group"}
+
+
+def test_evaluations_record_the_apex_slope():
+    from plants.systems.quadruped import apex_slope
+    from training.checkpoint import metric_fields
+    from training.evaluate import evaluate_policy
+
+    z_cmd = np.array([0.5, 0.6, 0.7, 0.8, 0.9])
+    assert apex_slope(0.1 + 0.9 * z_cmd, z_cmd) == pytest.approx(0.9)
+    assert apex_slope(np.full(5, 0.6), z_cmd) == pytest.approx(0.0, abs=1e-12)
+    assert np.isnan(apex_slope(np.array([0.6, np.nan, np.nan, 0.7, np.nan]), z_cmd))
+    assert "eval_apex_slope" in metric_fields(QUADRUPED.success_metrics, QUADRUPED.error_metrics,
+                                              QUADRUPED.summary_metrics)
+    res = evaluate_policy(lambda obs: np.zeros((len(obs), 12), np.float32), QUADRUPED, "none",
+                          episodes=16, seed=1, episode_steps=120, nthread=1)
+    assert set(res.summary) == {"apex_slope"} and "apex_slope" in res.table()
+    # the command-scaled sketch alone: the first hops follow the command
+    assert res.summary["apex_slope"] > 0.5

@@ -53,3 +53,29 @@ def test_resume_upgrades_a_metrics_file_without_the_seed_column(tmp_path):
     df = pd.read_csv(path)
     assert list(df.columns) == METRIC_FIELDS and df["iteration"].tolist() == [1, 2, 3, 4]
     assert df["eval_seed"].notna().tolist() == [False, False, False, True]
+
+
+def test_a_quadruped_run_records_the_apex_slope_and_resume_adds_its_column(tmp_path):
+    """Evaluations write eval_apex_slope (the system's summary metric); a run from before it
+    was recorded resumes with the column added and its rows aligned."""
+    from plants.systems import get_system
+    from training.checkpoint import metric_fields
+
+    quad = get_system("quadruped")
+    kw = dict(system="quadruped", augmentation_group="none", actor_hidden=(8,),
+              critic_hidden=(8,), episode_seconds=0.2, eval_episodes=4, screen_episodes=4)
+    Trainer(tiny(tmp_path, max_env_steps=2 * 128, **kw)).run()
+    path = tmp_path / "tiny" / "metrics.csv"
+    full = metric_fields(quad.success_metrics, quad.error_metrics, quad.summary_metrics)
+    assert next(csv.reader(open(path, newline=""))) == full
+    rows = list(csv.DictReader(open(path, newline="")))
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=[c for c in full if c != "eval_apex_slope"],
+                           extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    Trainer(tiny(tmp_path, max_env_steps=4 * 128, resume=True, **kw)).run()
+    df = pd.read_csv(path)
+    assert "eval_apex_slope" in df.columns and df["iteration"].tolist() == [1, 2, 3, 4]
+    assert df["eval_episodes"].dropna().tolist() == [4, 4]
+    assert df["eval_accurate_jump"].dropna().between(0, 1).all()
