@@ -80,6 +80,9 @@ train: $(VENV_STAMP) ## train with your own options: make train ARGS="--actor-hi
 evaluate: $(VENV_STAMP) ## deterministic evaluation of a run on 1000 fresh episodes: make evaluate RUN=runs/<name>
 	$(PY) -m training.evaluate $(RUN)
 
+render: $(APT_STAMP) $(VENV_STAMP) ## a GIF of 3 evaluation episodes of a run, rendered headless (EGL): make render RUN=runs/<name> [ARGS="--seconds 5"] (build/render/<name>.gif)
+	MUJOCO_GL=egl $(PY) -m sim.render $(RUN) $(ARGS)
+
 baseline: $(VENV_STAMP) ## the model-based reference controller (energy pumping + LQR), same success metrics
 	$(PY) -m plants.reference_controller
 
@@ -95,4 +98,4 @@ clean: ## remove build/ (runs/ and .venv are kept)
 -include firmware/firmware.mk
 -include reports/reports.mk
 
-.PHONY: help demo test test-fast venv system-packages train-min seed-table train-quadruped train evaluate baseline bench clean
+.PHONY: help demo test test-fast venv system-packages train-min seed-table train-quadruped train evaluate render baseline bench clean

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -59,11 +60,43 @@ def mlp_policy(mlp: torch.nn.Module, bound: float = 1.0) -> PolicyFn:
     return act
 
 
-def _main(argv: list[str]) -> int:
-    from common import cli
+@dataclass(frozen=True)
+class RunPolicy:
+    """A trained run's deterministic policy and the task it was trained on."""
+
+    system: System
+    group: str
+    mlp: torch.nn.Module
+    """the actor, led by its frozen observation normaliser when it has one"""
+    episode_steps: int
+    task: TaskParams
+
+
+def load_run_policy(run_dir: Path) -> RunPolicy:
+    """``runs/<name>/``: config.json and actor.pt, checked against each other (a ConfigError
+    or ActorFileError names what is wrong)."""
     from common.actor_file import load_actor
     from plants.systems import get_system
-    from training.config import MAX_BATCH, ConfigError, TrainConfig
+    from training.config import ConfigError, TrainConfig
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ConfigError(f"{run_dir}: no such run directory")
+    cfg = TrainConfig.load(run_dir / "config.json")
+    mlp, meta = load_actor(run_dir / "actor.pt")
+    for key in ("system", "augmentation_group", "scale_reading"):
+        if meta[key] != getattr(cfg, key):
+            raise ConfigError(f"{run_dir}: config.json says {key}={getattr(cfg, key)!r} but "
+                              f"actor.pt says {meta[key]!r}")
+    system = get_system(meta["system"], meta["scale_reading"])
+    return RunPolicy(system, meta["augmentation_group"], mlp,
+                     int(round(cfg.episode_seconds / system.control_dt())),
+                     TaskParams(cfg.coupled_reward, cfg.sigma_switch))
+
+
+def _main(argv: list[str]) -> int:
+    from common import cli
+    from training.config import MAX_BATCH
 
     p = argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
     p.add_argument("run", type=Path, nargs="?", help="run directory (holds actor.pt)")
@@ -75,19 +108,10 @@ def _main(argv: list[str]) -> int:
         p.error("no run given and no runs/train-min-* found: train one with `make train-min`")
     if not 1 <= args.episodes <= MAX_BATCH:
         p.error(f"--episodes must be from 1 to {MAX_BATCH} (one simulation each, all at once)")
-    if not args.run.is_dir():
-        raise ConfigError(f"{args.run}: no such run directory")
-    cfg = TrainConfig.load(args.run / "config.json")
-    mlp, meta = load_actor(args.run / "actor.pt")
-    for key in ("system", "augmentation_group", "scale_reading"):
-        if meta[key] != getattr(cfg, key):
-            raise ConfigError(f"{args.run}: config.json says {key}={getattr(cfg, key)!r} but "
-                              f"actor.pt says {meta[key]!r}")
-    system = get_system(meta["system"], meta["scale_reading"])
-    steps = int(round(cfg.episode_seconds / system.control_dt()))
-    res = evaluate_policy(mlp_policy(mlp, system.action_bound), system, meta["augmentation_group"],
-                          episodes=args.episodes, seed=args.seed, episode_steps=steps,
-                          task=TaskParams(cfg.coupled_reward, cfg.sigma_switch))
+    run = load_run_policy(args.run)
+    res = evaluate_policy(mlp_policy(run.mlp, run.system.action_bound), run.system, run.group,
+                          episodes=args.episodes, seed=args.seed, episode_steps=run.episode_steps,
+                          task=run.task)
     print(f"deterministic evaluation of {args.run} on {res.episodes} fresh episodes (seed {args.seed})")
     print(res.table())
     return 0
