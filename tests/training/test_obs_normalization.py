@@ -57,3 +57,19 @@ def test_resume_refuses_a_checkpoint_without_statistics_and_a_changed_switch(tmp
     Trainer(tiny(tmp_path, max_env_steps=128)).run()
     with pytest.raises(RunError, match="obs_normalization"):
         Trainer(tiny(tmp_path, max_env_steps=256, obs_normalization=True, resume=True)).run()
+
+
+def test_the_evaluations_run_the_actor_behind_its_frozen_normaliser(tmp_path):
+    """The run's final evaluation equals evaluating the saved actor file (normaliser first) on
+    the same episodes: training's evaluations see what export and SIL see."""
+    from training.evaluate import evaluate_policy, mlp_policy
+    from training.run import FINAL
+
+    trainer = Trainer(tiny(tmp_path, max_env_steps=2 * 128, obs_normalization=True))
+    res = trainer.run()
+    mlp, _ = load_actor(tmp_path / "tiny" / "actor.pt")
+    again = evaluate_policy(mlp_policy(mlp), trainer.system, "both", episodes=16,
+                            seed=trainer.eval_seed(2, FINAL), episode_steps=trainer.episode_steps,
+                            nthread=1)
+    assert again.mean_return == pytest.approx(res.final_eval.mean_return, rel=1e-9)
+    assert again.rates == res.final_eval.rates
