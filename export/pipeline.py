@@ -128,6 +128,9 @@ def full_policy(source: Source, system: str | None, group: str | None,
     if sysdef.task_class is not None:  # its observation is not "state, previous action, scaled"
         raise ExportError(f"{system}: its controller ({sysdef.task_class.__name__}) has no C "
                           "rendering (System.controller_c)")
+    if sysdef.action_bound != 1.0:  # policy_full.c.in's clip; a controller_c clips its own
+        raise ExportError(f"{system}: actions bounded at +-{sysdef.action_bound:g}, but the "
+                          f"generated policy_act clips to [-1, 1]")
     if group not in sysdef.augmentation_groups:
         raise ExportError(f"unknown augmentation group {group!r} for {system}; choose one of "
                           f"{sorted(sysdef.augmentation_groups)}")
@@ -165,6 +168,9 @@ def controlled_system(source: Source, system: str | None, group: str | None
     sysdef = get_system(system)
     if sysdef.controller_c is None:
         return None
+    if sysdef.action_bound != 1.0:  # policy_full.c.in's clip; a controller_c clips its own
+        raise ExportError(f"{system}: actions bounded at +-{sysdef.action_bound:g}, but the "
+                          f"generated policy_act clips to [-1, 1]")
     if group not in sysdef.augmentation_groups:
         raise ExportError(f"unknown augmentation group {group!r} for {system}; choose one of "
                           f"{sorted(sysdef.augmentation_groups)}")

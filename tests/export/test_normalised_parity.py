@@ -86,3 +86,18 @@ def test_a_normalised_run_whose_actor_lacks_the_statistics_is_refused(normalised
                log_std=meta["log_std"], scale_reading=meta["scale_reading"])
     with pytest.raises(ExportError, match="normalises observations"):
         load_run(bad)
+
+
+def test_a_system_with_a_wider_action_bound_is_refused_by_the_generic_c(monkeypatch, tmp_path):
+    """policy_act's C clips to [-1, 1]; a system whose actions go further (without a C
+    controller of its own, which clips them itself) would disagree with torch: refused."""
+    import dataclasses
+
+    import export.pipeline as pipeline
+    from plants.systems import get_system
+    from training.untrained_run import make_run
+
+    wide = dataclasses.replace(get_system("cartpole"), action_bound=2.0)
+    monkeypatch.setattr(pipeline, "get_system", lambda name, reading=None: wide)
+    with pytest.raises(ExportError, match="clips to"):
+        pipeline.full_policy(load_run(make_run(tmp_path / "wide")), None, None)
