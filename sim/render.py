@@ -31,9 +31,10 @@ class RenderError(cli.UserError, RuntimeError):
 
 
 def frames(run_dir: Path, episodes: int, seconds: float | None, fps: float, seed: int,
-           size: tuple[int, int]) -> list[np.ndarray]:
-    """RGB frames (height, episodes x width, 3): every episode stepped by the run's policy, one
-    frame every 1 / fps s of simulated time, a camera tracking each robot's base."""
+           size: tuple[int, int]) -> tuple[list[np.ndarray], float]:
+    """(RGB frames (height, episodes x width, 3), seconds of simulated time between them):
+    every episode stepped by the run's policy, a frame every whole number of control steps
+    nearest 1 / fps s, a camera following each robot's base."""
     import mujoco
 
     from plants.batch_env import make_task
@@ -59,34 +60,39 @@ def frames(run_dir: Path, episodes: int, seconds: float | None, fps: float, seed
         raise RenderError(f"no offscreen OpenGL (MUJOCO_GL={os.environ.get('MUJOCO_GL')}: "
                           f"{cli.one_line(exc)}); install the EGL packages of "
                           f".ci/apt-packages.txt") from None
-    camera = mujoco.MjvCamera()  # follows the base across the floor, not up and down: the
+    camera = mujoco.MjvCamera()  # follows the base across the floor at the height it started
     camera.distance, camera.elevation, camera.azimuth = 3.0 * model.stat.extent, -10.0, 90.0
-    out = []  # floor stays put, so a jump's height shows
+    out: list[np.ndarray] = []  # from, not up and down: the floor stays put, a jump's height shows
+    heights: list[float] = []
     try:
         for t in range(steps):  # a terminated episode is drawn on, as the evaluation steps it
             if t % every == 0:
-                out.append(_frame(renderer, camera, model, data, task))
+                out.append(_frame(renderer, camera, model, data, task, heights))
             task.step(policy(task.observe()))
-        out.append(_frame(renderer, camera, model, data, task))
+        out.append(_frame(renderer, camera, model, data, task, heights))
     finally:
         renderer.close()
-    return out
+    return out, every * dt
 
 
-def _frame(renderer, camera, model, data, task) -> np.ndarray:
+def _frame(renderer, camera, model, data, task, heights: list[float]) -> np.ndarray:
+    """One frame of every episode; ``heights`` keeps each base's first height (the camera's)."""
     import mujoco
 
     tiles = []
     for i in range(task.n_envs):
         data.qpos[:], data.qvel[:] = task._qpos[i], task._qvel[i]
         mujoco.mj_forward(model, data)
-        camera.lookat[:] = data.xpos[1, 0], data.xpos[1, 1], model.stat.center[2]  # body 1: base
+        if len(heights) <= i:
+            heights.append(float(data.xpos[1, 2]))  # body 1: the base (cartpole: the cart)
+        camera.lookat[:] = data.xpos[1, 0], data.xpos[1, 1], heights[i]
         renderer.update_scene(data, camera)
         tiles.append(renderer.render().copy())
     return np.concatenate(tiles, axis=1)
 
 
-def write_gif(path: Path, images: list[np.ndarray], fps: float) -> None:
+def write_gif(path: Path, images: list[np.ndarray], interval_s: float) -> None:
+    """Frames shown ``interval_s`` apart: the animation runs in real time."""
     from PIL import Image
 
     if not images:
@@ -95,7 +101,7 @@ def write_gif(path: Path, images: list[np.ndarray], fps: float) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         pics[0].save(tmp, format="GIF", save_all=True, append_images=pics[1:],
-                     duration=int(round(1000 / fps)), loop=0)
+                     duration=int(round(1000 * interval_s)), loop=0)
 
 
 def _main(argv: list[str]) -> int:
@@ -121,9 +127,10 @@ def _main(argv: list[str]) -> int:
     out = a.out or Path("build/render") / f"{a.run.resolve().name}.gif"
     if out.suffix.lower() != ".gif":
         raise RenderError(f"--out: {out} is not a .gif file")
-    images = frames(a.run, a.episodes, a.seconds, a.fps, a.seed, tuple(a.size))
-    write_gif(out, images, a.fps)
-    print(f"{out}: {len(images)} frames of {a.episodes} episodes, {a.fps:g} fps")
+    images, interval = frames(a.run, a.episodes, a.seconds, a.fps, a.seed, tuple(a.size))
+    write_gif(out, images, interval)
+    print(f"{out}: {len(images)} frames of {a.episodes} episodes, {1 / interval:.3g} fps, "
+          f"real time")
     return 0
 
 
