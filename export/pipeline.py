@@ -168,9 +168,6 @@ def controlled_system(source: Source, system: str | None, group: str | None
     sysdef = get_system(system)
     if sysdef.controller_c is None:
         return None
-    if sysdef.action_bound != 1.0:  # policy_full.c.in's clip; a controller_c clips its own
-        raise ExportError(f"{system}: actions bounded at +-{sysdef.action_bound:g}, but the "
-                          f"generated policy_act clips to [-1, 1]")
     if group not in sysdef.augmentation_groups:
         raise ExportError(f"unknown augmentation group {group!r} for {system}; choose one of "
                           f"{sorted(sysdef.augmentation_groups)}")
