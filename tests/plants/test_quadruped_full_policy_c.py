@@ -51,7 +51,9 @@ int main(void)
 
 def test_controller_c_plus_exported_network_equals_numpy_plus_torch(tmp_path):
     torch.manual_seed(0)
-    task = make_task(QUADRUPED, N_ROBOTS, "both", seed=7, nthread=1, noise=False)
+    # seed 1: a robot is on the ground at the last tick (the sketch scaled by the command and
+    # the wider action clip of issue 23 leave the others in the air or fallen by then)
+    task = make_task(QUADRUPED, N_ROBOTS, "both", seed=1, nthread=1, noise=False)
     mlp = build_mlp([task.observer.dim, 64, 64, 12], "elu")  # the presets' actor size
     with torch.no_grad():
         mlp[-1].weight.mul_(0.1)  # actions of std ~1: some clipped, most not
