@@ -85,6 +85,9 @@ train: $(VENV_STAMP) ## train with your own options: make train ARGS="--actor-hi
 evaluate: $(VENV_STAMP) ## deterministic evaluation of a run on 1000 fresh episodes: make evaluate RUN=runs/<name>
 	$(PY) -m training.evaluate $(if $(RUN),$(call q,$(RUN)))
 
+render: $(APT_STAMP) $(VENV_STAMP) ## a GIF of 3 evaluation episodes of a run, rendered headless (EGL): make render RUN=runs/<name> [ARGS="--seconds 5"] (build/render/<name>.gif)
+	MUJOCO_GL=egl $(PY) -m sim.render $(call q,$(RUN)) $(ARGS)
+
 baseline: $(VENV_STAMP) ## the model-based reference controller (energy pumping + LQR), same success metrics
 	$(PY) -m plants.reference_controller
 
@@ -106,4 +109,4 @@ unsafe_path = $(shell printf '%s' $(call q,$(1)) | tr -d 'A-Za-z0-9._/+-')
 $(foreach v,RUN POLICY_DIR FW_BUILD EXPORT_OUT,$(if $(call unsafe_path,$($(v))),\
   $(error $(v)=$($(v)): only letters, digits and . _ / + - may reach the shell lines)))
 
-.PHONY: help demo test test-fast venv system-packages train-min seed-table train-quadruped train evaluate baseline bench clean
+.PHONY: help demo test test-fast venv system-packages train-min seed-table train-quadruped train evaluate render baseline bench clean

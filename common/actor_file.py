@@ -101,6 +101,21 @@ def _tensor_bytes(t) -> bytes:
     return t.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes()
 
 
+def _canonical(obj):
+    """``obj`` with every tensor inside it (the observation normaliser's statistics) replaced by
+    its dtype, shape and the sha256 of its values: a tensor's repr rounds, its bytes do not."""
+    import torch
+
+    if isinstance(obj, torch.Tensor):
+        return {"tensor": str(obj.dtype), "shape": list(obj.shape),
+                "sha256": hashlib.sha256(_tensor_bytes(obj)).hexdigest()}
+    if isinstance(obj, dict):
+        return {str(k): _canonical(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_canonical(v) for v in obj]
+    return obj
+
+
 def content_digest(payload: dict) -> str:
     """sha256 over the payload's canonical bytes: the metadata as sorted JSON, then each tensor
     (sorted by name) as name, dtype, shape and values; the zip's layout plays no part, so the
@@ -117,7 +132,7 @@ def content_digest(payload: dict) -> str:
 
     h = hashlib.sha256()
     meta = {k: v for k, v in payload.items() if k not in TENSOR_KEYS and k != DIGEST_KEY}
-    h.update(json.dumps(meta, sort_keys=True, default=repr).encode())
+    h.update(json.dumps(_canonical(meta), sort_keys=True, default=repr).encode())
     state = payload.get("state_dict")
     if not isinstance(state, dict):
         raise ValueError("state_dict is not a dict")
@@ -132,9 +147,10 @@ def content_digest(payload: dict) -> str:
 
 def save_actor(path: Path, mlp, *, system: str, augmentation_group: str,
                activation: str, log_std, scale_reading: str = "spec",
-               extra: dict | None = None) -> None:
+               extra: dict | None = None, obs_normalizer=None) -> None:
     """Write atomically: a reader never sees half a file. ``scale_reading`` names the system's
-    reading of its augmentation scales (plants.systems.scale_readings)."""
+    reading of its augmentation scales (plants.systems.scale_readings); ``obs_normalizer``: the
+    ``common.obs_normalizer.ObsNormalizer`` the actor was trained behind, if any."""
     import torch
     from torch import nn
 
@@ -151,6 +167,8 @@ def save_actor(path: Path, mlp, *, system: str, augmentation_group: str,
         "log_std": log_std.detach().cpu().clone(),
         "extra": extra or {},
     }
+    if obs_normalizer is not None:
+        payload["obs_normalizer"] = obs_normalizer.payload()
     payload[DIGEST_KEY] = content_digest(payload)
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
@@ -226,7 +244,9 @@ def check_content(path: Path, payload: dict) -> None:
 
 
 def load_actor(path: Path, max_width: int = MAX_WIDTH) -> tuple[object, dict]:
-    """(mlp, metadata); any problem is an ActorFileError naming the file and the problem."""
+    """(mlp, metadata); any problem is an ActorFileError naming the file and the problem. An
+    actor trained behind an observation normaliser comes with it frozen as the Sequential's
+    first module (``common.obs_normalizer.Normalize``): mlp(raw observation) is the action."""
     import torch
 
     path = Path(path)
@@ -273,4 +293,14 @@ def load_actor(path: Path, max_width: int = MAX_WIDTH) -> tuple[object, dict]:
     check_content(path, payload)  # last: the checks above name what is wrong more precisely
     mlp = build_mlp(sizes, payload["activation"])
     mlp.load_state_dict({k: v.float() for k, v in state.items()})
+    if "obs_normalizer" in payload:
+        from torch import nn
+
+        from common.obs_normalizer import NormalizerError, ObsNormalizer
+
+        try:
+            norm = ObsNormalizer.from_dict(payload["obs_normalizer"], sizes[0], str(path))
+        except NormalizerError as exc:
+            raise ActorFileError(str(exc)) from None
+        mlp = nn.Sequential(norm.module(), *mlp)
     return mlp, payload

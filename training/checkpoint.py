@@ -18,23 +18,26 @@ from common.atomic import atomic_write
 from plants.systems import get_system
 from training.config import TrainConfig
 
-def metric_fields(success_metrics: Sequence[str], error_metrics: Sequence[str] = ()) -> list[str]:
-    """metrics.csv's columns for a system with these success metrics (headline first) and
-    error metrics (evaluated only)."""
+def metric_fields(success_metrics: Sequence[str], error_metrics: Sequence[str] = (),
+                  summary_metrics: Sequence[str] = ()) -> list[str]:
+    """metrics.csv's columns for a system with these success metrics (headline first), error
+    metrics and summary metrics (both evaluated only)."""
     return (["iteration", "env_steps", "wall_s", "ep_return", "ep_length", "terminated"]
             + [f"train_{m}" for m in success_metrics] + [f"eval_{m}" for m in success_metrics]
-            + [f"eval_{m}" for m in error_metrics]
+            + [f"eval_{m}" for m in error_metrics] + [f"eval_{m}" for m in summary_metrics]
             + ["eval_terminated", "eval_episodes", "learning_rate", "kl", "action_std", "eval_seed"])
 
 
 METRIC_FIELDS = metric_fields(get_system(TrainConfig.system).success_metrics)
 """the columns for the default system"""
 CHECKPOINT_ATTR = "tinypolicy_checkpoint"
-"""model attribute SB3 saves in model.zip's ``data``: {wall_s, steps_to_target, wall_to_target}"""
+"""model attribute SB3 saves in model.zip's ``data``: {wall_s, steps_to_target, wall_to_target,
+obs_normalizer (when the run normalises observations)}"""
 
 
 def checkpoint_state(run_dir: Path) -> dict | None:
-    """{env_steps, wall_s, steps_to_target, wall_to_target} of the run's checkpoint, or None
+    """{env_steps, wall_s, steps_to_target, wall_to_target, obs_normalizer (the running
+    observation statistics as ``ObsNormalizer.as_json``, or None)} of the run's checkpoint, or None
     when it has none (or only one it cannot read: ``Trainer`` says what is wrong with it)."""
     run_dir = Path(run_dir)
     try:
@@ -50,7 +53,8 @@ def checkpoint_state(run_dir: Path) -> dict | None:
             state = {"wall_s": last_wall_s(run_dir / "metrics.csv", steps)}
     return {"env_steps": steps, "wall_s": float(state.get("wall_s") or 0.0),
             "steps_to_target": state.get("steps_to_target"),
-            "wall_to_target": state.get("wall_to_target")}
+            "wall_to_target": state.get("wall_to_target"),
+            "obs_normalizer": state.get("obs_normalizer")}
 
 
 def _read_json(path: Path) -> dict:
@@ -83,15 +87,15 @@ def last_wall_s(metrics_csv: Path, env_steps: int) -> float:
     return float(kept[-1]["wall_s"]) if kept else 0.0
 
 
-def truncate_metrics(metrics_csv: Path, env_steps: int) -> None:
-    """Keep the rows up to ``env_steps`` (and drop any that do not parse)."""
+def truncate_metrics(metrics_csv: Path, env_steps: int, columns: Sequence[str] = ()) -> None:
+    """Keep the rows up to ``env_steps`` (and drop any that do not parse); ``columns`` the file
+    lacks (a run from before they were recorded) are added, empty."""
     if not Path(metrics_csv).is_file():
         return
     kept = [r for r in _rows(metrics_csv) if int(float(r["env_steps"])) <= env_steps]
     with open(metrics_csv, newline="") as f:  # the run's own columns (they follow its system)
         fields = next(csv.reader(f), None) or METRIC_FIELDS
-    if "eval_seed" not in fields:  # a run from before each evaluation had its own seed
-        fields = fields + ["eval_seed"]
+    fields = fields + [c for c in dict.fromkeys(["eval_seed", *columns]) if c not in fields]
     out = io.StringIO()
     writer = csv.DictWriter(out, fieldnames=fields, extrasaction="ignore")
     writer.writeheader()

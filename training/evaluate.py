@@ -9,6 +9,7 @@ iteration, never 12345 itself, so this command's default states are fresh for an
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
@@ -53,22 +54,57 @@ def evaluate_policy(policy: PolicyFn, system: System, augmentation_group: str, *
     errors = {k: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
               for k, v in sim.final_errors(np.arange(episodes)).items()}
     return EvalResult(episodes, int(failed.sum()), {k: float(v.mean()) for k, v in ok.items()},
-                      float(returns.mean()), errors)
+                      float(returns.mean()), errors, sim.final_summary(np.arange(episodes)))
 
 
-def mlp_policy(mlp: torch.nn.Module) -> PolicyFn:
-    """Deterministic policy of an actor MLP: its mean, clipped to [-1, 1]."""
+def mlp_policy(mlp: torch.nn.Module, bound: float = 1.0) -> PolicyFn:
+    """Deterministic policy of an actor MLP (led by its observation normaliser, if any): its
+    mean, clipped to [-bound, bound] (the system's ``action_bound``)."""
     import torch
 
     @torch.no_grad()
     def act(obs: np.ndarray) -> np.ndarray:
-        return np.clip(mlp(torch.as_tensor(obs)).numpy(), -1.0, 1.0)
+        return np.clip(mlp(torch.as_tensor(obs)).numpy(), -bound, bound)
 
     return act
 
 
+@dataclass(frozen=True)
+class RunPolicy:
+    """A trained run's deterministic policy and the task it was trained on."""
+
+    system: System
+    group: str
+    mlp: torch.nn.Module
+    """the actor, led by its frozen observation normaliser when it has one"""
+    episode_steps: int
+    task: TaskParams
+
+
+def load_run_policy(run_dir: Path) -> RunPolicy:
+    """``runs/<name>/``: config.json and actor.pt, checked against each other (a ConfigError
+    or ActorFileError names what is wrong)."""
+    from common.actor_file import load_actor
+    from plants.system import TaskParams
+    from plants.systems import get_system
+    from training.config import ConfigError, TrainConfig
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ConfigError(f"{run_dir}: no such run directory")
+    cfg = TrainConfig.load(run_dir / "config.json")
+    mlp, meta = load_actor(run_dir / "actor.pt")
+    for key in ("system", "augmentation_group", "scale_reading"):
+        if meta[key] != getattr(cfg, key):
+            raise ConfigError(f"{run_dir}: config.json says {key}={getattr(cfg, key)!r} but "
+                              f"actor.pt says {meta[key]!r}")
+    system = get_system(meta["system"], meta["scale_reading"])
+    return RunPolicy(system, meta["augmentation_group"], mlp, cfg.episode_steps(system),
+                     TaskParams(cfg.coupled_reward, cfg.sigma_switch))
+
+
 def _main(argv: list[str]) -> int:
-    from training.config import MAX_BATCH, ConfigError, TrainConfig
+    from training.config import MAX_BATCH
 
     p = cli.ArgumentParser(prog="python -m training.evaluate", name="training.evaluate",
                            description=__doc__.split("\n")[0])
@@ -81,25 +117,13 @@ def _main(argv: list[str]) -> int:
         p.error("no run given and no runs/train-min-* found: train one with `make train-min`")
     if not 1 <= args.episodes <= MAX_BATCH:
         p.error(f"--episodes must be from 1 to {MAX_BATCH} (one simulation each, all at once)")
-    from common.actor_file import load_actor
     from plants.batch_env import ENV_BYTES
-    from plants.system import TaskParams
-    from plants.systems import get_system
 
     check_request(f"--episodes {args.episodes}", args.episodes * ENV_BYTES)
-    if not args.run.is_dir():
-        raise ConfigError(f"{args.run}: no such run directory")
-    cfg = TrainConfig.load(args.run / "config.json")
-    mlp, meta = load_actor(args.run / "actor.pt")
-    for key in ("system", "augmentation_group", "scale_reading"):
-        if meta[key] != getattr(cfg, key):
-            raise ConfigError(f"{args.run}: config.json says {key}={getattr(cfg, key)!r} but "
-                              f"actor.pt says {meta[key]!r}")
-    system = get_system(meta["system"], meta["scale_reading"])
-    steps = cfg.episode_steps(system)
-    res = evaluate_policy(mlp_policy(mlp), system, meta["augmentation_group"],
-                          episodes=args.episodes, seed=args.seed, episode_steps=steps,
-                          task=TaskParams(cfg.coupled_reward, cfg.sigma_switch))
+    run = load_run_policy(args.run)
+    res = evaluate_policy(mlp_policy(run.mlp, run.system.action_bound), run.system, run.group,
+                          episodes=args.episodes, seed=args.seed, episode_steps=run.episode_steps,
+                          task=run.task)
     print(f"deterministic evaluation of {args.run} on {res.episodes} fresh episodes (seed {args.seed})")
     print(res.table())
     return 0
