@@ -143,3 +143,24 @@ def test_storages_of_a_folder_marked_member_do_not_match(tmp_path):
     assert storages_match(path, torch.load(path, weights_only=True).values())
     mark_member_as_folder(path, "data/0")
     assert not storages_match(path, torch.load(path, weights_only=True).values())
+
+
+def test_the_digest_covers_the_normalisers_statistics_by_their_bytes(tmp_path):
+    """A change in the last bit of one normaliser mean (which a tensor's rounded repr would not
+    show) no longer matches the digest written at save."""
+    import numpy as np
+
+    from common.obs_normalizer import ObsNormalizer
+
+    path = tmp_path / "actor.pt"
+    torch.manual_seed(0)
+    norm = ObsNormalizer(np.array([0.1, -2.0, 3.0]), np.array([1.0, 0.5, 2.0]), 100.0)
+    save_actor(path, build_mlp([3, 2, 1], "elu"), system="cartpole", augmentation_group="both",
+               activation="elu", log_std=torch.full((1,), -0.5), obs_normalizer=norm)
+    load_actor(path)
+    payload = torch.load(path, weights_only=True)
+    mean = payload["obs_normalizer"]["mean"]
+    mean[0] = float(np.nextafter(mean[0].item(), 1.0))
+    torch.save(payload, path)
+    with pytest.raises(ActorFileError, match="contents differ from the digest written at save"):
+        load_actor(path)
