@@ -1,10 +1,10 @@
-"""Named recipes. Each value that differs from SPEC.md's Table 2.2 says why (see README's
-"Tuning log" for what each change did)."""
+"""Named recipes. Each value that differs from SPEC.md's Table 2.2 says why (see
+docs/tuning-log.md for what each change did)."""
 from __future__ import annotations
 
-QUADRUPED_LOCAL_STEPS = 6_000_000
-"""local budget per run: sized so that `make train-quadruped` (one augmented and one naive run)
-takes about two hours here (measured training throughput: README, "Quadruped")"""
+QUADRUPED_LOCAL_STEPS = 10_000_000
+"""local budget per run: issue 23's (>= 90% accurate jump within 10M env steps and 1 h); the
+first run of its recipe took 45 min here for 10M (docs/quadruped.md)"""
 QUADRUPED_CLUSTER_STEPS = 1_500_000_000
 """the thesis's scale: about 3,800 iterations of 16,384 x 24 steps"""
 
