@@ -8,7 +8,6 @@ other means since) is refused in one line instead of failing late on a differing
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -74,7 +73,8 @@ def check(binary: Path, export_sha256: str, rebuild: str, required: bool = True)
 
 
 def _main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="python -m firmware.stamp", description=__doc__.split("\n")[0])
+    ap = cli.ArgumentParser(prog="python -m firmware.stamp", name="stamp",
+                            description=__doc__.split("\n")[0])
     ap.add_argument("--policy-dir", type=Path, required=True)
     ap.add_argument("--binary", type=Path, required=True)
     a = ap.parse_args(argv)

@@ -82,3 +82,14 @@ def test_training_names_its_run_folder_before_torch_loads(tmp_path):
     first_torch = next(i for i, line in enumerate(seen) if is_torch(line))
     folder = [i for i, line in enumerate(seen) if line.startswith("run folder: ")]
     assert folder and folder[0] < first_torch, seen[-3:]
+
+
+@pytest.mark.parametrize("module", COMMANDS)
+def test_a_bad_flag_is_one_line(module):
+    """Issue 20 item 7: an unknown flag gives one line on stderr (``<name>: error: ...
+    (see --help)``), exit 2, for every command (firmware.stamp printed argparse's usage too)."""
+    p = subprocess.run([sys.executable, "-m", module, "--no-such-flag"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120,
+                       env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    out = [ln for ln in (p.stdout + p.stderr).splitlines() if ln.strip()]
+    assert p.returncode == 2 and len(out) == 1 and "error:" in out[0], out
