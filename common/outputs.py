@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 from pathlib import Path
 from typing import Iterator
@@ -18,7 +19,9 @@ from common.atomic import remove_stale, temp_name
 from common.cli import UserError
 
 MARKER = ".tinypolicy-output"
-"""written into every output folder the tool creates; its presence makes the folder replaceable"""
+"""written into every output folder the tool creates; its presence makes the folder replaceable
+by an output of the kind it names (an export never by a SIL output, nor the other way round)"""
+_KIND = re.compile(r"written by tinypolicy as (.+?); ")
 RUN_MARKS = ("config.json", "actor.pt", "model.zip")
 """any of these makes a folder a training run's, which is never a valid output"""
 
@@ -31,9 +34,33 @@ def is_run_dir(path: Path) -> bool:
     return any((Path(path) / name).exists() for name in RUN_MARKS)
 
 
-def is_ours(path: Path, legacy: tuple[str, ...] = ()) -> bool:
-    """True for a folder the tool marked (``legacy``: files that marked it before MARKER)."""
-    return any((Path(path) / name).is_file() for name in (MARKER, *legacy))
+def marker_text(what: str) -> str:
+    return f"written by tinypolicy as {what}; the tool may replace this folder\n"
+
+
+def marked_kind(path: Path) -> str | None:
+    """The kind of output (``what``) that the folder's MARKER names; None for a marker of an
+    older version, which names none."""
+    try:
+        m = _KIND.match((Path(path) / MARKER).read_text(errors="replace"))
+    except OSError:
+        return None
+    return m.group(1) if m else None
+
+
+def is_ours(path: Path, legacy: tuple[str, ...] = (), what: str | None = None) -> bool:
+    """True for a folder the tool marked (``legacy``: files that marked it before MARKER) as an
+    output of the kind ``what`` (any kind when None). A marker that names no kind (an older
+    version's) counts only beside ``legacy`` files, when there are any."""
+    path = Path(path)
+    if (path / MARKER).is_file():
+        kind = marked_kind(path)
+        if what is None or kind == what:
+            return True
+        if kind is not None:
+            return False
+        return not legacy or any((path / name).is_file() for name in legacy)
+    return any((path / name).is_file() for name in legacy)
 
 
 def check_output(path: Path, legacy: tuple[str, ...] = (), what: str = "an output of the tool"
@@ -55,7 +82,11 @@ def check_output(path: Path, legacy: tuple[str, ...] = (), what: str = "an outpu
         if is_run_dir(path):
             raise OutputError(f"{path}: is a run folder (it holds the run's files); an output "
                               f"never goes there, choose another --out")
-        if any(path.iterdir()) and not is_ours(path, legacy):
+        kind = marked_kind(path)
+        if kind is not None and kind != what:
+            raise OutputError(f"{path}: holds {kind}, not {what}; refusing to replace it, "
+                              f"choose another --out")
+        if any(path.iterdir()) and not is_ours(path, legacy, what):
             raise OutputError(f"{path}: a folder that is not {what} (no {(*legacy, MARKER)[0]}); "
                               f"refusing to replace it, choose another --out")
     for parent in path.parents:
@@ -78,7 +109,7 @@ def make_staging(dest: Path, legacy: tuple[str, ...] = (), what: str = "an outpu
         remove_stale(dest.parent, f".{dest.name}")
         tmp = dest.parent / temp_name(f".{dest.name}")
         tmp.mkdir(mode=0o777)  # the umask decides, as for any folder the user makes
-        (tmp / MARKER).write_text("written by tinypolicy; the tool may replace this folder\n")
+        (tmp / MARKER).write_text(marker_text(what))
     except OSError as exc:
         raise OutputError(f"{dest}: cannot create the output folder ({exc.strerror})") from None
     return tmp

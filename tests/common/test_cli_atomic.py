@@ -84,6 +84,31 @@ def test_outputs_replace_only_what_the_tool_marked(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "link", "out", "run", "user"]
 
 
+def test_an_output_of_one_kind_never_replaces_another(tmp_path):
+    """Issue 20 item 2, replayed: ``sim.sil RUN --out build/export/<run>`` (the export it flies)
+    replaced the export with its summary, since every kind of output had the same marker. The
+    marker names its kind; another kind is refused, and a marker of an older version (no kind)
+    counts only beside the kind's own files (``legacy``)."""
+    from common.outputs import MARKER, OutputError, check_output, staged_output
+
+    with staged_output(tmp_path / "exp", ("export.json",), "an export") as tmp:
+        (tmp / "export.json").write_text("{}")
+    check_output(tmp_path / "exp", ("export.json",), "an export")  # the same kind: replaceable
+    with pytest.raises(OutputError, match="holds an export, not a SIL output"):
+        check_output(tmp_path / "exp", ("summary.json",), "a SIL output")
+    with pytest.raises(OutputError, match="holds an export"):
+        with staged_output(tmp_path / "exp", ("summary.json",), "a SIL output") as tmp:
+            (tmp / "summary.json").write_text("{}")
+    assert (tmp_path / "exp" / "export.json").is_file()
+    old = tmp_path / "old"  # an export of an older version: a marker without a kind
+    old.mkdir()
+    (old / MARKER).write_text("written by tinypolicy; the tool may replace this folder\n")
+    (old / "export.json").write_text("{}")
+    check_output(old, ("export.json",), "an export")
+    with pytest.raises(OutputError, match="not a SIL output"):
+        check_output(old, ("summary.json",), "a SIL output")
+
+
 @pytest.mark.parametrize("box", [
     "╭─ Unrecognized options ─╮\n│ Unrecognized options: --x │\n│ ───── │\n│ For full helptext, run p --help │\n╰──╯",
     " Unrecognized options \n -------- \n  Unrecognized options: --x \n  ------\n  For full helptext, run p --help \n",
