@@ -24,12 +24,18 @@ report-tables: $(VENV_STAMP) ## rebuild REPORT.md and figures from the tables co
 report-plan: $(VENV_STAMP) ## list the trials `make report` would run, and its budget
 	$(PY) -m reports plan --budget $(REPORT_BUDGET) $(REPORT_ARGS)
 
+# the folder is removed only when it is a quick report's: its marker names that kind (as
+# common/outputs.py writes it), or is an older report-quick's empty one, or no marker but
+# REPORT.md; an export's or a SIL output's marker is another kind's, never removed here
+REPORT_QUICK_MARK := written by tinypolicy as a quick report; the tool may replace this folder
 report-quick: $(VENV_STAMP) ## smoke version of `make report` (toy budget, minutes) into build/report-quick/
-	@d=$(call q,$(REPORT_QUICK_DIR)); if [ -L "$$d" ] || { [ -e "$$d" ] && [ -n "$$(ls -A "$$d")" ] \
-	  && [ ! -f "$$d/.tinypolicy-output" ] && [ ! -f "$$d/REPORT.md" ]; }; then \
+	@d=$(call q,$(REPORT_QUICK_DIR)); m="$$d/.tinypolicy-output"; \
+	if [ -L "$$d" ] || { [ -e "$$d" ] && [ -n "$$(ls -A "$$d")" ] \
+	  && ! { [ -f "$$m" ] && { [ ! -s "$$m" ] || grep -qxF '$(REPORT_QUICK_MARK)' "$$m"; }; } \
+	  && ! { [ ! -e "$$m" ] && [ -f "$$d/REPORT.md" ]; }; }; then \
 	  echo "report-quick: $$d holds files it did not write; refusing to remove it" >&2; exit 2; fi
 	rm -rf $(call q,$(REPORT_QUICK_DIR)) && mkdir -p $(call q,$(REPORT_QUICK_DIR)) \
-	  && touch $(call q,$(REPORT_QUICK_DIR)/.tinypolicy-output)
+	  && echo '$(REPORT_QUICK_MARK)' > $(call q,$(REPORT_QUICK_DIR)/.tinypolicy-output)
 	$(PY) -m reports all --budget quick --sweep-dir $(call q,$(REPORT_QUICK_DIR)/sweep) --out $(call q,$(REPORT_QUICK_DIR)) --no-progress $(REPORT_ARGS)
 
 QUADRUPED_RUNS ?= $(sort $(wildcard runs/quadruped-aug-s* runs/quadruped-naive-s*))

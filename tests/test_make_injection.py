@@ -70,3 +70,30 @@ def test_report_quick_removes_only_its_own_folder(tree):
     (tree / "quick" / "REPORT.md").write_text("old")
     assert make(tree, "report-quick", "REPORT_QUICK_DIR=quick").returncode == 0
     assert sorted(p.name for p in (tree / "quick").iterdir()) == [".tinypolicy-output"]
+
+
+def test_report_quick_never_removes_another_kind_of_output(tree):
+    """Issue 20 item 2, replayed: ``make report-quick REPORT_QUICK_DIR=build/export/<run>``
+    removed the export (and the notes a user kept in it): any marker let it go. Only a quick
+    report's marker, an older one's empty marker or REPORT.md do."""
+    from common.outputs import MARKER, marker_text
+
+    for kind in ("an export", "a SIL output"):
+        other = tree / "other"
+        other.mkdir()
+        (other / MARKER).write_text(marker_text(kind))
+        (other / "NOTES.txt").write_text("mine")
+        proc = make(tree, "report-quick", "REPORT_QUICK_DIR=other")
+        assert proc.returncode == 2 and "refusing to remove it" in proc.stderr, proc.stderr
+        assert (other / "NOTES.txt").read_text() == "mine"
+        shutil.rmtree(other)
+    old = tree / "old"  # an export of an older version: a marker that names no kind
+    old.mkdir()
+    (old / MARKER).write_text("written by tinypolicy; the tool may replace this folder\n")
+    (old / "export.json").write_text("{}")
+    assert make(tree, "report-quick", "REPORT_QUICK_DIR=old").returncode == 2
+    assert make(tree, "report-quick", "REPORT_QUICK_DIR=quick").returncode == 0
+    assert (tree / "quick" / MARKER).read_text() == marker_text("a quick report")
+    assert make(tree, "report-quick", "REPORT_QUICK_DIR=quick").returncode == 0
+    (tree / "quick" / MARKER).write_text("")  # an older report-quick's marker
+    assert make(tree, "report-quick", "REPORT_QUICK_DIR=quick").returncode == 0
