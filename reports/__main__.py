@@ -4,6 +4,7 @@
     python -m reports sweep --budget full             # thesis-like; RAY_ADDRESS=... for a cluster
     python -m reports report --budget quick --out build/report-quick --no-cost
     python -m reports plan --budget local             # what would run, without running it
+    python -m reports all --system quadruped          # the Mini Cheetah jump: reports/quadruped/
 
 Budgets (reports/experiments.py): quick (smoke test, minutes), local (this 2-core machine,
 about 4 hours from scratch), full (thesis-like, for a cluster).
@@ -14,19 +15,30 @@ import sys
 from pathlib import Path
 
 from common import cli
-from reports.experiments import BUDGETS, EXPERIMENT_KEYS, plan, unique_trials
+from reports.experiments import (BUDGETS, BUDGETS_BY_SYSTEM, SYSTEM_EXPERIMENTS, plan,
+                                 unique_trials)
 
 
 def parse(argv):
     ap = cli.ArgumentParser(prog="python -m reports", name="reports",
                             description=__doc__.splitlines()[0])
     ap.add_argument("command", choices=("plan", "sweep", "report", "all"))
+    ap.add_argument("--system", choices=sorted(SYSTEM_EXPERIMENTS), default="cartpole",
+                    help="whose experiments: cartpole (default, reports/cartpole) or quadruped "
+                         "(the Mini Cheetah jump, reports/quadruped)")
     ap.add_argument("--budget", choices=sorted(BUDGETS), default="local")
     ap.add_argument("--full", action="store_true", help="same as --budget full")
-    ap.add_argument("--experiments", default=",".join(EXPERIMENT_KEYS),
-                    help=f"comma-separated subset of {','.join(EXPERIMENT_KEYS)}")
-    ap.add_argument("--sweep-dir", type=Path, help="default runs/sweeps/<budget>")
-    ap.add_argument("--out", type=Path, help="report folder (default reports/cartpole)")
+    ap.add_argument("--experiments", default=None,
+                    help="comma-separated subset of the system's experiments (cartpole: "
+                         f"{','.join(SYSTEM_EXPERIMENTS['cartpole'])}; quadruped: "
+                         f"{','.join(SYSTEM_EXPERIMENTS['quadruped'])})")
+    ap.add_argument("--sweep-dir", type=Path, help="default runs/sweeps/<budget> (quadruped: "
+                                                   "runs/sweeps/quadruped-<budget>)")
+    ap.add_argument("--out", type=Path, help="report folder (default reports/<system>)")
+    ap.add_argument("--adopt", type=Path, nargs="+", default=(), metavar="RUN",
+                    help="sweep, all: run folders trained by hand with a planned trial's config "
+                         "(e.g. runs/quadruped-aug-s0) are copied in as that trial and finished "
+                         "or resumed there, not trained again (reports.sweep.adopt_runs)")
     ap.add_argument("--max-concurrent", type=int, default=2,
                     help="trials at a time (default 2; 0: as many as the Ray cluster fits)")
     ap.add_argument("--address", help="Ray cluster address (default $RAY_ADDRESS, else local Ray)")
@@ -45,10 +57,15 @@ def parse(argv):
     args = ap.parse_args(argv)
     if args.full:
         args.budget = "full"
-    keys = tuple(k.strip() for k in args.experiments.split(",") if k.strip())
-    bad = [k for k in keys if k not in EXPERIMENT_KEYS]
+    known = SYSTEM_EXPERIMENTS[args.system]
+    keys = known if args.experiments is None else tuple(
+        k.strip() for k in args.experiments.split(",") if k.strip())
+    bad = [k for k in keys if k not in known]
     if bad:
-        ap.error(f"--experiments: unknown {bad}; choose from {list(EXPERIMENT_KEYS)}")
+        ap.error(f"--experiments: unknown {bad}; choose from {list(known)}")
+    if args.system != "cartpole" and (args.carry_over is not None or args.from_tables):
+        ap.error(f"--carry-over and --from-tables are the cartpole's; for the {args.system}, "
+                 "--adopt its run folders")
     args.keys = keys
     return args
 
@@ -58,7 +75,7 @@ def _main(argv: list[str]) -> int:
     from reports.report import DEFAULT_OUT, write_report
     from reports.sweep import SweepError, default_sweep_dir, run_sweep
 
-    budget = BUDGETS[args.budget]
+    budget = BUDGETS_BY_SYSTEM[args.system][args.budget]
     sweep_dir = args.sweep_dir or default_sweep_dir(budget)
     if args.command == "plan":
         rows = plan(budget, args.keys)
@@ -69,17 +86,19 @@ def _main(argv: list[str]) -> int:
         for t in trials:
             print(f"  {t.name}")
         return 0
-    out = args.out or DEFAULT_OUT
+    out = args.out or (DEFAULT_OUT if args.system == "cartpole" else Path("reports") / args.system)
     if args.command in ("report", "all"):
         check_out(out)
     errors = {}
     if args.command in ("sweep", "all"):
         s = run_sweep(budget, args.keys, sweep_dir, max_concurrent=args.max_concurrent,
                       address=args.address, progress=not args.no_progress,
-                      on_change=args.on_change, carry_over=args.carry_over)
+                      on_change=args.on_change, carry_over=args.carry_over,
+                      adopt=tuple(args.adopt), build_tables=args.system == "cartpole")
         errors = s.errors
         print(f"sweep {sweep_dir}: {len(s.ran)} trial(s) run, {len(s.skipped)} already finished, "
-              f"{len(errors)} failed; tables: {sweep_dir}/results.csv, {sweep_dir}/curves.csv")
+              f"{len(errors)} failed" + (f"; tables: {sweep_dir}/results.csv, {sweep_dir}/curves.csv"
+                                         if args.system == "cartpole" else ""))
         for name, err in errors.items():
             print(f"  failed: {name}: {err}", file=sys.stderr)
     if args.command in ("report", "all"):
@@ -91,6 +110,11 @@ def _main(argv: list[str]) -> int:
                              f"{out / 'REPORT.md'} with an empty one; run the sweep first "
                              "(`make report`) or pass --sweep-dir / --out, or --from-tables to "
                              "rebuild it from its committed tables")
+        if args.system == "quadruped":
+            from reports.quadruped_report import write_quadruped_report
+
+            print(f"report: {write_quadruped_report(sweep_dir, out, budget, args.keys)}")
+            return 1 if errors else 0
         try:
             path = write_report(sweep_dir, out, budget, args.keys,
                                 measure_cost=False if args.no_cost else None,

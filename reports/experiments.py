@@ -64,9 +64,9 @@ def arch(hidden: tuple[int, ...]) -> str:
     return "-".join(map(str, hidden))
 
 
-def base_config() -> TrainConfig:
+def base_config(preset: str = PRESET) -> TrainConfig:
     """The preset as the trainer would apply it (values read now, not copied)."""
-    return TrainConfig(**PRESETS[PRESET], preset=PRESET)
+    return TrainConfig(**PRESETS[preset], preset=preset)
 
 
 @dataclass(frozen=True)
@@ -95,6 +95,12 @@ class Budget:
     """measure the Cortex-M4F cost columns (ARM builds + emulation) in the report"""
     experiment_steps: dict[str, int] = field(default_factory=dict)
     """env-step budgets of single experiments, where they differ from ``max_env_steps``"""
+    system: str = "cartpole"
+    """the system whose experiments this budget sizes (``experiments`` dispatches on it)"""
+    preset: str = PRESET
+    """the preset every trial starts from (its experiment's overrides on top)"""
+    eval_episodes: int = 256
+    """fresh episodes per trial in the report's own evaluation of the saved actor (quadruped)"""
 
     def env_steps(self, experiment: str | None = None) -> int:
         """The env-step budget of a trial of ``experiment`` (default: of the budget)."""
@@ -102,7 +108,7 @@ class Budget:
             return self.experiment_steps[experiment]
         if self.max_env_steps is not None:
             return self.max_env_steps
-        cfg = base_config()
+        cfg = base_config(self.preset)
         n_envs = self.trainer.get("n_envs", cfg.n_envs)
         n_steps = self.trainer.get("n_steps", cfg.n_steps)
         return 5000 * n_envs * n_steps
@@ -195,6 +201,8 @@ GROUP_NAMES = {"both": "both groups", "dynamics": "dynamics only", "controls": "
 
 
 def experiments(budget: Budget) -> dict[str, Experiment]:
+    if budget.system == "quadruped":
+        return quadruped_experiments(budget)
     fa = budget.full_actor
     # learning speed and knockouts stop at 99% so that the thesis's 99% spread is measurable
     speed = (make_config("augmented (both)", "both", fa, 0.99),
@@ -259,17 +267,20 @@ class PlanRow:
     trial: Trial
 
 
-def plan(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS) -> list[PlanRow]:
+def plan(budget: Budget, keys: tuple[str, ...] | None = None) -> list[PlanRow]:
     """(experiment, config, trial) rows; a trial may appear under several experiments (in the
-    knockouts the "both" and "none" seeds are the learning-speed runs, for example)."""
+    knockouts the "both" and "none" seeds are the learning-speed runs, for example). ``keys``
+    default: all of the budget's system's experiments."""
+    keys = SYSTEM_EXPERIMENTS[budget.system] if keys is None else keys
     exps = experiments(budget)
-    speed_labels = {c.label for c in exps["speed"].configs} if "speed" in keys else set()
+    lead = LEAD_EXPERIMENT[budget.system]
+    speed_labels = {c.label for c in exps[lead].configs} if lead in keys else set()
     rows = []
     for key in keys:
         exp = exps[key]
         for cfg in exp.configs:
             # the knockouts' "both" and "none" are learning-speed trials: use all of their seeds
-            seeds = max(exp.seeds, exps["speed"].seeds) if cfg.label in speed_labels else exp.seeds
+            seeds = max(exp.seeds, exps[lead].seeds) if cfg.label in speed_labels else exp.seeds
             for seed in range(seeds):
                 rows.append(PlanRow(key, cfg.name,
                                     Trial(cfg, seed, budget.name, budget.env_steps(key))))
@@ -283,3 +294,62 @@ def unique_trials(rows: list[PlanRow]) -> list[Trial]:
         if old is None or r.trial.max_env_steps > old.max_env_steps:
             seen[r.trial.name] = r.trial
     return list(seen.values())
+
+
+# -- the Mini Cheetah jump (issue 23, item 4; docs/quadruped.md) -------------------------------
+QUADRUPED_KEYS = ("jump", "knockouts")
+QUADRUPED_GROUPS = ("both", "kinematics", "contact", "none")
+"""plants/systems/quadruped.py's AUGMENTATION_GROUPS: kinematics = eq. 3.3, contact (forces) =
+eq. 3.4, both = Table 3.2"""
+QUADRUPED_GROUP_NAMES = {"both": "augmented (both)", "kinematics": "kinematics only",
+                         "contact": "forces only", "none": "naive"}
+SYSTEM_EXPERIMENTS = {"cartpole": EXPERIMENT_KEYS, "quadruped": QUADRUPED_KEYS}
+LEAD_EXPERIMENT = {"cartpole": "speed", "quadruped": "jump"}
+"""the experiment whose trials the knockouts share, with all of its seeds"""
+
+
+def quadruped_experiments(budget: Budget) -> dict[str, Experiment]:
+    """Augmented vs naive (figure 3-2) and the knockouts (figure 3-4): the preset
+    (``quadruped-aug``; ``quadruped-naive`` differs only in ``augmentation_group``) with the group
+    as the only change, each run to the end of its budget (no target: the presets run theirs)."""
+    from training.presets import PRESETS as P
+
+    hidden = tuple(P[budget.preset]["actor_hidden"])
+    cfg = {g: make_config(QUADRUPED_GROUP_NAMES[g], g, hidden, None) for g in QUADRUPED_GROUPS}
+    return {
+        "jump": Experiment("jump", "Accurate jump: augmented (both groups) vs naive",
+                           "figure 3-2", (cfg["both"], cfg["none"]), budget.seeds["jump"]),
+        "knockouts": Experiment("knockouts", "Augmentation knockouts", "figure 3-4",
+                                tuple(cfg[g] for g in QUADRUPED_GROUPS),
+                                budget.seeds["knockouts"]),
+    }
+
+
+def _quadruped_budgets() -> dict[str, Budget]:
+    from training.presets import QUADRUPED_CLUSTER_STEPS, QUADRUPED_LOCAL_STEPS
+
+    common = dict(sigmas={}, naive_sizes=[], aug_sizes=[], system="quadruped",
+                  preset="quadruped-aug", cost=False, scale_actor=None)
+    return {
+        "quick": Budget(
+            "quadruped-quick", "smoke test: toy rollout (16 envs x 8 steps, 1 s episodes), 3 "
+            "iterations, 1 seed per group, 16 fresh episodes per trial; proves the pipeline, "
+            "not the thesis", seeds={"jump": 1, "knockouts": 1}, max_env_steps=3 * 16 * 8,
+            trainer=dict(n_envs=16, n_steps=8, n_minibatches=2, eval_every=1, eval_episodes=16,
+                         screen_episodes=8, episode_seconds=1.0, checkpoint_every=1),
+            eval_episodes=16, **common),
+        "local": Budget(
+            "quadruped-local", f"this 2-core machine, 2 trials at a time: the presets' "
+            f"{QUADRUPED_LOCAL_STEPS / 1e6:.0f}M env steps per trial (issue 23's budget; about "
+            "45-60 min each here), 5 seeds for augmented vs naive, 3 per knockout (16 trials, "
+            "about 14 h of trial wall-clock, so about 7 h from scratch; resumable)",
+            seeds={"jump": 5, "knockouts": 3}, max_env_steps=QUADRUPED_LOCAL_STEPS, **common),
+        "full": Budget(
+            "quadruped-full", f"thesis-like, for a cluster: {QUADRUPED_CLUSTER_STEPS / 1e9:.1f}G "
+            "env steps per trial (about 3,800 thesis iterations), 5 seeds for every group",
+            seeds={"jump": 5, "knockouts": 5}, max_env_steps=QUADRUPED_CLUSTER_STEPS, **common),
+    }
+
+
+QUADRUPED_BUDGETS: dict[str, Budget] = _quadruped_budgets()
+BUDGETS_BY_SYSTEM = {"cartpole": BUDGETS, "quadruped": QUADRUPED_BUDGETS}

@@ -71,7 +71,7 @@ def trial_config(trial: Trial, budget: Budget, sweep_dir: Path):
     from training.config import TrainConfig
     from training.presets import PRESETS
 
-    values = {**PRESETS[PRESET], "preset": PRESET, **trial.train_values(budget),
+    values = {**PRESETS[budget.preset], "preset": budget.preset, **trial.train_values(budget),
               "runs_dir": Path(sweep_dir).absolute() / "trials", "name": trial.name,
               "torch_threads": 1, "sim_threads": 1, "progress": False, "tensorboard": False}
     return TrainConfig(**values).validate()
@@ -224,7 +224,7 @@ def write_plan(sweep_dir: Path, budget: Budget, rows: list[PlanRow]) -> None:
     sweep_dir.mkdir(parents=True, exist_ok=True)
     atomic_write(sweep_dir / "plan.json", json.dumps({
         "budget": dataclasses.asdict(budget) | {"env_steps_per_trial": budget.env_steps()},
-        "preset": PRESET,
+        "preset": budget.preset, "system": budget.system,
         "rows": [{"experiment": r.experiment, "config": r.config, "trial": r.trial.name,
                   "label": r.trial.config.label, "seed": r.trial.seed,
                   "values": {k: (list(v) if isinstance(v, tuple) else v)
@@ -270,12 +270,14 @@ def start_local_ray(num_cpus: int) -> None:
              _system_config=LOCAL_RAY_SYSTEM_CONFIG)
 
 
-def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir: Path | None = None,
+def run_sweep(budget: Budget, keys: tuple[str, ...] | None = None, sweep_dir: Path | None = None,
               *, max_concurrent: int = 2, address: str | None = None, progress: bool = True,
               on_change: str = "error", num_cpus: int | None = None,
-              build_tables: bool = True, carry_over: Path | None = None) -> SweepSummary:
+              build_tables: bool = True, carry_over: Path | None = None,
+              adopt: tuple[Path, ...] = ()) -> SweepSummary:
     """Run the planned trials not yet finished; ``carry_over``: a report folder whose committed
-    tables stand for the trials they match (reports.carry), which are then not run."""
+    tables stand for the trials they match (reports.carry), which are then not run; ``adopt``:
+    run folders trained by hand that are planned trials (``adopt_runs``)."""
     import ray
 
     from reports.carry import load
@@ -284,6 +286,8 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir
     sweep_dir = Path(sweep_dir or default_sweep_dir(budget))
     rows = plan(budget, keys)
     write_plan(sweep_dir, budget, rows)
+    if adopt:
+        adopt_runs(budget, rows, sweep_dir, adopt)
     states = trial_states(budget, rows, sweep_dir, carried)
     changed = [s for s in states.values() if s.status == "changed"]
     if changed and on_change != "rerun":
@@ -353,6 +357,68 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] = EXPERIMENT_KEYS, sweep_dir
 
         build(sweep_dir, rows, budget, carried=carried)
     return summary
+
+
+ADOPT_FILES = ("config.json", "metrics.csv", "checkpoint.json", "actor.pt", "model.zip")
+
+
+def adopt_runs(budget: Budget, rows: list[PlanRow], sweep_dir: Path, runs) -> dict[str, str]:
+    """Copy run folders trained by hand (``python -m training --preset quadruped-aug --seed 0``,
+    ``make train-quadruped``) into the sweep as the planned trial they are, so that the sweep
+    resumes or finishes them instead of training them again. A run is a planned trial when its
+    config.json equals the trial's config in every field that changes what it computes (the
+    name and the preset's name aside; fields added since it ran at their defaults). The sweep
+    then treats it as its own: a run at its budget is resumed from its last checkpoint (the
+    iterations after it retrained) and gets its final evaluation and result.json; an unfinished
+    one trains on to the budget. A trial that already has a folder in the sweep is left as it is.
+    Returns {trial: what was done}; a run that is no planned trial is a SweepError."""
+    import shutil
+
+    from training.checkpoint import checkpoint_state
+
+    wanted = {}
+    for t in unique_trials(rows):
+        ident = identity(trial_config(t, budget, sweep_dir))
+        ident.pop("name")
+        wanted[json.dumps(ident, sort_keys=True)] = t
+    done = {}
+    for run in map(Path, runs):
+        cfg_path = run / "config.json"
+        if not cfg_path.is_file() or not (run / "actor.pt").is_file():
+            raise SweepError(f"--adopt {run}: not a run folder (needs config.json and actor.pt)")
+        try:
+            cfg = json.loads(cfg_path.read_text())
+        except (ValueError, UnicodeDecodeError):
+            raise SweepError(f"--adopt {run}: config.json is not JSON") from None
+        ident = with_defaults(cfg)
+        ident.pop("name", None)
+        t = wanted.get(json.dumps(ident, sort_keys=True, default=list))
+        if t is None:
+            near = [w for w in wanted.values() if w.seed == cfg.get("seed")]
+            diff = ""
+            if near:
+                tgt = identity(trial_config(near[0], budget, sweep_dir))
+                diff = ", ".join(sorted(k for k in set(tgt) | set(ident)
+                                        if k != "name" and tgt.get(k) != ident.get(k)))
+            raise SweepError(f"--adopt {run}: no planned trial of budget {budget.name} has its "
+                             f"config" + (f" (differs from {near[0].name} in {diff})" if diff else ""))
+        dest = Path(sweep_dir) / "trials" / t.name
+        if dest.exists():
+            done[t.name] = "kept (the sweep has its own folder)"
+            continue
+        if checkpoint_state(run) is None:
+            raise SweepError(f"--adopt {run}: no checkpoint to resume from")
+        tmp = dest.with_name(dest.name + ".adopting")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        for n in ADOPT_FILES:
+            if (run / n).is_file():
+                shutil.copy2(run / n, tmp / n)
+        atomic_write(tmp / "adopted.json", json.dumps({"from": str(run.resolve()),
+                                                       "as": t.name}, indent=2))
+        os.replace(tmp, dest)
+        done[t.name] = f"adopted from {run}"
+    return done
 
 
 def _short_error(exc: Exception) -> str:
