@@ -141,6 +141,11 @@ class BatchedTask:
         none; a task with error metrics overrides it."""
         return {}
 
+    def final_episodes(self, ids: np.ndarray) -> dict[str, np.ndarray]:
+        """Per-episode values of the simulations ``ids`` beyond the success flags and errors
+        (e.g. the quadruped's command and highest apex, for a scatter); none by default."""
+        return {}
+
     def final_summary(self, ids: np.ndarray) -> dict[str, float]:
         """The system's ``summary_metrics`` over the simulations ``ids`` (one evaluation, one
         episode each); a task with summary metrics overrides it."""

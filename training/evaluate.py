@@ -32,8 +32,10 @@ PolicyFn = Callable[[np.ndarray], np.ndarray]
 def evaluate_policy(policy: PolicyFn, system: System, augmentation_group: str, *,
                     episodes: int = 1000, seed: int = 12345, episode_steps: int | None = None,
                     task: TaskParams | None = None, noise: bool = True,
-                    nthread: int = 0) -> EvalResult:
-    """Run ``episodes`` episodes at once, one each per simulation, for a full episode length."""
+                    nthread: int = 0, per_episode: dict | None = None) -> EvalResult:
+    """Run ``episodes`` episodes at once, one each per simulation, for a full episode length.
+    ``per_episode``: a dict filled with one array per episode: ``terminated``, each success
+    flag, each error metric and the task's ``final_episodes`` (the quadruped's command and apex)."""
     from plants.batch_env import make_task
     from plants.system import TaskParams
 
@@ -51,8 +53,12 @@ def evaluate_policy(policy: PolicyFn, system: System, augmentation_group: str, *
         failed |= terminated
     final = sim.final_success(np.nan_to_num(state), np.arange(episodes))
     ok = {k: v & ~failed for k, v in final.items()}
+    per_errors = sim.final_errors(np.arange(episodes))
     errors = {k: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
-              for k, v in sim.final_errors(np.arange(episodes)).items()}
+              for k, v in per_errors.items()}
+    if per_episode is not None:
+        per_episode.update(terminated=failed.copy(), **ok, **per_errors,
+                           **sim.final_episodes(np.arange(episodes)))
     return EvalResult(episodes, int(failed.sum()), {k: float(v.mean()) for k, v in ok.items()},
                       float(returns.mean()), errors, sim.final_summary(np.arange(episodes)))
 

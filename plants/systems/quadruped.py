@@ -665,6 +665,11 @@ class JumpTask(BatchedTask):
     def final_summary(self, ids: np.ndarray) -> dict[str, float]:
         return {"apex_slope": apex_slope(self._apex_z[ids], self.z_cmd[ids])}
 
+    def final_episodes(self, ids: np.ndarray) -> dict[str, np.ndarray]:
+        """The commanded height and the highest apex (NaN: none) of each episode (m)."""
+        z = self._apex_z[ids]
+        return {"z_cmd": self.z_cmd[ids].copy(), "apex_z": np.where(np.isfinite(z), z, np.nan)}
+
     def final_errors(self, ids: np.ndarray) -> dict[str, np.ndarray]:
         z = self._apex_z[ids]
         return {"apex_error": np.where(np.isfinite(z), np.abs(z - self.z_cmd[ids]), np.nan)}
