@@ -50,6 +50,34 @@ PEER_LARGE_NETS = ((48, 128, 128, 12), (173, 128, 128, 12))
 """the networks the peer ratios are promised for (173: the quadruped's input width)"""
 
 
+@dataclass(frozen=True)
+class QuadrupedTargets:
+    """Issue 23's Mini Cheetah jump targets (``make bench-quadruped``, reports/quadruped_bench.py):
+    the saved policy of a run on fresh episodes, never a peak seen during training."""
+
+    eval_episodes: int = 256
+    """fresh episodes the saved actor.pt is evaluated on"""
+    accurate_jump_min: float = 0.90
+    """one run (augmented, seed 0, `make train-quadruped`): accurate-jump rate at the end"""
+    apex_error_median_max: float = 0.03
+    """...its median apex error (m) over the episodes with an apex"""
+    slope_range: tuple[float, float] = (0.9, 1.1)
+    """...its slope of the highest apex against the commanded height"""
+    max_env_steps: int = 10_000_000
+    """...trained within this many env steps (rounded up to the run's whole last iteration)"""
+    max_wall_s: float = 3600.0
+    """...and this much training wall-clock on this 2-core machine (evaluations included)"""
+    seeds_per_arm: int = 5
+    """the seed targets need this many finished augmented runs"""
+    median_augmented_min: float = 0.90
+    """median accurate jump over the augmented seeds"""
+    worst_augmented_min: float = 0.80
+    """the worst augmented seed"""
+
+
+QUADRUPED = QuadrupedTargets()
+
+
 def check(name: str, value: float, limit: float) -> tuple[bool, str]:
     """(passed, "name value <= limit OK/NOT OK") for an upper-bound target.
 

@@ -85,6 +85,16 @@ def _main(argv: list[str]) -> int:
               f"{budget.env_steps():,} env steps at most, in {sweep_dir}/trials/")
         for t in trials:
             print(f"  {t.name}")
+        if budget.system != "cartpole":
+            from reports.sweep import match_runs
+
+            hand = sorted(Path("runs").glob(f"{budget.system}-*-s*")) + list(args.adopt)
+            hand = [h for h in dict.fromkeys(hand) if h.is_dir()]
+            if hand:
+                print("run folders trained by hand (--adopt RUN copies a matching one in as its "
+                      "trial, to be finished or resumed there, not trained again):")
+            for run, (t, why) in match_runs(budget, rows, sweep_dir, hand).items():
+                print(f"  {run}: " + (f"is {t.name}" if t is not None else why))
         return 0
     out = args.out or (DEFAULT_OUT if args.system == "cartpole" else Path("reports") / args.system)
     if args.command in ("report", "all"):

@@ -359,6 +359,45 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] | None = None, sweep_dir: Pa
     return summary
 
 
+def match_runs(budget: Budget, rows: list[PlanRow], sweep_dir: Path, runs
+               ) -> dict[Path, tuple[Trial | None, str]]:
+    """{run folder: (the planned trial it is, or None, and why not)}: a run is a planned trial
+    when its config.json equals the trial's config in every field that changes what it computes
+    (the name aside; fields added to TrainConfig since it ran at their defaults)."""
+    wanted = {}
+    for t in unique_trials(rows):
+        ident = identity(trial_config(t, budget, sweep_dir))
+        ident.pop("name")
+        wanted[json.dumps(ident, sort_keys=True)] = t
+    out = {}
+    for run in map(Path, runs):
+        cfg_path = run / "config.json"
+        if not cfg_path.is_file() or not (run / "actor.pt").is_file():
+            out[run] = (None, "not a run folder (needs config.json and actor.pt)")
+            continue
+        try:
+            cfg = json.loads(cfg_path.read_text())
+        except (ValueError, UnicodeDecodeError):
+            out[run] = (None, "config.json is not JSON")
+            continue
+        ident = with_defaults(cfg)
+        ident.pop("name", None)
+        t = wanted.get(json.dumps(ident, sort_keys=True, default=list))
+        if t is not None:
+            out[run] = (t, "")
+            continue
+        near = [w for w in wanted.values() if w.seed == cfg.get("seed")
+                and w.config.values["augmentation_group"] == cfg.get("augmentation_group")]
+        diff = ""
+        if near:
+            tgt = identity(trial_config(near[0], budget, sweep_dir))
+            diff = ", ".join(sorted(k for k in set(tgt) | set(ident)
+                                    if k != "name" and tgt.get(k) != ident.get(k)))
+        out[run] = (None, f"no planned trial of budget {budget.name} has its config"
+                    + (f" (it differs from {near[0].name} in {diff})" if diff else ""))
+    return out
+
+
 ADOPT_FILES = ("config.json", "metrics.csv", "checkpoint.json", "actor.pt", "model.zip")
 
 
@@ -376,38 +415,18 @@ def adopt_runs(budget: Budget, rows: list[PlanRow], sweep_dir: Path, runs) -> di
 
     from training.checkpoint import checkpoint_state
 
-    wanted = {}
-    for t in unique_trials(rows):
-        ident = identity(trial_config(t, budget, sweep_dir))
-        ident.pop("name")
-        wanted[json.dumps(ident, sort_keys=True)] = t
+    matched = match_runs(budget, rows, sweep_dir, runs)
+    bad = [f"--adopt {run}: {why}" for run, (t, why) in matched.items() if t is None]
+    bad += [f"--adopt {run}: no checkpoint to resume from" for run, (t, _) in matched.items()
+            if t is not None and checkpoint_state(run) is None]
+    if bad:
+        raise SweepError("\n".join(bad))
     done = {}
-    for run in map(Path, runs):
-        cfg_path = run / "config.json"
-        if not cfg_path.is_file() or not (run / "actor.pt").is_file():
-            raise SweepError(f"--adopt {run}: not a run folder (needs config.json and actor.pt)")
-        try:
-            cfg = json.loads(cfg_path.read_text())
-        except (ValueError, UnicodeDecodeError):
-            raise SweepError(f"--adopt {run}: config.json is not JSON") from None
-        ident = with_defaults(cfg)
-        ident.pop("name", None)
-        t = wanted.get(json.dumps(ident, sort_keys=True, default=list))
-        if t is None:
-            near = [w for w in wanted.values() if w.seed == cfg.get("seed")]
-            diff = ""
-            if near:
-                tgt = identity(trial_config(near[0], budget, sweep_dir))
-                diff = ", ".join(sorted(k for k in set(tgt) | set(ident)
-                                        if k != "name" and tgt.get(k) != ident.get(k)))
-            raise SweepError(f"--adopt {run}: no planned trial of budget {budget.name} has its "
-                             f"config" + (f" (differs from {near[0].name} in {diff})" if diff else ""))
+    for run, (t, why) in matched.items():
         dest = Path(sweep_dir) / "trials" / t.name
         if dest.exists():
             done[t.name] = "kept (the sweep has its own folder)"
             continue
-        if checkpoint_state(run) is None:
-            raise SweepError(f"--adopt {run}: no checkpoint to resume from")
         tmp = dest.with_name(dest.name + ".adopting")
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
