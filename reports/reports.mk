@@ -34,8 +34,36 @@ report-quick: $(VENV_STAMP) ## smoke version of `make report` (toy budget, minut
 
 QUADRUPED_RUNS ?= $(sort $(wildcard runs/quadruped-aug-s* runs/quadruped-naive-s*))
 QUADRUPED_RUNS_Q = $(foreach r,$(filter-out %.log,$(QUADRUPED_RUNS)),$(call q,$(r)))
-report-quadruped: $(VENV_STAMP) ## the Mini Cheetah jump, augmented vs naive at equal env steps, from the runs of `make train-quadruped` (reports/quadruped/)
+compare-quadruped: $(VENV_STAMP) ## the Mini Cheetah jump, augmented vs naive at equal env steps, from the metrics.csv of the runs of `make train-quadruped` (reports/quadruped/compare.md)
 	@[ -n "$(strip $(QUADRUPED_RUNS_Q))" ] || { echo "error: no runs/quadruped-* folders: run make train-quadruped first"; exit 2; }
 	$(PY) -m reports.quadruped_compare $(QUADRUPED_RUNS_Q) --out reports/quadruped
 
-.PHONY: report-quadruped report report-only report-tables report-plan report-quick
+# The thesis's quadruped experiments (issue 23): augmented vs naive x 5 seeds, the kinematics-only
+# and forces-only knockouts x 3, in the same sweep machinery (runs/sweeps/quadruped-<budget>/).
+# ADOPT="runs/quadruped-aug-s0 ...": hand-trained runs with a planned trial's config are copied
+# in as that trial and finished there, not retrained (`make report-quadruped-plan` lists them).
+QUADRUPED_OUT ?= reports/quadruped
+QUADRUPED_QUICK_DIR ?= build/report-quadruped-quick
+ADOPT ?=
+ADOPT_ARGS = $(if $(strip $(ADOPT)),--adopt $(foreach r,$(ADOPT),$(call q,$(r))))
+report-quadruped: $(VENV_STAMP) ## the thesis's quadruped experiments on Ray (resumable; FULL=1 for a cluster; ADOPT="runs/..." keeps hand-trained runs), then reports/quadruped/REPORT.md
+	$(PY) -m reports all --system quadruped --budget $(REPORT_BUDGET) --out $(call q,$(QUADRUPED_OUT)) $(ADOPT_ARGS) $(REPORT_ARGS)
+
+report-quadruped-plan: $(VENV_STAMP) ## list the trials `make report-quadruped` would run, and the runs/quadruped-* it could adopt
+	$(PY) -m reports plan --system quadruped --budget $(REPORT_BUDGET) $(ADOPT_ARGS) $(REPORT_ARGS)
+
+report-quadruped-only: $(VENV_STAMP) ## rebuild reports/quadruped/ from the quadruped sweep's finished trials, without training
+	$(PY) -m reports report --system quadruped --budget $(REPORT_BUDGET) --out $(call q,$(QUADRUPED_OUT)) $(REPORT_ARGS)
+
+report-quadruped-quick: $(VENV_STAMP) ## smoke version of `make report-quadruped` (4 toy trials, about a minute) into build/report-quadruped-quick/
+	@d=$(call q,$(QUADRUPED_QUICK_DIR)); if [ -L "$$d" ] || { [ -e "$$d" ] && [ -n "$$(ls -A "$$d")" ] \
+	  && [ ! -f "$$d/.tinypolicy-output" ] && [ ! -f "$$d/REPORT.md" ]; }; then \
+	  echo "report-quadruped-quick: $$d holds files it did not write; refusing to remove it" >&2; exit 2; fi
+	rm -rf $(call q,$(QUADRUPED_QUICK_DIR)) && mkdir -p $(call q,$(QUADRUPED_QUICK_DIR)) \
+	  && touch $(call q,$(QUADRUPED_QUICK_DIR)/.tinypolicy-output)
+	$(PY) -m reports all --system quadruped --budget quick --sweep-dir $(call q,$(QUADRUPED_QUICK_DIR)/sweep) --out $(call q,$(QUADRUPED_QUICK_DIR)) --no-progress $(REPORT_ARGS)
+
+bench-quadruped: $(VENV_STAMP) ## issue 23's jump targets (OK / MISSED / open) on the saved policies of runs/quadruped-* and the quadruped sweep (BENCH_RUNS="runs/..." to choose)
+	$(PY) -m reports.quadruped_bench $(foreach r,$(BENCH_RUNS),$(call q,$(r)))
+
+.PHONY: compare-quadruped report-quadruped report-quadruped-plan report-quadruped-only report-quadruped-quick bench-quadruped report report-only report-tables report-plan report-quick

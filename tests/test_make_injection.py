@@ -34,7 +34,8 @@ def make(tree: Path, *args: str) -> subprocess.CompletedProcess:
                           cwd=tree, capture_output=True, text=True, env=env, timeout=120)
 
 
-@pytest.mark.parametrize("target", ["export-c", "evaluate", "bench-export", "report-quadruped"])
+@pytest.mark.parametrize("target", ["export-c", "evaluate", "bench-export", "compare-quadruped",
+                                    "report-quadruped", "bench-quadruped"])
 def test_the_default_run_is_never_a_hostile_folder(tree, target):
     proc = make(tree, target)
     assert not (tree / "PWNED").exists(), proc.stdout + proc.stderr
