@@ -127,7 +127,7 @@ def compare(results: pd.DataFrame) -> list[thesis.Comparison]:
             verdict, ok = (f"Opposite direction: {NAMES[a]} lower ({_pct(ma)} vs {_pct(mb)}). "
                            "Not reproduced.", False)
         else:
-            verdict, ok = f"No difference in the medians ({_pct(ma)}).", None
+            verdict, ok = f"Open: no difference in the medians ({_pct(ma)}).", None
         verdict, ok, p = thesis.decide(verdict, ok, va, vb)
         out.append(thesis.Comparison(claim, th, ours, verdict, ok, p))
     return out
