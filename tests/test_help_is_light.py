@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = ("training", "training.evaluate", "training.iteration_cost", "training.seed_table",
             "export", "export.bench", "export.peers", "firmware.gen", "firmware.gen_codec",
             "firmware.gen_legs", "firmware.gen_link", "firmware.m4_report", "firmware.stamp", "sim.render",
-            "plants.reference_controller", "reports", "reports.quadruped_compare",
+            "plants.reference_controller", "reports", "reports.quadruped_bench", "reports.quadruped_compare",
             "reports.scale_ablation", "sim.bench", "sim.sil", "sim.sil.motor_loop")
 HEAVY = ("torch", "mujoco", "sympy", "pandas", "matplotlib", "stable_baselines3")
 PROBE = """
