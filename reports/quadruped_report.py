@@ -10,9 +10,9 @@ Written into OUT (``reports/quadruped`` by default)::
     curves.csv.gz    training's own evaluations per trial (metrics.csv: accurate jump, apex
                      error, slope, terminated over env steps and wall-clock)
     episodes.csv.gz  the fresh episodes of every final policy (command, highest apex, ...)
-    curves.png       accurate jump and apex error over env steps and over wall-clock: per group,
+    sweep-curves.png accurate jump and apex error over env steps and over wall-clock: per group,
                      seeds as thin lines, the median over seeds bold
-    scatter.png      highest apex against the command of every fresh episode, per group
+    sweep-scatter.png highest apex against the command of every fresh episode, per group
 
 The fresh evaluations are cached in SWEEP/evals/ under the actor's digest, so rebuilding the
 report evaluates only what changed.
@@ -185,7 +185,7 @@ def fig_curves(curves: pd.DataFrame, out: Path) -> Path:
     fig.suptitle("Mini Cheetah jump: training's deterministic screens (thin: seeds, bold: median)",
                  fontsize=10)
     fig.tight_layout()
-    path = Path(out) / "curves.png"
+    path = Path(out) / "sweep-curves.png"
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100)
     plt.close(fig)
@@ -217,7 +217,7 @@ def fig_scatter(episodes: pd.DataFrame, out: Path) -> Path:
     fig.suptitle("Final policies on fresh episodes: highest apex against the command "
                  "(line: apex = command, band: +-5 cm)", fontsize=10)
     fig.tight_layout()
-    path = Path(out) / "scatter.png"
+    path = Path(out) / "sweep-scatter.png"
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100)
     plt.close(fig)
@@ -308,7 +308,7 @@ def write_quadruped_report(sweep_dir: Path, out: Path, budget: E.Budget,
         "| claim | thesis | ours | verdict |", "|---|---|---|---|",
         *[f"| {c.claim} | {c.thesis} | {c.ours} | {c.verdict} |" for c in comps], "",
         "## Per group", "", *group_table(results),
-        "![curves](curves.png)", "", "![scatter](scatter.png)", "",
+        "![curves](sweep-curves.png)", "", "![scatter](sweep-scatter.png)", "",
         "## Trials", "", *trial_table(results),
     ]
     path = out / "REPORT.md"

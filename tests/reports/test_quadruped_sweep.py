@@ -123,7 +123,7 @@ def quick_sweep(tmp_path_factory):
 def test_the_report_has_its_tables_figures_and_verdicts(quick_sweep):
     sw, out, path = quick_sweep
     text = path.read_text()
-    for f in ("curves.png", "scatter.png", "results.csv", "curves.csv.gz", "episodes.csv.gz"):
+    for f in ("sweep-curves.png", "sweep-scatter.png", "results.csv", "curves.csv.gz", "episodes.csv.gz"):
         assert (out / f).is_file() and (out / f).stat().st_size > 0, f
     res = pd.read_csv(out / "results.csv")
     assert set(res["trial"]) == {f"{g}-2x64-tbudget-s0" for g in E.QUADRUPED_GROUPS}
@@ -132,6 +132,7 @@ def test_the_report_has_its_tables_figures_and_verdicts(quick_sweep):
     ep = pd.read_csv(out / "episodes.csv.gz")
     assert len(ep) == 4 * QUICK.eval_episodes
     assert {"z_cmd", "apex_z", "apex_error", "accurate_jump", "terminated"} <= set(ep.columns)
+    assert np.allclose(ep["apex_error"], (ep["apex_z"] - ep["z_cmd"]).abs(), equal_nan=True)
     # the report's rate is the fresh episodes' own
     both = res[res["group"] == "both"].iloc[0]
     assert both["accurate_jump"] == pytest.approx(ep[ep["group"] == "both"]["accurate_jump"].mean())
@@ -140,7 +141,7 @@ def test_the_report_has_its_tables_figures_and_verdicts(quick_sweep):
     assert len(cur) >= 4 * 3
     assert text.count("| Final accurate jump, ") == 4
     assert "Open: fewer than 5 seeds per arm (1 vs 1)" in text
-    assert "![scatter](scatter.png)" in text and "quadruped-quick" in text
+    assert "![scatter](sweep-scatter.png)" in text and "quadruped-quick" in text
 
 
 def test_a_rebuilt_report_evaluates_nothing_again(quick_sweep, monkeypatch, tmp_path):
