@@ -474,14 +474,16 @@ def latest_metrics(run_dir: Path) -> dict:
             tail = f.read().decode(errors="ignore").splitlines()[1:]
     except OSError:
         return out
-    ev_col = header.index("eval_pole_stable") if "eval_pole_stable" in header else None
+    # the headline evaluation: the cartpole's pole-stable, the quadruped's accurate jump
+    ev_col = next((header.index(c) for c in ("eval_pole_stable", "eval_accurate_jump")
+                   if c in header), None)
     for line in tail:
         cells = line.split(",")
         if len(cells) != len(header):
             continue
         row = dict(zip(header, cells))
         out["env_steps"] = row.get("env_steps")
-        out["train"] = row.get("train_pole_stable")
+        out["train"] = row.get("train_pole_stable", row.get("train_accurate_jump"))
         if ev_col is not None and cells[ev_col]:
             out["eval"] = cells[ev_col]
     return out
@@ -519,7 +521,7 @@ class ProgressView:
 
         done = self._done()
         t = Table(box=None, pad_edge=False)
-        for col in ("trial", "state", "env steps", "train", "eval pole-stable"):
+        for col in ("trial", "state", "env steps", "train", "eval success"):
             t.add_column(col)
         for st in [s for s in self.states.values() if s.status == "running"]:
             m = latest_metrics(st.run_dir)
@@ -534,7 +536,7 @@ class ProgressView:
         if st.status == "error":
             return [st.trial.name, "error", "-", "-", (st.error or "")[:60]]
         r = st.result or {}
-        final = (r.get("final") or {}).get("rates", {}).get("pole_stable")
+        final = next(iter(((r.get("final") or {}).get("rates") or {}).values()), None)
         return [st.trial.name, "reached" if r.get("reached_target") else "budget",
                 str(r.get("env_steps", "-")), "", _pct(final)]
 
@@ -559,7 +561,7 @@ class ProgressView:
         if self.enabled and self.live is None:
             cells = self._final_cells(st)
             print(f"[{self._done()}/{self.total}] {cells[0]}: {cells[1]}, {cells[2]} env steps, "
-                  f"final eval pole-stable {cells[4]}", file=sys.stderr, flush=True)
+                  f"final eval success {cells[4]}", file=sys.stderr, flush=True)
         self.refresh()
 
     def stop(self) -> None:
