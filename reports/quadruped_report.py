@@ -203,19 +203,25 @@ def fig_scatter(episodes: pd.DataFrame, out: Path) -> Path:
     for ax, g in zip(axes, E.QUADRUPED_GROUPS):
         sub = episodes[episodes["group"] == g] if len(episodes) else episodes
         for i, (seed, s) in enumerate(sub.groupby("seed")):
-            ax.plot(s["z_cmd"], s["apex_z"], ".", ms=3, alpha=0.6, label=f"seed {seed}")
+            color = f"C{i % 10}"
+            term = s["terminated"].astype(bool)
+            ax.plot(s["z_cmd"][~term], s["apex_z"][~term], ".", ms=3, alpha=0.6, color=color,
+                    label=f"seed {seed}")
+            if term.any():
+                ax.plot(s["z_cmd"][term], s["apex_z"][term], "x", ms=3, alpha=0.6, color=color)
         ax.plot(line, line, "k-", lw=0.8)
         ax.fill_between(line, line - 0.05, line + 0.05, color="k", alpha=0.08, lw=0)
         ok = sub.dropna(subset=["apex_z"]) if len(sub) else sub
         hit = _pct(float(sub["accurate_jump"].astype(bool).mean())) if len(sub) else "-"
-        ax.set(title=f"{NAMES[g]}: {len(ok)}/{len(sub)} with an apex, accurate {hit}",
-               xlabel="commanded height (m)")
+        ax.set_title(f"{NAMES[g]}\n{len(ok)}/{len(sub)} episodes with an apex, accurate jump {hit}",
+                     fontsize=9)
+        ax.set_xlabel("commanded height (m)")
         ax.grid(alpha=0.3)
         if len(sub):
             ax.legend(fontsize=7, markerscale=3)
     axes[0].set_ylabel("highest apex (m)")
     fig.suptitle("Final policies on fresh episodes: highest apex against the command "
-                 "(line: apex = command, band: +-5 cm)", fontsize=10)
+                 "(line: apex = command, band: +-5 cm; x: the episode then terminated)", fontsize=10)
     fig.tight_layout()
     path = Path(out) / "sweep-scatter.png"
     with atomic_path(path) as tmp:
