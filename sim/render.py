@@ -9,7 +9,6 @@ atomically as a GIF (Pillow), default ``build/render/<run>.gif``.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
@@ -105,8 +104,10 @@ def write_gif(path: Path, images: list[np.ndarray], interval_s: float) -> None:
 
 
 def _main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n")[0])
-    p.add_argument("run", type=Path, help="run directory (config.json, actor.pt)")
+    from common.run_name import run_dir_arg
+
+    p = cli.ArgumentParser(prog=PROG, description=__doc__.split("\n")[0])
+    p.add_argument("run", type=run_dir_arg, help="run directory (config.json, actor.pt)")
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--seconds", type=float, default=None,
                    help="simulated seconds per episode (default: the run's episode length)")
