@@ -62,7 +62,9 @@ $(APT_STAMP): $(APT_LIST)
 $(VENV_STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -e '.[test,bench]'
+	@# setuptools warns on every editable install that local folders may shadow the package:
+	@# true of any checkout, and the one line left in a quiet install (issue 20, item 14)
+	PYTHONWARNINGS='ignore:Editable installation' $(VENV)/bin/pip install -q -e '.[test,bench]'
 	touch $@
 
 ##@ Training
