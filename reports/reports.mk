@@ -24,18 +24,23 @@ report-tables: $(VENV_STAMP) ## rebuild REPORT.md and figures from the tables co
 report-plan: $(VENV_STAMP) ## list the trials `make report` would run, and its budget
 	$(PY) -m reports plan --budget $(REPORT_BUDGET) $(REPORT_ARGS)
 
-# the folder is removed only when it is a quick report's: its marker names that kind (as
-# common/outputs.py writes it), or is an older report-quick's empty one, or no marker but
-# REPORT.md; an export's or a SIL output's marker is another kind's, never removed here
+# A quick report's folder, made afresh: removed only when it is a quick report's (its marker
+# names that kind, as common/outputs.py writes it, or is an older quick report's empty one, or
+# there is no marker but REPORT.md); an export's or a SIL output's marker is another kind's,
+# never removed here. $(1): the folder, $(2): the target that says so.
 REPORT_QUICK_MARK := written by tinypolicy as a quick report; the tool may replace this folder
-report-quick: $(VENV_STAMP) ## smoke version of `make report` (toy budget, minutes) into build/report-quick/
-	@d=$(call q,$(REPORT_QUICK_DIR)); m="$$d/.tinypolicy-output"; \
+define fresh_quick_report
+	@d=$(call q,$(1)); m="$$d/.tinypolicy-output"; \
 	if [ -L "$$d" ] || { [ -e "$$d" ] && [ -n "$$(ls -A "$$d")" ] \
 	  && ! { [ -f "$$m" ] && { [ ! -s "$$m" ] || grep -qxF '$(REPORT_QUICK_MARK)' "$$m"; }; } \
 	  && ! { [ ! -e "$$m" ] && [ -f "$$d/REPORT.md" ]; }; }; then \
-	  echo "report-quick: $$d holds files it did not write; refusing to remove it" >&2; exit 2; fi
-	rm -rf $(call q,$(REPORT_QUICK_DIR)) && mkdir -p $(call q,$(REPORT_QUICK_DIR)) \
-	  && echo '$(REPORT_QUICK_MARK)' > $(call q,$(REPORT_QUICK_DIR)/.tinypolicy-output)
+	  echo "$(2): $$d holds files it did not write; refusing to remove it" >&2; exit 2; fi
+	rm -rf $(call q,$(1)) && mkdir -p $(call q,$(1)) \
+	  && echo '$(REPORT_QUICK_MARK)' > $(call q,$(1)/.tinypolicy-output)
+endef
+
+report-quick: $(VENV_STAMP) ## smoke version of `make report` (toy budget, minutes) into build/report-quick/
+	$(call fresh_quick_report,$(REPORT_QUICK_DIR),report-quick)
 	$(PY) -m reports all --budget quick --sweep-dir $(call q,$(REPORT_QUICK_DIR)/sweep) --out $(call q,$(REPORT_QUICK_DIR)) --no-progress $(REPORT_ARGS)
 
 QUADRUPED_RUNS ?= $(sort $(wildcard runs/quadruped-aug-s* runs/quadruped-naive-s*))
@@ -62,11 +67,7 @@ report-quadruped-only: $(VENV_STAMP) ## rebuild reports/quadruped/ from the quad
 	$(PY) -m reports report --system quadruped --budget $(REPORT_BUDGET) --out $(call q,$(QUADRUPED_OUT)) $(REPORT_ARGS)
 
 report-quadruped-quick: $(VENV_STAMP) ## smoke version of `make report-quadruped` (4 toy trials, about a minute) into build/report-quadruped-quick/
-	@d=$(call q,$(QUADRUPED_QUICK_DIR)); if [ -L "$$d" ] || { [ -e "$$d" ] && [ -n "$$(ls -A "$$d")" ] \
-	  && [ ! -f "$$d/.tinypolicy-output" ] && [ ! -f "$$d/REPORT.md" ]; }; then \
-	  echo "report-quadruped-quick: $$d holds files it did not write; refusing to remove it" >&2; exit 2; fi
-	rm -rf $(call q,$(QUADRUPED_QUICK_DIR)) && mkdir -p $(call q,$(QUADRUPED_QUICK_DIR)) \
-	  && touch $(call q,$(QUADRUPED_QUICK_DIR)/.tinypolicy-output)
+	$(call fresh_quick_report,$(QUADRUPED_QUICK_DIR),report-quadruped-quick)
 	$(PY) -m reports all --system quadruped --budget quick --sweep-dir $(call q,$(QUADRUPED_QUICK_DIR)/sweep) --out $(call q,$(QUADRUPED_QUICK_DIR)) --no-progress $(REPORT_ARGS)
 
 bench-quadruped: $(VENV_STAMP) ## issue 23's jump targets (OK / MISSED / open) on the saved policies of runs/quadruped-* and the quadruped sweep (BENCH_RUNS="runs/..." to choose)

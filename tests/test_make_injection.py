@@ -98,3 +98,19 @@ def test_report_quick_never_removes_another_kind_of_output(tree):
     assert make(tree, "report-quick", "REPORT_QUICK_DIR=quick").returncode == 0
     (tree / "quick" / MARKER).write_text("")  # an older report-quick's marker
     assert make(tree, "report-quick", "REPORT_QUICK_DIR=quick").returncode == 0
+
+
+def test_report_quadruped_quick_never_removes_another_kind_of_output(tree):
+    """The quadruped's quick report shares report-quick's guard (reports.mk
+    fresh_quick_report): an export's marker is another kind's, so the folder and the user's notes
+    stay (its first guard took any marker at all)."""
+    from common.outputs import MARKER, marker_text
+
+    other = tree / "other"
+    other.mkdir()
+    (other / MARKER).write_text(marker_text("an export"))
+    (other / "NOTES.txt").write_text("mine")
+    proc = make(tree, "report-quadruped-quick", "QUADRUPED_QUICK_DIR=other")
+    assert proc.returncode == 2 and "report-quadruped-quick: other holds files it did not write" \
+        in proc.stderr, proc.stderr
+    assert (other / "NOTES.txt").read_text() == "mine"
