@@ -116,6 +116,19 @@ def _canonical(obj):
     return obj
 
 
+def _nested_tensors(obj) -> list:
+    """Every tensor inside ``obj`` (dicts and lists walked)."""
+    import torch
+
+    if isinstance(obj, torch.Tensor):
+        return [obj]
+    if isinstance(obj, dict):
+        return [t for v in obj.values() for t in _nested_tensors(v)]
+    if isinstance(obj, (list, tuple)):
+        return [t for v in obj for t in _nested_tensors(v)]
+    return []
+
+
 def content_digest(payload: dict) -> str:
     """sha256 over the payload's canonical bytes: the metadata as sorted JSON, then each tensor
     (sorted by name) as name, dtype, shape and values; the zip's layout plays no part, so the
@@ -238,6 +251,8 @@ def check_content(path: Path, payload: dict) -> None:
     state = payload.get("state_dict")
     tensors = [t for t in (state.values() if isinstance(state, dict) else ())] + \
         [payload.get("log_std")]
+    # every other tensor the file holds has a data member too (a normaliser's statistics)
+    tensors += _nested_tensors({k: v for k, v in payload.items() if k not in TENSOR_KEYS})
     if not all(isinstance(t, torch.Tensor) for t in tensors) or not storages_match(path, tensors):
         raise ActorFileError(f"{path}: written before actor digests, and its tensors as read "
                              f"differ from the file's data members: the file is damaged")

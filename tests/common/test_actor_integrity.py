@@ -164,3 +164,22 @@ def test_the_digest_covers_the_normalisers_statistics_by_their_bytes(tmp_path):
     torch.save(payload, path)
     with pytest.raises(ActorFileError, match="contents differ from the digest written at save"):
         load_actor(path)
+
+
+def test_a_file_from_before_the_digest_with_a_normaliser_is_read(tmp_path):
+    """A normalised run's actor.pt written before the digest (the issue-23 branch wrote them):
+    the normaliser's statistics are data members of their own, read and matched like the
+    weights, not taken for damage."""
+    import numpy as np
+
+    from common.obs_normalizer import ObsNormalizer
+
+    path = tmp_path / "actor.pt"
+    norm = ObsNormalizer(np.array([0.1, -2.0, 3.0]), np.array([1.0, 0.5, 2.0]), 100.0)
+    save_actor(path, build_mlp([3, 2, 1], "elu"), system="cartpole", augmentation_group="both",
+               activation="elu", log_std=torch.full((1,), -0.5), obs_normalizer=norm)
+    payload = torch.load(path, weights_only=True)
+    del payload[DIGEST_KEY]
+    torch.save(payload, path)
+    mlp, meta = load_actor(path)
+    assert "obs_normalizer" in meta and len(mlp) == 4  # Normalize, Linear, ELU, Linear
