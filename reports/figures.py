@@ -50,7 +50,8 @@ def band(curves: pd.DataFrame, metric: str, x: str = "env_steps", grid: int = 20
                                  "max": np.nanmax(y, 0), "n": np.isfinite(y).sum(0)})
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Lay out, write atomically (the folder made if need be) and close ``fig``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
@@ -93,13 +94,13 @@ def fig_speed(curves: pd.DataFrame, out: Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     _panel(axes[0], curves, "speed", "eval_pole_stable", title="augmented vs naive (cf. thesis fig. 3-1)")
     _panel(axes[1], curves, "speed", "eval_pole_stable", x="wall_s", title="the same against wall-clock")
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def fig_knockouts(curves: pd.DataFrame, out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6.5, 4))
     _panel(ax, curves, "knockouts", "eval_pole_stable", title="augmentation knockouts (cf. thesis fig. 3-3)")
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def fig_scale(curves: pd.DataFrame, out: Path) -> Path:
@@ -113,14 +114,14 @@ def fig_scale(curves: pd.DataFrame, out: Path) -> Path:
         _panel(ax, sub, "scale", "eval_pole_stable",
                configs=[c for c in names if c.rsplit(", ", 1)[0] == g] or ["-"],
                title=f"{g}: scale readings of Table 3.1")
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def fig_architecture(curves: pd.DataFrame, out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6.5, 4))
     _panel(ax, curves, "architecture", "eval_pole_stable",
            title="architecture control: both arms at one size")
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def fig_coupled_sweep(curves: pd.DataFrame, out: Path) -> Path:
@@ -129,7 +130,7 @@ def fig_coupled_sweep(curves: pd.DataFrame, out: Path) -> Path:
            title="sigma_switch sweep (cf. thesis fig. 4-1)")
     _panel(axes[1], curves, "coupled", "eval_terminated", target=None,
            title="rail terminations (deterministic)", ylabel="terminated episodes (%)")
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def fig_coupled_best(curves: pd.DataFrame, out: Path, configs: list[str]) -> Path:
@@ -140,7 +141,7 @@ def fig_coupled_best(curves: pd.DataFrame, out: Path, configs: list[str]) -> Pat
            title="training episode return (the plateau shows here)", ylabel="episode return")
     _panel(axes[2], curves, "coupled", "terminated", configs=configs, target=None,
            title="training episodes ended on the rail", ylabel="terminated (%)")
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def fig_capacity(cap: pd.DataFrame, budget_steps: float, out: Path) -> Path:
@@ -164,4 +165,4 @@ def fig_capacity(cap: pd.DataFrame, budget_steps: float, out: Path) -> Path:
     ax.set(xlabel="network computations (eq. 3.5)", ylabel="env steps to 95% (M)",
            title="minimal capacity (cf. thesis table 3.3)")
     ax.legend(fontsize=7)
-    return _save(fig, out)
+    return save_figure(fig, out)

@@ -184,12 +184,9 @@ def fig_curves(curves: pd.DataFrame, out: Path) -> Path:
                 ax.legend(fontsize=8)
     fig.suptitle("Mini Cheetah jump: training's deterministic screens (thin: seeds, bold: median)",
                  fontsize=10)
-    fig.tight_layout()
-    path = Path(out) / "sweep-curves.png"
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    return path
+    from reports.figures import save_figure
+
+    return save_figure(fig, Path(out) / "sweep-curves.png")
 
 
 def fig_scatter(episodes: pd.DataFrame, out: Path) -> Path:
@@ -222,12 +219,9 @@ def fig_scatter(episodes: pd.DataFrame, out: Path) -> Path:
     axes[0].set_ylabel("highest apex (m)")
     fig.suptitle("Final policies on fresh episodes: highest apex against the command "
                  "(line: apex = command, band: +-5 cm; x: the episode then terminated)", fontsize=10)
-    fig.tight_layout()
-    path = Path(out) / "sweep-scatter.png"
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    return path
+    from reports.figures import save_figure
+
+    return save_figure(fig, Path(out) / "sweep-scatter.png")
 
 
 def _wall(s) -> str:
