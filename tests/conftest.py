@@ -15,7 +15,7 @@ E2E_ACTOR = (14,)
 """The end-to-end test trains ``make train-min`` itself: the 1x14 actor. With the spec scale
 reading it could not (5.1-7.4M steps after a seed-dependent plateau, one seed at 55% after
 6.2M); with the swapped reading, the 64x64 critic and the adaptive rate capped at 3e-2
-(README, tuning log #10, #13, #16), seeds 0-9 reached 95% after 1.47-2.95M env steps, seed 0
+(docs/tuning-log.md, #10, #13, #16), seeds 0-9 reached 95% after 1.47-2.95M env steps, seed 0
 after 1,474,560 (90 iterations)."""
 E2E_MAX_ENV_STEPS = 12_000_000
 """budget of the end-to-end run: about 4x the slowest of the seeds measured"""

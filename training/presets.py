@@ -14,7 +14,7 @@ _QUADRUPED: dict[str, object] = dict(
     critic_hidden=(128, 128),
     learning_rate=1e-3,  # Table 2.2, Mini Cheetah
     n_steps=24,  # Table 2.2, Mini Cheetah
-    # 512 simulations, not 16,384: what two cores step at a useful rate (README, "Quadruped")
+    # 512 simulations, not 16,384: what two cores step at a useful rate (docs/quadruped.md)
     n_envs=512,
     episode_seconds=10.0,  # the lab's ORCAgym (episode_length_s = 10); the plant's default
     # rewards are ~80 per step (Table 2.10's weights), so 1e-3 keeps the values O(10)
@@ -36,7 +36,7 @@ PRESETS: dict[str, dict[str, object]] = {
     "train-min": dict(
         augmentation_group="both",
         actor_hidden=(14,),
-        # Table 3.1's theta_dot^2 x 0.0045, theta_dot^3 x 0.0002 (README, tuning log #10): on
+        # Table 3.1's theta_dot^2 x 0.0045, theta_dot^3 x 0.0002 (docs/tuning-log.md, #10): on
         # seeds 0-4, 2.8-4.4M env steps to 95% against 3.9M to > 5.5M with SPEC.md's reading
         # (exact rank test p = 0.03).
         scale_reading="swapped",

@@ -3,7 +3,7 @@ today: the system's controller (``controller_c``: state machine, observation ass
 augmentations, filter, targets) and the exporter's bare network (``python -m export
 --torch-module``). Over a simulated rollout with the torch actor in the loop, the C gives the
 same joint targets to 1e-5 rad. (What remains for ``python -m export RUN`` is to emit this glue
-itself: README, "Left to do".)"""
+itself: docs/quadruped.md, "Left to do".)"""
 import subprocess
 
 import numpy as np

@@ -8,7 +8,7 @@ MEMORY
     RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 128K
 }
 
-STACK_SIZE = 4K;  /* checked against the -fstack-usage worst case by firmware/stack_report.py */
+STACK_SIZE = 4K;  /* checked against the -fstack-usage worst case by firmware/m4_report.py (export/stack.py) */
 
 SECTIONS
 {
