@@ -45,7 +45,9 @@ class CStep:
         self._self_test.argtypes, self._self_test.restype = [], ctypes.c_float
 
     @classmethod
-    def build(cls, export_dir: Path, cc: str = HOST_CC, opt: str = "-O2") -> "CStep":
+    def build(cls, export_dir: Path, cc: str = HOST_CC, opt: str = "-O2",
+              defines: tuple[str, ...] = ()) -> "CStep":
+        """``defines``: -D flags, e.g. TP_FUSED_MADD (the Cortex-M4F's fused multiply-adds)."""
         export_dir = Path(export_dir)
         try:
             manifest = json.loads((export_dir / "export.json").read_text())
@@ -62,7 +64,7 @@ class CStep:
             raise ExportError(f"{export_dir}: incomplete export ({exc.strerror}: "
                               f"{Path(exc.filename).name})") from None
         shim = SHIM.replace("PFX", p)
-        cmd = [cc, opt, "-fPIC", "-shared", *WARNINGS]
+        cmd = [cc, opt, "-fPIC", "-shared", *WARNINGS, *(f"-D{d}" for d in defines)]
         lib_path = cached_library(export_dir, dict(zip(names, sources)), shim, cmd,
                                   [f"{p}.c", *step_units(p)], f"lib{p}_step.so",
                                   CACHE)

@@ -545,9 +545,11 @@ def _main(argv: list[str]) -> int:
         from sim.sil.motor_pil import PilJointTier
 
         link = gen_legs.LegLink(system)
+        # its shadow computes as the M4F does: every multiply-add fused (VFMA there, fmaf here),
+        # as the cartpole's PIL reference (sim/sil/pil.py fma_reference)
         results.append(fly_tier(system, lambda task, s: PilJointTier(
-            a.pil_elf, link, CJointTier(CStep.build(policy_dir))), group, a.episodes, a.seed,
-            a.steps))
+            a.pil_elf, link, CJointTier(CStep.build(policy_dir, defines=("TP_FUSED_MADD",)))),
+            group, a.episodes, a.seed, a.steps))
     lines = summary(results, system.success_metrics)
     pairs = [(t, c) for t, c in zip(results[1].episodes, results[2].episodes)
              if len(t.targets) == len(c.targets)]
@@ -568,6 +570,12 @@ def _main(argv: list[str]) -> int:
             from sim.sil.motor_pil import report_lines
 
             lines += report_lines(r.tier.summary(), system.control_dt())
+            # the M4F fuses its multiply-adds and the c tier's host build does not: the bit check
+            # is its frames against the fused C shadow on the same states (above); flown apart,
+            # a last-bit difference may cross a frame's quantum and the episodes part
+            lines.append("pil: flown apart from the c tier (plain host C, no FMA): "
+                         f"{same}/{a.episodes} episodes bit-identical, for the record")
+            same = a.episodes
         failed = failed or st.bit_diff_steps > 0 or st.fault_steps > 0 or same != a.episodes
     print("\n".join(lines))
     with staged_output(out, MOTOR_MARKS, "a motor-loop output") as tmp:
