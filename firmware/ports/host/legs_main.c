@@ -199,36 +199,6 @@ static void hand_to_core(void)
     }
 }
 
-/* One read pass, in the order the file's comment explains; 0, or -1 when a peer closed. */
-static int read_pass(void)
-{
-    char node[READ_CHUNK];
-    char buf[READ_CHUNK];
-    ssize_t node_n = bus_receive((uint8_t)TPLEGS_NODE_BUS, node);
-    uint32_t b;
-
-    if (node_n < 0) {
-        return -1;
-    }
-    for (b = 0u; b < TPLEGS_N_BUSES; b++) {
-        uint32_t r;
-        for (r = 0u; b != TPLEGS_NODE_BUS && r < MAX_LEG_READS; r++) {
-            ssize_t n = bus_receive((uint8_t)b, buf);
-            if (n <= 0) {
-                if (n < 0) {
-                    return -1;
-                }
-                break;
-            }
-            bus_parse((uint8_t)b, buf, n, &g_rx);
-            hand_to_core();
-        }
-    }
-    bus_parse((uint8_t)TPLEGS_NODE_BUS, node, node_n, &g_rx);
-    hand_to_core();
-    return 0;
-}
-
 /* ---- lockstep: the order of lockstep_pass (the file's comment) ---- */
 
 static bool is_sim_step(const frame_queue_t *q)
@@ -282,6 +252,21 @@ static int read_legs(bool hand)
             }
         }
     }
+    return 0;
+}
+
+/* One real-time read pass, in the order the file's comment explains: the node bus read first,
+ * every leg bus drained to the core, then the node bus's frames; 0, or -1 when a peer closed. */
+static int read_pass(void)
+{
+    char node[READ_CHUNK];
+    ssize_t node_n = bus_receive((uint8_t)TPLEGS_NODE_BUS, node);
+
+    if (node_n < 0 || read_legs(true) != 0) {
+        return -1;
+    }
+    bus_parse((uint8_t)TPLEGS_NODE_BUS, node, node_n, &g_rx);
+    hand_to_core();
     return 0;
 }
 
