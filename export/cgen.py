@@ -3,7 +3,7 @@ a Network and, for a full policy, the system's observation and augmentation defi
 
 The model-independent runtime (fast math, the ELU kernel, the VLDM switches) is not generated:
 it is ``export/runtime/tinypolicy_runtime.h``, copied verbatim beside the model files (see
-``export.fastmath``). The files' fixed shape lives in ``export/templates/*.in``
+``export.fastmath``). The files' fixed shape lives in ``common/templates/export/*.in``
 (``string.Template``); this module renders the parts that depend on the model: sizes, weights,
 the unrolled forward pass and the pre-processing (wrap, scaling, augmentations).
 
@@ -21,13 +21,13 @@ from string import Template
 
 import numpy as np
 
+from common import templates
 from common.targets import SELF_TEST_TOL
 from export import __version__, fastmath, stages
 from export.network import Network
 from plants.augment import render_c, runtime_math, select
 from plants.system import System
 
-TEMPLATES = Path(__file__).with_name("templates")
 LINE_MAX = 100
 """longest line the generated files may have"""
 SELF_TEST_FAILED = 3e38
@@ -43,7 +43,7 @@ def c_files(prefix: str) -> tuple[str, ...]:
 
 
 def template(name: str) -> Template:
-    return Template((TEMPLATES / name).read_text())
+    return templates.template(f"export/{name}")
 
 
 def c_float(v: float) -> str:

@@ -4,7 +4,7 @@ the semantics of policy.c (same wrap, same approximations, same error handling).
 Fixed sizes everywhere, so nothing allocates: build with ``-DEIGEN_NO_MALLOC`` to have Eigen
 assert that (the tests and the bench do, on the host and with arm-none-eabi-g++). The math is
 the shared runtime, ``tinypolicy_runtime.h`` (GCC and Clang define union type punning in C++
-too); the file's shape is ``export/templates/policy_eigen*.hpp.in``. Needs C++17 (hex floats).
+too); the file's shape is ``common/templates/export/policy_eigen*.hpp.in``. Needs C++17 (hex floats).
 """
 from __future__ import annotations
 

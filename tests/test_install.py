@@ -34,5 +34,5 @@ def test_the_wheel_builds_without_warnings_and_holds_every_package(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for need in ("plants/systems/cartpole.xml", "plants/systems/quadruped.py",
                  "sim/sil/harness.py", "export/formats/rsl_rl.py", "firmware/protocols/__init__.py",
-                 "export/runtime/tinypolicy_runtime.h", "export/templates/policy.c.in"):
+                 "export/runtime/tinypolicy_runtime.h", "common/templates/export/policy.c.in"):
         assert need in names, need
