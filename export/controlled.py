@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from export import stepref
+from export import step, stepref
 from export.cgen import c_array
 from export.network import ExportError, Network
 from plants.system import System
@@ -72,93 +72,12 @@ static const float {p}_step_tv_out[{len(states)}][{C}_OUT_DIM] = {{
 
 def files(system: System, group: str, net: Network, prefix: str) -> dict[str, str]:
     """The controller's and the chaining step's files, by name."""
-    p, P = prefix, prefix.upper()
-    c, C = f"{p}_ctl", f"{P}_CTL"
+    p = prefix
+    c, C = f"{p}_ctl", f"{p.upper()}_CTL"
     header, source = system.controller_c(group, c)
     if f"#define {C}_OBS_DIM {net.n_in}\n" not in header:
         raise ExportError(f"the network takes {net.n_in} inputs but the {system.name} controller "
                           f"with augmentation group {group!r} assembles a different number")
-    step_h = f"""/* One control tick of the {system.name} policy ("{group}" augmentations), generated. */
-#ifndef {P}_STEP_H
-#define {P}_STEP_H
-#include "{c}.h"
-
-/* At switch-on, from the first measured state. */
-void {p}_step_reset({c}_ctx_t *ctx, const float state[{C}_STATE_DIM]);
-
-/* One tick: the controller assembles the network's input from the measured state and its own
- * context, the network acts, the controller turns the action into the outputs (for a plant
- * whose controller says so, joint position targets). Returns {P}_OK, or
- * {P}_ERR_INPUT_NONFINITE / {P}_ERR_OUTPUT_NONFINITE: then the network's action is taken as 0
- * and the controller still produces its outputs from its context (its filter keeps them
- * continuous). */
-int {p}_step({c}_ctx_t *ctx, const float state[{C}_STATE_DIM], float out[{C}_OUT_DIM]);
-
-/* Boot check of the whole step (controller, network, controller): replays the stored measured
- * states through a context of its own (the caller's is not touched) and returns the worst
- * |out - expected| against the deployable policy, or {P}_SELF_TEST_FAILED if a tick returned an
- * error. A result <= {P}_SELF_TEST_TOL is a pass (NaN is not): refuse to run otherwise. */
-float {p}_step_self_test(void);
-#endif
-"""
-    step_c = f"""/* Generated: chains {c}_observe, {p}_infer and {c}_output. C99, no allocation. */
-#include "{p}.h"
-#include "{p}_step.h"
-#include "{p}_step_vectors.h"
-#include "tinypolicy_runtime.h"
-
-typedef char {p}_step_dims_agree[
-    ({C}_OBS_DIM == {P}_IN_DIM && {C}_ACT_DIM == {P}_OUT_DIM) ? 1 : -1];
-
-void {p}_step_reset({c}_ctx_t *ctx, const float state[{C}_STATE_DIM])
-{{
-    {c}_reset(ctx, state);
-}}
-
-int {p}_step({c}_ctx_t *ctx, const float state[{C}_STATE_DIM], float out[{C}_OUT_DIM])
-{{
-    float obs[{C}_OBS_DIM];
-    float action[{P}_OUT_DIM];
-    unsigned int k;
-    int rc = {P}_OK;
-
-    for (k = 0u; k < {C}_STATE_DIM; ++k) {{
-        if (!(state[k] - state[k] == 0.0f)) {{ /* NaN or Inf */
-            rc = {P}_ERR_INPUT_NONFINITE;
-        }}
-    }}
-    if (rc == {P}_OK) {{
-        {c}_observe(ctx, state, obs);
-        rc = {p}_infer(obs, action); /* 0 on error */
-    }} else {{
-        for (k = 0u; k < {P}_OUT_DIM; ++k) {{
-            action[k] = 0.0f;
-        }}
-    }}
-    {c}_output(ctx, action, out);
-    return rc;
-}}
-
-float {p}_step_self_test(void)
-{{
-    {c}_ctx_t ctx;
-    float out[{C}_OUT_DIM];
-    float worst = 0x0p+0f;
-    unsigned int t;
-    unsigned int k;
-
-    {p}_step_reset(&ctx, {p}_step_tv_state[0]);
-    for (t = 0u; t < {P}_STEP_TV_TICKS; ++t) {{
-        if ({p}_step(&ctx, {p}_step_tv_state[t], out) != {P}_OK) {{
-            return {P}_SELF_TEST_FAILED;
-        }}
-        for (k = 0u; k < {C}_OUT_DIM; ++k) {{
-            worst = tp_worse(worst, out[k] - {p}_step_tv_out[t][k]);
-        }}
-    }}
-    return worst;
-}}
-"""
     states, want = self_test_vectors(system, group, net)
-    return {f"{c}.h": header, f"{c}.c": source, f"{p}_step.h": step_h, f"{p}_step.c": step_c,
+    return {f"{c}.h": header, f"{c}.c": source, **step.files(p, system, group, controller=True),
             f"{p}_step_vectors.h": vectors_header(p, states, want)}

@@ -185,45 +185,59 @@ corrupted weights.
 """
 
 
-def step_section(p: str, system_name: str, group: str, n_ticks: int) -> str:
-    """The README's part about the controlled step (export.controlled), appended to it."""
-    P, C = p.upper(), f"{p.upper()}_CTL"
-    return f"""
-## The whole control tick: `{p}_step` ({system_name}, "{group}" augmentations)
-
-This system brings its own controller: `{p}_ctl.h/.c` (its pre- and post-processing: state
+def step_section(p: str, system_name: str, group: str, n_ticks: int | None) -> str:
+    """The README's part about the step API (``export.step``), appended to it: ``n_ticks``, the
+    stored ticks of a system with its own controller (export.controlled); None for the trivial
+    controller of ``<p>.c``."""
+    P = p.upper()
+    if n_ticks is None:
+        what = f"""`{p}_step.h/.c` give this export the step API every export of a system has (the
+same names for every plant, what a firmware calls): here over `{p}_step` of `{p}.c`, whose
+controller is the trivial one (wrap, scale, augment, clip). Build `{p}.c` and `{p}_step.c` (the
+CMake target does)."""
+        boot = f"{p}_step_self_test() is {p}_self_test(): the network's vectors and the step's"
+        send = "apply out (the actuator command)"
+    else:
+        what = f"""This system brings its own controller: `{p}_ctl.h/.c` (its pre- and post-processing: state
 machine, observation, augmentations, filter, outputs) and `{p}_step.h/.c`, which chain it
 around `{p}_infer`; `{p}_step_vectors.h` holds the step's self-test. Build all three `.c` files
 (the CMake target does). `{p}_step_eigen.hpp` is the same step with the network on Eigen
-(C++17, `{p}_eigen.hpp`; the controller is the same C, link `{p}_ctl.c`).
+(C++17, `{p}_eigen.hpp`; the controller is the same C, link `{p}_ctl.c`)."""
+        boot = (f"the network alone, then the whole tick: {n_ticks} stored measured states "
+                f"replayed\n     * through a context of its own, against the deployable "
+                f"policy's outputs")
+        send = "send out (joint position targets for a legged robot)"
+    return f"""
+## The whole control tick: `{p}_step` ({system_name}, "{group}" augmentations)
+
+{what}
 
 ```c
-#include "{p}.h"
 #include "{p}_step.h"
 
-static {p}_ctl_ctx_t ctx;
+static {p}_step_ctx_t ctx;
 
-int controller_boot(const float first_state[{C}_STATE_DIM])
+int controller_boot(const float first_state[{P}_STEP_STATE_DIM])
 {{
-    /* the network alone, then the whole tick: {n_ticks} stored measured states replayed through
-     * a context of its own, against the deployable policy's outputs */
-    if (!({p}_self_test() <= {P}_SELF_TEST_TOL) || !({p}_step_self_test() <= {P}_SELF_TEST_TOL)) {{
+    /* {boot} */
+    if (!({p}_step_self_test() <= {P}_SELF_TEST_TOL)) {{
         return -1; /* wrong build (e.g. -ffast-math) or corrupted flash: do not run */
     }}
     {p}_step_reset(&ctx, first_state);
     return 0;
 }}
 
-void controller_tick(const float state[{C}_STATE_DIM]) /* the measured state, SI units */
+void controller_tick(const float state[{P}_STEP_STATE_DIM]) /* the measured state, SI units */
 {{
-    float out[{C}_OUT_DIM];
+    float out[{P}_STEP_OUT_DIM];
     if ({p}_step(&ctx, state, out) != {P}_OK) {{
-        /* the network's action was taken as 0; out still comes from the controller: count it */
+        /* count the fault: see the return codes */
     }}
-    /* send out (joint position targets for a legged robot) */
+    /* {send} */
 }}
 ```
 
-`{p}_step_self_test()` returns the worst |out - expected| over the stored ticks, or
-`{P}_SELF_TEST_FAILED` if a tick returned an error; it does not touch the caller's context.
+`{p}_step_self_test()` returns the worst of the network's self-test and the step's (|out -
+expected| over its stored vectors), or `{P}_SELF_TEST_FAILED` if one returned an error; it does
+not touch the caller's context.
 """

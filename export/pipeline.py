@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from common.outputs import check_output, make_staging, publish
-from export import __version__, cgen, controlled, dropin, eigen, fastmath, stepeigen
+from export import __version__, cgen, controlled, dropin, eigen, fastmath, step, stepeigen
 from export.deployable import DeployablePolicy
 from export.manifest import seal
 from export.names import check_prefix  # noqa: F401  (the export checks it; __main__ first)
@@ -189,14 +189,19 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     full = None if ctl else full_policy(source, system, augmentation_group, scale_reading)
     size_guard(source, cost)
     files, calls = render(source, full, options)
+    p = options.prefix
     if ctl:  # the system's controller around the bare network
-        files.update(controlled.files(ctl[0], ctl[1], source.network, options.prefix))
-        files[f"{options.prefix}_step_eigen.hpp"] = stepeigen.header(options.prefix, ctl[0].name,
-                                                                      ctl[1])
-        files["README.md"] += dropin.step_section(options.prefix, ctl[0].name, ctl[1],
+        files.update(controlled.files(ctl[0], ctl[1], source.network, p))
+        files[f"{p}_step_eigen.hpp"] = stepeigen.header(p, ctl[0].name, ctl[1])
+        files["README.md"] += dropin.step_section(p, ctl[0].name, ctl[1],
                                                   controlled.SELF_TEST_TICKS)
-        files["CMakeLists.txt"] = dropin.cmake_lists(  # its sources in the library too
-            options.prefix, "#include <math.h>" in "".join(files.values()),
+    elif full is not None:  # the trivial controller: <p>.c's own step behind the step API
+        files.update(step.files(p, full.system, full.augmentation_group, controller=False))
+        files["README.md"] += dropin.step_section(p, full.system.name, full.augmentation_group,
+                                                  None)
+    if ctl or full is not None:
+        files["CMakeLists.txt"] = dropin.cmake_lists(  # the step's sources in the library too
+            p, "#include <math.h>" in "".join(files.values()),
             _banner(source), sorted(n for n in files if n.endswith(".c")))
     files.update(dropin.toolchain_files())  # not the model's: the same in every export
     tmp = make_staging(out_dir, EXPORT_MARKS, "an export")
@@ -206,7 +211,9 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
         manifest = {"generator": f"tinypolicy export {__version__}", "name": source.name,
                     "prefix": options.prefix, "math": options.math, "kind": source.kind,
                     "full_policy": full is not None,  # policy_step in policy.h
-                    "controller": ctl is not None,  # the system's controller: policy_step.h
+                    "controller": ctl is not None,  # the system's controller: policy_ctl.h
+                    # the step API (export.step): policy_step.h / policy_step.c
+                    "step": ctl is not None or full is not None,
                     "system": full.system.name if full else (ctl[0].name if ctl else None),
                     "augmentation_group": (full.augmentation_group if full else
                                            (ctl[1] if ctl else None)),
