@@ -262,8 +262,15 @@ def trial_table(results: pd.DataFrame) -> list[str]:
         rows.append(f"| {r['trial']} | done | {int(r['env_steps']):,} | {_wall(r['wall_s'])}"
                     f" | {_pct(r['accurate_jump'])} | {r['apex_error_median'] * 100:.1f} cm | "
                     f"{r['apex_slope']:.2f} | {_pct(r['terminated'])} | "
-                    f"{r['adopted_from'] or '-'} |")
+                    f"{_adopted(r['adopted_from'])} |")
     return rows + [""]
+
+
+def _adopted(source) -> str:
+    """The adopted run's folder name (where it lay on the machine that trained it is not the
+    reader's business), or "-" for a trial the sweep trained (pandas reads an empty cell as
+    NaN)."""
+    return Path(source).name if isinstance(source, str) and source else "-"
 
 
 def write_quadruped_report(sweep_dir: Path, out: Path, budget: E.Budget,
