@@ -103,6 +103,7 @@ clean: ## remove build/ (runs/ and .venv are kept)
 
 -include export/export.mk
 -include firmware/firmware.mk
+-include sim/sil/sil.mk
 -include reports/reports.mk
 
 # A path that reaches a shell line outside the safe set is refused before any recipe runs (the

@@ -94,31 +94,6 @@ fuzz: ## fuzz the frame decoder, slcan parser, state machine, MIT actuator codec
 	$(FUZZ_OUT)/fuzz_legs -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/legs- $(FUZZ_OUT)/corpus-legs
 
-sil: firmware ## fly RUN's policy in MuJoCo in lockstep: torch, in-process C, firmware over CAN (a legged system: over its motor controllers, one bus per leg, and the M4F ELF as PIL; SIL_EPISODES=20, SIL_ARGS=--realtime)
-	@if $(FW_LEGGED); then \
-		$(MAKE) --no-print-directory firmware-m4 && set -x && \
-		$(PY) -m sim.sil.motor_loop $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) \
-		--firmware $(call q,$(FW_OUT)/host/firmware) --pil-elf $(call q,$(FW_OUT)/m4/firmware.elf) \
-		--episodes $(call q,$(SIL_EPISODES)) --out $(call q,build/sil/$(notdir $(RUN))) $(SIL_ARGS); \
-	else set -x; \
-		$(PY) -m sim.sil $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) --firmware $(call q,$(FW_OUT)/host/firmware) \
-		--episodes $(call q,$(SIL_EPISODES)) --out $(call q,build/sil/$(notdir $(RUN))) $(SIL_ARGS); fi
-
-pil: firmware firmware-m4 ## processor in the loop: RUN's Cortex-M4F firmware.elf under unicorn vs the C tier (a legged system: every tier of make sil plus pil in one table; SIL_EPISODES=20)
-	@if $(FW_LEGGED); then set -x; \
-		$(PY) -m sim.sil.motor_loop $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) \
-		--firmware $(call q,$(FW_OUT)/host/firmware) --pil-elf $(call q,$(FW_OUT)/m4/firmware.elf) \
-		--episodes $(call q,$(SIL_EPISODES)) --out $(call q,build/sil/$(notdir $(RUN))-pil) $(SIL_ARGS); \
-	else set -x; \
-		$(PY) -m sim.sil $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) --tiers c,pil \
-		--pil-elf $(call q,$(FW_OUT)/m4/firmware.elf) --episodes $(call q,$(SIL_EPISODES)) \
-		--out $(call q,build/sil/$(notdir $(RUN))-pil) $(SIL_ARGS); fi
-
-bench-sil: firmware ## SIL targets over 100 episodes (parity, 1 pp success, firmware vs C loop rates in one run), then a 5-minute fuzz
-	$(PY) -m sim.sil $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) --firmware $(call q,$(FW_OUT)/host/firmware) \
-		--episodes 100 --bench --out $(call q,build/sil/$(notdir $(RUN))-bench) $(SIL_ARGS)
-	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=300
-
 fw-shim: fw-policy
 	@mkdir -p $(FW_OUT)/shim
 	@if $(FW_LEGGED); then set -x; \

@@ -14,7 +14,7 @@ COMMANDS = ("training", "training.evaluate", "training.iteration_cost", "trainin
             "export", "export.bench", "export.peers", "firmware.gen", "firmware.gen_codec",
             "firmware.gen_legs", "firmware.gen_link", "firmware.m4_report", "firmware.stamp", "sim.render",
             "plants.reference_controller", "reports", "reports.quadruped_bench", "reports.quadruped_compare",
-            "reports.scale_ablation", "sim.bench", "sim.sil", "sim.sil.motor_loop")
+            "reports.scale_ablation", "sim.bench", "sim.sil")
 HEAVY = ("torch", "mujoco", "sympy", "pandas", "matplotlib", "stable_baselines3")
 PROBE = """
 import runpy, sys

@@ -1,5 +1,9 @@
 """python -m sim.sil: fly a run's policy in MuJoCo as torch, in-process C and firmware over CAN.
 
+Every system: a link of policy-action frames (the cartpole) flies the tiers on the plant; a link
+with an actuator protocol (the quadruped's MIT motor controllers) flies them behind a
+simulated-actuator stage, after training's own PD as the reference (sim/sil/actuated.py).
+
     python -m sim.sil runs/<name> [--episodes 20] [--out build/sil/<name>]
         --policy-dir defaults to build/export/<name>, --firmware to
         build/firmware/<name>/host/firmware (make firmware RUN=runs/<name> builds both)
@@ -102,6 +106,34 @@ def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
 
 
 def sil(cfg: SilConfig, args: argparse.Namespace) -> int:
+    from sim.sil.harness import run_system
+    from sim.sil.plant_link import actuator_protocol
+
+    system = run_system(cfg.run_dir)
+    if actuator_protocol(system) is not None:
+        return actuated_sil(cfg, args, system)
+    return policy_action_sil(cfg, args)
+
+
+def actuated_sil(cfg: SilConfig, args: argparse.Namespace, system) -> int:
+    """A link with an actuator protocol: the tiers behind the simulated-actuator stage."""
+    from sim.sil.harness import run_actuated
+    from sim.sil.link import SilError
+
+    if args.faults or args.bench:
+        raise SilError(f"{system.name}: --faults and --bench are the policy-action link's "
+                       "(its fault scenarios: tests/sil/test_motor_firmware.py)")
+    _runs, lines, failed = run_actuated(cfg, system)
+    print(f"SIL of {cfg.run_dir} ({cfg.episodes} episodes, seed {cfg.seed}, lockstep, "
+          f"{system.name}'s actuators simulated behind their protocol)")
+    print("\n".join(lines))
+    if cfg.out is not None:
+        print(f"wrote {cfg.out}/summary.txt, trajectories.png")
+    return int(failed)
+
+
+def policy_action_sil(cfg: SilConfig, args: argparse.Namespace) -> int:
+    """A link of policy-action frames: the tiers on the plant directly."""
     from sim.sil.harness import fault_report, run_sil
     from sim.sil.report import check_targets, table, verdict
 

@@ -40,7 +40,7 @@ board's 50 ms on a shared machine; the 50 ms watchdog is tested by the fault sce
 LOCKSTEP_ANSWER_S = 120.0
 """lockstep: how long the harness waits for one answer before it names what it waited for"""
 REALTIME_ANSWER_S = 1.0
-SIL_MARKS = ("summary.json",)
+SIL_MARKS = ("summary.json", "summary.txt")
 """what marked a SIL output folder as the tool's before common.outputs.MARKER"""
 
 
@@ -101,7 +101,7 @@ def check_policy_dir(run_dir: Path, policy_dir: Path) -> dict:
             and all(isinstance(n, int) and n > 0 for n in manifest["sizes"])
             and isinstance(manifest.get("full_policy"), bool)):
         raise SilError(f"{policy_dir}/export.json: not an export manifest; {fix}")
-    if not manifest["full_policy"]:
+    if not (manifest["full_policy"] or manifest.get("controller")):
         raise SilError(f"{policy_dir}: a bare-network export; the SIL flies the full deployable "
                        f"policy: {fix}")
     if not manifest.get("run") or not manifest.get("actor_sha256"):
@@ -131,6 +131,11 @@ def check_binaries(cfg: "SilConfig", manifest: dict) -> None:
     from firmware.stamp import StampError, check
 
     rebuild = f"rebuild it from {cfg.policy_dir} (make firmware firmware-m4 RUN={cfg.run_dir})"
+    if "pil" in cfg.tiers and cfg.pil_elf is not None and not cfg.pil_elf.is_file():
+        raise SilError(f"{cfg.pil_elf}: no firmware ELF (make firmware-m4 RUN={cfg.run_dir})")
+    if "firmware" in cfg.tiers and cfg.firmware is not None and not cfg.firmware.is_file():
+        raise SilError(f"{cfg.firmware}: no firmware binary; build it with make firmware "
+                       f"RUN={cfg.run_dir}")
     try:
         if "pil" in cfg.tiers and cfg.pil_elf is not None:
             check(cfg.pil_elf, manifest[EXPORT_DIGEST], rebuild)
@@ -202,16 +207,34 @@ def _tier_extra(tier) -> dict:
                        "firmware_status": link.last_status}}
 
 
-def run_sil(cfg: SilConfig):
-    """(runs, summaries); writes summary.json, can.blf and trajectories.png into cfg.out, which
-    appears (or replaces an earlier SIL output, never anything else) only when the run
-    completes."""
+def run_system(run_dir: Path):
+    """The system a run trained (its actor.pt); SilError (one line) when there is no run."""
+    from common.actor_file import load_actor
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise SilError(f"{run_dir}: no such run directory (no actor.pt to fly)")
+    if not (run_dir / "actor.pt").is_file():
+        raise SilError(f"{run_dir}: no actor.pt (is this a run directory?)")
+    return get_system(load_actor(run_dir / "actor.pt")[1]["system"])
+
+
+def _checked(cfg: SilConfig) -> None:
+    """Before any work: the tiers exist, the output folder is the tool's (never replace what
+    it did not write), the export is this run's, the binaries were built from it."""
     unknown = [t for t in cfg.tiers if t not in TIER_FACTORIES]
     if unknown:
         raise SilError(f"unknown tier {unknown[0]!r}; choose from {', '.join(TIER_FACTORIES)}")
-    if cfg.out is not None:  # before any work: never replace what the tool did not write
+    if cfg.out is not None:
         check_output(cfg.out, SIL_MARKS, "a SIL output")
     check_binaries(cfg, check_policy_dir(cfg.run_dir, cfg.policy_dir))
+
+
+def run_sil(cfg: SilConfig):
+    """(runs, summaries) of a policy-action link; writes summary.json, can.blf and
+    trajectories.png into cfg.out, which appears (or replaces an earlier SIL output, never
+    anything else) only when the run completes."""
+    _checked(cfg)
     torch_policy = load_torch_policy(cfg.run_dir)
     system = torch_policy.system
     steps = cfg.episode_steps or run_episode_steps(cfg.run_dir, system)
@@ -231,7 +254,8 @@ def _fly(cfg: SilConfig, torch_policy, cpolicy, system, initials, steps):
     for name in cfg.tiers:
         tier = TIER_FACTORIES[name](cfg, ctx)
         try:
-            runs[name] = loop.run_tier(tier, system, initials, steps, cfg.on_step)
+            runs[name] = loop.run_tier(tier, loop.PolicyActionPlant(system, initials),
+                                       cfg.episodes, steps, cfg.on_step)
             runs[name].extra.update(_tier_extra(tier))
         finally:
             tier.close()
@@ -251,6 +275,60 @@ def _fly(cfg: SilConfig, torch_policy, cpolicy, system, initials, steps):
     return runs, rows
 
 
+def run_actuated(cfg: SilConfig, system) -> tuple[list[loop.TierRun], list[str], bool]:
+    """(runs, report lines, failed) of a link with an actuator protocol: training's PD, then
+    cfg's tiers behind the simulated-actuator stage (sim/sil/actuated.py), the firmware and pil
+    tiers each with a C shadow on their own measured states; writes summary.txt and
+    trajectories.png into cfg.out (staged as run_sil's)."""
+    from common.actor_file import load_actor
+    from export.cstep import CStep
+    from sim.sil import actuated as act
+
+    if not cfg.lockstep:
+        raise SilError(f"{system.name}: its link has an actuator protocol; the SIL flies it in "
+                       "lockstep with a spawned host firmware (no --no-spawn, --realtime)")
+    _checked(cfg)
+    mlp, meta = load_actor(cfg.run_dir / "actor.pt")
+    group = meta["augmentation_group"]
+    steps = cfg.episode_steps or run_episode_steps(cfg.run_dir, system)
+    check_request(f"--episodes {cfg.episodes} of {steps} steps, tiers {','.join(cfg.tiers)}",
+                  (len(cfg.tiers) + 1) * cfg.episodes * steps * act.STEP_BYTES)
+    fly = lambda make_tier, **kw: act.fly_tier(  # noqa: E731
+        system, make_tier, group, cfg.episodes, cfg.seed, steps, **kw)
+    cstep = lambda *defines: act.CJointTier(CStep.build(cfg.policy_dir, defines=defines))  # noqa: E731
+    makers = {
+        "torch": lambda: fly(lambda task, s: act.TorchJointTier(task, mlp, group, s)),
+        "c": lambda: fly(lambda task, s: cstep(), shadow_mlp=mlp),
+        "firmware": lambda: fly(lambda task, s: _legged_firmware(cfg.firmware, system, cstep())),
+        # its shadow computes as the M4F does: every multiply-add fused (VFMA there, fmaf
+        # here), as the policy-action PIL's reference (sim/sil/pil.py fma_reference)
+        "pil": lambda: fly(lambda task, s: _legged_pil(cfg.pil_elf, system,
+                                                       cstep("TP_FUSED_MADD"))),
+    }
+    runs = [act.fly_reference(system, mlp, group, cfg.episodes, cfg.seed, steps)]
+    runs += [makers[name]() for name in TIERS + ("pil",) if name in cfg.tiers]
+    lines, failed = report.actuated_lines(runs, system, cfg.episodes)
+    if cfg.out is not None:
+        with staged_output(cfg.out, SIL_MARKS, "a SIL output") as tmp:
+            report.plot_actuated(runs, system, tmp / "trajectories.png")
+            (tmp / "summary.txt").write_text("\n".join(lines) + "\n")
+    return runs, lines, failed
+
+
+def _legged_firmware(binary: Path, system, shadow):
+    from firmware.gen_legs import LegLink
+    from sim.sil.motor_firmware import FirmwareJointTier
+
+    return FirmwareJointTier(binary, LegLink(system), shadow)
+
+
+def _legged_pil(elf: Path, system, shadow):
+    from firmware.gen_legs import LegLink
+    from sim.sil.motor_pil import PilJointTier
+
+    return PilJointTier(elf, LegLink(system), shadow)
+
+
 def fault_report(cfg: SilConfig, timeout_ms: int = 50):
     """Run the fault-injection scenarios of cfg's mode against a firmware with this watchdog."""
     from sim.sil.faults import run_scenarios
@@ -263,5 +341,5 @@ def fault_report(cfg: SilConfig, timeout_ms: int = 50):
         tier.close()
 
 
-__all__ = ["SilConfig", "run_sil", "fault_report", "check_policy_dir", "get_system",
+__all__ = ["SilConfig", "run_sil", "run_actuated", "run_system", "fault_report", "check_policy_dir", "get_system",
            "TIER_FACTORIES", "open_pil_tier"]

@@ -137,18 +137,13 @@ class Link:
         if spec.bitrate:
             options["bitrate"] = spec.bitrate
         try:
-            if spec.interface == "slcan":  # the same class can.Bus picks, reading line-wise
-                bus = _SlcanLineBus(channel=channel, **options)
+            if spec.interface == "slcan":
+                bus = open_slcan(channel, **options)
             else:
                 bus = can.Bus(interface=spec.interface, channel=channel, **options)
         except (can.CanError, OSError, ValueError, ImportError) as exc:
             raise LinkDown(f"cannot open the CAN bus (interface {spec.interface}, channel "
                            f"{channel}): {_one_line(exc)}") from None
-        port = getattr(getattr(bus, "serialPortOrig", None), "_socket", None)
-        if isinstance(port, socket.socket):
-            # pyserial's socket:// leaves Nagle on; three small frames per step would then wait
-            # for delayed ACKs. A serial adapter has no such buffering.
-            port.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         return cls(bus, **kwargs)
 
     def send(self, msg: can.Message) -> None:
@@ -159,7 +154,7 @@ class Link:
         writes, joined), elsewhere one ``bus.send`` each."""
         now = time.time()
         port = getattr(self.bus, "serialPortOrig", None)
-        with _link_errors("send"):
+        with link_errors("send"):
             if isinstance(self.bus, _SlcanBus) and port is not None and len(msgs) > 1:
                 port.write(b"".join(slcan_line(m) for m in msgs))
                 port.flush()
@@ -176,7 +171,7 @@ class Link:
 
     def receive(self, timeout_s: float) -> Decoded | None:
         """One decoded frame, or None when nothing usable arrived within ``timeout_s``."""
-        with _link_errors("receive"):
+        with link_errors("receive"):
             msg = self.bus.recv(timeout_s)
         return None if msg is None else self._decode(msg)
 
@@ -213,7 +208,7 @@ class Link:
         """Everything that arrives until the bus is quiet for ``quiet_s``."""
         frames = []
         while True:
-            with _link_errors("receive"):
+            with link_errors("receive"):
                 msg = self.bus.recv(quiet_s)
             if msg is None:
                 return frames
@@ -229,7 +224,7 @@ class Link:
             pass  # the peer is gone already: nothing left to close politely
 
 
-class _SlcanLineBus(_SlcanBus):
+class SlcanLineBus(_SlcanBus):
     """python-can's slcan bus, reading whole lines per system call.
 
     ``slcanBus._read`` takes a line byte by byte, and over ``socket://`` pyserial spends a select
@@ -267,6 +262,17 @@ class _SlcanLineBus(_SlcanBus):
         return line
 
 
+def open_slcan(channel: str, **options) -> SlcanLineBus:
+    """python-can's slcan bus on ``channel`` (the class can.Bus picks, reading line-wise);
+    over TCP without Nagle: pyserial's socket:// leaves it on, and the few small frames of a
+    step would then wait for delayed ACKs. A serial adapter has no such buffering."""
+    bus = SlcanLineBus(channel=channel, **options)
+    port = getattr(bus.serialPortOrig, "_socket", None)
+    if isinstance(port, socket.socket):
+        port.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    return bus
+
+
 def slcan_line(msg: can.Message) -> bytes:
     """The slcan line python-can's ``slcanBus.send`` writes for a classic data frame."""
     head = f"T{msg.arbitration_id:08X}" if msg.is_extended_id else f"t{msg.arbitration_id:03X}"
@@ -278,7 +284,7 @@ def _one_line(exc: BaseException) -> str:
     return text if len(text) < 300 else text[:297] + "..."
 
 
-class _link_errors:
+class link_errors:
     """Turn python-can / pyserial / socket errors of a bus call into one-line LinkDown."""
 
     def __init__(self, what: str):

@@ -1,13 +1,26 @@
-"""MuJoCo in lockstep with one controller under test, and the per-tier metrics.
+"""The one lockstep loop of the SIL: a plant stage and one controller under test, and the
+per-tier metrics.
 
-One episode: reset the plant to a seeded initial state; each control step read the sensor state
-(angle wrapped, quantised as on the CAN link), ask the tier for a force (the firmware tier
-sends the frames and blocks for the answer with the same SEQ, failing after a wall-clock
-limit: long in lockstep, where only the simulator's clock counts), then step physics ``control_substeps`` times. The episode ends on termination
-(|x| > 3 m or a non-finite state: a failure) or after ``episode_steps`` (success judged on the
-final state, SPEC.md). Observation noise is off in SIL: the harness checks that the three
-implementations compute the same thing on the same inputs; noise would only be one more
-identical input.
+One episode: the stage brings its plant to the episode's seeded start and switches it on; each
+control step the tier is given what the controller measures (the stage's ``sensor`` and its
+quantised ``measured`` value, exactly what the firmware decodes from the frames) and answers
+with its command (the firmware tiers send the frames and block for the answer with the same
+SEQ, failing after a wall-clock limit: long in lockstep, where only the simulator's clock
+counts); the stage applies the command and advances physics one control period. Two stages:
+
+- ``PolicyActionPlant`` (a link of policy-action frames, the cartpole): the command is the
+  actuator's input itself; the episode ends on termination (a non-finite state too: a failure)
+  or after ``episode_steps`` (success judged on the final state, SPEC.md);
+- ``sim.sil.actuated.ActuatorStage`` (a link with an actuator protocol, the quadruped): the
+  commands go to simulated actuators as protocol frames, which apply their own control law at
+  every physics step and answer with their measurements (``plant_link.actuator_protocol``).
+
+Observation noise is off in SIL: the harness checks that the implementations compute the same
+thing on the same inputs; noise would only be one more identical input.
+
+A tier: ``name``, ``reset(sensor=None)`` (the sensor state at switch-on), ``act(sensor, measured) -> Answer``, ``close()``,
+optionally ``end_episode()``; a tier that talks to the actuators itself also ``bind(drive)``,
+``start(drive)`` and ``command(drive, targets)`` (sim/sil/motor_firmware.py).
 """
 from __future__ import annotations
 
@@ -22,17 +35,26 @@ from plants.system import System, wrap_angle
 from sim.sil.link import SilError
 
 
+@dataclass
+class Answer:
+    command: np.ndarray | np.float32
+    """the cartpole's force in N (one float32), or the joint targets of an actuated plant"""
+    faults: int = 0
+    """firmware fault bits (0 for the in-process tiers) or the policy's error code"""
+
+
 def initial_states(system: System, n: int, seed: int) -> np.ndarray:
     """SPEC's random initial states, the same for every tier given the seed."""
     return np.random.default_rng(seed).uniform(system.init_low, system.init_high,
                                                (n, system.n_state))
 
 
-class Plant:
-    """One MuJoCo simulation of a system, stepped by force commands."""
+class PolicyActionPlant:
+    """The stage of a policy-action link: one MuJoCo simulation of a system, stepped by its
+    commands, from the seeded ``initials`` (one per episode)."""
 
-    def __init__(self, system: System):
-        self.system = system
+    def __init__(self, system: System, initials: np.ndarray):
+        self.system, self.initials = system, initials
         self.model = mujoco.MjModel.from_xml_path(str(system.mjcf_path))
         self.data = mujoco.MjData(self.model)
         self._qpos = list(system.qpos_index)
@@ -52,10 +74,32 @@ class Plant:
         s = self.state()
         return np.where(self._angles, wrap_angle(s), s)
 
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        sensor = self.sensor()
+        return sensor, quantize_state(sensor)
+
     def step(self, force: float) -> None:
         self.data.ctrl[:] = force
         for _ in range(self.system.control_substeps):
             mujoco.mj_step(self.model, self.data)
+
+    # -- the stage ------------------------------------------------------------------------
+    def begin(self, episode: int, tier) -> tuple[np.ndarray, np.ndarray]:
+        self.reset(self.initials[episode])
+        return self.measure()
+
+    def apply(self, tier, command) -> tuple[np.ndarray | None, np.ndarray | None, bool, bool]:
+        """(sensor, measured, terminated, truncated) after one control period of ``command``."""
+        self.step(float(command))
+        s = self.state()
+        if self.system.terminated(s[None])[0] or not np.isfinite(s).all():
+            return None, None, True, False
+        return (*self.measure(), False, False)
+
+    def success(self, terminated: bool) -> dict[str, bool]:
+        if terminated:
+            return {k: False for k in self.system.success_metrics}
+        return {k: bool(v[0]) for k, v in self.system.success(self.state()[None]).items()}
 
 
 @dataclass
@@ -64,17 +108,30 @@ class Episode:
     states: np.ndarray
     """true states, (steps + 1, n_state), float64"""
     inputs: np.ndarray
-    """the quantised sensor state each step, (steps, n_state) float32"""
+    """the quantised measured state each step, (steps, n_state) float32"""
     commands: np.ndarray
-    """force per step, float32"""
+    """per step: the force (float32, (steps,)), or the joint targets ((steps, n_action))"""
     faults: np.ndarray
     latency_ns: np.ndarray
     terminated: bool
     success: dict[str, bool]
+    wall_s: float = 0.0
+    d_target: float = float("nan")
+    """max |command - the shadow tier's on the same measured state| (NaN: no shadow)"""
 
     @property
     def steps(self) -> int:
         return len(self.commands)
+
+    @property
+    def targets(self) -> np.ndarray:
+        """The commands of a tier with several outputs (an actuated plant's joint targets)."""
+        return self.commands
+
+    @property
+    def z(self) -> np.ndarray:
+        """The first state entry after each step (the quadruped's base height z)."""
+        return self.states[1:, 0]
 
     def prev_actions(self, action_scale: float) -> np.ndarray:
         """The previous action (in [-1, 1]) each step's observation holds: exact, since the
@@ -88,8 +145,14 @@ class TierRun:
     name: str
     episodes: list[Episode] = field(default_factory=list)
     wall_s: float = 0.0
-    """time in the lockstep loop (physics, encoding, the tier), shadow checks excluded"""
+    """time in the lockstep loop (physics, encoding, the tier)"""
     extra: dict = field(default_factory=dict)
+    sim_s: float = 0.0
+    """simulated time flown"""
+    bus_load: dict[str, float] = field(default_factory=dict)
+    """per bus, the share of its bitrate the frames took (a stage with actuator buses)"""
+    tier: object = None
+    """the tier flown (its counters: firmware and PIL statistics)"""
 
     @property
     def steps(self) -> int:
@@ -97,47 +160,48 @@ class TierRun:
 
 
 def episode_bytes(n_state: int, episode_steps: int) -> int:
-    """What ``run_episode`` allocates for one episode (its arrays below)."""
+    """What ``run_episode`` keeps for one episode (its arrays below)."""
     return (episode_steps + 1) * n_state * 8 + episode_steps * (n_state * 4 + 4 + 8 + 8)
 
 
-def run_episode(tier, plant: Plant, initial: np.ndarray, episode_steps: int, episode: int = 0,
-                on_step=None) -> Episode:
+def run_episode(tier, stage, episode_steps: int, episode: int = 0, on_step=None,
+                shadow=None) -> Episode:
     """One episode; ``on_step(tier, episode, step)`` runs before each step's action (the
-    disturbed-run test stops processes there). A SilError names tier, episode and step."""
-    system = plant.system
-    plant.reset(initial)
-    _named(tier.reset, f"{tier.name} tier, episode {episode}, enable")
-    n = system.n_state
-    states = np.empty((episode_steps + 1, n))
-    inputs = np.empty((episode_steps, n), dtype=np.float32)
-    commands = np.empty(episode_steps, dtype=np.float32)
-    faults = np.empty(episode_steps, dtype=np.int64)
-    latency = np.empty(episode_steps, dtype=np.int64)
-    states[0] = plant.state()
-    terminated, t = False, 0
+    disturbed-run test stops processes there); ``shadow``, a second tier fed the same measured
+    states (its largest command difference is the episode's ``d_target``). A SilError names
+    tier, episode and step."""
+    t_start = time.perf_counter()
+    sensor, measured = _named(stage.begin, f"{tier.name} tier, episode {episode}, start",
+                              episode, tier)
+    initial = stage.state()
+    _named(tier.reset, f"{tier.name} tier, episode {episode}, enable", sensor)
+    if shadow is not None:
+        shadow.reset(sensor)
+    states, inputs, commands, faults, latency = [initial], [], [], [], []
+    terminated = truncated = False
+    d = 0.0
     for t in range(episode_steps):
-        sensor = plant.sensor()
-        q = quantize_state(sensor)
         if on_step is not None:
             on_step(tier, episode, t)
         t0 = time.perf_counter_ns()
-        answer = _named(tier.act, f"{tier.name} tier, episode {episode}, step {t}", sensor, q)
-        latency[t] = time.perf_counter_ns() - t0
-        inputs[t], commands[t], faults[t] = q, answer.command, answer.faults
-        plant.step(float(answer.command))
-        states[t + 1] = plant.state()
-        s = states[t + 1][None]
-        if system.terminated(s)[0] or not np.isfinite(s).all():
-            terminated = True
+        answer = _named(tier.act, f"{tier.name} tier, episode {episode}, step {t}", sensor,
+                        measured)
+        latency.append(time.perf_counter_ns() - t0)
+        if shadow is not None:
+            d = max(d, float(np.abs(answer.command - shadow.act(sensor, measured).command).max()))
+        inputs.append(measured)
+        commands.append(answer.command)
+        faults.append(answer.faults)
+        sensor, measured, terminated, truncated = stage.apply(tier, answer.command)
+        states.append(stage.state())
+        if terminated or truncated:
             break
-    steps = t + 1
     if hasattr(tier, "end_episode"):
         _named(tier.end_episode, f"{tier.name} tier, episode {episode}, disable")
-    success = ({k: False for k in system.success_metrics} if terminated else
-               {k: bool(v[0]) for k, v in system.success(states[steps][None]).items()})
-    return Episode(initial, states[: steps + 1], inputs[:steps], commands[:steps],
-                   faults[:steps], latency[:steps], terminated, success)
+    return Episode(initial, np.array(states), np.array(inputs, dtype=np.float32),
+                   np.array(commands), np.array(faults, dtype=np.int64),
+                   np.array(latency, dtype=np.int64), terminated, stage.success(terminated),
+                   time.perf_counter() - t_start, d if shadow is not None else float("nan"))
 
 
 def _named(call, where: str, *args):
@@ -148,14 +212,16 @@ def _named(call, where: str, *args):
         raise type(exc)(f"{where}: {exc}") from None
 
 
-def run_tier(tier, system: System, initials: np.ndarray, episode_steps: int,
-             on_step=None) -> TierRun:
-    plant = Plant(system)
-    run = TierRun(tier.name)
+def run_tier(tier, stage, episodes: int, episode_steps: int, on_step=None,
+             shadow=None) -> TierRun:
+    """``episodes`` episodes of ``tier`` on ``stage`` (the same seeds give every tier the same
+    starts)."""
+    run = TierRun(tier.name, tier=tier)
     t0 = time.perf_counter()
-    for i, initial in enumerate(initials):
-        run.episodes.append(run_episode(tier, plant, initial, episode_steps, i, on_step))
+    for i in range(episodes):
+        run.episodes.append(run_episode(tier, stage, episode_steps, i, on_step, shadow))
     run.wall_s = time.perf_counter() - t0
+    run.sim_s = run.steps * stage.system.control_dt()
     return run
 
 

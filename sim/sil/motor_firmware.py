@@ -1,7 +1,7 @@
-"""The firmware tier of the motor loop: the legged main controller's host build
+"""The firmware tier behind the actuator stage (sim/sil/actuated.py): the legged main controller's host build
 (``firmware/core/fw_legs.c``, ``firmware/ports/host/legs_main.c``) over one python-can slcan
 channel per leg bus, in lockstep; the harness plays the motors (``sim.sil.motors.MotorBank``
-through ``motor_loop.MotorDrive``) and the IMU, state-estimator and operator nodes.
+through ``actuated.MotorDrive``) and the IMU, state-estimator and operator nodes.
 
 Each control step: every motor's reply goes out on its bus (the leg buses other than the node
 bus first), then on the node bus its replies, the node frames (``firmware.gen_legs``) and
@@ -17,7 +17,6 @@ first IMU frame is not sent).
 """
 from __future__ import annotations
 
-import socket
 import time
 from dataclasses import dataclass, field
 
@@ -27,7 +26,8 @@ import numpy as np
 from firmware.codec import Command, Mode
 from firmware.gen_legs import LegLink
 from firmware.protocols import mit_actuator as mit
-from sim.sil.link import FirmwareProcess, SilError, SilTimeout, _SlcanLineBus, _link_errors, slcan_line
+from sim.sil.link import FirmwareProcess, SilError, SilTimeout, link_errors, open_slcan, slcan_line
+from sim.sil.loop import Answer
 
 ANSWER_S = 120.0
 """lockstep: how long to wait for an answer before naming what is missing (a starved process
@@ -50,7 +50,8 @@ class FirmwareStats:
 
 
 class FirmwareJointTier:
-    """The host firmware of a legged PD system as a motor-loop tier (see the module text)."""
+    """The host firmware of a legged PD system as a tier behind the actuator stage (see the
+    module text)."""
 
     name = "firmware"
     lockstep = True
@@ -68,12 +69,9 @@ class FirmwareJointTier:
                            "(not the legged firmware of this export?)")
         try:
             for leg, port in zip(link.legs, ports):
-                with _link_errors(f"open bus {leg}"):
-                    bus = _SlcanLineBus(channel=f"socket://127.0.0.1:{port}", sleep_after_open=0)
-                sock = getattr(bus.serialPortOrig, "_socket", None)
-                if isinstance(sock, socket.socket):
-                    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                self.buses[leg] = bus
+                with link_errors(f"open bus {leg}"):
+                    self.buses[leg] = open_slcan(f"socket://127.0.0.1:{port}",
+                                                 sleep_after_open=0)
         except SilError:
             self.close()
             raise
@@ -99,7 +97,7 @@ class FirmwareJointTier:
         if leg in self.silent or not msgs:
             return
         port = self.buses[leg].serialPortOrig
-        with _link_errors(f"send on {leg}"):
+        with link_errors(f"send on {leg}"):
             port.write(b"".join(slcan_line(m) for m in msgs))
             port.flush()
 
@@ -111,7 +109,7 @@ class FirmwareJointTier:
                 raise SilError(f"{note} while the harness waited for {what}")
             if left <= 0:
                 raise SilTimeout(f"no {what} on bus {leg} within {ANSWER_S:.0f} s")
-            with _link_errors(f"receive on {leg}"):
+            with link_errors(f"receive on {leg}"):
                 msg = self.buses[leg].recv(min(left, 1.0))
             if msg is not None and not msg.is_error_frame:
                 self.drive.load.add(leg, msg.arbitration_id, bytes(msg.data))
@@ -159,7 +157,7 @@ class FirmwareJointTier:
 
     # -- the tier ----------------------------------------------------------------------------
     def bind(self, drive) -> None:
-        """The motors this tier's firmware commands (motor_loop.fly_tier)."""
+        """The motors this tier's firmware commands (actuated.fly_tier)."""
         self.drive = drive
         self.dt_us = drive.task.system.control_dt() * 1e6  # (it reads the MJCF: once)
 
@@ -179,11 +177,11 @@ class FirmwareJointTier:
                            f"0x{status['FAULTS']:03X})")
         self._deliver(frames)
 
-    def reset(self, measured: np.ndarray) -> None:
+    def reset(self, sensor: np.ndarray | None = None) -> None:
         if self.shadow is not None:
-            self.shadow.reset(measured)
+            self.shadow.reset(sensor)
 
-    def act(self, measured: np.ndarray) -> np.ndarray:
+    def act(self, sensor: np.ndarray, measured: np.ndarray) -> Answer:
         k, seq = self.step, self.step + 1
         scenario = self.faults.get(k, "")
         if scenario.startswith("silent:"):
@@ -214,15 +212,15 @@ class FirmwareJointTier:
             st.fault_steps += 1
             st.first_fault = st.first_fault or (self.episode, k, status["FAULTS"])
         if self.shadow is not None:
-            ref = self.shadow.act(measured)
+            ref = self.shadow.act(sensor, measured).command
             want = [mit.pack_command(mit.MotorCommand(float(p), 0.0, self.link.kp, self.link.kd, 0.0))
                     for p in ref]
             if want != commands and status["MODE"] == Mode.RUNNING:
                 st.bit_diff_steps += 1
                 st.first_diff = st.first_diff or (self.episode, k)
         self.step += 1
-        return np.array([mit.unpack_command(c).p_des if len(c) == 8 and c not in mit.SPECIAL
-                         else np.nan for c in commands])
+        return Answer(np.array([mit.unpack_command(c).p_des if len(c) == 8 and c not in
+                                mit.SPECIAL else np.nan for c in commands]), int(status["FAULTS"]))
 
     def command(self, drive, targets: np.ndarray) -> None:
         """The firmware's own frames reached the motors in ``act``."""

@@ -1,4 +1,4 @@
-"""The PIL tier of the motor loop: the legged main controller's Cortex-M4F ``firmware.elf``
+"""The PIL tier behind the actuator stage (sim/sil/actuated.py): the legged main controller's Cortex-M4F ``firmware.elf``
 (``make firmware-m4``: fw_legs.c with firmware/ports/m4/legs_hal_m4.c) under unicorn on the
 board model of sim/sil/pil.py, in lockstep with the same harness as the host firmware tier
 (sim/sil/motor_firmware.py: motors, IMU / estimator / operator nodes, fault scenarios, the C
@@ -38,7 +38,8 @@ PASS_LIMIT = 64
 
 
 class PilJointTier(FirmwareJointTier):
-    """The legged M4F image under emulation as a motor-loop tier (see the module text)."""
+    """The legged M4F image under emulation as a tier behind the actuator stage (see the
+    module text)."""
 
     name = "pil"
     lockstep = False  # legs_main.c: the board's clock is its DWT cycle counter
@@ -170,7 +171,7 @@ class PilJointTier(FirmwareJointTier):
 
 
 def report_lines(summary: dict, dt_s: float) -> list[str]:
-    """What the motor loop prints for the PIL tier under the table."""
+    """What the SIL prints for the legged PIL tier under the table."""
     ins, cyc, hz = summary["instructions"], summary["cycles_estimate"], summary["cpu_hz"]
     return [f"pil: {Path(summary['elf']).name} under unicorn (Cortex-M4F at {hz / 1e6:.0f} MHz), "
             f"bxCAN1/2 at {summary['bitrate'][0] / 1000:.0f}/{summary['bitrate'][1] / 1000:.0f} "

@@ -612,7 +612,7 @@ class PilTier:
                            f"{status or 'nothing'}")
         return status
 
-    def reset(self) -> None:
+    def reset(self, sensor: np.ndarray | None = None) -> None:
         self.sim_time_s = 0.0  # SIM_TIME counts from enable, as the firmware tier's
         status = self._mode_command(Command.ENABLE, {Mode.RUNNING, Mode.FAULT})
         if status["MODE"] != Mode.RUNNING:

@@ -137,18 +137,18 @@ def verdict(rows: list[TierSummary]) -> list[str]:
     tier's by even one bit, or any fault raised."""
     fails = torch_disagreements(rows)
     for r in rows:
-        bad = [(i, p) for i, p in enumerate(r.per_episode) if p.c_bit_mismatches]
-        if bad:
-            i, p = bad[0]
-            fails.append(f"{r.name}: the command differs from the C tier's in episode {i} at step "
-                         f"{p.first_c_mismatch_step} ({r.c_bit_mismatches} steps in "
-                         f"{len(bad)} episodes differ by at least one bit)")
-        faulty = [(i, p) for i, p in enumerate(r.per_episode) if p.fault_steps]
-        if faulty:
-            i, p = faulty[0]
-            fails.append(f"{r.name}: fault {fault_text(r.name, p.first_fault_bits)} in episode {i} "
-                         f"at step {p.first_fault_step} ({r.fault_steps} steps with faults in "
-                         f"{len(faulty)} episodes)")
+        for count, says in (
+                ("c_bit_mismatches", lambda i, p, n: (
+                    f"the command differs from the C tier's in episode {i} at step "
+                    f"{p.first_c_mismatch_step} ({r.c_bit_mismatches} steps in {n} episodes "
+                    "differ by at least one bit)")),
+                ("fault_steps", lambda i, p, n: (
+                    f"fault {fault_text(r.name, p.first_fault_bits)} in episode {i} at step "
+                    f"{p.first_fault_step} ({r.fault_steps} steps with faults in {n} "
+                    "episodes)"))):
+            bad = [(i, p) for i, p in enumerate(r.per_episode) if getattr(p, count)]
+            if bad:
+                fails.append(f"{r.name}: " + says(*bad[0], len(bad)))
     return fails
 
 
@@ -275,4 +275,97 @@ def plot_worst(runs: dict[str, loop.TierRun], rows: list[TierSummary], diffs: di
     fig.suptitle(f"SIL ({system.name}): the worst episode of each tier")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# -- a link with an actuator protocol (sim/sil/actuated.py) -----------------------------------
+def actuated_lines(results: list[loop.TierRun], system, episodes: int) -> tuple[list[str], bool]:
+    """(the table and notes, failed) of the tiers flown behind the actuator stage: training's
+    PD first, then any of torch, c, firmware, pil. Fails on a firmware or pil step whose frames
+    differ from its C shadow's, a step answered in FAULT, or an episode flown apart from the c
+    tier's that is not bit-identical (the pil's, computed with fused multiply-adds, excepted)."""
+    metrics = system.success_metrics
+    lines = ["tier      episodes  steps  " + "  ".join(metrics)]
+    for r in results:
+        n = len(r.episodes)
+        rates = [sum(e.success[m] for e in r.episodes) / n for m in metrics]
+        lines.append(f"{r.name:9s} {n:8d}  {sum(e.steps for e in r.episodes):5d}  " + "  ".join(
+            f"{x:{len(m)}.2f}" for x, m in zip(rates, metrics)))
+    for r in results:
+        buses = ", ".join(f"{b} {100 * v:.1f}%" for b, v in r.bus_load.items())
+        lines.append(f"{r.name}: " + (f"bus load at 1 Mbit/s {buses}" if buses else
+                                      "no bus (training's PD in MuJoCo)")
+                     + f"; loop {r.sim_s / r.wall_s:.2f}x real time ({r.sim_s:.2f} s simulated "
+                     f"in {r.wall_s:.2f} s)")
+        lines.append(f"{r.name}: steps per episode "
+                     + " ".join(f"{e.steps}{'T' if e.terminated else ''}" for e in r.episodes)
+                     + " (T: terminated by a contact)")
+        d = [e.d_target for e in r.episodes if np.isfinite(e.d_target)]
+        if d:
+            lines.append(f"{r.name}: max |target - torch target| on the same measured state "
+                         f"{max(d):.3g} rad")
+    by_name = {r.name: r for r in results}
+    torch_r, c_r = by_name.get("torch"), by_name.get("c")
+    pairs = [(t, c) for t, c in zip(torch_r.episodes, c_r.episodes)
+             if len(t.targets) == len(c.targets)] if torch_r and c_r else []
+    if pairs:
+        d = max(float(np.abs(t.targets - c.targets).max()) for t, c in pairs)
+        lines.append(f"torch vs c flown apart: {len(pairs)}/{episodes} episodes of equal length, "
+                     f"max |d target| {d:.3g} rad")
+    failed = False
+    for r in (by_name[n] for n in ("firmware", "pil") if n in by_name):
+        st = r.tier.stats
+        same = sum(np.array_equal(c.z, f.z) for c, f in zip(c_r.episodes, r.episodes)) \
+            if c_r else 0
+        lines.append(f"{r.name} vs c: {st.bit_diff_steps} of {st.steps} steps with commanded "
+                     f"frames differing from the C step's on the same measured state (first: "
+                     f"{st.first_diff}); {same}/{episodes} episodes flown apart bit-identical "
+                     f"({system.state_names[0]}); {r.name} steps answered in FAULT: {st.fault_steps} (first: "
+                     f"{st.first_fault})")
+        if r.name == "pil" or c_r is None:
+            if r.name == "pil":
+                from sim.sil.motor_pil import report_lines
+
+                lines += report_lines(r.tier.summary(), system.control_dt())
+                # the M4F fuses its multiply-adds and the c tier's host build does not: the bit
+                # check is its frames against the fused C shadow on the same states (above);
+                # flown apart, a last-bit difference may cross a frame's quantum
+                lines.append("pil: flown apart from the c tier (plain host C, no FMA): "
+                             f"{same}/{episodes} episodes bit-identical, for the record")
+            same = episodes
+        failed = failed or st.bit_diff_steps > 0 or st.fault_steps > 0 or same != episodes
+    return lines, failed
+
+
+def plot_actuated(results: list[loop.TierRun], system, path) -> None:
+    """Per tier, every episode's first state entry (the quadruped's base height), solid, and
+    its commanded value (a state entry ``<name>_cmd``, when the system has one), dashed;
+    labelled from the system's names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from common.atomic import atomic_path
+
+    dt = system.control_dt()
+    name, label = system.state_names[0], system.state_label(0)
+    names = list(system.state_names)
+    cmd = names.index(f"{name}_cmd") if f"{name}_cmd" in names else None
+    fig, axes = plt.subplots(len(results), 1, figsize=(8, 2.6 * len(results)), sharex=True,
+                             squeeze=False)
+    for ax, r in zip(axes[:, 0], results):
+        for k, e in enumerate(r.episodes):
+            t = np.arange(1, len(e.z) + 1) * dt
+            line, = ax.plot(t, e.z, lw=1, label=f"ep {k} {name}")
+            if cmd is not None:
+                ax.axhline(e.inputs[-1, cmd], color=line.get_color(), ls="--", lw=0.8)
+        ax.set_ylabel(label)
+        ax.set_title(f"{r.name} tier: {name} (solid)"
+                     + (f" and {name}_cmd (dashed)" if cmd is not None else ""))
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(f"SIL ({system.name}): every episode of each tier")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=90)
     plt.close(fig)

@@ -1,4 +1,5 @@
-"""The three controllers under test, behind one small interface.
+"""The controllers under test of a policy-action link, behind the loop's tier interface
+(sim/sil/loop.py).
 
 Each tier receives, every control step, the *sensor* state (true MuJoCo state with the angle
 wrapped to [-pi, pi), float64) and its quantised float32 value, which is exactly what the
@@ -8,21 +9,13 @@ quantised value, so all three see the same observation.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from firmware.codec import Command, Mode
 from sim.sil.link import Link, LinkDown, SilError, SilTimeout
-
-
-@dataclass
-class Answer:
-    command: np.float32
-    """force in N"""
-    faults: int = 0
-    """firmware fault bits (0 for the in-process tiers) or the policy's error code"""
+from sim.sil.loop import Answer
 
 
 class TorchTier:
@@ -34,7 +27,7 @@ class TorchTier:
         self.policy = policy
         self.prev = np.zeros((1, policy.system.n_action), dtype=np.float32)
 
-    def reset(self) -> None:
+    def reset(self, sensor: np.ndarray | None = None) -> None:
         self.prev[:] = 0.0
 
     def act(self, sensor: np.ndarray, state_q: np.ndarray) -> Answer:
@@ -54,7 +47,7 @@ class CTier:
     def __init__(self, cpolicy):
         self.cpolicy = cpolicy
 
-    def reset(self) -> None:
+    def reset(self, sensor: np.ndarray | None = None) -> None:
         self.cpolicy.reset()
 
     def act(self, sensor: np.ndarray, state_q: np.ndarray) -> Answer:
@@ -105,7 +98,7 @@ class FirmwareTier:
             if status.signals["MODE"] in want:
                 return status.signals
 
-    def reset(self) -> None:
+    def reset(self, sensor: np.ndarray | None = None) -> None:
         status = self._mode_command(Command.ENABLE, {Mode.RUNNING, Mode.FAULT})
         if status["MODE"] != Mode.RUNNING:
             raise SilError(f"firmware refuses to run: mode FAULT, faults 0x{status['FAULTS']:02X} "

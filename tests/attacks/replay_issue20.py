@@ -315,7 +315,7 @@ def item6():
 def item7():
     cmds = [["-m", "export", "--bogus"], ["-m", "training", "--bogus"],
             ["-m", "training.evaluate", "--bogus"], ["-m", "sim.sil", "--bogus"],
-            ["-m", "sim.sil.motor_loop", "--bogus"], ["-m", "firmware.gen_link", "--bogus"],
+            ["-m", "firmware.gen_link", "--bogus"],
             ["-m", "firmware.gen", "--bogus"], ["-m", "firmware.stamp", "--bogus"],
             ["-m", "export.bench", "--bogus"], ["-m", "training.seed_table", "--bogus"],
             ["-m", "reports", "--bogus"], ["-m", "training", "--n-envs", "abc"],
@@ -592,7 +592,7 @@ def item14():
     mods = ["export", "export.bench", "export.peers", "firmware.gen",
             "firmware.gen_codec", "firmware.gen_legs", "firmware.gen_link", "firmware.m4_report",
             "firmware.stamp", "plants.reference_controller", "reports", "reports.quadruped_compare",
-            "reports.scale_ablation", "sim.bench", "sim.sil", "sim.sil.motor_loop", "training",
+            "reports.scale_ablation", "sim.bench", "sim.sil", "training",
             "training.evaluate", "training.iteration_cost", "training.seed_table"]
     times = []
     for m in mods:

@@ -4,7 +4,7 @@ episodes."""
 from __future__ import annotations
 
 from firmware.gen_legs import LegLink
-from sim.sil.motor_loop import CJointTier, fly_tier, load
+from sim.sil.actuated import CJointTier, fly_tier, load
 from tests.firmware.conftest import make
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from firmware.codec import Mode
 from sim.sil.motor_firmware import FirmwareJointTier
-from sim.sil.motor_loop import CJointTier, fly_tier
+from sim.sil.actuated import CJointTier, fly_tier
 from tests.firmware.conftest import quadruped_export  # noqa: F401  (a fixture)
 from tests.sil.legged_tiers import build_legged, fly_legged
 
@@ -81,7 +81,7 @@ def test_a_wrong_firmware_is_one_line(legged, tmp_path):
 
     _system, _group, _cstep, export, _binary = legged
     run = export.parent / "quad"
-    proc = subprocess.run([sys.executable, "-m", "sim.sil.motor_loop", str(run), "--policy-dir",
+    proc = subprocess.run([sys.executable, "-m", "sim.sil", str(run), "--policy-dir",
                            str(export), "--firmware", str(tmp_path / "none")], cwd=ROOT,
                           capture_output=True, text=True, timeout=300,
                           env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})

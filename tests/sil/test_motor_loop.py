@@ -20,8 +20,8 @@ import pytest
 from firmware.protocols import mit_actuator as mit
 from plants.batch_env import make_task
 from plants.systems.quadruped import QUADRUPED, Q_DEFAULT
-from sim.sil.motor_loop import (CJointTier, MotorDrive, MotorLoopError, TorchJointTier,
-                                fly_tier, motor_setup)
+from sim.sil.actuated import ActuatorStageError as MotorLoopError
+from sim.sil.actuated import CJointTier, MotorDrive, TorchJointTier, fly_tier, motor_setup
 from sim.sil.motors import MotorBank
 from tests.firmware.conftest import quadruped_export  # noqa: F401  (a fixture)
 
@@ -121,7 +121,7 @@ def test_torch_and_c_tiers_over_the_motor_controllers(run_and_export):
 
 
 def test_cli_one_line_errors(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "sim.sil.motor_loop", str(tmp_path / "nope")],
+    proc = subprocess.run([sys.executable, "-m", "sim.sil", str(tmp_path / "nope")],
                           cwd=REPO, capture_output=True, text=True, timeout=300,
                           env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr

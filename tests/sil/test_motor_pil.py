@@ -10,7 +10,7 @@ import shutil
 import numpy as np
 import pytest
 
-from sim.sil.motor_loop import CJointTier, fly_tier
+from sim.sil.actuated import CJointTier, fly_tier
 from tests.firmware.conftest import quadruped_export  # noqa: F401  (a fixture)
 from tests.sil.legged_tiers import build_legged, fly_legged
 from tests.sil.test_motor_firmware import FAULT_SCENARIOS, check_damping_latched
@@ -71,8 +71,8 @@ def test_a_wrong_elf_is_one_line(legged_elf, tmp_path):
     from tests.firmware.conftest import ROOT
 
     _system, _group, _cstep, export, _elf = legged_elf
-    proc = subprocess.run([sys.executable, "-m", "sim.sil.motor_loop", str(export.parent / "quad"),
-                           "--policy-dir", str(export), "--pil-elf", str(tmp_path / "none")],
+    proc = subprocess.run([sys.executable, "-m", "sim.sil", str(export.parent / "quad"),
+                           "--policy-dir", str(export), "--tiers", "c,pil", "--pil-elf", str(tmp_path / "none")],
                           cwd=ROOT, capture_output=True, text=True, timeout=300,
                           env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr

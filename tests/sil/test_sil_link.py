@@ -9,7 +9,7 @@ import numpy as np
 from can.interfaces.slcan import slcanBus
 
 from firmware.codec import Codec, Command
-from sim.sil.link import _SlcanLineBus, slcan_line
+from sim.sil.link import SlcanLineBus as _SlcanLineBus, slcan_line
 
 CODEC = Codec()
 FRAMES = (CODEC.state_frames(7, np.array([0.1, -0.2, 0.3, -4.5])) + [CODEC.step_frame(7, 123456, True),
