@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-MAKEFILES = ("Makefile", "export/export.mk", "firmware/firmware.mk", "reports/reports.mk")
+MAKEFILES = ("Makefile", "export/export.mk", "firmware/firmware.mk", "sim/sil/sil.mk",
+             "reports/reports.mk")
 HOSTILE = "train-min-zz;touch PWNED;"
 
 

@@ -77,7 +77,8 @@ def parse(argv: list[str]) -> tuple[SilConfig, argparse.Namespace]:
                     "simulated time in lockstep, 500 ms in real time)")
     ap.add_argument("--answer-timeout", type=float, help="seconds to wait for one answer "
                     "(default: 120 in lockstep, 1 in real time)")
-    ap.add_argument("--out", type=Path, help="summary.json, can.blf, trajectories.png go here")
+    ap.add_argument("--out", type=Path, help="summary.json, can.blf, trajectories.png go here "
+                    "(behind an actuator stage: summary.txt, trajectories.png)")
     ap.add_argument("--bench", action="store_true", help="check the targets, exit 1 on failure")
     ap.add_argument("--faults", action="store_true", help="run the fault-injection scenarios")
     ap.add_argument("--debug", action="store_true", help="show tracebacks (or TINYPOLICY_DEBUG=1)")

@@ -347,10 +347,11 @@ def fly_reference(system, mlp, group: str, episodes: int, seed: int,
 
 
 def fly_tier(system, make_tier, group: str, episodes: int, seed: int,
-             episode_steps: int | None = None, shadow_mlp=None) -> TierRun:
+             episode_steps: int | None = None, shadow_mlp=None, on_step=None) -> TierRun:
     """``episodes`` seeded episodes (the same seed gives every tier the same starts, commands
     and pushes) of the tier ``make_tier(task, setup)`` behind the actuator stage; with
-    ``shadow_mlp``, the torch controller beside it on the same measured states."""
+    ``shadow_mlp``, the torch controller beside it on the same measured states; ``on_step`` as
+    ``loop.run_episode``'s."""
     task = _task(system, group, seed, episode_steps)
     setup = motor_setup(system, task.model)
     link = None
@@ -366,7 +367,7 @@ def fly_tier(system, make_tier, group: str, episodes: int, seed: int,
     shadow = TorchJointTier(task, shadow_mlp, group, setup) if shadow_mlp is not None else None
     try:
         run = run_tier(tier, ActuatorStage(task, drive, seed), episodes, task.episode_steps,
-                       shadow=shadow)
+                       on_step, shadow)
     finally:
         tier.close()
     run.bus_load = drive.load.load(run.sim_s)

@@ -53,7 +53,7 @@ class SilConfig:
     """host firmware binary to start; None with --no-spawn (a real board on the bus)"""
     episodes: int = 20
     episode_steps: int | None = None
-    """None: the system's default episode length"""
+    """None: the run's own episode length (training.config.run_episode_steps)"""
     seed: int = 0
     tiers: tuple[str, ...] = TIERS
     bus: BusSpec = field(default_factory=BusSpec)
@@ -294,12 +294,12 @@ def run_actuated(cfg: SilConfig, system) -> tuple[list[loop.TierRun], list[str],
     check_request(f"--episodes {cfg.episodes} of {steps} steps, tiers {','.join(cfg.tiers)}",
                   (len(cfg.tiers) + 1) * cfg.episodes * steps * act.STEP_BYTES)
     fly = lambda make_tier, **kw: act.fly_tier(  # noqa: E731
-        system, make_tier, group, cfg.episodes, cfg.seed, steps, **kw)
+        system, make_tier, group, cfg.episodes, cfg.seed, steps, on_step=cfg.on_step, **kw)
     cstep = lambda *defines: act.CJointTier(CStep.build(cfg.policy_dir, defines=defines))  # noqa: E731
     makers = {
         "torch": lambda: fly(lambda task, s: act.TorchJointTier(task, mlp, group, s)),
         "c": lambda: fly(lambda task, s: cstep(), shadow_mlp=mlp),
-        "firmware": lambda: fly(lambda task, s: _legged_firmware(cfg.firmware, system, cstep())),
+        "firmware": lambda: fly(lambda task, s: _legged_firmware(cfg, system, cstep())),
         # its shadow computes as the M4F does: every multiply-add fused (VFMA there, fmaf
         # here), as the policy-action PIL's reference (sim/sil/pil.py fma_reference)
         "pil": lambda: fly(lambda task, s: _legged_pil(cfg.pil_elf, system,
@@ -315,11 +315,11 @@ def run_actuated(cfg: SilConfig, system) -> tuple[list[loop.TierRun], list[str],
     return runs, lines, failed
 
 
-def _legged_firmware(binary: Path, system, shadow):
+def _legged_firmware(cfg: SilConfig, system, shadow):
     from firmware.gen_legs import LegLink
     from sim.sil.motor_firmware import FirmwareJointTier
 
-    return FirmwareJointTier(binary, LegLink(system), shadow)
+    return FirmwareJointTier(cfg.firmware, LegLink(system), shadow, timeout_ms=cfg.timeout_ms())
 
 
 def _legged_pil(elf: Path, system, shadow):

@@ -1,4 +1,4 @@
-"""The motor loop (sim/sil/motor_loop.py): how training's PD (MuJoCo position servos, implicit
+"""The actuator stage of the SIL (sim/sil/actuated.py): how training's PD (MuJoCo position servos, implicit
 damping, float64) and the simulated actuators' PD (float32, explicit, on MIT-quantised
 commands) agree; that quantising a command moves the torque by at most the protocol's
 quantisation bound; and the torch and C tiers flown over the motor controllers.
