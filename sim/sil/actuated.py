@@ -373,25 +373,3 @@ def fly_tier(system, make_tier, group: str, episodes: int, seed: int,
     run.bus_load = drive.load.load(run.sim_s)
     return run
 
-
-def load(run, policy_dir):
-    """(system, group, mlp, cstep) of a run and its export (refusing a foreign export)."""
-    from pathlib import Path
-
-    from common.actor_file import load_actor
-    from export.cstep import CStep
-    from export.manifest import verify
-    from export.sources import sha256
-    from plants.systems import get_system
-
-    actor, policy_dir = Path(run) / "actor.pt", Path(policy_dir)
-    if not actor.is_file():
-        raise ActuatorStageError(f"{run}: no actor.pt (is this a run directory?)")
-    mlp, meta = load_actor(actor)
-    if not (policy_dir / "export.json").is_file():
-        raise ActuatorStageError(f"{policy_dir}: no export (run `python -m export {run} --out "
-                                 f"{policy_dir}` first)")
-    manifest = verify(policy_dir)  # the files are the ones export.json describes
-    if manifest.get("actor_sha256") not in (None, sha256(actor)):
-        raise ActuatorStageError(f"{policy_dir}: exported from another actor than {actor}")
-    return get_system(meta["system"]), meta["augmentation_group"], mlp, CStep.build(policy_dir)

@@ -295,7 +295,8 @@ def run_actuated(cfg: SilConfig, system) -> tuple[list[loop.TierRun], list[str],
                   (len(cfg.tiers) + 1) * cfg.episodes * steps * act.STEP_BYTES)
     fly = lambda make_tier, **kw: act.fly_tier(  # noqa: E731
         system, make_tier, group, cfg.episodes, cfg.seed, steps, on_step=cfg.on_step, **kw)
-    cstep = lambda *defines: act.CJointTier(CStep.build(cfg.policy_dir, defines=defines))  # noqa: E731
+    cstep = lambda *defines: act.CJointTier(  # noqa: E731
+        CStep.build(cfg.policy_dir, defines=defines))
     makers = {
         "torch": lambda: fly(lambda task, s: act.TorchJointTier(task, mlp, group, s)),
         "c": lambda: fly(lambda task, s: cstep(), shadow_mlp=mlp),
@@ -313,6 +314,18 @@ def run_actuated(cfg: SilConfig, system) -> tuple[list[loop.TierRun], list[str],
             report.plot_actuated(runs, system, tmp / "trajectories.png")
             (tmp / "summary.txt").write_text("\n".join(lines) + "\n")
     return runs, lines, failed
+
+
+def load_actuated(run: Path, policy_dir: Path):
+    """(system, group, mlp, cstep) of a run behind the actuator stage and its export, checked as
+    ``run_actuated`` checks them (this run's export of this actor, its files unchanged)."""
+    from common.actor_file import load_actor
+    from export.cstep import CStep
+
+    system = run_system(run)
+    check_policy_dir(run, policy_dir)
+    mlp, meta = load_actor(Path(run) / "actor.pt")
+    return system, meta["augmentation_group"], mlp, CStep.build(Path(policy_dir))
 
 
 def _legged_firmware(cfg: SilConfig, system, shadow):
@@ -341,5 +354,5 @@ def fault_report(cfg: SilConfig, timeout_ms: int = 50):
         tier.close()
 
 
-__all__ = ["SilConfig", "run_sil", "run_actuated", "run_system", "fault_report", "check_policy_dir", "get_system",
-           "TIER_FACTORIES", "open_pil_tier"]
+__all__ = ["SilConfig", "run_sil", "run_actuated", "run_system", "fault_report",
+           "check_policy_dir", "get_system", "TIER_FACTORIES", "open_pil_tier", "load_actuated"]

@@ -18,8 +18,8 @@ counts); the stage applies the command and advances physics one control period. 
 Observation noise is off in SIL: the harness checks that the implementations compute the same
 thing on the same inputs; noise would only be one more identical input.
 
-A tier: ``name``, ``reset(sensor=None)`` (the sensor state at switch-on), ``act(sensor, measured) -> Answer``, ``close()``,
-optionally ``end_episode()``; a tier that talks to the actuators itself also ``bind(drive)``,
+A tier: ``name``, ``reset(sensor=None)`` (the sensor state at switch-on),
+``act(sensor, measured) -> Answer``, ``close()``, optionally ``end_episode()``; a tier that talks to the actuators itself also ``bind(drive)``,
 ``start(drive)`` and ``command(drive, targets)`` (sim/sil/motor_firmware.py).
 """
 from __future__ import annotations

@@ -1,7 +1,8 @@
-"""The firmware tier behind the actuator stage (sim/sil/actuated.py): the legged main controller's host build
-(``firmware/core/fw_legs.c``, ``firmware/ports/host/legs_main.c``) over one python-can slcan
-channel per leg bus, in lockstep; the harness plays the motors (``sim.sil.motors.MotorBank``
-through ``actuated.MotorDrive``) and the IMU, state-estimator and operator nodes.
+"""The firmware tier behind the actuator stage (sim/sil/actuated.py): the legged main controller's
+host build (``firmware/core/fw_legs.c``, ``firmware/ports/host/legs_main.c``) over one
+python-can slcan channel per leg bus, in lockstep; the harness plays the motors
+(``sim.sil.motors.MotorBank`` through ``actuated.MotorDrive``) and the IMU, state-estimator and
+operator nodes.
 
 Each control step: every motor's reply goes out on its bus (the leg buses other than the node
 bus first), then on the node bus its replies, the node frames (``firmware.gen_legs``) and

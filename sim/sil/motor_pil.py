@@ -1,8 +1,8 @@
-"""The PIL tier behind the actuator stage (sim/sil/actuated.py): the legged main controller's Cortex-M4F ``firmware.elf``
-(``make firmware-m4``: fw_legs.c with firmware/ports/m4/legs_hal_m4.c) under unicorn on the
-board model of sim/sil/pil.py, in lockstep with the same harness as the host firmware tier
-(sim/sil/motor_firmware.py: motors, IMU / estimator / operator nodes, fault scenarios, the C
-shadow counting differing command bytes).
+"""The PIL tier behind the actuator stage (sim/sil/actuated.py): the legged main controller's
+Cortex-M4F ``firmware.elf`` (``make firmware-m4``: fw_legs.c with
+firmware/ports/m4/legs_hal_m4.c) under unicorn on the board model of sim/sil/pil.py, in lockstep
+with the same harness as the host firmware tier (sim/sil/motor_firmware.py: motors, IMU /
+estimator / operator nodes, fault scenarios, the C shadow counting differing command bytes).
 
 The wiring is the port's: the legs' buses are shared two per bxCAN controller (legs 0 and 1,
 FR + FL, on CAN1 with the node frames; legs 2 and 3, HR + HL, on CAN2), and the second leg of a

@@ -320,8 +320,8 @@ def actuated_lines(results: list[loop.TierRun], system, episodes: int) -> tuple[
         lines.append(f"{r.name} vs c: {st.bit_diff_steps} of {st.steps} steps with commanded "
                      f"frames differing from the C step's on the same measured state (first: "
                      f"{st.first_diff}); {same}/{episodes} episodes flown apart bit-identical "
-                     f"({system.state_names[0]}); {r.name} steps answered in FAULT: {st.fault_steps} (first: "
-                     f"{st.first_fault})")
+                     f"({system.state_names[0]}); {r.name} steps answered in FAULT: "
+                     f"{st.fault_steps} (first: {st.first_fault})")
         if r.name == "pil" or c_r is None:
             if r.name == "pil":
                 from sim.sil.motor_pil import report_lines

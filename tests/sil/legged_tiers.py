@@ -4,7 +4,8 @@ episodes."""
 from __future__ import annotations
 
 from firmware.gen_legs import LegLink
-from sim.sil.actuated import CJointTier, fly_tier, load
+from sim.sil.actuated import CJointTier, fly_tier
+from sim.sil.harness import load_actuated
 from tests.firmware.conftest import make
 
 
@@ -13,7 +14,7 @@ def build_legged(quadruped_export, tmp_path_factory, target: str, artefact: str)
     run, export = quadruped_export
     build = tmp_path_factory.mktemp(f"legs_{target.replace('-', '_')}")
     make(target, POLICY_DIR=str(export), FW_BUILD=str(build))
-    system, group, _mlp, cstep = load(run, export)
+    system, group, _mlp, cstep = load_actuated(run, export)
     return system, group, cstep, export, build / export.name / artefact
 
 

@@ -1,5 +1,5 @@
-"""The firmware tier of the motor loop (sim/sil/motor_firmware.py): the legged host firmware over
-four slcan channels, the harness playing the 12 motors and the IMU / estimator / operator
+"""The firmware tier behind the actuator stage (sim/sil/motor_firmware.py): the legged host
+firmware over four slcan channels, the harness playing the 12 motors and the IMU / estimator / operator
 nodes, in lockstep. Its commands equal the C step's bit for bit on every step and its episodes
 are the C tier's; a dropped leg bus, a corrupted motor reply and a missing IMU frame each put
 every motor into damping with a latched fault. Short episodes of an untrained seeded actor."""

@@ -1,4 +1,4 @@
-"""The PIL tier of the motor loop (sim/sil/motor_pil.py): the legged Cortex-M4F image of
+"""The PIL tier behind the actuator stage (sim/sil/motor_pil.py): the legged Cortex-M4F image of
 firmware/ports/m4 under unicorn, FR + FL on bxCAN1 and HR + HL on bxCAN2 (the second leg of each
 at MIT ids 4..6), in lockstep with the harness. Its commands equal the C step's bit for bit and
 its episodes are the C tier's; a silent leg bus puts every motor into damping, latched, on the
