@@ -36,6 +36,7 @@ from sim.sil.link import SilError
 from sim.sil.loop import Answer, TierRun, run_tier
 from sim.sil.motors import MotorBank
 from sim.sil.plant_link import actuator_protocol
+from sim.sil.tiers import CTier
 
 BITRATE = 1_000_000.0
 STEP_BYTES = 256
@@ -309,25 +310,16 @@ class TorchJointTier:
         pass
 
 
-class CJointTier:
-    """The export's ``<p>_step`` in process (``export.cstep``)."""
-
-    name = "c"
-
-    def __init__(self, cstep):
-        self.cstep = cstep
-        self.errors = 0
+class CJointTier(CTier):
+    """The export's ``<p>_step`` in process (``export.cstep.CStep``): its context starts from the
+    measured state at switch-on, its outputs are the joint targets."""
 
     def reset(self, sensor: np.ndarray | None = None) -> None:
-        self.cstep.reset(sensor)
+        self.c.reset(sensor)
 
-    def act(self, sensor: np.ndarray, measured: np.ndarray) -> Answer:
-        rc, out = self.cstep.step(measured)
-        self.errors += rc != 0
-        return Answer(out.astype(np.float64), int(rc))
-
-    def close(self) -> None:
-        pass
+    @staticmethod
+    def output(out) -> np.ndarray:
+        return out.astype(np.float64)
 
 
 # -- flying ----------------------------------------------------------------------------------

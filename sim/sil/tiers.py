@@ -40,19 +40,28 @@ class TorchTier:
 
 
 class CTier:
-    """The generated C, in process through ctypes (export.cpolicy.CPolicy)."""
+    """The generated C, in process through ctypes (export.cpolicy.CPolicy; a controlled step's
+    export.cstep.CStep in sim.sil.actuated.CJointTier), fed the measured value; ``errors``
+    counts the steps it answered with an error code."""
 
     name = "c"
 
-    def __init__(self, cpolicy):
-        self.cpolicy = cpolicy
+    def __init__(self, c):
+        self.c = c
+        self.errors = 0
 
     def reset(self, sensor: np.ndarray | None = None) -> None:
-        self.cpolicy.reset()
+        self.c.reset()
 
-    def act(self, sensor: np.ndarray, state_q: np.ndarray) -> Answer:
-        rc, command = self.cpolicy.step(state_q)
-        return Answer(np.float32(np.asarray(command, dtype=np.float32).reshape(-1)[0]), int(rc))
+    def act(self, sensor: np.ndarray, measured: np.ndarray) -> Answer:
+        rc, out = self.c.step(measured)
+        self.errors += rc != 0
+        return Answer(self.output(out), int(rc))
+
+    @staticmethod
+    def output(out) -> np.ndarray | np.float32:
+        """The cartpole's force: the one output, float32."""
+        return np.float32(np.asarray(out, dtype=np.float32).reshape(-1)[0])
 
     def close(self) -> None:
         pass
