@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from common import templates
 from export import step, stepref
 from export.cgen import c_array
 from export.network import ExportError, Network
@@ -49,25 +50,9 @@ def self_test_vectors(system: System, group: str, net: Network, seed: int = 0
 
 
 def vectors_header(p: str, states: np.ndarray, want: np.ndarray) -> str:
-    P, C = p.upper(), f"{p.upper()}_CTL"
-    return f"""/* Test vectors of {p}_step_self_test (generated): {len(states)} consecutive measured states
- * of a seeded closed-loop rollout, replayed from {p}_step_reset(states[0]), and the deployable
- * policy's outputs (the system's numpy controller around the network in double precision,
- * export/stepref.py), rounded to float. Included once, by {p}_step.c. */
-#ifndef {P}_STEP_VECTORS_H
-#define {P}_STEP_VECTORS_H
-
-#define {P}_STEP_TV_TICKS {len(states)}u
-
-static const float {p}_step_tv_state[{len(states)}][{C}_STATE_DIM] = {{
-{c_array(states)}
-}};
-static const float {p}_step_tv_out[{len(states)}][{C}_OUT_DIM] = {{
-{c_array(want)}
-}};
-
-#endif
-"""
+    return templates.render("export/policy_step_vectors.h.in", p=p, P=p.upper(),
+                            C=f"{p.upper()}_CTL", n=len(states), states=c_array(states),
+                            want=c_array(want))
 
 
 def files(system: System, group: str, net: Network, prefix: str) -> dict[str, str]:

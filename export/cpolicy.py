@@ -1,9 +1,20 @@
-"""The generated C in-process through ctypes, for tests, the parity bench and the SIL harness.
+"""Any export's generated C in-process through ctypes, for tests, the parity bench and the SIL:
+one wrapper for every plant.
 
-``CPolicy.build(export_dir)`` compiles ``policy.c`` (with the same warning flags as every other
-build) plus a small batch/timing shim into a shared library under ``build/cpolicy/<hash>/``,
-cached by the hash of the sources and the compiler command. ``step`` has exactly the semantics
-of ``policy_step``: raw state in, clipped command out, the context's previous action updated.
+``CPolicy.build(export_dir)`` compiles the export's library (``<p>.c``, and where the export
+has them the step API's and the system controller's units) with the same warning flags as
+every other build, plus a small batch/timing shim, into a shared library under
+``build/cpolicy/<hash>/``, cached by the hash of the sources and the compiler command.
+
+* ``infer`` (batched ``<p>_infer``) and ``self_test`` (``<p>_self_test``): every export;
+* ``act`` (batched ``<p>_act``): an export whose controller is the trivial one (the cartpole);
+* ``reset`` / ``step`` / ``step_self_test``: every export of a system, through the step API
+  alone (``export.step``: ``<p>_step_reset``, ``<p>_step``, ``<p>_step_self_test``) on a context
+  the wrapper owns, exactly as firmware calls them. The context's size and the step's
+  dimensions come from the C (``sizeof``, the API's macros), so nothing here knows a layout.
+
+``CStep`` is the same wrapper under the legged SIL's name: it refuses an export without a
+controller of its own, and its ``self_test`` is the whole step's.
 """
 from __future__ import annotations
 
@@ -17,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from export import controlled, step
 from export.cgen import c_files
 from export.network import ExportError
 from export.target import WARNINGS
@@ -39,7 +51,7 @@ void cpolicy_infer_batch(const float *in, float *out, int *rc, unsigned int n)
 }
 """
 
-SHIM_FULL = r"""
+SHIM_ACT = r"""
 void cpolicy_act_batch(const float *state, const float *prev, float *action, int *rc,
                        unsigned int n)
 {
@@ -49,20 +61,32 @@ void cpolicy_act_batch(const float *state, const float *prev, float *action, int
                         action + i * PFXU_OUT_DIM);
     }
 }
+"""
+
+SHIM_STEP = r"""
+#include "PFX_step.h"
+
+/* The step API's sizes for the caller that owns the context: 0 the context's bytes,
+ * 1 the state's entries, 2 the outputs. */
+unsigned int cpolicy_step_size(unsigned int what)
+{
+    return what == 0u ? (unsigned int)sizeof(PFX_step_ctx_t)
+         : (what == 1u ? (unsigned int)PFXU_STEP_STATE_DIM : (unsigned int)PFXU_STEP_OUT_DIM);
+}
 
 /* Seconds per control step (PFX_step) over n steps cycling through m states. */
 double cpolicy_time_step(const float *state, unsigned int m, unsigned int n)
 {
     struct timespec t0, t1;
-    PFX_ctx_t ctx;
-    float command[PFXU_OUT_DIM];
+    PFX_step_ctx_t ctx;
+    float out[PFXU_STEP_OUT_DIM];
     volatile float sink = 0.0f;
     unsigned int i;
-    PFX_init(&ctx);
+    PFX_step_reset(&ctx, state);
     clock_gettime(CLOCK_MONOTONIC, &t0);
     for (i = 0u; i < n; ++i) {
-        (void)PFX_step(&ctx, state + (i % m) * PFXU_STATE_DIM, command);
-        sink += command[0];
+        (void)PFX_step(&ctx, state + (i % m) * PFXU_STEP_STATE_DIM, out);
+        sink += out[0];
     }
     clock_gettime(CLOCK_MONOTONIC, &t1);
     (void)sink;
@@ -104,78 +128,125 @@ def cached_library(export_dir: Path, files: dict[str, bytes], shim: str, cmd: li
     return lib_path
 
 
-class CPolicy:
-    """One loaded build of an export directory; ``step``/``reset`` hold one controller's state."""
+def read_manifest(export_dir: Path) -> dict:
+    try:
+        return json.loads((Path(export_dir) / "export.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        raise ExportError(f"{export_dir}: not an export directory (no export.json)") from None
 
-    def __init__(self, lib: ctypes.CDLL, manifest: dict, sizes: dict[str, int]):
+
+def library_files(manifest: dict) -> tuple[list[str], list[str]]:
+    """(every file the export's C library needs, its translation units)."""
+    p = manifest["prefix"]
+    names, units = list(c_files(p)), [f"{p}.c"]
+    if manifest.get("controller"):  # the system's controller and the step chaining it
+        names += controlled.step_files(p)
+        units += controlled.step_units(p)
+    elif manifest.get("step"):  # the step API over <p>.c's own step (the trivial controller)
+        names += step.step_files(p)
+        units.append(f"{p}_step.c")
+    return names, units
+
+
+class CPolicy:
+    """One loaded build of an export directory; ``reset``/``step`` hold one context."""
+
+    def __init__(self, lib: ctypes.CDLL, manifest: dict):
         self.lib, self.manifest = lib, manifest
-        self.prefix = manifest["prefix"]
-        self.full = bool(manifest["full_policy"])
-        self.n_in, self.n_out = sizes["in"], sizes["out"]
-        self.n_state = sizes.get("state", 0)
-        p = self.prefix
+        self.prefix = p = manifest["prefix"]
+        self.full = bool(manifest["full_policy"])  # <p>_act: the trivial controller
+        self.has_step = bool(manifest.get("step"))
+        self.n_in, self._n_net_out = manifest["sizes"][0], manifest["sizes"][-1]
         self._infer = getattr(lib, f"{p}_infer")
         self._infer.argtypes, self._infer.restype = [_F, _F], ctypes.c_int
         self._self_test = getattr(lib, f"{p}_self_test")
         self._self_test.argtypes, self._self_test.restype = [], ctypes.c_float
         lib.cpolicy_infer_batch.argtypes = [_F, _F, _I, ctypes.c_uint]
+        self.n_state = self.n_step_out = 0
         if self.full:
-            # policy_ctx_t is exactly float prev_action[OUT_DIM]
-            self._ctx = (ctypes.c_float * self.n_out)()
+            lib.cpolicy_act_batch.argtypes = [_F, _F, _F, _I, ctypes.c_uint]
+        if self.has_step:
+            lib.cpolicy_step_size.argtypes, lib.cpolicy_step_size.restype = [ctypes.c_uint], \
+                ctypes.c_uint
+            self._ctx = ctypes.create_string_buffer(int(lib.cpolicy_step_size(0)))
+            self.n_state, self.n_step_out = (int(lib.cpolicy_step_size(k)) for k in (1, 2))
+            self._reset = getattr(lib, f"{p}_step_reset")
+            self._reset.argtypes, self._reset.restype = [ctypes.c_void_p, _F], None
             self._step = getattr(lib, f"{p}_step")
             self._step.argtypes, self._step.restype = [ctypes.c_void_p, _F, _F], ctypes.c_int
-            self._init = getattr(lib, f"{p}_init")
-            self._init.argtypes = [ctypes.c_void_p]
-            lib.cpolicy_act_batch.argtypes = [_F, _F, _F, _I, ctypes.c_uint]
+            self._step_self_test = getattr(lib, f"{p}_step_self_test")
+            self._step_self_test.argtypes, self._step_self_test.restype = [], ctypes.c_float
             lib.cpolicy_time_step.argtypes = [_F, ctypes.c_uint, ctypes.c_uint]
             lib.cpolicy_time_step.restype = ctypes.c_double
-            self.reset()
+            if self.full:
+                self.reset()
+
+    @property
+    def n_out(self) -> int:
+        """The network's outputs (the actions)."""
+        return self._n_net_out
 
     # -- building ----------------------------------------------------------------------------
     @classmethod
     def build(cls, export_dir: Path, cc: str = HOST_CC, opt: str = "-O2",
-              defines: tuple[str, ...] = ()) -> "CPolicy":
-        """``defines``: -D flags for policy.c, e.g. TP_FUSED_MADD (an FMA target's math)."""
+              defines: tuple[str, ...] = ()):
+        """``defines``: -D flags, e.g. TP_FUSED_MADD (an FMA target's math, the M4F's)."""
         export_dir = Path(export_dir)
-        try:
-            manifest = json.loads((export_dir / "export.json").read_text())
-        except (OSError, json.JSONDecodeError):
-            raise ExportError(f"{export_dir}: not an export directory (no export.json)") from None
+        manifest = read_manifest(export_dir)
         p = manifest["prefix"]
-        shim = SHIM + (SHIM_FULL if manifest["full_policy"] else "")
+        if (manifest["full_policy"] or manifest.get("controller")) and not manifest.get("step"):
+            raise ExportError(f"{export_dir}: exported before the step API ({p}_step.h): "
+                              "export it again")
+        names, units = library_files(manifest)
+        try:
+            sources = [(export_dir / f).read_bytes() for f in names]
+        except OSError as exc:
+            raise ExportError(f"{export_dir}: incomplete export ({exc.strerror}: "
+                              f"{Path(exc.filename).name})") from None
+        shim = SHIM + (SHIM_ACT if manifest["full_policy"] else "")
+        shim += SHIM_STEP if manifest.get("step") else ""
         shim = shim.replace("PFXU_", p.upper() + "_").replace("PFX", p)
-        names = c_files(p)
-        sources = [(export_dir / f).read_bytes() for f in names]
         cmd = [cc, opt, "-fPIC", "-shared", *WARNINGS, *(f"-D{d}" for d in defines)]
-        lib_path = cached_library(export_dir, dict(zip(names, sources)), shim, cmd, [f"{p}.c"],
+        lib_path = cached_library(export_dir, dict(zip(names, sources)), shim, cmd, units,
                                   f"lib{p}.so", CACHE)
-        sizes = {"in": manifest["sizes"][0], "out": manifest["sizes"][-1]}
-        if manifest["full_policy"]:
-            sizes["state"] = _state_dim(export_dir / f"{p}.h", p)
-        return cls(ctypes.CDLL(str(lib_path)), manifest, sizes)
+        return cls(ctypes.CDLL(str(lib_path)), manifest)
 
-    # -- policy_step semantics ---------------------------------------------------------------
-    def reset(self) -> None:
-        """policy_init: previous action = 0."""
-        self._init(ctypes.byref(self._ctx))
+    # -- the step API ------------------------------------------------------------------------
+    def reset(self, state=None) -> None:
+        """``<p>_step_reset`` from the first measured state (zeros when not given: the
+        trivial controller's reset reads none)."""
+        s = np.zeros(self.n_state, np.float32) if state is None else \
+            np.ascontiguousarray(state, dtype=np.float32).reshape(self.n_state)
+        self._reset(self._ctx, _fp(s))
 
     @property
     def prev_action(self) -> np.ndarray:
-        return np.array(self._ctx[:], dtype=np.float32)
+        """The trivial controller's context: the previous action."""
+        return np.frombuffer(self._ctx.raw, np.float32, self._n_net_out).copy()
 
     def step(self, state) -> tuple[int, np.ndarray]:
-        """(rc, command) of one policy_step on raw state (n_state,)."""
+        """(rc, outputs) of one ``<p>_step`` on the measured state (n_state,): for the
+        cartpole the clipped command, the context's previous action updated."""
         s = np.ascontiguousarray(state, dtype=np.float32).reshape(self.n_state)
-        cmd = np.zeros(self.n_out, np.float32)
-        rc = self._step(ctypes.byref(self._ctx), _fp(s), _fp(cmd))
-        return int(rc), cmd
+        out = np.zeros(self.n_step_out, np.float32)
+        rc = self._step(self._ctx, _fp(s), _fp(out))
+        return int(rc), out
+
+    def step_self_test(self) -> float:
+        """``<p>_step_self_test()``: the network's self-test and the step's, the worst."""
+        return float(self._step_self_test())
+
+    def seconds_per_step(self, states: np.ndarray, n: int) -> float:
+        """Host latency of ``<p>_step`` measured by a compiled C loop (no ctypes per call)."""
+        s = np.ascontiguousarray(states, dtype=np.float32)
+        return float(self.lib.cpolicy_time_step(_fp(s), len(s), n))
 
     # -- stateless, batched ------------------------------------------------------------------
     def act(self, state, prev_action) -> tuple[np.ndarray, np.ndarray]:
         """(rc (N,), action (N, n_out)) of policy_act for each row."""
         s = np.ascontiguousarray(state, dtype=np.float32).reshape(-1, self.n_state)
-        p = np.ascontiguousarray(prev_action, dtype=np.float32).reshape(len(s), self.n_out)
-        a = np.zeros((len(s), self.n_out), np.float32)
+        p = np.ascontiguousarray(prev_action, dtype=np.float32).reshape(len(s), self._n_net_out)
+        a = np.zeros((len(s), self._n_net_out), np.float32)
         rc = np.zeros(len(s), np.intc)
         self.lib.cpolicy_act_batch(_fp(s), _fp(p), _fp(a), rc.ctypes.data_as(_I), len(s))
         return rc, a
@@ -183,22 +254,32 @@ class CPolicy:
     def infer(self, x) -> tuple[np.ndarray, np.ndarray]:
         """(rc (N,), out (N, n_out)) of policy_infer for each row of x."""
         x = np.ascontiguousarray(x, dtype=np.float32).reshape(-1, self.n_in)
-        y = np.zeros((len(x), self.n_out), np.float32)
+        y = np.zeros((len(x), self._n_net_out), np.float32)
         rc = np.zeros(len(x), np.intc)
         self.lib.cpolicy_infer_batch(_fp(x), _fp(y), rc.ctypes.data_as(_I), len(x))
         return rc, y
 
     def self_test(self) -> float:
+        """``<p>_self_test()``: the network's embedded vectors (for the trivial controller also
+        the step's)."""
         return float(self._self_test())
 
-    def seconds_per_step(self, states: np.ndarray, n: int) -> float:
-        """Host latency of policy_step measured by a compiled C loop (no ctypes per call)."""
-        s = np.ascontiguousarray(states, dtype=np.float32)
-        return float(self.lib.cpolicy_time_step(_fp(s), len(s), n))
 
+class CStep(CPolicy):
+    """The wrapper as the legged SIL uses it: an export with its own controller, whose outputs
+    (``n_out``) are the step's and whose ``self_test`` is the whole step's."""
 
-def _state_dim(header: Path, prefix: str) -> int:
-    import re
+    @classmethod
+    def build(cls, export_dir: Path, cc: str = HOST_CC, opt: str = "-O2",
+              defines: tuple[str, ...] = ()):
+        if not read_manifest(export_dir).get("controller"):
+            raise ExportError(f"{export_dir}: not the export of a system with its own controller "
+                              "(no <prefix>_ctl.h)")
+        return super().build(export_dir, cc, opt, defines)
 
-    m = re.search(rf"#define {prefix.upper()}_STATE_DIM (\d+)u", header.read_text())
-    return int(m.group(1))
+    @property
+    def n_out(self) -> int:
+        return self.n_step_out
+
+    def self_test(self) -> float:
+        return self.step_self_test()

@@ -159,6 +159,19 @@ int main(int argc, char **argv)
 """
 
 
+def step_header(p: str, system_name: str, group: str) -> str:
+    """``<p>_step_eigen.hpp``, the Eigen variant of a controlled step (``export.controlled``).
+
+    The network is ``<p>_eigen.hpp``'s (fixed-size Eigen, the runtime's math); the system's
+    controller is the same C99 ``<p>_ctl.c``, declared ``extern "C"`` and linked: it is scalar
+    code (a state machine, a filter, the augmentations' straight-line float expressions) that
+    Eigen would not change, and one rendering of it keeps the C and C++ steps from drifting
+    apart. The chaining, the error handling and the boot self-test are those of
+    ``<p>_step.c``. Nothing allocates (``-DEIGEN_NO_MALLOC``); C++17 (hex floats)."""
+    return cgen.template("policy_step_eigen.hpp.in").substitute(
+        p=p, P=p.upper(), c=f"{p}_ctl", C=f"{p.upper()}_CTL", system=system_name, group=group)
+
+
 def build_driver(export_dir, workdir, cxx: str = "g++"):
     """Compile the host parity driver (assertions on, so EIGEN_NO_MALLOC would abort)."""
     import json

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from common.outputs import check_output, make_staging, publish
-from export import __version__, cgen, controlled, dropin, eigen, fastmath, step, stepeigen
+from export import __version__, cgen, controlled, dropin, eigen, fastmath, step
 from export.deployable import DeployablePolicy
 from export.manifest import seal
 from export.names import check_prefix  # noqa: F401  (the export checks it; __main__ first)
@@ -192,7 +192,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     p = options.prefix
     if ctl:  # the system's controller around the bare network
         files.update(controlled.files(ctl[0], ctl[1], source.network, p))
-        files[f"{p}_step_eigen.hpp"] = stepeigen.header(p, ctl[0].name, ctl[1])
+        files[f"{p}_step_eigen.hpp"] = eigen.step_header(p, ctl[0].name, ctl[1])
         files["README.md"] += dropin.step_section(p, ctl[0].name, ctl[1],
                                                   controlled.SELF_TEST_TICKS)
     elif full is not None:  # the trivial controller: <p>.c's own step behind the step API

@@ -5,6 +5,13 @@ and the augmentation math, sin/cos/exp calls), bytes (training checkpoint, actor
 weights) and, per microcontroller target, the flash/RAM of the policy module and of a minimal
 firmware image, the stack bound, and the instructions executed per control step on the real
 ELF under unicorn, with a cycle range that is an estimate.
+
+For a system with its own controller (``export.controlled``) the step measured is one whole
+``<p>_step`` tick, controller, network and the chaining step together: flash split by symbol
+into controller, step and network, the stack bound of ``<p>_step`` and of the boot self-test,
+instructions per tick (min/mean/max, and by part) over closed-loop rollout sequences and a
+sequence of random states, both self-tests on the target, and the emulated outputs against
+the deployable policy (``export.stepref``).
 """
 from __future__ import annotations
 
@@ -15,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import sympy
 
-from export import stepcost
+from export import stepref
 from export.deployable import DeployablePolicy, rollout_states
 from export.emulate import SCRATCH, Machine
 from export.network import Network
@@ -34,6 +41,14 @@ N_ROLLOUT = 64
 """plus this many states (with their previous actions) from rollouts under the policy itself:
 trained weights put many ELU units on the negative, expensive, branch in the states a running
 controller sees, more than at the start of an episode"""
+ROBOTS, TICKS = 2, 48
+"""a system with its own controller: rollout sequences measured per target (seeded,
+noise-free, the network in the loop), each from <p>_step_reset"""
+RANDOM_TICKS = 16
+"""plus one sequence of random states"""
+MIN_TICKS = 4
+"""a tick costlier than EMULATION_BUDGET / (ROBOTS * TICKS + RANDOM_TICKS) (the soft-float M0+)
+is measured on fewer ticks of each sequence, at least MIN_TICKS; the report states the counts"""
 
 
 def network_counts(net: Network) -> dict:
@@ -131,6 +146,35 @@ def rollout_inputs(result, n: int = N_ROLLOUT, seed: int = 0):
     return states[idx].astype(np.float32), prevs[idx].astype(np.float32)
 
 
+def image_entries(b, target) -> tuple[dict, dict]:
+    """(the policy module alone and with its boot self-test, from module_entry; the minimal and
+    the empty firmware images) of one target's build ``b``: the module is the image with the
+    policy minus the empty harness (alignment can make bss -4, counted 0)."""
+    img, boot, empty = (section_sizes(e) for e in (b.elf, b.boot_elf, b.empty_elf))
+    module = {k: max(0, img[k] - empty[k]) for k in img}
+    with_test = {k: boot[k] - empty[k] for k in boot}
+    return (module_entry(target, module, with_test),
+            {"minimal_image": {**boot, "flash": boot["text"] + boot["data"]}, "empty_image": empty})
+
+
+def stack_entries(b, entry: str, stack: list[int]) -> dict:
+    """The stack bound of ``entry`` and the deepest stack measured under emulation."""
+    return {"stack_bound_bytes": library_stack_bound(b, entry),
+            "stack_measured_bytes": int(max(stack))}
+
+
+def cycles_entry(cycles: list[tuple[int, int]]) -> dict:
+    return {"cycles_per_step_estimate": {
+        "low": int(min(c[0] for c in cycles)), "high": int(max(c[1] for c in cycles)),
+        "note": "ESTIMATE from TRM instruction timings over the executed trace, "
+                "zero wait-state memory; not measured on hardware"}}
+
+
+def _stats(values) -> dict:
+    return {"n": len(values), "min": int(min(values)), "mean": float(np.mean(values)),
+            "max": int(max(values))}
+
+
 def target_costs(result, workdir: Path) -> dict:
     """Build, size and run the export for every target."""
     p = result.options.prefix
@@ -140,9 +184,7 @@ def target_costs(result, workdir: Path) -> dict:
     out = {}
     for name, target in TARGETS.items():
         b = build(result.out_dir, workdir / name, target, p, full)
-        img, boot, empty = (section_sizes(e) for e in (b.elf, b.boot_elf, b.empty_elf))
-        module = {k: max(0, img[k] - empty[k]) for k in img}  # alignment can make bss -4
-        with_test = {k: boot[k] - empty[k] for k in boot}
+        modules, images = image_entries(b, target)
         entry = f"{p}_step" if full else f"{p}_infer"
         m = Machine(b.boot_elf, target)
         ctx, arg, res = SCRATCH, SCRATCH + 0x100, SCRATCH + 0x200
@@ -197,12 +239,8 @@ def target_costs(result, workdir: Path) -> dict:
                         "mean": float(np.mean(pcounts)), "max": int(max(pcounts)),
                         "bit_identical_outputs": same}
         out[name] = {
-            **module_entry(target, module, with_test),
-            "policy_object": section_sizes(b.obj),
-            "minimal_image": {**boot, "flash": boot["text"] + boot["data"]},
-            "empty_image": empty,
-            "stack_bound_bytes": library_stack_bound(b, entry),
-            "stack_measured_bytes": int(max(stack)),
+            **modules, "policy_object": section_sizes(b.obj), **images,
+            **stack_entries(b, entry, stack),
             "instructions_per_step": {
                 "entry": entry, "inputs": len(used) + len(rcounts),
                 "states": (f"{len(used)} seeded initial-range states (stepped in sequence) + "
@@ -210,20 +248,161 @@ def target_costs(result, workdir: Path) -> dict:
                            if full else f"{len(used)} seeded inputs in [-2, 2]"),
                 "first_input": counts[0], "min": int(min(counts + rcounts)),
                 "mean": float(np.mean(counts + rcounts)), "max": int(max(counts + rcounts)),
-                "initial_states": {"n": len(counts), "min": int(min(counts)),
-                                   "mean": float(np.mean(counts)), "max": int(max(counts))},
-                "rollout_states": ({"n": len(rcounts), "min": int(min(rcounts)),
-                                    "mean": float(np.mean(rcounts)), "max": int(max(rcounts))}
-                                   if rcounts else None),
+                "initial_states": _stats(counts),
+                "rollout_states": _stats(rcounts) if rcounts else None,
                 "plain_c_loads": portable},
-            "cycles_per_step_estimate": {
-                "low": int(min(c[0] for c in cycles)), "high": int(max(c[1] for c in cycles)),
-                "note": "ESTIMATE from TRM instruction timings over the executed trace, "
-                        "zero wait-state memory; not measured on hardware"},
+            **cycles_entry(cycles),
             "self_test_on_target": m.float_result(st, target.hard_float),
             "outputs": np.asarray(outputs).tolist(),
         }
     return out
+
+
+def step_inputs(result, seed: int = 1) -> dict[str, np.ndarray]:
+    """Sequences (n, ticks, n_state) by kind, and the reference outputs for them."""
+    system, group = result.controlled
+    net = result.source.network
+    roll = stepref.rollout(system, group, net, ROBOTS, TICKS, seed)
+    rand = stepref.random_states(roll, RANDOM_TICKS, seed)
+    return {"rollout": roll, "random": rand}
+
+
+def part_of(name: str, p: str) -> str:
+    """Which part of the step a function or constant of the image belongs to."""
+    if name.startswith(f"{p}_ctl"):
+        return "controller"
+    if name.startswith(f"{p}_step"):
+        return "step"
+    if name.startswith((f"{p}_", "tp_")):
+        return "network"
+    return "harness" if name.startswith("harness") else "library"
+
+
+def flash_split(elf: Path, p: str) -> dict[str, int]:
+    """Bytes of functions and constants in flash per part (symbol sizes of the linked image)."""
+    from elftools.elf.elffile import ELFFile
+
+    out = {"controller": 0, "step": 0, "network": 0, "library": 0}
+    with open(elf, "rb") as f:
+        ef = ELFFile(f)
+        flash = [(s["sh_addr"], s["sh_addr"] + s["sh_size"]) for s in ef.iter_sections()
+                 if s.name in (".text", ".isr_vector")]
+        for sym in ef.get_section_by_name(".symtab").iter_symbols():
+            kind = sym["st_info"]["type"]
+            if kind not in ("STT_FUNC", "STT_OBJECT") or not sym["st_size"]:
+                continue
+            addr = sym["st_value"] & ~1
+            part = part_of(sym.name, p)
+            if part != "harness" and any(lo <= addr < hi for lo, hi in flash):
+                out[part] += int(sym["st_size"])
+    return out
+
+
+def by_part(blocks: list[tuple[str, int]], p: str) -> dict[str, int]:
+    """Executed instructions per part of the step; a library routine (libgcc's soft float,
+    memcpy) counts for the part that called it: the part of the last block before it."""
+    split, current = {"controller": 0, "network": 0, "step": 0}, "step"
+    for fn, n in blocks:
+        part = part_of(fn, p)
+        current = part if part in split else current
+        split[current] += n
+    return split
+
+
+def step_target_costs(result, workdir: Path) -> dict:
+    """The same for a system with its own controller: one whole <p>_step tick (controller,
+    network, chaining step) from <p>_step_reset, over rollout and random sequences."""
+    p = result.options.prefix
+    system, group = result.controlled
+    net = result.source.network
+    seqs = step_inputs(result)
+    out = {}
+    for name, target in TARGETS.items():
+        b = build(result.out_dir, workdir / name, target, p, False, controlled=True)
+        modules, images = image_entries(b, target)
+        m = Machine(b.boot_elf, target)
+        ctx, arg, res = SCRATCH, SCRATCH + 0x400, SCRATCH + 0x800
+        n_out = net.n_out
+        counts: dict[str, list[int]] = {}
+        parts: dict[str, list[int]] = {"controller": [], "network": [], "step": []}
+        cycles, stack, errs = [], [], []
+        n_ticks = None
+        for kind, states in seqs.items():
+            counts[kind] = []
+            for seq in states:
+                m.write_floats(arg, seq[0])
+                m.call(f"{p}_step_reset", ctx, arg)
+                got = []
+                for state in seq:
+                    if n_ticks is not None and len(got) >= n_ticks:
+                        break
+                    m.write_floats(arg, state)
+                    call = m.call(f"{p}_step", ctx, arg, res)
+                    if n_ticks is None:  # a costly step: fewer ticks (the report says how many)
+                        n_ticks = int(np.clip(EMULATION_BUDGET // max(1, call.instructions) //
+                                              (ROBOTS + 1), MIN_TICKS, TICKS))
+                    counts[kind].append(call.instructions)
+                    split = by_part(m.block_functions(call), p)
+                    for k, v in split.items():
+                        parts[k].append(v)
+                    cycles.append(cycle_estimate_blocks(call.blocks, m.table, target))
+                    stack.append(call.stack_bytes)
+                    got.append(m.read_floats(res, n_out))
+                want = stepref.targets(system, group, net, seq[None, :len(got)])[0]
+                errs.append(float(np.max(np.abs(np.array(got) - want) /
+                                         np.maximum(1.0, np.abs(want)))))
+        st, sst = m.call(f"{p}_self_test"), m.call(f"{p}_step_self_test")
+        every = counts["rollout"] + counts["random"]
+        out[name] = {
+            **modules, "flash_by_part": flash_split(b.elf, p), **images,
+            **stack_entries(b, f"{p}_step", stack),
+            "self_test_stack_bound_bytes": library_stack_bound(b, f"{p}_step_self_test")["bytes"],
+            "instructions_per_step": {
+                "entry": f"{p}_step", "inputs": len(every),
+                "states": (f"{ROBOTS} closed-loop rollout sequences x {len(counts['rollout']) // ROBOTS}"
+                           f" ticks + {len(counts['random'])} ticks of random states, each "
+                           f"sequence from {p}_step_reset"),
+                "min": int(min(every)), "mean": float(np.mean(every)), "max": int(max(every)),
+                "rollout_states": _stats(counts["rollout"]),
+                "random_states": _stats(counts["random"]),
+                "by_part_mean": {k: float(np.mean(v)) for k, v in parts.items()},
+                "by_part_max": {k: int(max(v)) for k, v in parts.items()}},
+            **cycles_entry(cycles),
+            "self_test_on_target": m.float_result(st, target.hard_float),
+            "step_self_test_on_target": m.float_result(sst, target.hard_float),
+            "max_rel_error_vs_reference": max(errs),
+        }
+    return out
+
+
+def step_markdown_rows(t: dict) -> list[str]:
+    """The report.md rows of one target of a whole-tick report."""
+    ips, cyc = t["instructions_per_step"], t["cycles_per_step_estimate"]
+    pm, pt, im, fp = (t["policy_module"], t["policy_module_with_self_test"], t["minimal_image"],
+                      t["flash_by_part"])
+    bp, bx = ips["by_part_mean"], ips["by_part_max"]
+    return [
+        f"| policy module text / data / bss (flash) | {pm['text']} / {pm['data']} / "
+        f"{pm['bss']} B ({pm['flash']} B flash) |",
+        f"| ... of which controller / step / network / library (symbols) | {fp['controller']} / "
+        f"{fp['step']} / {fp['network']} / {fp['library']} B |",
+        f"| ... with both boot self-tests and their vectors | {pt['flash']} B flash |",
+        f"| minimal firmware image text / data / bss | {im['text']} / {im['data']} / {im['bss']} B |",
+        _stack_row(t),
+        f"| stack bound of the boot step self-test | {t['self_test_stack_bound_bytes']} B |",
+        f"| executed instructions per tick ({ips['entry']}, {ips['states']}) | "
+        f"min {ips['min']}, mean {ips['mean']:.0f}, max {ips['max']} |",
+        f"| ... rollout / random states alone | mean {ips['rollout_states']['mean']:.0f} / "
+        f"{ips['random_states']['mean']:.0f}, max {ips['rollout_states']['max']} / "
+        f"{ips['random_states']['max']} |",
+        f"| ... controller / network / step, mean (max) | {bp['controller']:.0f} "
+        f"({bx['controller']}) / {bp['network']:.0f} ({bx['network']}) / {bp['step']:.0f} "
+        f"({bx['step']}) |",
+        f"| cycles per tick, ESTIMATE (not measured) | {cyc['low']} to {cyc['high']} |",
+        f"| self-tests on the emulated target (network / step) | {t['self_test_on_target']:.3g}"
+        f" / {t['step_self_test_on_target']:.3g} |",
+        f"| emulated outputs vs the deployable policy (max rel. error) | "
+        f"{t['max_rel_error_vs_reference']:.3g} |"]
 
 
 def build_report(result, workdir: Path) -> dict:
@@ -254,7 +433,7 @@ def build_report(result, workdir: Path) -> dict:
                   "actor": src.actor_bytes,
                   "c_weights": 4 * (net.n_params + net.n_stage_params)},
         "checkpoint_sha256": src.checkpoint_sha256,
-        "targets": (stepcost.target_costs(result, workdir) if ctl else
+        "targets": (step_target_costs(result, workdir) if ctl else
                     target_costs(result, workdir)),
     }
     report["input_vector"] = [n for n, _ in result.full.input_names()] if result.full else None
@@ -303,7 +482,7 @@ def markdown(r: dict) -> str:
                      "sin/cos count the augmentations, the controller's scaling, state machine "
                      "and filter are in the executed instructions")
         for name, t in r["targets"].items():
-            lines += [f"| **{name}** (`{t['flags']}`) | |", *stepcost.markdown_rows(t, _stack_row)]
+            lines += [f"| **{name}** (`{t['flags']}`) | |", *step_markdown_rows(t)]
         return "\n".join(lines) + "\n"
     for name, t in r["targets"].items():
         ips, cyc = t["instructions_per_step"], t["cycles_per_step_estimate"]

@@ -1,11 +1,5 @@
-"""The Eigen C++ variant of a controlled step (``export.controlled``): ``<p>_step_eigen.hpp``.
-
-The network is ``<p>_eigen.hpp``'s (fixed-size Eigen, the runtime's math); the system's
-controller is the same C99 ``<p>_ctl.c``, declared ``extern "C"`` and linked: it is scalar
-code (a state machine, a filter, the augmentations' straight-line float expressions) that
-Eigen would not change, and one rendering of it keeps the C and C++ steps from drifting apart.
-The chaining, the error handling and the boot self-test are those of ``<p>_step.c``.
-Nothing allocates (``-DEIGEN_NO_MALLOC``); C++17 (hex floats).
+"""Drivers of the Eigen C++ variant of a controlled step (``<p>_step_eigen.hpp``, rendered by
+``export.eigen.step_header``): the host parity driver and the M4F compile check.
 """
 from __future__ import annotations
 
@@ -18,83 +12,6 @@ import numpy as np
 from export.eigen import ARM_CXX_FLAGS, CXX_FLAGS
 from export.fastmath import RUNTIME_NAME
 from export.network import ExportError
-
-
-def header(p: str, system_name: str, group: str) -> str:
-    P, c, C = p.upper(), f"{p}_ctl", f"{p.upper()}_CTL"
-    return f"""/* The controlled step of the {system_name} policy ("{group}" augmentations) with the
- * network on Eigen (generated: export/stepeigen.py). Semantics of {p}_step.c: the system's
- * controller ({c}.c, C99: compile it and link it) around {p}_eigen::infer.
- * Nothing allocates: build with -DEIGEN_NO_MALLOC. C++17. */
-#ifndef {P}_STEP_EIGEN_HPP
-#define {P}_STEP_EIGEN_HPP
-
-#include "{p}_eigen.hpp"
-extern "C" {{
-#include "{c}.h"
-}}
-#include "{p}_step_vectors.h"
-
-namespace {p}_eigen {{
-/** @brief One control tick of the controlled policy (the C API's {p}_step_* names). */
-namespace step {{
-
-using Ctx = {c}_ctx_t;                          /**< caller-owned controller context */
-constexpr int kStateDim = {C}_STATE_DIM;        /**< measured state */
-constexpr int kTargetDim = {C}_OUT_DIM;         /**< the controller's outputs */
-using StateVec = Eigen::Matrix<float, kStateDim, 1>;
-using TargetVec = Eigen::Matrix<float, kTargetDim, 1>;
-static_assert({C}_OBS_DIM == kInDim && {C}_ACT_DIM == kOutDim,
-              "the controller and the network disagree on their sizes");
-
-/** @brief At switch-on, from the first measured state ({p}_step_reset). */
-inline void reset(Ctx &ctx, const StateVec &state)
-{{
-    {c}_reset(&ctx, state.data());
-}}
-
-/**
- * @brief One tick, as {p}_step(): observe, the Eigen network, the controller's outputs.
- * @return kOk, kErrInputNonFinite or kErrOutputNonFinite (then the action is 0 and the
- *         controller still produces its outputs from its context)
- */
-inline int step(Ctx &ctx, const StateVec &state, TargetVec &out)
-{{
-    InVec obs;
-    OutVec action = OutVec::Zero();
-    int rc = kOk;
-    if (!state.allFinite()) {{
-        rc = kErrInputNonFinite;
-    }} else {{
-        {c}_observe(&ctx, state.data(), obs.data());
-        rc = infer(obs, action); /* 0 on error */
-    }}
-    {c}_output(&ctx, action.data(), out.data());
-    return rc;
-}}
-
-/** @brief As {p}_step_self_test(): the stored ticks through a context of its own. */
-inline float self_test()
-{{
-    Ctx ctx;
-    float worst = 0x0p+0f;
-    reset(ctx, Eigen::Map<const StateVec>({p}_step_tv_state[0]));
-    for (unsigned int t = 0u; t < {P}_STEP_TV_TICKS; ++t) {{
-        TargetVec y;
-        if (step(ctx, Eigen::Map<const StateVec>({p}_step_tv_state[t]), y) != kOk) {{
-            return kSelfTestFailed;
-        }}
-        const TargetVec want = Eigen::Map<const TargetVec>({p}_step_tv_out[t]);
-        worst = std::max(worst, (y - want).cwiseAbs().maxCoeff());
-    }}
-    return worst;
-}}
-
-}}  // namespace step
-}}  // namespace {p}_eigen
-
-#endif  // {P}_STEP_EIGEN_HPP
-"""
 
 
 DRIVER = r"""// Parity driver for PFX_step_eigen.hpp (export/stepeigen.py). stdin: sequences of

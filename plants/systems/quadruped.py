@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 import sympy
 
+from common.templates import render
 from plants.augment import (RUNTIME_SINCOS, Augmentation, numpy_function, render_c,
                             runtime_math, select)
 from plants.batch_env import BatchedTask
@@ -401,110 +402,16 @@ def controller_c(augmentation_group: str, prefix: str = "jump") -> tuple[str, st
     alpha, beta = float(np.float32(LPF_ALPHA)), float(np.float32(1 - LPF_ALPHA))
     bound = float(np.float32(ACTION_BOUND))
     inputs = "\n".join(f" *   state[{k:2d}] {n}" for k, n in enumerate(STATE_NAMES))
-    header = f"""/* JumpController of plants/systems/quadruped.py in C99 (generated: do not edit).
- * Measured state, SI units:
-{inputs} */
-#ifndef {P}_H
-#define {P}_H
-#include <stdint.h>
-
-#define {P}_STATE_DIM {N_STATE}
-#define {P}_OBS_DIM {n_obs + len(augs)}
-#define {P}_ACT_DIM {N_J}
-#define {P}_OUT_DIM {N_J}
-
-typedef struct {{
-    float phase;
-    int32_t on_ground;
-    float q_nom[12], q_prev[12], a1[12], a2[12], a_ave[12];
-}} {p}_ctx_t;
-
-void {p}_reset({p}_ctx_t *c, const float state[{P}_STATE_DIM]);
-void {p}_observe({p}_ctx_t *c, const float state[{P}_STATE_DIM], float obs[{P}_OBS_DIM]);
-void {p}_output({p}_ctx_t *c, const float action[{P}_ACT_DIM], float out[{P}_OUT_DIM]);
-#endif
-"""
-    source = f"""/* JumpController of plants/systems/quadruped.py in C99 (generated). */
-#include "{p}.h"
-#include "tinypolicy_runtime.h"
-
-static const float {p}_q_default[12] = {{{_c_floats(Q_DEFAULT)}}};
-static const float {p}_sketch[12] = {{{_c_floats(SKETCH_AMPLITUDE)}}};
-static const float {p}_obs_scale[{n_obs}] = {{{_c_floats(OBS_SCALES)}}};
-
-/* the sketch amplitude's factor for the commanded height (sketch_gain): piecewise linear,
-   constant beyond the ends */
-static float {p}_sketch_gain(float z_cmd)
-{{
-{_c_sketch_gain()}
-}}
-
-void {p}_reset({p}_ctx_t *c, const float state[{P}_STATE_DIM])
-{{
-    int32_t j;
-    c->phase = 0.0f;
-    c->on_ground = 0;
-    for (j = 0; j < 12; ++j) {{
-        c->q_nom[j] = {p}_q_default[j];
-        c->q_prev[j] = state[{Q0} + j];
-        c->a1[j] = 0.0f;
-        c->a2[j] = 0.0f;
-        c->a_ave[j] = 0.0f;
-    }}
-}}
-
-void {p}_observe({p}_ctx_t *c, const float state[{P}_STATE_DIM], float obs[{P}_OBS_DIM])
-{{
-    int32_t j;
-    int32_t k = 0;
-    float s;
-    float co;
-    float ph;
-    float gain;
-{chr(10).join(loads)}
-{chr(10).join(temps)}
-    /* the state machine of figure 2-3, from the feet's contacts */
-    c->on_ground = (state[{CONTACT0}] > 0.5f || state[{CONTACT0 + 1}] > 0.5f ||
-                    state[{CONTACT0 + 2}] > 0.5f || state[{CONTACT0 + 3}] > 0.5f);
-    ph = c->phase + {step!r}f;
-    ph = ph >= {two_pi!r}f ? ph - {two_pi!r}f : ph; /* exact: fmod of it */
-    c->phase = c->on_ground ? ph : 0.0f;
-    {RUNTIME_SINCOS}(c->phase, &s, &co);
-    gain = s * {p}_sketch_gain(state[{Z_CMD}]);
-    for (j = 0; j < 12; ++j) {{
-        c->q_nom[j] = c->on_ground ? {p}_q_default[j] + gain * {p}_sketch[j] : {p}_q_default[j];
-    }}
-    /* eq. 2.8, scaled (Table 2.8) */
-    for (j = 0; j < {Q0 + 2 * N_J}; ++j) {{
-        obs[k] = state[j] * {p}_obs_scale[k];
-        ++k;
-    }}
-    for (j = 0; j < 12; ++j) {{ obs[k] = c->q_nom[j] * {p}_obs_scale[k]; ++k; }}
-    for (j = 0; j < 12; ++j) {{ obs[k] = c->a1[j] * {p}_obs_scale[k]; ++k; }}
-    for (j = 0; j < 12; ++j) {{ obs[k] = c->a2[j] * {p}_obs_scale[k]; ++k; }}
-    for (j = 0; j < 12; ++j) {{ obs[k] = c->a_ave[j] * {p}_obs_scale[k]; ++k; }}
-    obs[k] = s * {p}_obs_scale[k];
-    obs[k + 1] = co * {p}_obs_scale[k + 1];
-    /* Table 3.2, scaled */
-{chr(10).join(outs)}
-    for (j = 0; j < 12; ++j) {{
-        c->q_prev[j] = state[{Q0} + j];
-    }}
-}}
-
-void {p}_output({p}_ctx_t *c, const float action[{P}_ACT_DIM], float out[{P}_OUT_DIM])
-{{
-    int32_t j;
-    for (j = 0; j < 12; ++j) {{
-        const float a = action[j] > {bound!r}f ? {bound!r}f
-                        : (action[j] < -{bound!r}f ? -{bound!r}f : action[j]);
-        c->a_ave[j] = {alpha!r}f * a + {beta!r}f * c->a_ave[j];
-        c->a2[j] = c->a1[j];
-        c->a1[j] = a;
-        out[j] = c->q_nom[j] + {float(np.float32(ACTION_SCALE))!r}f * c->a_ave[j];
-    }}
-}}
-"""
+    header = render("plants/quadruped_ctl.h.in", p=p, P=P, inputs=inputs, n_state=N_STATE,
+                    obs_dim=n_obs + len(augs), n_j=N_J)
+    source = render(
+        "plants/quadruped_ctl.c.in", p=p, P=P, q_default=_c_floats(Q_DEFAULT),
+        sketch=_c_floats(SKETCH_AMPLITUDE), n_obs=n_obs, obs_scale=_c_floats(OBS_SCALES),
+        sketch_gain=_c_sketch_gain(), q0=Q0, loads="\n".join(loads), temps="\n".join(temps),
+        contact0=CONTACT0, contact1=CONTACT0 + 1, contact2=CONTACT0 + 2, contact3=CONTACT0 + 3,
+        phase_step=repr(step), two_pi=repr(two_pi), sincos=RUNTIME_SINCOS, z_cmd=Z_CMD,
+        n_measured=Q0 + 2 * N_J, outs="\n".join(outs), bound=repr(bound), alpha=repr(alpha),
+        beta=repr(beta), action_scale=repr(float(np.float32(ACTION_SCALE))))
     return header, source
 
 
