@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from common import targets  # noqa: E402
-from export.cpolicy import CPolicy  # noqa: E402
+from export.measure.cpolicy import CPolicy  # noqa: E402
 from export.deployable import DeployablePolicy, rollout_states  # noqa: E402
 from export.pipeline import edge_states, export, input_ranges  # noqa: E402
 from export.sources import load_run  # noqa: E402
@@ -87,8 +87,8 @@ def compare(got, want) -> dict:
 
 def parity(exported, policy: DeployablePolicy) -> dict:
     from export import eigen
-    from export.emulate import SCRATCH, Machine
-    from export.target import TARGETS, build
+    from export.measure.emulate import SCRATCH, Machine
+    from export.measure.target import TARGETS, build
 
     c = CPolicy.build(exported.out_dir)
     groups = parity_inputs(policy)
@@ -279,8 +279,9 @@ def step_parity(exported, work: Path) -> dict:
     """A controlled step (C via ctypes, the Eigen step) against the deployable policy
     (export.stepref) over seeded closed-loop rollouts and random states, each sequence from
     its reset; worst error relative to max(1, |reference|), and return codes."""
-    from export import stepeigen, stepref
-    from export.cstep import CStep
+    from export import stepref
+    from export.measure import stepeigen
+    from export.measure.cpolicy import CStep
 
     system, group = exported.controlled
     net = exported.source.network

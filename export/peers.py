@@ -7,8 +7,8 @@ and a naive C loop (bias, then w * x summed in input order, libm's expm1f/tanhf)
 same seeded float32 weights (emlearn prints them with %.6f: its error includes that), are
 compiled with the same flags (the project's Cortex-M4F flags and -O2 -std=c99; the host: cc -O2
 -std=c99) and are called through the same one-line wrapper ``bench_infer(in, out)``, in the same
-minimal bare-metal image, under the same emulator (export.emulate) with the same cycle model
-(export.target.cycle_estimate: an ESTIMATE from the Cortex-M4 TRM timings, not a measurement).
+minimal bare-metal image, under the same emulator (export.measure.emulate) with the same cycle model
+(export.measure.target.cycle_estimate: an ESTIMATE from the Cortex-M4 TRM timings, not a measurement).
 
 Columns: M4F instructions per inference (mean of 8 seeded inputs), estimated cycles (low-high),
 flash of the module (image minus the empty image: code, weights and the library routines it
@@ -51,10 +51,10 @@ import numpy as np  # noqa: E402
 
 from common import targets  # noqa: E402
 from export.cgen import c_float  # noqa: E402
-from export.emulate import SCRATCH, Machine  # noqa: E402
+from export.measure.emulate import SCRATCH, Machine  # noqa: E402
 from export.network import ExportError, Network, make_network  # noqa: E402
 from export.sources import Source  # noqa: E402
-from export.target import (ARM_GCC, LINKER_SCRIPT, OPT, TARGETS,  # noqa: E402
+from export.measure.target import (ARM_GCC, LINKER_SCRIPT, OPT, TARGETS,  # noqa: E402
                            cycle_estimate_blocks, section_sizes)
 
 N_ARM_INPUTS = 8

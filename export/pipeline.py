@@ -145,7 +145,7 @@ def size_guard(source: Source, cost: bool) -> None:
     of rendering and compiling, and the C would not fit the part."""
     import sys
 
-    from export.target import TARGETS
+    from export.measure.target import TARGETS
 
     net = source.network
     need = 4 * (net.n_params + net.n_stage_params)
@@ -180,7 +180,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
            system: str | None = None, augmentation_group: str | None = None,
            cost: bool = True, scale_reading: str | None = None) -> Exported:
     """Generate everything for ``source`` into ``out_dir`` (replaced only when complete)."""
-    from export import report
+    from export.measure import report
 
     check_prefix(options.prefix)
     out_dir = Path(out_dir)

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from common import cli
-from export.stack import StackError, read_callgraph, read_disassembly, worst_stack
+from export.measure.stack import StackError, read_callgraph, read_disassembly, worst_stack
 
 HEAP_SYMBOLS = ("malloc", "free", "calloc", "realloc", "_malloc_r", "_free_r", "_calloc_r",
                 "_realloc_r", "_sbrk", "_sbrk_r")

@@ -40,7 +40,7 @@ def from_report(r: dict) -> dict:
 def run_cost(run_dir: Path, out_dir: Path, measure: bool) -> dict:
     """Export ``run_dir`` into ``out_dir`` and return the cost fields; cached in cost.json."""
     from export.pipeline import export
-    from export.report import network_counts
+    from export.measure.report import network_counts
     from export.sources import load_run
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)

@@ -38,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from export.cpolicy import HOST_CC, REPO
-from export.target import TARGETS, cycle_estimate, disassembly
+from export.measure.cpolicy import HOST_CC, REPO
+from export.measure.target import TARGETS, cycle_estimate, disassembly
 from firmware.codec import Codec, Command, Mode
 from sim.sil.bxcan import BxCan, BxCanError, Frame
 from sim.sil.link import SilError

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from export import controlled, stepeigen, stepref
+from export import controlled, stepref
+from export.measure import stepeigen
 from export.cstep import CStep
 from export.pipeline import export
 from export.sources import load_run

@@ -14,7 +14,7 @@ from export import cgen, fastmath
 from export.network import make_network
 from export.pipeline import full_policy, render
 from export.sources import Source
-from export.target import WARNINGS
+from export.measure.target import WARNINGS
 
 GOLDEN = Path(__file__).with_name("golden")
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]

@@ -4,8 +4,8 @@ import pytest
 
 
 def test_a_capped_call_is_an_error(exported, tmp_path):
-    from export.emulate import EmulationError, Machine
-    from export.target import TARGETS, build
+    from export.measure.emulate import EmulationError, Machine
+    from export.measure.target import TARGETS, build
 
     target = TARGETS["cortex-m4f"]
     b = build(exported.out_dir, tmp_path / "m4f", target, "policy", exported.full is not None)

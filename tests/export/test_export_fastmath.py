@@ -10,7 +10,7 @@ import torch
 
 from export.deployable import wrap_angle_f32
 from export.fastmath import RUNTIME_NAME, RUNTIME_PATH
-from export.target import WARNINGS
+from export.measure.target import WARNINGS
 
 DRIVER = r"""
 #include <stdio.h>

@@ -12,11 +12,11 @@ import torch
 
 from common.targets import PARITY_ATOL
 from export.cpolicy import CPolicy
-from export.emulate import SCRATCH, Machine
+from export.measure.emulate import SCRATCH, Machine
 from export.network import make_network
 from export.pipeline import export
 from export.sources import Source
-from export.target import TARGETS, build
+from export.measure.target import TARGETS, build
 
 pytestmark = pytest.mark.slow  # ARM builds and emulation
 

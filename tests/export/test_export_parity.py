@@ -116,8 +116,8 @@ def test_fused_madd_host_build_equals_m4f_elf(exported, inputs, tmp_path):
     import shutil
 
     from export.cpolicy import CPolicy
-    from export.emulate import SCRATCH, Machine
-    from export.target import TARGETS, build
+    from export.measure.emulate import SCRATCH, Machine
+    from export.measure.target import TARGETS, build
 
     if shutil.which("arm-none-eabi-gcc") is None:
         pytest.skip("arm-none-eabi-gcc not installed")

@@ -27,7 +27,7 @@ def test_targets_run_and_agree(exported, cpolicy):
     """For the M4F and M0+ builds: the emulated self-test passes, the emulated commands equal
     the host C commands (PARITY_ATOL), the stack bound covers the measured stack on M4F (no external
     calls), and sizes and instruction counts are present and plausible."""
-    from export.report import representative_inputs
+    from export.measure.report import representative_inputs
 
     r = json.loads((exported.out_dir / "report.json").read_text())
     states = representative_inputs(exported)

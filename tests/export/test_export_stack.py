@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from export.stack import Function, StackError, external_calls, read_callgraph, worst_stack
+from export.measure.stack import Function, StackError, external_calls, read_callgraph, worst_stack
 
 
 def test_stack_analysis_refuses_recursion_and_indirect_calls():

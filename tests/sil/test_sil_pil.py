@@ -59,8 +59,8 @@ def test_pil_flies_bit_identical_to_c(sil_run_dir, sil_export, pil_elf, tmp_path
 
 def policy_step_instructions(elf, states, prev_actions) -> np.ndarray:
     """policy_step alone on the firmware ELF (export.emulate, the export report's method)."""
-    from export.emulate import SCRATCH, Machine
-    from export.target import TARGETS
+    from export.measure.emulate import SCRATCH, Machine
+    from export.measure.target import TARGETS
 
     m = Machine(elf, TARGETS["cortex-m4f"])
     counts = []

@@ -14,7 +14,7 @@ from export.fastmath import RUNTIME_NAME
 from export.network import ExportError
 
 
-DRIVER = r"""// Parity driver for PFX_step_eigen.hpp (export/stepeigen.py). stdin: sequences of
+DRIVER = r"""// Parity driver for PFX_step_eigen.hpp (export/measure/stepeigen.py). stdin: sequences of
 // (int32 n, n measured states); stdout: the self-test, then n outputs and rc per tick.
 #include <cstdio>
 #include "PFX_step_eigen.hpp"
@@ -65,7 +65,7 @@ def build_driver(export_dir: Path, workdir: Path, p: str = "policy", cxx: str = 
                  cc: str = "gcc") -> Path:
     """The host parity driver: the header's step (C++, assertions on) linked with the
     controller built as C99 with the export's warning flags."""
-    from export.target import WARNINGS
+    from export.measure.target import WARNINGS
 
     export_dir, workdir = Path(export_dir), Path(workdir)
     _copy(export_dir, workdir, p)

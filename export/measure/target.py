@@ -4,7 +4,7 @@ For each target (Cortex-M4F, Cortex-M0+): the policy object with ``-fstack-usage
 ``-fcallgraph-info`` (stack bound), and two minimal bare-metal firmware images linked with
 newlib-nano and ``--gc-sections``: one that calls the policy once and one that does not. Their
 difference is the policy module with all the math it pulls in (libm, libgcc's soft float).
-The images are run under unicorn by ``export.emulate``.
+The images are run under unicorn by ``export.measure.emulate``.
 """
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from pathlib import Path
 from export.cgen import c_files
 from export.controlled import step_files, step_units
 from export.network import ExportError
-from export.stack import external_calls, read_callgraph, worst_stack
+from export.measure.stack import external_calls, read_callgraph, worst_stack
 
 ARM_GCC = "arm-none-eabi-gcc"
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Wconversion",
@@ -95,7 +95,7 @@ def harness_source(prefix: str, full: bool, controlled: bool = False) -> str:
     touch = (" + *(volatile const float *)(const void *)&harness_ctx" if controlled else
              " + harness_ctx.prev_action[0]" if full else "")
     include = f'#include "{p}.h"\n' + (f'#include "{p}_step.h"\n' if controlled else "")
-    return f"""/* Minimal bare-metal image around the policy (export/target.py). */
+    return f"""/* Minimal bare-metal image around the policy (export/measure/target.py). */
 #include <stdint.h>
 {include}
 extern uint32_t _estack;
@@ -354,7 +354,7 @@ def library_frames(elf: Path) -> dict[str, tuple[int, set[str], bool]]:
 
 def stack_bound(build: Build, entry: str) -> dict:
     """Worst stack depth from ``entry`` over the call graph GCC wrote (-fcallgraph-info=su),
-    by the project's one analyser (export.stack).
+    by the project's one analyser (export.measure.stack).
 
     Calls leaving the module (libm, libgcc) have no recorded frame: they are listed, and the
     emulator's measured high-water mark covers them."""

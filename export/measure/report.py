@@ -24,10 +24,10 @@ import sympy
 
 from export import stepref
 from export.deployable import DeployablePolicy, rollout_states
-from export.emulate import SCRATCH, Machine
+from export.measure.emulate import SCRATCH, Machine
 from export.network import Network
 from plants.augment import select
-from export.target import (TARGETS, build, cycle_estimate_blocks, library_stack_bound,
+from export.measure.target import (TARGETS, build, cycle_estimate_blocks, library_stack_bound,
                            module_entry, section_sizes)
 
 N_STATES = 32

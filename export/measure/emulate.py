@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from export.network import ExportError
-from export.target import FLASH_BASE, RAM_BASE, RAM_SIZE, BlockTable, Target, disassembly
+from export.measure.target import FLASH_BASE, RAM_BASE, RAM_SIZE, BlockTable, Target, disassembly
 
 STOP_PAGE = 0x1000
 """mapped past the target's flash: calls return to it, so no image can overlap it"""

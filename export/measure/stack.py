@@ -1,6 +1,6 @@
 """Worst-case stack depth from GCC's call graph: the one analyser of the project.
 
-The export bounds one control step of the policy object (``export.target.stack_bound``); the
+The export bounds one control step of the policy object (``export.measure.target.stack_bound``); the
 firmware bounds its whole ELF from the reset handler (``firmware.m4_report``).
 
 Frames and calls of our code come from ``-fstack-usage -fcallgraph-info=su`` (``*.ci`` files);
