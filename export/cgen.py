@@ -655,32 +655,22 @@ def header(net: Network, full: FullPolicy | None, banner: Banner, opt: Options) 
     return stages.with_fast_math_guard(text, f"#define {P}_H\n")
 
 
+def c_table(name: str, dims: str, values: np.ndarray) -> str:
+    """``static const float name[n][dims] = {...};`` of the rows ``values`` (n, ...)."""
+    return f"static const float {name}[{len(values)}][{dims}] = {{\n{c_array(values)}\n}};\n"
+
+
 def vectors_header(vec: Vectors, full: FullPolicy | None, banner: Banner, opt: Options) -> str:
     p, P = opt.prefix, opt.prefix.upper()
-    out = [banner.text(f"{p}_vectors.h"),
-           "/**\n"
-           f" * @file {p}_vectors.h\n"
-           " * @brief Test vectors for the self-test, included once by the .c file.\n"
-           " *\n"
-           " * Expected values are the torch reference evaluated in double precision, rounded to\n"
-           " * float.\n"
-           " */\n",
-           f"#ifndef {P}_VECTORS_H\n#define {P}_VECTORS_H\n\n"]
-    n = len(vec.infer_in)
-    out.append(f"static const float {p}_tv_in[{n}][{P}_IN_DIM] = {{\n"
-               f"{c_array(vec.infer_in)}\n}};\n")
-    out.append(f"static const float {p}_tv_out[{n}][{P}_OUT_DIM] = {{\n"
-               f"{c_array(vec.infer_out)}\n}};\n")
+    tables = [(f"{p}_tv_in", f"{P}_IN_DIM", vec.infer_in),
+              (f"{p}_tv_out", f"{P}_OUT_DIM", vec.infer_out)]
     if full is not None:
-        m = len(vec.state)
-        out.append(f"static const float {p}_tv_state[{m}][{P}_STATE_DIM] = {{\n"
-                   f"{c_array(vec.state)}\n}};\n")
-        out.append(f"static const float {p}_tv_prev[{m}][{P}_OUT_DIM] = {{\n"
-                   f"{c_array(vec.prev_action)}\n}};\n")
-        out.append(f"static const float {p}_tv_command[{m}][{P}_OUT_DIM] = {{\n"
-                   f"{c_array(vec.command)}\n}};\n")
-    out.append(f"\n#endif /* {P}_VECTORS_H */\n")
-    return "".join(out)
+        tables += [(f"{p}_tv_state", f"{P}_STATE_DIM", vec.state),
+                   (f"{p}_tv_prev", f"{P}_OUT_DIM", vec.prev_action),
+                   (f"{p}_tv_command", f"{P}_OUT_DIM", vec.command)]
+    return template("policy_vectors.h.in").substitute(
+        banner=banner.text(f"{p}_vectors.h"), p=p, P=P,
+        tables="".join(c_table(*t) for t in tables))
 
 
 def source(net: Network, full: FullPolicy | None, vec: Vectors, banner: Banner,

@@ -11,6 +11,7 @@ flags define with ``#error``, for every other build system and for per-target fl
 """
 from __future__ import annotations
 
+from common import templates
 from export import cgen
 from export.network import Network
 
@@ -28,27 +29,9 @@ def cmake_lists(p: str, uses_libm: bool, banner: cgen.Banner,
     text = banner.text("CMakeLists.txt").replace("/*\n", "").replace(" */\n", "")
     comment = "".join(f"#{line[2:]}\n" for line in text.splitlines())
     libm = f"target_link_libraries({p} PUBLIC m)\n" if uses_libm else ""
-    return f"""{comment}# A static library: add_subdirectory(<this folder> {p}) and
-# target_link_libraries(app {p}).
-cmake_minimum_required(VERSION 3.13)
-project({p} LANGUAGES C)
-
-get_directory_property(COMPILE_OPTIONS_OF_DIRECTORY COMPILE_OPTIONS)
-foreach(flags IN ITEMS CMAKE_C_FLAGS CMAKE_C_FLAGS_RELEASE CMAKE_C_FLAGS_RELWITHDEBINFO
-                       CMAKE_C_FLAGS_MINSIZEREL CMAKE_C_FLAGS_DEBUG COMPILE_OPTIONS_OF_DIRECTORY)
-  if("${{${{flags}}}}" MATCHES "{FAST_MATH_RE}")
-    message(FATAL_ERROR "{p}: ${{flags}} has -ffast-math or a flag like it: the policy needs "
-      "IEEE float semantics (its NaN/Inf input checks and clip are folded away under it, so a "
-      "NaN input would return OK with a NaN output). Remove it for this library.")
-  endif()
-endforeach()
-
-add_library({p} STATIC {" ".join(sources or [f"{p}.c"])})
-target_include_directories({p} PUBLIC ${{CMAKE_CURRENT_SOURCE_DIR}})
-set_target_properties({p} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
-# Contracting a*b+c into one fused multiply-add changes the last bits: the self-test tolerance
-# (1e-5) covers it, the checks in {p}.c do not depend on it. No other flag is needed.
-{libm}"""
+    return templates.render("export/CMakeLists.txt.in", comment=comment, p=p,
+                            fast_math_re=FAST_MATH_RE,
+                            sources=" ".join(sources or [f"{p}.c"]), libm=libm)
 
 
 CORTEX_M = {"cortex-m4f": ("Cortex-M4F (STM32F4, nRF52, ...: single-precision FPU, hard float)",
@@ -65,25 +48,7 @@ def toolchain_name(cpu: str) -> str:
 def toolchain_file(cpu: str) -> str:
     """A CMake toolchain file for arm-none-eabi-gcc (from PATH) on one Cortex-M core."""
     part, flags = CORTEX_M[cpu]
-    return f"""# CMake toolchain file: {part}, with arm-none-eabi-gcc from PATH.
-#   cmake -S <your project> -B build -DCMAKE_TOOLCHAIN_FILE=<this file> && cmake --build build
-# Written by tinypolicy export, the same in every export.
-set(CMAKE_SYSTEM_NAME Generic)
-set(CMAKE_SYSTEM_PROCESSOR arm)
-set(CMAKE_C_COMPILER arm-none-eabi-gcc)
-set(CMAKE_CXX_COMPILER arm-none-eabi-g++)
-set(CMAKE_ASM_COMPILER arm-none-eabi-gcc)
-# configure-time test programs are not linked: a bare-metal link needs your startup code and
-# linker script
-set(CMAKE_TRY_COMPILE_TARGET_TYPE STATIC_LIBRARY)
-set(CMAKE_C_FLAGS_INIT "{flags}")
-set(CMAKE_CXX_FLAGS_INIT "{flags}")
-set(CMAKE_ASM_FLAGS_INIT "{flags}")
-set(CMAKE_FIND_ROOT_PATH_MODE_PROGRAM NEVER)
-set(CMAKE_FIND_ROOT_PATH_MODE_LIBRARY ONLY)
-set(CMAKE_FIND_ROOT_PATH_MODE_INCLUDE ONLY)
-set(CMAKE_FIND_ROOT_PATH_MODE_PACKAGE ONLY)
-"""
+    return templates.render("export/toolchain.cmake.in", part=part, flags=flags)
 
 
 def toolchain_files() -> dict[str, str]:
