@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from common.outputs import check_output, make_staging, publish
-from export import __version__, cgen, controlled, dropin, eigen, fastmath, step, stepeigen
+from export import __version__, cgen, controlled, dropin, eigen, fastmath, step
 from export.deployable import DeployablePolicy
 from export.manifest import seal
 from export.names import check_prefix  # noqa: F401  (the export checks it; __main__ first)
@@ -145,7 +145,7 @@ def size_guard(source: Source, cost: bool) -> None:
     of rendering and compiling, and the C would not fit the part."""
     import sys
 
-    from export.target import TARGETS
+    from export.measure.target import TARGETS
 
     net = source.network
     need = 4 * (net.n_params + net.n_stage_params)
@@ -180,7 +180,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
            system: str | None = None, augmentation_group: str | None = None,
            cost: bool = True, scale_reading: str | None = None) -> Exported:
     """Generate everything for ``source`` into ``out_dir`` (replaced only when complete)."""
-    from export import report
+    from export.measure import report
 
     check_prefix(options.prefix)
     out_dir = Path(out_dir)
@@ -192,7 +192,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     p = options.prefix
     if ctl:  # the system's controller around the bare network
         files.update(controlled.files(ctl[0], ctl[1], source.network, p))
-        files[f"{p}_step_eigen.hpp"] = stepeigen.header(p, ctl[0].name, ctl[1])
+        files[f"{p}_step_eigen.hpp"] = eigen.step_header(p, ctl[0].name, ctl[1])
         files["README.md"] += dropin.step_section(p, ctl[0].name, ctl[1],
                                                   controlled.SELF_TEST_TICKS)
     elif full is not None:  # the trivial controller: <p>.c's own step behind the step API
