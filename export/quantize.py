@@ -1,0 +1,307 @@
+"""Post-training int8 quantisation of an exported network, and its bit-exact integer reference.
+
+The scheme is TensorFlow Lite's int8 one, so the numbers compare with TFLite Micro and
+CMSIS-NN: per-output-channel symmetric int8 weights (zero point 0, range [-127, 127]), int8
+activations with a per-tensor scale and zero point, int32 biases at the scale
+s_in * s_w[c], int32 accumulators, and requantisation by an integer multiplier and shift
+(``quantize_multiplier``, ``multiply_by_quantized_multiplier``: TFLite's
+SaturatingRoundingDoublingHighMul and RoundingDivideByPOT). Activations (ELU, ReLU, tanh) are
+256-entry int8 lookup tables from the pre-activation's quantisation to the activation's, whose
+range is the activation of the table's whole domain: each entry is within half an output step of
+the real activation (``QuantizedNetwork.lut_errors`` says it per layer). Choices of ours, where TFLite leaves a choice:
+
+- The ranges come from calibration on the run's own states (``calibrate``), never from random
+  inputs; each range is widened to hold 0, so that 0 is exact (TFLite's nudge).
+- The last layer is not requantised to int8: its int32 accumulator is dequantised per channel
+  (float32(acc) * float32(s_in * s_w[c])) so the action keeps the accumulator's resolution; the
+  output stage (action bounds) follows in float, as in the float export.
+- The input stage (observation normalisation) stays float and is followed by the input
+  quantisation q = clamp(round(x / s) + zp); a target without an FPU gets its fixed-point form.
+
+The integer part is numpy int64 arithmetic that mirrors the C line for line, so the generated C
+must equal ``QuantizedNetwork.forward_int`` bit for bit; ``forward`` is the float view of it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from export.errors import ExportError
+from export.network import Network
+
+INT8_MIN, INT8_MAX = -128, 127
+WEIGHT_MAX = 127
+"""symmetric weights use [-127, 127], so that -w is always representable (TFLite)"""
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+LUT_SIZE = 256
+
+
+@dataclass(frozen=True)
+class TensorQuant:
+    """An int8 tensor's real value: scale * (q - zero_point)."""
+
+    scale: float
+    zero_point: int
+
+    def quantize(self, x: np.ndarray) -> np.ndarray:
+        """float -> int8 (as int64), round half away from zero (C's lroundf), clamped."""
+        q = _round_away(np.asarray(x, dtype=np.float64) / self.scale) + self.zero_point
+        return np.clip(q, INT8_MIN, INT8_MAX).astype(np.int64)
+
+    def dequantize(self, q: np.ndarray) -> np.ndarray:
+        return self.scale * (np.asarray(q, dtype=np.float64) - self.zero_point)
+
+
+@dataclass(frozen=True)
+class QuantLayer:
+    weight: np.ndarray
+    """int8 values as int64 (n_out, n_in), zero point 0"""
+    weight_scale: np.ndarray
+    """float64 (n_out,): per output channel"""
+    bias: np.ndarray
+    """int32 values as int64 (n_out,), at the scale input.scale * weight_scale"""
+    input: TensorQuant
+    multiplier: np.ndarray
+    """int32 Q31 (n_out,): the requantisation multiplier M0 of s_in * s_w[c] / s_pre"""
+    shift: np.ndarray
+    """int (n_out,): M = M0 * 2^shift"""
+    pre: TensorQuant | None
+    """quantisation of the layer's output before its activation (None: last layer, dequantised)"""
+    lut: np.ndarray | None
+    """int8 as int64 (256,): activation of q_pre, indexed by q_pre + 128 (None: identity)"""
+    out: TensorQuant | None
+    """quantisation after the activation, the next layer's input (None: last layer)"""
+    activation: str
+    out_scale: np.ndarray | None = None
+    """last layer only: float32 (n_out,) s_in * s_w[c], the accumulator's dequantisation"""
+
+
+@dataclass(frozen=True)
+class QuantizedNetwork:
+    source: Network
+    layers: tuple[QuantLayer, ...]
+
+    @property
+    def input(self) -> TensorQuant:
+        return self.layers[0].input
+
+    def input_stage(self, x: np.ndarray) -> np.ndarray:
+        """The float input stage (normalisation, clip) of the source network, in float32 as
+        the C computes it."""
+        x = np.asarray(x, dtype=np.float32)
+        st = self.source.input_stage
+        if st is None:
+            return x
+        y = (x - st.mean) * st.inv_std
+        if st.clip is not None:
+            y = np.clip(y, np.float32(-st.clip), np.float32(st.clip))
+        return y.astype(np.float32)
+
+    def forward_int(self, q_in: np.ndarray) -> np.ndarray:
+        """int8 input (..., n_in) -> the last layer's int32 accumulators (..., n_out), exactly
+        as the C computes them."""
+        q = np.asarray(q_in, dtype=np.int64)
+        for layer in self.layers:
+            acc = accumulate(layer, q)
+            if layer.pre is None:
+                return acc
+            pre = np.clip(multiply_by_quantized_multiplier(acc, layer.multiplier, layer.shift)
+                          + layer.pre.zero_point, INT8_MIN, INT8_MAX)
+            q = pre if layer.lut is None else layer.lut[pre - INT8_MIN]
+        raise AssertionError("unreachable: the last layer returns")
+
+    def dequantize_output(self, acc: np.ndarray) -> np.ndarray:
+        """The last accumulators as float32 actions, before the output stage."""
+        last = self.layers[-1]
+        return (np.asarray(acc, dtype=np.int64).astype(np.float32)
+                * last.out_scale).astype(np.float32)
+
+    def forward(self, x: np.ndarray) -> np.ndarray:
+        """float network input (before the input stage) -> float32 network output (before the
+        output stage): input stage, quantise, integer network, dequantise."""
+        q = self.input.quantize(self.input_stage(x))
+        return self.dequantize_output(self.forward_int(q))
+
+    def lut_errors(self) -> list[float]:
+        """Per hidden layer: the worst |LUT's real value - activation(real input)| over every
+        int8 input, in the activation's real units (at most half an output step)."""
+        errs = []
+        for layer in self.layers:
+            if layer.lut is None or layer.pre is None or layer.out is None:
+                continue
+            x = layer.pre.dequantize(np.arange(INT8_MIN, INT8_MAX + 1))
+            errs.append(float(np.max(np.abs(layer.out.dequantize(layer.lut)
+                                            - ACTIVATION_FN[layer.activation](x)))))
+        return errs
+
+
+ACTIVATION_FN = {
+    "elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))),
+    "relu": lambda x: np.maximum(x, 0.0),
+    "tanh": np.tanh,
+    "none": lambda x: x,
+}
+
+
+def _round_away(x: np.ndarray) -> np.ndarray:
+    """Round half away from zero (C's lround), as int64."""
+    x = np.asarray(x, dtype=np.float64)
+    return (np.sign(x) * np.floor(np.abs(x) + 0.5)).astype(np.int64)
+
+
+def tensor_quant(low: float, high: float) -> TensorQuant:
+    """Asymmetric int8 quantisation of [low, high], widened to hold 0 and 0 exact (TFLite's
+    nudged zero point). A range of width 0 gets scale 1 (the tensor is constant 0)."""
+    low, high = min(float(low), 0.0), max(float(high), 0.0)
+    if not (np.isfinite(low) and np.isfinite(high)):
+        raise ExportError(f"cannot quantise a tensor with range [{low}, {high}]: non-finite")
+    if high == low:
+        return TensorQuant(1.0, 0)
+    scale = (high - low) / (INT8_MAX - INT8_MIN)
+    zp = int(np.clip(_round_away(INT8_MIN - low / scale), INT8_MIN, INT8_MAX))
+    return TensorQuant(scale, zp)
+
+
+def quantize_multiplier(real: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """real > 0 -> (M0 int32 in [2^30, 2^31), shift) with real = M0 * 2^(shift - 31)
+    (TFLite's QuantizeMultiplier). 0 gives (0, 0)."""
+    real = np.asarray(real, dtype=np.float64)
+    m0 = np.zeros(real.shape, dtype=np.int64)
+    shift = np.zeros(real.shape, dtype=np.int64)
+    for i, r in np.ndenumerate(real):
+        if r == 0.0:
+            continue
+        if not (r > 0.0 and np.isfinite(r)):
+            raise ExportError(f"requantisation multiplier {r!r} is not a positive number")
+        frac, exp = np.frexp(r)
+        q = int(_round_away(frac * (1 << 31)))  # frac in [0.5, 1): q in [2^30, 2^31]
+        if q == (1 << 31):
+            q //= 2
+            exp += 1
+        if exp < -31:  # below one LSB of the Q31 result: the channel is 0
+            q, exp = 0, 0
+        if exp > 30:
+            raise ExportError(f"requantisation multiplier {r:.3g} is too large for int32")
+        m0[i], shift[i] = q, exp
+    return m0, shift
+
+
+def _trunc_div(a: np.ndarray, d: int) -> np.ndarray:
+    """C's integer division (toward zero) of int64 by a positive d."""
+    q = np.abs(a) // d
+    return np.where(a < 0, -q, q)
+
+
+def saturating_rounding_doubling_high_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """TFLite's SaturatingRoundingDoublingHighMul for int32 a, b (as int64 arrays)."""
+    a = np.asarray(a, dtype=np.int64)
+    b = np.asarray(b, dtype=np.int64)
+    ab = a * b
+    nudge = np.where(ab >= 0, 1 << 30, 1 - (1 << 30))
+    out = _trunc_div(ab + nudge, 1 << 31)
+    return np.where((a == INT32_MIN) & (b == INT32_MIN), INT32_MAX, out)
+
+
+def rounding_divide_by_pot(x: np.ndarray, exponent: np.ndarray) -> np.ndarray:
+    """TFLite's RoundingDivideByPOT: x / 2^exponent rounded half away from zero (arithmetic
+    shift plus a remainder test)."""
+    x = np.asarray(x, dtype=np.int64)
+    exponent = np.asarray(exponent, dtype=np.int64)
+    mask = (np.int64(1) << exponent) - 1
+    remainder = x & mask
+    threshold = (mask >> 1) + (x < 0)
+    return (x >> exponent) + (remainder > threshold)
+
+
+def multiply_by_quantized_multiplier(acc: np.ndarray, m0: np.ndarray, shift: np.ndarray
+                                     ) -> np.ndarray:
+    """acc * M0 * 2^(shift - 31), rounded, as TFLite's MultiplyByQuantizedMultiplier (the
+    left shift saturates in int32 as its C does not need to: the calibration bounds it)."""
+    left = np.maximum(shift, 0)
+    right = np.maximum(-shift, 0)
+    shifted = np.clip(np.asarray(acc, dtype=np.int64) << left, INT32_MIN, INT32_MAX)
+    return rounding_divide_by_pot(saturating_rounding_doubling_high_mul(shifted, m0), right)
+
+
+def accumulate(layer: QuantLayer, q: np.ndarray) -> np.ndarray:
+    """int32 accumulators sum_k (q[k] - zp_in) * w[c, k] + bias[c]; the calibration keeps
+    them inside int32 (``quantize`` checks it), so int64 here equals the C's int32."""
+    return (q - layer.input.zero_point) @ layer.weight.T + layer.bias
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Ranges seen on the calibration inputs, per layer: its input (after the previous
+    activation) and its output before its activation (the activation's quantisation follows
+    from the pre-activation's: ``activation_quant``)."""
+
+    inputs: tuple[tuple[float, float], ...]
+    pre: tuple[tuple[float, float], ...]
+    n_samples: int
+
+
+def calibrate(net: Network, samples: np.ndarray) -> Calibration:
+    """Run the float network on ``samples`` (n, n_in: network inputs before the input stage,
+    e.g. recorded rollout states turned into observations) and record each tensor's range."""
+    x = np.asarray(samples, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != net.n_in or len(x) == 0:
+        raise ExportError(f"calibration needs states of shape (n, {net.n_in}), got {x.shape}")
+    if not np.isfinite(x).all():
+        raise ExportError("calibration states contain NaN or Inf")
+    st = net.input_stage
+    if st is not None:
+        x = (x - st.mean) * st.inv_std
+        if st.clip is not None:
+            x = np.clip(x, -st.clip, st.clip)
+    ins, pres = [], []
+    for layer in net.layers:
+        ins.append((float(x.min()), float(x.max())))
+        pre = x @ layer.weight.astype(np.float64).T + layer.bias
+        pres.append((float(pre.min()), float(pre.max())))
+        x = ACTIVATION_FN[layer.activation](pre)
+    return Calibration(tuple(ins), tuple(pres), len(samples))
+
+
+def activation_quant(activation: str, pre: TensorQuant) -> tuple[TensorQuant, np.ndarray]:
+    """The activation's quantisation and its lookup table: the range is the activation of
+    every int8 pre-activation value (the table's whole domain), so no entry is clamped and
+    each is within half an output step of the activation's real value."""
+    y = ACTIVATION_FN[activation](pre.dequantize(np.arange(INT8_MIN, INT8_MAX + 1)))
+    out = tensor_quant(float(y.min()), float(y.max()))
+    return out, out.quantize(y)
+
+
+def quantize(net: Network, calibration: Calibration) -> QuantizedNetwork:
+    """The int8 network of ``net`` for the ranges of ``calibration``."""
+    layers = []
+    q_in = tensor_quant(*calibration.inputs[0])
+    for i, layer in enumerate(net.layers):
+        w = layer.weight.astype(np.float64)
+        w_scale = np.max(np.abs(w), axis=1) / WEIGHT_MAX
+        w_scale = np.where(w_scale > 0, w_scale, 1.0)  # an all-zero row: any scale, weights 0
+        wq = np.clip(_round_away(w / w_scale[:, None]), -WEIGHT_MAX, WEIGHT_MAX)
+        acc_scale = q_in.scale * w_scale
+        bias = _round_away(layer.bias.astype(np.float64) / acc_scale)
+        if np.abs(bias).max(initial=0) > INT32_MAX or \
+                np.abs(wq).sum(axis=1).max() * 255 + np.abs(bias).max() > INT32_MAX:
+            raise ExportError(f"layer {i}: its int32 accumulator could overflow")
+        last = i == len(net.layers) - 1
+        if last:
+            if layer.activation != "none":
+                raise ExportError(f"layer {i}: a last layer with activation "
+                                  f"{layer.activation!r} cannot be quantised (only 'none')")
+            layers.append(QuantLayer(wq, w_scale, bias, q_in, np.zeros(layer.n_out, np.int64),
+                                     np.zeros(layer.n_out, np.int64), None, None, None,
+                                     layer.activation, acc_scale.astype(np.float32)))
+            break
+        pre = tensor_quant(*calibration.pre[i])
+        m0, shift = quantize_multiplier(acc_scale / pre.scale)
+        if layer.activation == "none":
+            out, lut = pre, None
+        else:
+            out, lut = activation_quant(layer.activation, pre)
+        layers.append(QuantLayer(wq, w_scale, bias, q_in, m0, shift, pre, lut, out,
+                                 layer.activation))
+        q_in = out
+    return QuantizedNetwork(net, tuple(layers))
