@@ -52,6 +52,21 @@ class TensorQuant:
     def dequantize(self, q: np.ndarray) -> np.ndarray:
         return self.scale * (np.asarray(q, dtype=np.float64) - self.zero_point)
 
+    @property
+    def inv_scale32(self) -> np.float32:
+        """1 / scale as the float32 constant the C multiplies by."""
+        return np.float32(1.0 / self.scale)
+
+    def quantize_f32(self, x: np.ndarray) -> np.ndarray:
+        """float32 -> int8 (as int64) exactly as tp_q_quantize computes it: x * inv_scale in
+        float32, clamped to +-256, rounded half away from zero by truncation and remainder."""
+        v = np.asarray(x, dtype=np.float32) * self.inv_scale32
+        v = np.clip(v, np.float32(-256.0), np.float32(256.0)).astype(np.float32)
+        t = np.trunc(v).astype(np.float32)
+        f = (v - t).astype(np.float32)
+        t = t + (f >= np.float32(0.5)) - (f <= np.float32(-0.5))
+        return np.clip(t.astype(np.int64) + self.zero_point, INT8_MIN, INT8_MAX)
+
 
 @dataclass(frozen=True)
 class QuantLayer:
@@ -118,10 +133,21 @@ class QuantizedNetwork:
                 * last.out_scale).astype(np.float32)
 
     def forward(self, x: np.ndarray) -> np.ndarray:
-        """float network input (before the input stage) -> float32 network output (before the
-        output stage): input stage, quantise, integer network, dequantise."""
-        q = self.input.quantize(self.input_stage(x))
-        return self.dequantize_output(self.forward_int(q))
+        """float network input (before the input stage) -> float32 network output, as the C
+        computes it: input stage (float32), quantise, integer network, dequantise, output
+        stage (float32)."""
+        q = self.input.quantize_f32(self.input_stage(x))
+        return self.output_stage(self.dequantize_output(self.forward_int(q)))
+
+    def output_stage(self, y: np.ndarray) -> np.ndarray:
+        """The float output stage (rescale, bounds) of the source network, in float32."""
+        st = self.source.output_stage
+        y = np.asarray(y, dtype=np.float32)
+        if st is None:
+            return y
+        if st.affine:
+            y = (y * st.scale + st.offset).astype(np.float32)
+        return np.clip(y, st.low, st.high).astype(np.float32)
 
     def lut_errors(self) -> list[float]:
         """Per hidden layer: the worst |LUT's real value - activation(real input)| over every

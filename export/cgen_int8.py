@@ -1,0 +1,98 @@
+"""The C of an int8 network (export.quantize.QuantizedNetwork): its tables and its forward pass.
+
+Two pieces, in the places the float network's take in ``<p>.c`` (the constants beside the
+weights, the network function): ``constants_code`` writes every table as a static const array
+(int8 weights row-major, int32 biases and Q31 multipliers, int8 shifts, 256-entry activation
+tables, the last layer's float32 dequantisation scales) and ``network_code`` writes
+``<p>_q_network`` (int8 in, the last layer's int32 accumulators out: the integer part, equal
+bit for bit to ``QuantizedNetwork.forward_int``) and ``<p>_network`` (float in and out: the
+float input stage, quantisation, the integer network, dequantisation, the output stage, equal
+bit for bit to ``QuantizedNetwork.forward``). The kernels are the shared
+``tinypolicy_int8.h``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from export import stages
+from export.cgen import c_array, c_float
+from export.quantize import QuantizedNetwork
+
+INT8_RUNTIME_NAME = "tinypolicy_int8.h"
+
+
+def int_array(values: np.ndarray, per_line: int = 16, indent: str = "    ") -> str:
+    flat = [str(int(v)) for v in np.asarray(values).ravel()]
+    rows = [", ".join(flat[i:i + per_line]) for i in range(0, len(flat), per_line)]
+    return ",\n".join(indent + r for r in rows)
+
+
+def _table(ctype: str, name: str, dims: str, values: np.ndarray, comment: str) -> str:
+    return f"/* {comment} */\nstatic const {ctype} {name}{dims} = {{\n{int_array(values)}\n}};\n"
+
+
+def constants_code(p: str, q: QuantizedNetwork) -> str:
+    out = [stages.constants_code(p, q.source, c_array)]
+    for i, layer in enumerate(q.layers):
+        n_out, n_in = layer.weight.shape
+        out.append(_table("int8_t", f"{p}_q_w{i}", f"[{n_out * n_in}]", layer.weight,
+                          f"layer {i}: int8 weights ({n_out} x {n_in}, row-major), per-row "
+                          f"scales folded into the requantisation"))
+        out.append(_table("int32_t", f"{p}_q_b{i}", f"[{n_out}]", layer.bias,
+                          f"layer {i}: int32 biases at the accumulator's scale"))
+        if layer.pre is None:
+            out.append(f"/* layer {i}: float32 scale of each accumulator (s_in * s_w) */\n"
+                       f"static const float {p}_q_out_scale[{n_out}] = {{\n"
+                       f"{c_array(layer.out_scale)}\n}};\n")
+            continue
+        out.append(_table("int32_t", f"{p}_q_m{i}", f"[{n_out}]", layer.multiplier,
+                          f"layer {i}: Q31 requantisation multipliers"))
+        out.append(_table("int8_t", f"{p}_q_s{i}", f"[{n_out}]", layer.shift,
+                          f"layer {i}: requantisation shifts"))
+        if layer.lut is not None:
+            out.append(_table("int8_t", f"{p}_q_lut{i}", "[256]", layer.lut,
+                              f"layer {i}: {layer.activation} from int8 (index q + 128)"))
+    return "\n".join(out)
+
+
+def network_code(p: str, q: QuantizedNetwork) -> str:
+    P = p.upper()
+    net = q.source
+    widths = [layer.weight.shape[0] for layer in q.layers]
+    lines = [f"void {p}_q_network(const int8_t in[{P}_IN_DIM], int32_t acc[{P}_OUT_DIM])", "{"]
+    lines += [f"    int8_t h{i}[{w}];" for i, w in enumerate(widths[:-1])]
+    if len(widths) > 1:
+        lines.append(f"    int32_t a[{max(widths[:-1])}];")
+    src = "in"
+    for i, layer in enumerate(q.layers):
+        n_out, n_in = layer.weight.shape
+        dst = "acc" if layer.pre is None else "a"
+        lines.append(f"    tp_q_fc({src}, {layer.input.zero_point}, {p}_q_w{i}, {p}_q_b{i}, "
+                     f"{n_in}u, {n_out}u, {dst});")
+        if layer.pre is not None:
+            lut = f"{p}_q_lut{i}" if layer.lut is not None else "0"
+            lines.append(f"    tp_q_requantize_lut(a, {p}_q_m{i}, {p}_q_s{i}, "
+                         f"{layer.pre.zero_point}, {lut}, {n_out}u, h{i});")
+            src = f"h{i}"
+    lines += ["}", ""]
+    buffered = net.input_stage is not None
+    lines += [f"static void {p}_network(const float in[{P}_IN_DIM], float out[{P}_OUT_DIM])",
+              "{"]
+    if buffered:
+        lines.append(f"    float xn[{P}_IN_DIM];")
+    lines += [f"    int8_t q[{P}_IN_DIM];", f"    int32_t acc[{P}_OUT_DIM];",
+              "    unsigned int k;", "    unsigned int j;", ""]
+    body = stages.input_code(p, net, False, c_float)
+    if body:
+        lines.append(body.rstrip("\n"))
+    lines += [f"    for (k = 0u; k < {P}_IN_DIM; ++k) {{",
+              f"        q[k] = tp_q_quantize({'xn' if buffered else 'in'}[k] * "
+              f"{c_float(q.input.inv_scale32)}, {q.input.zero_point});", "    }",
+              f"    {p}_q_network(q, acc);",
+              f"    for (j = 0u; j < {P}_OUT_DIM; ++j) {{",
+              f"        out[j] = (float)acc[j] * {p}_q_out_scale[j];", "    }"]
+    tail = stages.output_code(p, net)
+    if tail:
+        lines.append(tail.rstrip("\n"))
+    lines += ["}", ""]
+    return "\n".join(lines)

@@ -1,0 +1,85 @@
+"""The generated int8 C (export/cgen_int8.py + export/runtime/tinypolicy_int8.h) equals the
+numpy int64 reference (export/quantize.py) bit for bit on the host."""
+import ctypes
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from export import cgen_int8, quantize as qz
+from export.network import OutputStage
+
+from tests.export.test_quantize import random_network
+
+RUNTIME = Path(__file__).resolve().parents[2] / "export" / "runtime"
+
+
+def build(tmp_path: Path, q: qz.QuantizedNetwork, cc: str = "gcc") -> ctypes.CDLL:
+    n_in, n_out = q.source.n_in, q.source.n_out
+    src = "\n".join([
+        "#include <stdint.h>", '#include "tinypolicy_int8.h"',
+        f"#define T_IN_DIM {n_in}u", f"#define T_OUT_DIM {n_out}u",
+        "void t_q_network(const int8_t in[T_IN_DIM], int32_t acc[T_OUT_DIM]);",
+        "void t_run(const float *in, float *out, unsigned n);",
+        "void t_run_q(const int8_t *in, int32_t *acc, unsigned n);",
+        cgen_int8.constants_code("t", q), cgen_int8.network_code("t", q),
+        "void t_run(const float *in, float *out, unsigned n) { unsigned i;",
+        "  for (i = 0u; i < n; ++i) { t_network(&in[i * T_IN_DIM], &out[i * T_OUT_DIM]); } }",
+        "void t_run_q(const int8_t *in, int32_t *acc, unsigned n) { unsigned i;",
+        "  for (i = 0u; i < n; ++i) { t_q_network(&in[i * T_IN_DIM], &acc[i * T_OUT_DIM]); } }",
+    ])
+    (tmp_path / "t.c").write_text(src + "\n")
+    lib = tmp_path / f"libt_{cc}.so"
+    res = subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2",
+                          "-ffp-contract=off", "-fPIC", "-shared", f"-I{RUNTIME}",
+                          str(tmp_path / "t.c"), "-o", str(lib)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    return ctypes.CDLL(str(lib))
+
+
+def run(lib, fn, x, out_dtype, n_out):
+    x = np.ascontiguousarray(x)
+    out = np.zeros((len(x), n_out), dtype=out_dtype)
+    getattr(lib, fn)(x.ctypes.data_as(ctypes.c_void_p), out.ctypes.data_as(ctypes.c_void_p),
+                     ctypes.c_uint(len(x)))
+    return out
+
+
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+@pytest.mark.parametrize("sizes,activation,output_stage", [
+    ([7, 14, 1], "elu", False), ([48, 128, 128, 12], "elu", False),
+    ([10, 32, 32, 4], "tanh", True), ([10, 16, 3], "relu", True)])
+def test_c_equals_the_integer_reference(tmp_path, cc, sizes, activation, output_stage):
+    net = random_network(sizes, activation)
+    if output_stage:
+        n = sizes[-1]
+        net = type(net)(net.layers, net.input_stage, OutputStage(
+            np.full(n, 2.0, np.float32), np.full(n, 0.25, np.float32),
+            np.full(n, -1.5, np.float32), np.full(n, 1.5, np.float32)))
+    rng = np.random.default_rng(6)
+    st = net.input_stage
+    calib = st.mean + rng.normal(size=(1000, sizes[0])) / st.inv_std
+    q = qz.quantize(net, qz.calibrate(net, calib))
+    lib = build(tmp_path, q, cc)
+    # the integer part on every kind of int8 input, the extremes included
+    qin = rng.integers(-128, 128, size=(2000, sizes[0])).astype(np.int8)
+    qin[0], qin[1] = -128, 127
+    np.testing.assert_array_equal(run(lib, "t_run_q", qin, np.int32, sizes[-1]),
+                                  q.forward_int(qin.astype(np.int64)))
+    # the float path: states like the calibration's, far outside it, and exact .5 roundings
+    x = np.concatenate([st.mean + rng.normal(size=(2000, sizes[0])) / st.inv_std,
+                        st.mean + 50 * rng.normal(size=(200, sizes[0])) / st.inv_std]).astype(np.float32)
+    got = run(lib, "t_run", x, np.float32, sizes[-1])
+    np.testing.assert_array_equal(got.view(np.uint32), q.forward(x).view(np.uint32))
+
+
+def test_half_way_values_round_away_from_zero_in_c_and_numpy(tmp_path):
+    net = random_network([3, 4, 1], input_stage=False)
+    q = qz.quantize(net, qz.calibrate(net, np.random.default_rng(0).normal(size=(100, 3))))
+    s = q.input.scale
+    halves = (np.arange(-300, 300) + 0.5).astype(np.float32) / q.input.inv_scale32
+    x = np.repeat(halves[:, None], 3, axis=1).astype(np.float32)
+    got = run(build(tmp_path, q), "t_run", x, np.float32, 1)
+    np.testing.assert_array_equal(got.view(np.uint32), q.forward(x).view(np.uint32))
+    assert s > 0
