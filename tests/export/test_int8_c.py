@@ -15,9 +15,10 @@ from tests.export.test_quantize import random_network
 RUNTIME = Path(__file__).resolve().parents[2] / "export" / "runtime"
 
 
-def build(tmp_path: Path, q: qz.QuantizedNetwork, cc: str = "gcc") -> ctypes.CDLL:
+def generated_source(q: qz.QuantizedNetwork) -> str:
+    """The network's generated C with two batch entry points, t_run (float) and t_run_q (int8)."""
     n_in, n_out = q.source.n_in, q.source.n_out
-    src = "\n".join([
+    return "\n".join([
         "#include <stdint.h>", '#include "tinypolicy_int8.h"',
         f"#define T_IN_DIM {n_in}u", f"#define T_OUT_DIM {n_out}u",
         "void t_q_network(const int8_t in[T_IN_DIM], int32_t acc[T_OUT_DIM]);",
@@ -28,8 +29,11 @@ def build(tmp_path: Path, q: qz.QuantizedNetwork, cc: str = "gcc") -> ctypes.CDL
         "  for (i = 0u; i < n; ++i) { t_network(&in[i * T_IN_DIM], &out[i * T_OUT_DIM]); } }",
         "void t_run_q(const int8_t *in, int32_t *acc, unsigned n) { unsigned i;",
         "  for (i = 0u; i < n; ++i) { t_q_network(&in[i * T_IN_DIM], &acc[i * T_OUT_DIM]); } }",
-    ])
-    (tmp_path / "t.c").write_text(src + "\n")
+    ]) + "\n"
+
+
+def build(tmp_path: Path, q: qz.QuantizedNetwork, cc: str = "gcc") -> ctypes.CDLL:
+    (tmp_path / "t.c").write_text(generated_source(q))
     lib = tmp_path / f"libt_{cc}.so"
     res = subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2",
                           "-ffp-contract=off", "-fPIC", "-shared", f"-I{RUNTIME}",

@@ -1,0 +1,62 @@
+"""The int8 C equals the numpy reference bit for bit on the emulated Cortex-M0+ (no FPU: soft
+float for the input and output stages) and Cortex-M4F (hard float), and costs what it costs."""
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from export import cgen_int8, quantize as qz
+from export.emulate import SCRATCH, Machine
+from export.target import LINKER_SCRIPT, TARGETS
+
+from tests.export.test_int8_c import RUNTIME, generated_source
+from tests.export.test_quantize import random_network
+
+HARNESS = """
+void harness_reset(void);
+void harness_reset(void) { for (;;) { } }
+typedef void (*entry_t)(void);
+__attribute__((section(".isr_vector"), used)) const entry_t vectors[] = {
+    (entry_t)0x20020000u, harness_reset, (entry_t)t_run, (entry_t)t_run_q };
+"""
+
+
+def arm_image(tmp_path: Path, q: qz.QuantizedNetwork, target: str) -> Path:
+    """The host test's C (t_run, t_run_q) linked into a bare image for ``target``."""
+    t = TARGETS[target]
+    src = generated_source(q) + HARNESS
+    work = tmp_path / target
+    work.mkdir()
+    (work / "t.c").write_text(src)
+    (work / "link.ld").write_text(LINKER_SCRIPT)
+    res = subprocess.run(["arm-none-eabi-gcc", *t.flags, "-O2", "-std=c99", "-Wall", "-Wextra",
+                          "-Werror", "-ffp-contract=off", "-ffunction-sections", "-fdata-sections",
+                          f"-I{RUNTIME}", "-nostartfiles", "--specs=nano.specs",
+                          "--specs=nosys.specs", "-Wl,--gc-sections", "-T", "link.ld", "t.c",
+                          "-o", "t.elf"], cwd=work, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    return work / "t.elf"
+
+
+@pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m4f"])
+def test_emulated_arm_equals_the_reference(tmp_path, target):
+    net = random_network([12, 32, 32, 4], "elu")
+    rng = np.random.default_rng(7)
+    st = net.input_stage
+    q = qz.quantize(net, qz.calibrate(net, st.mean + rng.normal(size=(500, 12)) / st.inv_std))
+    m = Machine(arm_image(tmp_path, q, target), TARGETS[target])
+    n = 64
+    qin = rng.integers(-128, 128, size=(n, 12)).astype(np.int8)
+    qin[0], qin[1] = -128, 127
+    m.uc.mem_write(SCRATCH, qin.tobytes())
+    out_at = SCRATCH + 0x4000
+    m.call("t_run_q", SCRATCH, out_at, n)
+    got = np.frombuffer(bytes(m.uc.mem_read(out_at, 4 * n * 4)), dtype="<i4").reshape(n, 4)
+    np.testing.assert_array_equal(got, q.forward_int(qin.astype(np.int64)))
+    x = np.concatenate([st.mean + rng.normal(size=(n - 8, 12)) / st.inv_std,
+                        st.mean + 50 * rng.normal(size=(8, 12)) / st.inv_std]).astype(np.float32)
+    m.write_floats(SCRATCH, x.ravel())
+    m.call("t_run", SCRATCH, out_at, n)
+    got = m.read_floats(out_at, n * 4).reshape(n, 4)
+    np.testing.assert_array_equal(got.view(np.uint32), q.forward(x).view(np.uint32))
