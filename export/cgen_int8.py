@@ -6,8 +6,8 @@ weights, the network function): ``constants_code`` writes every table as a stati
 tables, the last layer's float32 dequantisation scales) and ``network_code`` writes
 ``<p>_q_network`` (int8 in, the last layer's int32 accumulators out: the integer part, equal
 bit for bit to ``QuantizedNetwork.forward_int``) and ``<p>_network`` (float in and out: the
-float input stage, quantisation, the integer network, dequantisation, the output stage, equal
-bit for bit to ``QuantizedNetwork.forward``). The kernels are the shared
+fixed-point input map, the integer network, dequantisation, the output stage, equal bit for bit
+to ``QuantizedNetwork.forward``). The kernels are the shared
 ``tinypolicy_int8.h``.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from export import stages
-from export.cgen import c_array, c_float
+from export.cgen import c_array
 from export.quantize import QuantizedNetwork
 
 INT8_RUNTIME_NAME = "tinypolicy_int8.h"
@@ -31,15 +31,30 @@ def _table(ctype: str, name: str, dims: str, values: np.ndarray, comment: str) -
     return f"/* {comment} */\nstatic const {ctype} {name}{dims} = {{\n{int_array(values)}\n}};\n"
 
 
+def _output_stage_code(p: str, q: QuantizedNetwork) -> str:
+    """The output stage's constants (the input stage is folded into the input map)."""
+    P = p.upper()
+    return "".join(f"static const float {p}_{name}[{P}_{dim}] = {{\n{c_array(values)}\n}};\n"
+                   for name, dim, values in stages.arrays(q.source) if name.startswith("out_"))
+
+
 def constants_code(p: str, q: QuantizedNetwork) -> str:
-    out = [stages.constants_code(p, q.source, c_array)]
+    m = q.input_map
+    out = [_output_stage_code(p, q),
+           _table("uint32_t", f"{p}_q_in_a", f"[{len(m.a)}]", m.a,
+                  "input map: each input's 16-bit multiplier mantissa (input stage / scale)"),
+           _table("int16_t", f"{p}_q_in_shift", f"[{len(m.a)}]", m.shift,
+                  "input map: its shift for the float's biased exponent 0"),
+           _table("int32_t", f"{p}_q_in_c", f"[{len(m.a)}]", m.c,
+                  "input map: its offset (zero point - mean * multiplier), 12 fractional bits")]
     for i, layer in enumerate(q.layers):
         n_out, n_in = layer.weight.shape
         out.append(_table("int8_t", f"{p}_q_w{i}", f"[{n_out * n_in}]", layer.weight,
                           f"layer {i}: int8 weights ({n_out} x {n_in}, row-major), per-row "
                           f"scales folded into the requantisation"))
-        out.append(_table("int32_t", f"{p}_q_b{i}", f"[{n_out}]", layer.bias,
-                          f"layer {i}: int32 biases at the accumulator's scale"))
+        out.append(_table("int32_t", f"{p}_q_b{i}", f"[{n_out}]", q.folded_bias(i),
+                          f"layer {i}: int32 biases at the accumulator's scale, the input's "
+                          f"zero point {layer.input.zero_point} folded in"))
         if layer.pre is None:
             out.append(f"/* layer {i}: float32 scale of each accumulator (s_in * s_w) */\n"
                        f"static const float {p}_q_out_scale[{n_out}] = {{\n"
@@ -67,28 +82,19 @@ def network_code(p: str, q: QuantizedNetwork) -> str:
     for i, layer in enumerate(q.layers):
         n_out, n_in = layer.weight.shape
         dst = "acc" if layer.pre is None else "a"
-        lines.append(f"    tp_q_fc({src}, {layer.input.zero_point}, {p}_q_w{i}, {p}_q_b{i}, "
-                     f"{n_in}u, {n_out}u, {dst});")
+        lines.append(f"    tp_q_fc({src}, {p}_q_w{i}, {p}_q_b{i}, {n_in}u, {n_out}u, {dst});")
         if layer.pre is not None:
             lut = f"{p}_q_lut{i}" if layer.lut is not None else "0"
             lines.append(f"    tp_q_requantize_lut(a, {p}_q_m{i}, {p}_q_s{i}, "
                          f"{layer.pre.zero_point}, {lut}, {n_out}u, h{i});")
             src = f"h{i}"
     lines += ["}", ""]
-    buffered = net.input_stage is not None
     lines += [f"static void {p}_network(const float in[{P}_IN_DIM], float out[{P}_OUT_DIM])",
-              "{"]
-    if buffered:
-        lines.append(f"    float xn[{P}_IN_DIM];")
-    lines += [f"    int8_t q[{P}_IN_DIM];", f"    int32_t acc[{P}_OUT_DIM];",
-              "    unsigned int k;", "    unsigned int j;", ""]
-    body = stages.input_code(p, net, False, c_float)
-    if body:
-        lines.append(body.rstrip("\n"))
-    lines += [f"    for (k = 0u; k < {P}_IN_DIM; ++k) {{",
-              f"        q[k] = tp_q_quantize({'xn' if buffered else 'in'}[k] * "
-              f"{c_float(q.input.inv_scale32)}, {q.input.zero_point});", "    }",
-              f"    {p}_q_network(q, acc);",
+              "{", f"    int8_t q[{P}_IN_DIM];", f"    int32_t acc[{P}_OUT_DIM];",
+              "    unsigned int k;", "    unsigned int j;", "",
+              f"    for (k = 0u; k < {P}_IN_DIM; ++k) {{",
+              f"        q[k] = tp_q_input(in[k], {p}_q_in_a[k], {p}_q_in_shift[k], {p}_q_in_c[k]);",
+              "    }", f"    {p}_q_network(q, acc);",
               f"    for (j = 0u; j < {P}_OUT_DIM; ++j) {{",
               f"        out[j] = (float)acc[j] * {p}_q_out_scale[j];", "    }"]
     tail = stages.output_code(p, net)

@@ -15,8 +15,10 @@ the real activation (``QuantizedNetwork.lut_errors`` says it per layer). Choices
 - The last layer is not requantised to int8: its int32 accumulator is dequantised per channel
   (float32(acc) * float32(s_in * s_w[c])) so the action keeps the accumulator's resolution; the
   output stage (action bounds) follows in float, as in the float export.
-- The input stage (observation normalisation) stays float and is followed by the input
-  quantisation q = clamp(round(x / s) + zp); a target without an FPU gets its fixed-point form.
+- The input stage (observation normalisation) and the input quantisation are one fixed-point
+  map per input (``InputMap``), integer arithmetic on the float's bits, on every target: a
+  Cortex-M0+ then runs no soft-float call before the output, and every target computes the
+  same bits.
 
 The integer part is numpy int64 arithmetic that mirrors the C line for line, so the generated C
 must equal ``QuantizedNetwork.forward_int`` bit for bit; ``forward`` is the float view of it.
@@ -52,21 +54,6 @@ class TensorQuant:
     def dequantize(self, q: np.ndarray) -> np.ndarray:
         return self.scale * (np.asarray(q, dtype=np.float64) - self.zero_point)
 
-    @property
-    def inv_scale32(self) -> np.float32:
-        """1 / scale as the float32 constant the C multiplies by."""
-        return np.float32(1.0 / self.scale)
-
-    def quantize_f32(self, x: np.ndarray) -> np.ndarray:
-        """float32 -> int8 (as int64) exactly as tp_q_quantize computes it: x * inv_scale in
-        float32, clamped to +-256, rounded half away from zero by truncation and remainder."""
-        v = np.asarray(x, dtype=np.float32) * self.inv_scale32
-        v = np.clip(v, np.float32(-256.0), np.float32(256.0)).astype(np.float32)
-        t = np.trunc(v).astype(np.float32)
-        f = (v - t).astype(np.float32)
-        t = t + (f >= np.float32(0.5)) - (f <= np.float32(-0.5))
-        return np.clip(t.astype(np.int64) + self.zero_point, INT8_MIN, INT8_MAX)
-
 
 @dataclass(frozen=True)
 class QuantLayer:
@@ -92,26 +79,88 @@ class QuantLayer:
     """last layer only: float32 (n_out,) s_in * s_w[c], the accumulator's dequantisation"""
 
 
+INPUT_MANTISSA_BITS = 16
+"""bits of the input's mantissa and of each input's multiplier in the fixed-point input map:
+their product fits a uint32, so no 64-bit multiply (a library call on a Cortex-M0+)"""
+INPUT_FRACTION_BITS = 12
+"""fractional bits of the fixed-point value before its rounding to int8"""
+INPUT_SATURATION = 1 << 24
+"""|x * A| * 2^F beyond this is clamped: 4096 int8 steps, far outside int8 whatever the offset
+(which ``input_map`` bounds below it)"""
+
+
+@dataclass(frozen=True)
+class InputMap:
+    """The float32 network input -> int8, in integer arithmetic only (the same on a part with
+    and without an FPU): q_k = clamp8(round_half_up(x_k * A_k + C_k)), with
+    A_k = inv_std_k / s_in and C_k = zp_in - mean_k * A_k, which folds the input stage
+    (normalisation; its clip is within the calibrated int8 range) into the quantisation. x_k's
+    IEEE bits give its 24-bit mantissa; its top 16 bits times A_k's 16-bit mantissa a_k is the
+    product, shifted to F fractional bits and added to C_k in fixed point. Against the exact
+    real value this errs by less than 2^-14 |x_k A_k| plus 2^-12; the C computes these
+    bits, and ``quantize`` computes them too. Subnormal inputs read as 0."""
+
+    a: np.ndarray
+    """int64 (n_in,): A_k's mantissa, in [2^15, 2^16)"""
+    shift: np.ndarray
+    """int64 (n_in,): the right shift of the mantissas' product that gives F fractional bits,
+    for x's biased exponent 0 (the C subtracts the exponent)"""
+    c: np.ndarray
+    """int64 (n_in,): C_k * 2^F, rounded"""
+
+    def quantize(self, x: np.ndarray) -> np.ndarray:
+        bits = np.ascontiguousarray(x, dtype=np.float32).view(np.uint32).astype(np.int64)
+        exponent = (bits >> 23) & 0xFF
+        mantissa = ((bits & 0x7FFFFF) | 0x800000) >> (24 - INPUT_MANTISSA_BITS)
+        p = mantissa * self.a
+        r = self.shift - exponent
+        # p >= 2^30 > the saturation: no shift right (r <= 0) saturates
+        t = np.where(r <= 0, INPUT_SATURATION,
+                     np.where(r >= 32, 0, np.minimum(p >> np.clip(r, 0, 31), INPUT_SATURATION)))
+        t = np.where(exponent == 0, 0, t)
+        v = np.where(bits >> 31 == 1, -t, t) + self.c
+        return np.clip((v + (1 << (INPUT_FRACTION_BITS - 1))) >> INPUT_FRACTION_BITS,
+                       INT8_MIN, INT8_MAX)
+
+
+def input_map(net: Network, q_in: TensorQuant) -> InputMap:
+    st = net.input_stage
+    inv_std = np.ones(net.n_in) if st is None else st.inv_std.astype(np.float64)
+    mean = np.zeros(net.n_in) if st is None else st.mean.astype(np.float64)
+    big = 1 << INPUT_MANTISSA_BITS
+    a, shift = np.zeros(net.n_in, np.int64), np.zeros(net.n_in, np.int64)
+    for k, real in enumerate(inv_std / q_in.scale):
+        if not (real > 0 and np.isfinite(real)):
+            raise ExportError(f"input {k}: its scale {real!r} cannot be quantised")
+        frac, exp = np.frexp(real)  # real = frac * 2^exp, frac in [0.5, 1)
+        m = int(_round_away(frac * big))
+        if m == big:
+            m, exp = m // 2, exp + 1
+        # x = m_x * 2^(e - 150 + 24 - B) and A = m * 2^(exp - B): x * A * 2^F is the product
+        # shifted right by 126 + 2B - exp - F - e
+        a[k], shift[k] = m, 126 + 2 * INPUT_MANTISSA_BITS - exp - INPUT_FRACTION_BITS
+    c = _round_away((q_in.zero_point - mean * inv_std / q_in.scale) * (1 << INPUT_FRACTION_BITS))
+    if np.abs(c).max(initial=0) >= INPUT_SATURATION:
+        raise ExportError("an input's mean is too far from its range to quantise it "
+                          "(|mean / std| beyond 4096 int8 steps)")
+    return InputMap(a, shift, c)
+
+
 @dataclass(frozen=True)
 class QuantizedNetwork:
     source: Network
     layers: tuple[QuantLayer, ...]
+    input_map: InputMap
 
     @property
     def input(self) -> TensorQuant:
         return self.layers[0].input
 
-    def input_stage(self, x: np.ndarray) -> np.ndarray:
-        """The float input stage (normalisation, clip) of the source network, in float32 as
-        the C computes it."""
-        x = np.asarray(x, dtype=np.float32)
-        st = self.source.input_stage
-        if st is None:
-            return x
-        y = (x - st.mean) * st.inv_std
-        if st.clip is not None:
-            y = np.clip(y, np.float32(-st.clip), np.float32(st.clip))
-        return y.astype(np.float32)
+    def folded_bias(self, i: int) -> np.ndarray:
+        """Layer i's bias with its input zero point folded in (bias - zp * sum_k w), what the
+        C's accumulation starts from."""
+        layer = self.layers[i]
+        return layer.bias - layer.input.zero_point * layer.weight.sum(axis=1)
 
     def forward_int(self, q_in: np.ndarray) -> np.ndarray:
         """int8 input (..., n_in) -> the last layer's int32 accumulators (..., n_out), exactly
@@ -134,10 +183,10 @@ class QuantizedNetwork:
 
     def forward(self, x: np.ndarray) -> np.ndarray:
         """float network input (before the input stage) -> float32 network output, as the C
-        computes it: input stage (float32), quantise, integer network, dequantise, output
-        stage (float32)."""
-        q = self.input.quantize_f32(self.input_stage(x))
-        return self.output_stage(self.dequantize_output(self.forward_int(q)))
+        computes it: the input stage and the quantisation in fixed point (``InputMap``), the
+        integer network, dequantisation and the output stage in float32."""
+        return self.output_stage(self.dequantize_output(self.forward_int(
+            self.input_map.quantize(x))))
 
     def output_stage(self, y: np.ndarray) -> np.ndarray:
         """The float output stage (rescale, bounds) of the source network, in float32."""
@@ -330,4 +379,4 @@ def quantize(net: Network, calibration: Calibration) -> QuantizedNetwork:
         layers.append(QuantLayer(wq, w_scale, bias, q_in, m0, shift, pre, lut, out,
                                  layer.activation))
         q_in = out
-    return QuantizedNetwork(net, tuple(layers))
+    return QuantizedNetwork(net, tuple(layers), input_map(net, layers[0].input))

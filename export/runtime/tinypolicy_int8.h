@@ -13,6 +13,7 @@
 #define TINYPOLICY_INT8_H
 
 #include <stdint.h>
+#include <string.h> /* memcpy: a float's bits without type punning */
 
 #define TP_INT8_VERSION 1
 
@@ -61,27 +62,46 @@ static inline int8_t tp_q_clamp8(int32_t v)
     return (int8_t)(v > 127 ? 127 : (v < -128 ? -128 : v));
 }
 
-/* v (already divided by the input's scale, finite) rounded half away from zero, plus the zero
- * point, clamped to int8. Truncation and the remainder are exact in float for |v| <= 256. */
-static inline int8_t tp_q_quantize(float v, int32_t zero_point)
+/* One float input to int8 with integer operations only (export/quantize.py, InputMap):
+ * clamp8(round_half_up(x * A + C)) with A = a * 2^(exp - 16) given as its 16-bit mantissa a
+ * and the shift that yields TP_Q_INPUT_F fractional bits for x's biased exponent 0, and C in
+ * that fixed point. x must be finite (the caller checks); subnormals read as 0. */
+#define TP_Q_INPUT_MANTISSA_BITS 16
+#define TP_Q_INPUT_F 12
+#define TP_Q_INPUT_SATURATION 16777216 /* 2^24 */
+static inline int8_t tp_q_input(float x, uint32_t a, int32_t shift, int32_t c)
 {
-    float t;
-    float f;
+    uint32_t bits;
+    int32_t exponent;
+    int32_t r;
+    int32_t t;
+    uint32_t p;
 
-    v = v > 256.0f ? 256.0f : (v < -256.0f ? -256.0f : v);
-    t = (float)(int32_t)v;
-    f = v - t;
-    if (f >= 0.5f) {
-        t += 1.0f;
-    } else if (f <= -0.5f) {
-        t -= 1.0f;
+    memcpy(&bits, &x, sizeof bits);
+    exponent = (int32_t)((bits >> 23) & 0xFFu);
+    p = (((bits & 0x7FFFFFu) | 0x800000u) >> (24 - TP_Q_INPUT_MANTISSA_BITS)) * a;
+    r = shift - exponent;
+    if (exponent == 0) {
+        t = 0;
+    } else if (r <= 0) { /* p >= 2^30: beyond the saturation */
+        t = TP_Q_INPUT_SATURATION;
+    } else if (r >= 32) {
+        t = 0;
+    } else {
+        p >>= (uint32_t)r;
+        t = p > (uint32_t)TP_Q_INPUT_SATURATION ? TP_Q_INPUT_SATURATION : (int32_t)p;
     }
-    return tp_q_clamp8((int32_t)t + zero_point);
+    if ((bits >> 31) != 0u) {
+        t = -t;
+    }
+    return tp_q_clamp8((t + c + (1 << (TP_Q_INPUT_F - 1))) >> TP_Q_INPUT_F);
 }
 
-/* acc[c] = bias[c] + sum_k (x[k] - zero_point) * w[c * n_in + k], c < n_out. */
-static inline void tp_q_fc(const int8_t *x, int32_t zero_point, const int8_t *w,
-                           const int32_t *bias, uint32_t n_in, uint32_t n_out, int32_t *acc)
+/* acc[c] = bias[c] + sum_k x[k] * w[c * n_in + k], c < n_out. The input's zero point is
+ * folded into the bias by the generator (bias - zp * sum_k w), as TFLite does: the same
+ * integers as sum_k (x[k] - zp) * w. Four products per pass, then the remainder. */
+static inline void tp_q_fc(const int8_t *x, const int8_t *w, const int32_t *bias, uint32_t n_in,
+                           uint32_t n_out, int32_t *acc)
 {
     uint32_t c;
     uint32_t k;
@@ -89,8 +109,12 @@ static inline void tp_q_fc(const int8_t *x, int32_t zero_point, const int8_t *w,
     for (c = 0u; c < n_out; ++c) {
         const int8_t *row = &w[c * n_in];
         int32_t a = bias[c];
-        for (k = 0u; k < n_in; ++k) {
-            a += ((int32_t)x[k] - zero_point) * (int32_t)row[k];
+        for (k = 0u; k + 4u <= n_in; k += 4u) {
+            a += (int32_t)x[k] * row[k] + (int32_t)x[k + 1u] * row[k + 1u]
+                + (int32_t)x[k + 2u] * row[k + 2u] + (int32_t)x[k + 3u] * row[k + 3u];
+        }
+        for (; k < n_in; ++k) {
+            a += (int32_t)x[k] * row[k];
         }
         acc[c] = a;
     }

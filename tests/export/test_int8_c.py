@@ -78,12 +78,11 @@ def test_c_equals_the_integer_reference(tmp_path, cc, sizes, activation, output_
     np.testing.assert_array_equal(got.view(np.uint32), q.forward(x).view(np.uint32))
 
 
-def test_half_way_values_round_away_from_zero_in_c_and_numpy(tmp_path):
-    net = random_network([3, 4, 1], input_stage=False)
+def test_input_map_on_edge_values_in_c_and_numpy(tmp_path):
+    net = random_network([3, 4, 1])
     q = qz.quantize(net, qz.calibrate(net, np.random.default_rng(0).normal(size=(100, 3))))
-    s = q.input.scale
-    halves = (np.arange(-300, 300) + 0.5).astype(np.float32) / q.input.inv_scale32
-    x = np.repeat(halves[:, None], 3, axis=1).astype(np.float32)
+    steps = (np.arange(-300, 300) + 0.5) * q.input.scale  # half-way values of the int8 grid
+    special = np.array([0.0, -0.0, 1e-45, -1e-45, 1e-38, 3e38, -3e38, 1e-3, -1e-3, 65504.0])
+    x = np.repeat(np.concatenate([steps, special])[:, None], 3, axis=1).astype(np.float32)
     got = run(build(tmp_path, q), "t_run", x, np.float32, 1)
     np.testing.assert_array_equal(got.view(np.uint32), q.forward(x).view(np.uint32))
-    assert s > 0

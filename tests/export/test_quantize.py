@@ -129,3 +129,28 @@ def test_bad_calibration_is_one_clear_error():
     tanh_head = Network((Layer(np.ones((1, 7), np.float32), np.zeros(1, np.float32), "tanh"),))
     with pytest.raises(ExportError, match="last layer with activation 'tanh'"):
         qz.quantize(tanh_head, qz.calibrate(tanh_head, np.zeros((3, 7))))
+
+
+def test_input_map_rounds_the_normalised_input_to_the_int8_grid():
+    """The fixed-point input map (normalisation and quantisation in one) against exact real
+    arithmetic: equal except within 2^-12 + 2^-14 |x A| of a half-way value, never a step off."""
+    net = random_network([7, 14, 1])
+    rng = np.random.default_rng(8)
+    st = net.input_stage
+    x = (st.mean + 2 * rng.normal(size=(20000, 7)) / st.inv_std).astype(np.float32)
+    q = qz.quantize(net, qz.calibrate(net, x[:2000]))
+    got = q.input_map.quantize(x)
+    v = np.clip((x.astype(np.float64) - st.mean) * st.inv_std, -st.clip, st.clip) / q.input.scale \
+        + q.input.zero_point
+    exact = np.clip(np.floor(v + 0.5), -128, 127)
+    # the product x * A is what carries the relative error (before the offset C is added)
+    product = np.abs(x.astype(np.float64)) * st.inv_std / q.input.scale
+    near_half = np.abs(v - np.floor(v) - 0.5) < 2.0**-12 + product * 2.0**-14
+    assert (got[~near_half] == exact[~near_half]).all()
+    assert (np.abs(got - exact) <= 1).all()
+    assert np.mean(near_half) < 0.05
+    special = np.array([[0.0, -0.0, 1e-45, -1e-45, 3e38, -3e38, 1.0]], np.float32)
+    zp = q.input.zero_point
+    out = q.input_map.quantize(special)[0]
+    assert list(out[:4]) == list(q.input_map.quantize(np.zeros((1, 7), np.float32))[0][:4])
+    assert out[4] == 127 and out[5] == -128 and -128 <= zp <= 127
