@@ -78,11 +78,14 @@ def network_code(p: str, q: QuantizedNetwork) -> str:
     lines += [f"    int8_t h{i}[{w}];" for i, w in enumerate(widths[:-1])]
     if len(widths) > 1:
         lines.append(f"    int32_t a[{max(widths[:-1])}];")
+    widest_in = max(layer.weight.shape[1] for layer in q.layers)
+    lines.append(f"    uint32_t scratch[TP_Q_FC_SCRATCH({widest_in}u)];")
     src = "in"
     for i, layer in enumerate(q.layers):
         n_out, n_in = layer.weight.shape
         dst = "acc" if layer.pre is None else "a"
-        lines.append(f"    tp_q_fc({src}, {p}_q_w{i}, {p}_q_b{i}, {n_in}u, {n_out}u, {dst});")
+        lines.append(f"    tp_q_fc({src}, {p}_q_w{i}, {p}_q_b{i}, {n_in}u, {n_out}u, {dst}, "
+                     f"scratch);")
         if layer.pre is not None:
             lut = f"{p}_q_lut{i}" if layer.lut is not None else "0"
             lines.append(f"    tp_q_requantize_lut(a, {p}_q_m{i}, {p}_q_s{i}, "

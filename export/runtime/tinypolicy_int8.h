@@ -97,22 +97,92 @@ static inline int8_t tp_q_input(float x, uint32_t a, int32_t shift, int32_t c)
     return tp_q_clamp8((t + c + (1 << (TP_Q_INPUT_F - 1))) >> TP_Q_INPUT_F);
 }
 
+#if defined(__ARM_FEATURE_DSP) && __ARM_FEATURE_DSP
+#include <arm_acle.h>
+#define TP_Q_DUAL_MAC 1 /* SMLAD: two 16-bit products per instruction (Cortex-M4, M7, M33) */
+/* bytes 1 and 3 sign-extended to int16 pairs in one instruction (ACLE has no __sxtb16 with
+ * its rotation before GCC 13) */
+static inline uint32_t tp_q_sxtb16_ror8(uint32_t v)
+{
+    uint32_t r;
+    __asm__("sxtb16 %0, %1, ror #8" : "=r"(r) : "r"(v));
+    return r;
+}
+#else
+#define TP_Q_DUAL_MAC 0
+#endif
+
+/* Words of scratch tp_q_fc needs for n_in inputs (two per group of four). */
+#define TP_Q_FC_SCRATCH(n_in) (2u * ((n_in) / 4u) + 1u)
+
 /* acc[c] = bias[c] + sum_k x[k] * w[c * n_in + k], c < n_out. The input's zero point is
  * folded into the bias by the generator (bias - zp * sum_k w), as TFLite does: the same
- * integers as sum_k (x[k] - zp) * w. Four products per pass, then the remainder. */
+ * integers as sum_k (x[k] - zp) * w. Integer sums do not depend on their order, so the dual-MAC
+ * path (each group of four inputs packed once as int16 pairs (x0, x2), (x1, x3); each row's
+ * four weights sign-extended by SXTB16 as (w0, w2) and, rotated, (w1, w3)) gives the same bits
+ * as the plain one. ``scratch`` holds TP_Q_FC_SCRATCH(n_in) words (unused without the DSP
+ * extension). */
 static inline void tp_q_fc(const int8_t *x, const int8_t *w, const int32_t *bias, uint32_t n_in,
-                           uint32_t n_out, int32_t *acc)
+                           uint32_t n_out, int32_t *acc, uint32_t *scratch)
 {
+    const uint32_t groups = n_in / 4u;
     uint32_t c;
     uint32_t k;
+    uint32_t g;
 
-    for (c = 0u; c < n_out; ++c) {
+#if TP_Q_DUAL_MAC
+    for (g = 0u; g < groups; ++g) {
+        const int8_t *q = &x[4u * g];
+        scratch[2u * g] = (uint32_t)(uint16_t)(int16_t)q[0] | ((uint32_t)(uint16_t)(int16_t)q[2] << 16);
+        scratch[2u * g + 1u] = (uint32_t)(uint16_t)(int16_t)q[1] | ((uint32_t)(uint16_t)(int16_t)q[3] << 16);
+    }
+#else
+    (void)scratch;
+#endif
+    c = 0u;
+#if TP_Q_DUAL_MAC
+    for (; c + 2u <= n_out; c += 2u) { /* two rows per pass: each input word loaded once */
+        const int8_t *r0 = &w[c * n_in];
+        const int8_t *r1 = &w[(c + 1u) * n_in];
+        int32_t a0 = bias[c];
+        int32_t a1 = bias[c + 1u];
+        for (g = 0u; g < groups; ++g) {
+            const uint32_t x02 = scratch[2u * g];
+            const uint32_t x13 = scratch[2u * g + 1u];
+            uint32_t w0;
+            uint32_t w1;
+            memcpy(&w0, &r0[4u * g], sizeof w0);
+            memcpy(&w1, &r1[4u * g], sizeof w1);
+            a0 = __smlad(__sxtb16(w0), x02, a0);
+            a0 = __smlad(tp_q_sxtb16_ror8(w0), x13, a0);
+            a1 = __smlad(__sxtb16(w1), x02, a1);
+            a1 = __smlad(tp_q_sxtb16_ror8(w1), x13, a1);
+        }
+        for (k = 4u * groups; k < n_in; ++k) {
+            a0 += (int32_t)x[k] * r0[k];
+            a1 += (int32_t)x[k] * r1[k];
+        }
+        acc[c] = a0;
+        acc[c + 1u] = a1;
+    }
+#endif
+    for (; c < n_out; ++c) {
         const int8_t *row = &w[c * n_in];
         int32_t a = bias[c];
-        for (k = 0u; k + 4u <= n_in; k += 4u) {
+#if TP_Q_DUAL_MAC
+        for (g = 0u; g < groups; ++g) {
+            uint32_t w4;
+            memcpy(&w4, &row[4u * g], sizeof w4);
+            a = __smlad(__sxtb16(w4), scratch[2u * g], a);
+            a = __smlad(tp_q_sxtb16_ror8(w4), scratch[2u * g + 1u], a);
+        }
+        k = 4u * groups;
+#else
+        for (g = 0u, k = 0u; g < groups; ++g, k += 4u) {
             a += (int32_t)x[k] * row[k] + (int32_t)x[k + 1u] * row[k + 1u]
                 + (int32_t)x[k + 2u] * row[k + 2u] + (int32_t)x[k + 3u] * row[k + 3u];
         }
+#endif
         for (; k < n_in; ++k) {
             a += (int32_t)x[k] * row[k];
         }

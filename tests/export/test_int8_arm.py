@@ -40,23 +40,25 @@ def arm_image(tmp_path: Path, q: qz.QuantizedNetwork, target: str) -> Path:
 
 
 @pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m4f"])
-def test_emulated_arm_equals_the_reference(tmp_path, target):
-    net = random_network([12, 32, 32, 4], "elu")
+@pytest.mark.parametrize("sizes", [[12, 32, 32, 4], [7, 13, 5, 3]])  # groups of four, remainders
+def test_emulated_arm_equals_the_reference(tmp_path, target, sizes):
+    net = random_network(sizes, "elu")
     rng = np.random.default_rng(7)
     st = net.input_stage
-    q = qz.quantize(net, qz.calibrate(net, st.mean + rng.normal(size=(500, 12)) / st.inv_std))
+    n_in, n_out = sizes[0], sizes[-1]
+    q = qz.quantize(net, qz.calibrate(net, st.mean + rng.normal(size=(500, n_in)) / st.inv_std))
     m = Machine(arm_image(tmp_path, q, target), TARGETS[target])
     n = 64
-    qin = rng.integers(-128, 128, size=(n, 12)).astype(np.int8)
+    qin = rng.integers(-128, 128, size=(n, n_in)).astype(np.int8)
     qin[0], qin[1] = -128, 127
     m.uc.mem_write(SCRATCH, qin.tobytes())
     out_at = SCRATCH + 0x4000
     m.call("t_run_q", SCRATCH, out_at, n)
-    got = np.frombuffer(bytes(m.uc.mem_read(out_at, 4 * n * 4)), dtype="<i4").reshape(n, 4)
+    got = np.frombuffer(bytes(m.uc.mem_read(out_at, 4 * n * n_out)), dtype="<i4").reshape(n, n_out)
     np.testing.assert_array_equal(got, q.forward_int(qin.astype(np.int64)))
-    x = np.concatenate([st.mean + rng.normal(size=(n - 8, 12)) / st.inv_std,
-                        st.mean + 50 * rng.normal(size=(8, 12)) / st.inv_std]).astype(np.float32)
+    x = np.concatenate([st.mean + rng.normal(size=(n - 8, n_in)) / st.inv_std,
+                        st.mean + 50 * rng.normal(size=(8, n_in)) / st.inv_std]).astype(np.float32)
     m.write_floats(SCRATCH, x.ravel())
     m.call("t_run", SCRATCH, out_at, n)
-    got = m.read_floats(out_at, n * 4).reshape(n, 4)
+    got = m.read_floats(out_at, n * n_out).reshape(n, n_out)
     np.testing.assert_array_equal(got.view(np.uint32), q.forward(x).view(np.uint32))
