@@ -108,7 +108,8 @@ class InputMap:
     c: np.ndarray
     """int64 (n_in,): C_k * 2^F, rounded"""
 
-    def quantize(self, x: np.ndarray) -> np.ndarray:
+    def fixed_point(self, x: np.ndarray) -> np.ndarray:
+        """x * A + C with INPUT_FRACTION_BITS fractional bits, as tp_q_input computes it."""
         bits = np.ascontiguousarray(x, dtype=np.float32).view(np.uint32).astype(np.int64)
         exponent = (bits >> 23) & 0xFF
         mantissa = ((bits & 0x7FFFFF) | 0x800000) >> (24 - INPUT_MANTISSA_BITS)
@@ -118,9 +119,27 @@ class InputMap:
         t = np.where(r <= 0, INPUT_SATURATION,
                      np.where(r >= 32, 0, np.minimum(p >> np.clip(r, 0, 31), INPUT_SATURATION)))
         t = np.where(exponent == 0, 0, t)
-        v = np.where(bits >> 31 == 1, -t, t) + self.c
+        return np.where(bits >> 31 == 1, -t, t) + self.c
+
+    def quantize(self, x: np.ndarray) -> np.ndarray:
+        v = self.fixed_point(x)
         return np.clip((v + (1 << (INPUT_FRACTION_BITS - 1))) >> INPUT_FRACTION_BITS,
                        INT8_MIN, INT8_MAX)
+
+
+    def tie_margin(self, x: np.ndarray) -> np.ndarray:
+        """Per row of ``x`` (n, n_in): the smallest distance, in int8 steps, of any input's
+        fixed-point value from a rounding tie (k + 1/2). A float32 computation of the same
+        input that differs by less than this (an augmentation's C against its double
+        reference) rounds to the same int8, so the integer network gives the same bits."""
+        v = self.fixed_point(x)
+        one = 1 << INPUT_FRACTION_BITS
+        frac = np.mod(v, one)
+        margin = np.abs(frac - one // 2) / one
+        # a value clamped to int8 is not near a tie that matters
+        q = (v + one // 2) >> INPUT_FRACTION_BITS
+        margin = np.where((q < INT8_MIN) | (q > INT8_MAX), 0.5, margin)
+        return margin.min(axis=-1)
 
 
 def input_map(net: Network, q_in: TensorQuant) -> InputMap:

@@ -154,3 +154,15 @@ def test_input_map_rounds_the_normalised_input_to_the_int8_grid():
     out = q.input_map.quantize(special)[0]
     assert list(out[:4]) == list(q.input_map.quantize(np.zeros((1, 7), np.float32))[0][:4])
     assert out[4] == 127 and out[5] == -128 and -128 <= zp <= 127
+
+
+def test_tie_margin_says_how_far_an_input_is_from_flipping_its_rounding():
+    net = random_network([3, 6, 1], input_stage=False)
+    q = qz.quantize(net, qz.calibrate(net, np.random.default_rng(9).normal(size=(200, 3))))
+    s, zp = q.input.scale, q.input.zero_point
+    on_grid = np.array([[s * 3, s * -2, 0.0]], np.float32)   # on int8 values: half a step from ties
+    near_tie = np.array([[s * 3.5, s * -2, 0.0]], np.float32)  # one input at a tie
+    assert q.input_map.tie_margin(on_grid)[0] > 0.49
+    assert q.input_map.tie_margin(near_tie)[0] < 0.01
+    clamped = np.array([[1e6, -1e6, 0.0]], np.float32)
+    assert q.input_map.tie_margin(clamped)[0] > 0.49 and -128 <= zp <= 127
