@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = ("training", "training.evaluate", "training.iteration_cost", "training.seed_table",
-            "export", "export.bench", "export.peers", "firmware.gen", "firmware.gen_codec",
+            "export", "export.bench", "export.int8_cost", "export.peers", "firmware.gen", "firmware.gen_codec",
             "firmware.gen_legs", "firmware.gen_link", "firmware.m4_report", "firmware.stamp", "sim.render",
             "plants.reference_controller", "reports", "reports.quadruped_bench", "reports.quadruped_compare",
             "reports.scale_ablation", "sim.bench", "sim.sil", "sim.sil.motor_loop")

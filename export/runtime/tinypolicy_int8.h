@@ -17,6 +17,35 @@
 
 #define TP_INT8_VERSION 1
 
+/* The per-layer kernels are called once per layer. On ARMv6-M (Cortex-M0/M0+: small flash,
+ * no DSP path to specialise) they are kept out of line, one copy of each for a call per layer;
+ * elsewhere the compiler inlines them with each layer's sizes (fewer cycles). */
+#if defined(__GNUC__) && defined(__ARM_ARCH_6M__)
+#define TP_Q_KERNEL static __attribute__((noinline, unused))
+#else
+#define TP_Q_KERNEL static inline
+#endif
+
+/* a * b exactly. ARMv6-M (Cortex-M0/M0+) has no 32 x 32 -> 64 multiply and libgcc's 64 x 64
+ * one costs ~80 instructions there: four 16 x 16 products instead (~20). */
+static inline int64_t tp_q_mul64(int32_t a, int32_t b)
+{
+#if defined(__ARM_ARCH_6M__)
+    const int32_t ah = a >> 16;
+    const int32_t bh = b >> 16;
+    const uint32_t al = (uint32_t)a & 0xFFFFu;
+    const uint32_t bl = (uint32_t)b & 0xFFFFu;
+    /* a = ah 2^16 + al, b = bh 2^16 + bl with ah, bh signed and al, bl unsigned 16-bit */
+    const int64_t cross = (int64_t)(ah * (int32_t)bl) + (int64_t)((int32_t)al * bh);
+    /* the sum in uint64 (modulo 2^64, no signed overflow), read back as the int64 it is */
+    const uint64_t sum = ((uint64_t)(int64_t)(ah * bh) << 32) + ((uint64_t)cross << 16)
+        + (uint64_t)(al * bl);
+    return (int64_t)sum;
+#else
+    return (int64_t)a * (int64_t)b;
+#endif
+}
+
 /* round(a * b / 2^31), half away from zero, saturating the one overflow (INT32_MIN^2). The
  * division toward zero is done with shifts, so no 64-bit divide is called on a Cortex-M0+. */
 static inline int32_t tp_q_srdhm(int32_t a, int32_t b)
@@ -27,7 +56,7 @@ static inline int32_t tp_q_srdhm(int32_t a, int32_t b)
     if (a == INT32_MIN && b == INT32_MIN) {
         return INT32_MAX;
     }
-    ab = (int64_t)a * (int64_t)b;
+    ab = tp_q_mul64(a, b);
     v = ab + (ab >= 0 ? ((int64_t)1 << 30) : (1 - ((int64_t)1 << 30)));
     return (int32_t)(v >= 0 ? (v >> 31) : -((-v) >> 31));
 }
@@ -45,16 +74,18 @@ static inline int32_t tp_q_rdbp(int32_t x, int32_t exponent)
  * saturates to int32. */
 static inline int32_t tp_q_requantize(int32_t acc, int32_t m0, int32_t shift)
 {
-    const int32_t left = shift > 0 ? shift : 0;
-    const int32_t right = shift > 0 ? 0 : -shift;
-    int64_t shifted = (int64_t)acc * (int64_t)((uint32_t)1u << (uint32_t)left);
+    int32_t x = acc;
 
-    if (shifted > INT32_MAX) {
-        shifted = INT32_MAX;
-    } else if (shifted < INT32_MIN) {
-        shifted = INT32_MIN;
+    if (shift > 0) { /* a multiplier >= 1 (rare: a layer that widens its range) */
+        if (acc > (INT32_MAX >> shift)) {
+            x = INT32_MAX;
+        } else if (acc < (INT32_MIN >> shift)) {
+            x = INT32_MIN;
+        } else {
+            x = (int32_t)((uint32_t)acc << (uint32_t)shift);
+        }
     }
-    return tp_q_rdbp(tp_q_srdhm((int32_t)shifted, m0), right);
+    return tp_q_rdbp(tp_q_srdhm(x, m0), shift > 0 ? 0 : -shift);
 }
 
 static inline int8_t tp_q_clamp8(int32_t v)
@@ -122,7 +153,7 @@ static inline uint32_t tp_q_sxtb16_ror8(uint32_t v)
  * four weights sign-extended by SXTB16 as (w0, w2) and, rotated, (w1, w3)) gives the same bits
  * as the plain one. ``scratch`` holds TP_Q_FC_SCRATCH(n_in) words (unused without the DSP
  * extension). */
-static inline void tp_q_fc(const int8_t *x, const int8_t *w, const int32_t *bias, uint32_t n_in,
+TP_Q_KERNEL void tp_q_fc(const int8_t *x, const int8_t *w, const int32_t *bias, uint32_t n_in,
                            uint32_t n_out, int32_t *acc, uint32_t *scratch)
 {
     const uint32_t groups = n_in / 4u;
@@ -191,7 +222,7 @@ static inline void tp_q_fc(const int8_t *x, const int8_t *w, const int32_t *bias
 }
 
 /* y[c] = lut[clamp8(requantize(acc[c]) + zero_point) + 128] (lut NULL: no activation). */
-static inline void tp_q_requantize_lut(const int32_t *acc, const int32_t *m0, const int8_t *shift,
+TP_Q_KERNEL void tp_q_requantize_lut(const int32_t *acc, const int32_t *m0, const int8_t *shift,
                                        int32_t zero_point, const int8_t *lut, uint32_t n,
                                        int8_t *y)
 {

@@ -8,7 +8,7 @@ from export.errors import ExportError
 from plants.batch_env import make_task
 from plants.systems import get_system
 
-from tests.export.test_quantize import random_network
+from export.int8_cost import random_network
 
 
 def observation_width(system, group):

@@ -11,7 +11,7 @@ from export.emulate import SCRATCH, Machine
 from export.target import LINKER_SCRIPT, TARGETS
 
 from tests.export.test_int8_c import RUNTIME, generated_source
-from tests.export.test_quantize import random_network
+from export.int8_cost import random_network
 
 HARNESS = """
 void harness_reset(void);

@@ -10,7 +10,7 @@ import pytest
 from export import cgen_int8, quantize as qz
 from export.network import OutputStage
 
-from tests.export.test_quantize import random_network
+from export.int8_cost import random_network
 
 RUNTIME = Path(__file__).resolve().parents[2] / "export" / "runtime"
 
@@ -86,3 +86,32 @@ def test_input_map_on_edge_values_in_c_and_numpy(tmp_path):
     x = np.repeat(np.concatenate([steps, special])[:, None], 3, axis=1).astype(np.float32)
     got = run(build(tmp_path, q), "t_run", x, np.float32, 1)
     np.testing.assert_array_equal(got.view(np.uint32), q.forward(x).view(np.uint32))
+
+
+def test_requantisation_kernel_in_c_equals_numpy_for_every_shift(tmp_path):
+    """tp_q_requantize on the host against the reference, multipliers below and above 1."""
+    src = "\n".join(['#include <stdint.h>', '#include "tinypolicy_int8.h"',
+                     "void t_requant(const int32_t *acc, const int32_t *m0, const int32_t *shift,"
+                     " int32_t *out, unsigned n);",
+                     "void t_requant(const int32_t *acc, const int32_t *m0, const int32_t *shift,"
+                     " int32_t *out, unsigned n) { unsigned i;",
+                     "  for (i = 0u; i < n; ++i) { out[i] = tp_q_requantize(acc[i], m0[i], shift[i]); } }",
+                     ""])
+    (tmp_path / "k.c").write_text(src)
+    res = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2",
+                          "-fPIC", "-shared", f"-I{RUNTIME}", str(tmp_path / "k.c"), "-o",
+                          str(tmp_path / "k.so")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    lib = ctypes.CDLL(str(tmp_path / "k.so"))
+    rng = np.random.default_rng(10)
+    n = 20000
+    acc = np.concatenate([rng.integers(-2**31, 2**31, n - 4), [-2**31, 2**31 - 1, 0, -1]]).astype(np.int32)
+    real = np.exp(rng.uniform(np.log(1e-9), np.log(300.0), n))
+    m0, shift = qz.quantize_multiplier(real)
+    args = [np.ascontiguousarray(v.astype(np.int32)) for v in (acc, m0, shift)]
+    out = np.zeros(n, np.int32)
+    lib.t_requant(*[a.ctypes.data_as(ctypes.c_void_p) for a in args],
+                  out.ctypes.data_as(ctypes.c_void_p), ctypes.c_uint(n))
+    assert (shift > 0).any() and (shift < 0).any()
+    np.testing.assert_array_equal(out, qz.multiply_by_quantized_multiplier(
+        acc.astype(np.int64), m0, shift))

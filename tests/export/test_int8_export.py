@@ -9,7 +9,7 @@ from export.deployable import DeployablePolicy
 from plants.systems import get_system
 
 from tests.export.test_calibration import observation_width
-from tests.export.test_quantize import random_network
+from export.int8_cost import random_network
 
 
 @pytest.fixture(scope="module")

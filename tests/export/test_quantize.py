@@ -6,6 +6,7 @@ import pytest
 from export.errors import ExportError
 from export.network import InputStage, Layer, Network
 from export import quantize as qz
+from export.int8_cost import random_network
 
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 
@@ -72,20 +73,6 @@ def test_zero_is_exact_and_ranges_hold_zero():
             pytest.approx([min(low, 0), max(high, 0)], abs=t.scale / 2 + 1e-12)
     with pytest.raises(ExportError, match="non-finite"):
         qz.tensor_quant(-np.inf, 1.0)
-
-
-def random_network(sizes, activation="elu", seed=3, input_stage=True):
-    rng = np.random.default_rng(seed)
-    layers = []
-    for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
-        w = (rng.normal(size=(n_out, n_in)) / np.sqrt(n_in)).astype(np.float32)
-        b = (0.1 * rng.normal(size=n_out)).astype(np.float32)
-        layers.append(Layer(w, b, activation if i < len(sizes) - 2 else "none"))
-    stage = None
-    if input_stage:
-        stage = InputStage(rng.normal(size=sizes[0]).astype(np.float32),
-                           rng.uniform(0.5, 2.0, sizes[0]).astype(np.float32), clip=5.0)
-    return Network(tuple(layers), stage)
 
 
 @pytest.mark.parametrize("sizes,activation", [([7, 14, 1], "elu"), ([48, 128, 128, 12], "elu"),

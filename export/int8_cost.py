@@ -1,0 +1,318 @@
+"""What int8 buys on a microcontroller: the float network against its int8 twin, on the
+Cortex-M0+ (no FPU: soft float) and the Cortex-M4F, in one run.
+
+    python -m export.int8_cost [--run runs/<name>] [--json PATH]
+
+For each network (the run's actor, or untrained fixture actors of the 1x14 and
+48-128-128-12 shapes) both forward passes are compiled for each target with the same flags,
+called under unicorn on the same network inputs (seeded closed-loop rollouts of the plant),
+and measured: executed instructions, the cycle ESTIMATE of the TRM timings (low, high; not
+measured on hardware), and the network module's flash. The int8 outputs are checked against
+the numpy reference bit for bit on every call. Exits 1 when a target of issue 22 (the M0+
+ratio, the 1x14 module's flash) is missed; the M4F's ratio is printed, not required.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from common import cli
+from common.run_name import run_dir_arg
+
+REPO = Path(__file__).resolve().parents[1]
+RUNTIME = REPO / "export" / "runtime"
+M0_INSTRUCTION_RATIO = 10.0
+"""issue 22: the int8 network in >= 10x fewer instructions than the soft-float one on an M0+"""
+M0_FLASH_1X14 = 1024
+"""issue 22: the int8 1x14 policy module within 1 kB of an M0+'s flash"""
+M4_CYCLE_RATIO = 1.5
+"""issue 22: the int8 network in >= 1.5x fewer estimated cycles on the M4F (or say it is not)"""
+N_CALLS = 16
+
+
+def build_parser() -> cli.ArgumentParser:
+    ap = cli.ArgumentParser(prog="python -m export.int8_cost", description=__doc__.splitlines()[0])
+    ap.add_argument("--run", type=run_dir_arg, help="run directory (default: fixture actors)")
+    ap.add_argument("--json", type=Path, default=REPO / "build/export/int8_cost.json")
+    return ap
+
+
+if __name__ == "__main__":  # --help answers before the heavy imports below
+    build_parser().parse_args()
+
+import numpy as np  # noqa: E402
+
+from export import cgen, cgen_int8, fastmath, quantize as qz  # noqa: E402
+from export.calibration import rollout_observations  # noqa: E402
+from export.emulate import SCRATCH, Machine  # noqa: E402
+from export.network import Network  # noqa: E402
+from export.pipeline import make_vectors  # noqa: E402
+from export.target import LINKER_SCRIPT, TARGETS, cycle_estimate_blocks  # noqa: E402
+
+VECTOR_TABLE = """
+void harness_reset(void);
+void harness_reset(void) { for (;;) { } }
+typedef void (*entry_t)(void);
+__attribute__((section(".isr_vector"), used)) const entry_t vectors[] = {
+    (entry_t)0x20020000u, harness_reset, %s };
+"""
+
+
+def int8_source(q: qz.QuantizedNetwork, p: str = "t") -> str:
+    """The int8 network's generated C with two batch entry points: <p>_run (float in and out,
+    the whole forward pass) and <p>_run_q (int8 in, int32 accumulators out)."""
+    P = p.upper()
+    return "\n".join([
+        "#include <stdint.h>", f'#include "{cgen_int8.INT8_RUNTIME_NAME}"',
+        f"#define {P}_IN_DIM {q.source.n_in}u", f"#define {P}_OUT_DIM {q.source.n_out}u",
+        f"void {p}_q_network(const int8_t in[{P}_IN_DIM], int32_t acc[{P}_OUT_DIM]);",
+        f"void {p}_run(const float *in, float *out, unsigned n);",
+        f"void {p}_run_q(const int8_t *in, int32_t *acc, unsigned n);",
+        cgen_int8.constants_code(p, q), cgen_int8.network_code(p, q),
+        f"void {p}_run(const float *in, float *out, unsigned n) {{ unsigned i;",
+        f"  for (i = 0u; i < n; ++i) {{ {p}_network(&in[i * {P}_IN_DIM], &out[i * {P}_OUT_DIM]); }} }}",
+        f"void {p}_run_q(const int8_t *in, int32_t *acc, unsigned n) {{ unsigned i;",
+        f"  for (i = 0u; i < n; ++i) {{ {p}_q_network(&in[i * {P}_IN_DIM], &acc[i * {P}_OUT_DIM]); }} }}",
+    ]) + "\n"
+
+
+def _compile(work: Path, target: str, sources: list[str], extra: tuple[str, ...] = ()) -> None:
+    t = TARGETS[target]
+    cmd = ["arm-none-eabi-gcc", *t.flags, "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror",
+           "-ffp-contract=off", "-ffunction-sections", "-fdata-sections", f"-I{RUNTIME}",
+           *extra, *sources]
+    res = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"{target}: {' '.join(cmd[:3])}... failed: {res.stderr.strip()[:400]}")
+
+
+def arm_image(work: Path, source: str, target: str, entries: str) -> Path:
+    """``source`` plus a vector table naming ``entries`` (which keeps them through
+    --gc-sections), linked into a bare image for ``target``."""
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "t.c").write_text(source + VECTOR_TABLE % entries)
+    (work / "link.ld").write_text(LINKER_SCRIPT)
+    _compile(work, target, ["t.c", "-nostartfiles", "--specs=nano.specs", "--specs=nosys.specs",
+                            "-Wl,--gc-sections", "-T", "link.ld", "-lm", "-o", "t.elf"])
+    return work / "t.elf"
+
+
+def image_flash(elf: Path) -> int:
+    """text + data of a linked image."""
+    out = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True, text=True,
+                         check=True).stdout.splitlines()[1].split()
+    return int(out[0]) + int(out[1])
+
+
+def module_bytes(elf: Path, prefixes: tuple[str, ...]) -> int:
+    """Flash of the network module in a linked image: its functions and constant tables (the
+    symbols named ``prefixes``), without the library routines it calls (as the export
+    report's policy_module counts the float one)."""
+    out = subprocess.run(["arm-none-eabi-nm", "--print-size", str(elf)], capture_output=True,
+                         text=True, check=True).stdout
+    total = 0
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 4 and parts[2] in "TtRrDd" and parts[3].startswith(prefixes):
+            total += int(parts[1], 16)
+    return total
+
+
+def empty_flash(work: Path, target: str) -> int:
+    """The image of the vector table alone: what every measured image's flash is taken from."""
+    return image_flash(arm_image(work / "empty", "", target, "0"))
+
+
+def float_source(net: Network) -> dict[str, str]:
+    """The float export's network files (cgen, bare network) by name."""
+    banner, opt = cgen.Banner("int8-cost", "actor.pt", "0" * 64), cgen.Options()
+    vec = make_vectors(net, None)
+    text, _ = cgen.source(net, None, vec, banner, opt)
+    return {"policy.c": text, "policy.h": cgen.header(net, None, banner, opt),
+            "policy_vectors.h": cgen.vectors_header(vec, None, banner, opt),
+            fastmath.RUNTIME_NAME: fastmath.runtime_text()}
+
+
+@dataclass
+class Side:
+    instructions: float
+    cycles_low: float
+    cycles_high: float
+    flash: int
+    """the forward pass's image above a bare vector table (library routines included)"""
+    module: int
+    """the network's own functions and tables"""
+
+
+def _measure(m: Machine, target: str, fn: str, inputs: np.ndarray, args) -> tuple[float, float, float]:
+    counts = []
+    for x in inputs:
+        m.write_floats(SCRATCH, x)
+        call = m.call(fn, *args)
+        counts.append((call.instructions, *cycle_estimate_blocks(call.blocks, m.table,
+                                                                TARGETS[target])))
+    return tuple(float(v) for v in np.mean(counts, axis=0))
+
+
+def compare(net: Network, q: qz.QuantizedNetwork, inputs: np.ndarray, work: Path
+            ) -> dict[str, dict[str, Side]]:
+    """Per target: the float and the int8 forward pass measured on ``inputs``; flash is each
+    image's above the bare vector table (the pass, its tables and the library routines it
+    calls: soft float on the M0+)."""
+    out = {}
+    for target in ("cortex-m0plus", "cortex-m4f"):
+        base = empty_flash(work / target, target)
+        fdir = work / target / "float"
+        fdir.mkdir(parents=True, exist_ok=True)
+        files = float_source(net)
+        for name, text in files.items():
+            (fdir / name).write_text(text)
+        felf = arm_image(fdir, files["policy.c"], target, "(entry_t)policy_infer")
+        f = _measure(Machine(felf, TARGETS[target]), target, "policy_infer", inputs,
+                     (SCRATCH, SCRATCH + 0x8000))
+        qelf = arm_image(work / target / "int8", int8_source(q), target, "(entry_t)t_run")
+        qm = Machine(qelf, TARGETS[target])
+        i = _measure(qm, target, "t_run", inputs, (SCRATCH, SCRATCH + 0x8000, 1))
+        check_bits(qm, q, inputs)
+        out[target] = {"float": Side(*f, image_flash(felf) - base,
+                                     module_bytes(felf, ("policy_", "tp_"))),
+                       "int8": Side(*i, image_flash(qelf) - base, module_bytes(qelf, ("t_", "tp_")))}
+    return out
+
+
+def check_bits(m: Machine, q: qz.QuantizedNetwork, inputs: np.ndarray) -> None:
+    """The emulated int8 pass equals the numpy reference bit for bit on every input."""
+    m.write_floats(SCRATCH, inputs.ravel())
+    m.call("t_run", SCRATCH, SCRATCH + 0x8000, len(inputs))
+    got = m.read_floats(SCRATCH + 0x8000, len(inputs) * q.source.n_out)
+    want = q.forward(inputs).ravel()
+    if not np.array_equal(got.view(np.uint32), want.view(np.uint32)):
+        raise RuntimeError("the emulated int8 network differs from its numpy reference")
+
+
+@dataclass
+class Case:
+    label: str
+    net: Network
+    samples: np.ndarray
+    """network inputs: calibration (the first half) and measurement (the rest)"""
+
+
+def run_case(run_dir: Path) -> Case:
+    from training.evaluate import load_run_policy
+    from export.sources import load_run
+
+    run = load_run_policy(run_dir)
+    net = load_run(run_dir).network
+    samples = rollout_observations(run.system, run.group, net, 16, 256, seed=0)
+    return Case(f"{run_dir.name} ({'-'.join(map(str, net.sizes))})", net, samples)
+
+
+def random_network(sizes, activation: str = "elu", seed: int = 3, input_stage: bool = True
+                   ) -> Network:
+    """Seeded weights of roughly unit gain (and a normalising input stage): a network whose
+    cost, not its behaviour, is measured."""
+    from export.network import InputStage, Layer
+
+    rng = np.random.default_rng(seed)
+    layers = tuple(Layer((rng.normal(size=(o, i)) / np.sqrt(i)).astype(np.float32),
+                         (0.1 * rng.normal(size=o)).astype(np.float32),
+                         activation if k < len(sizes) - 2 else "none")
+                   for k, (i, o) in enumerate(zip(sizes[:-1], sizes[1:])))
+    stage = InputStage(rng.normal(size=sizes[0]).astype(np.float32),
+                       rng.uniform(0.5, 2.0, sizes[0]).astype(np.float32), clip=5.0) \
+        if input_stage else None
+    return Network(layers, stage)
+
+
+def fixture_cases() -> list[Case]:
+    """Seeded actors of train-min's (1x14) and the quadruped preset's (64-64) shapes on their
+    own plants, and the issue's 48-128-128-12 on seeded random inputs (cost only: no plant has
+    48 inputs)."""
+    from plants.batch_env import make_task
+    from plants.systems import get_system
+
+    cases = []
+    for name, system, hidden in (("1x14 cartpole", "cartpole", [14]),
+                                 ("quadruped actor", "quadruped", [64, 64])):
+        s = get_system(system)
+        task = make_task(s, 1, "both", seed=0, nthread=1, noise=False)
+        task.reset()
+        net = random_network([task.observe().shape[1], *hidden, s.n_action], input_stage=False)
+        samples = rollout_observations(s, "both", net, 8, 128, seed=0)
+        cases.append(Case(f"{name} ({'-'.join(map(str, net.sizes))}, seeded weights)", net,
+                          samples))
+    net = random_network([48, 128, 128, 12], input_stage=False)
+    cases.append(Case("48-128-128-12 (seeded weights and inputs)", net,
+                      np.random.default_rng(0).normal(size=(1024, 48)).astype(np.float32)))
+    return cases
+
+
+def measure_case(case: Case, work: Path) -> dict:
+    half = len(case.samples) // 2
+    q = qz.quantize(case.net, qz.calibrate(case.net, case.samples[:half]))
+    pick = np.random.default_rng(1).choice(len(case.samples) - half, N_CALLS, replace=False)
+    sides = compare(case.net, q, case.samples[half:][pick].astype(np.float32), work)
+    return {t: {k: vars(v) for k, v in s.items()} for t, s in sides.items()}
+
+
+def checks(label: str, r: dict) -> list[tuple[bool, str]]:
+    m0, m4 = r["cortex-m0plus"], r["cortex-m4f"]
+    ratio = m0["float"]["instructions"] / m0["int8"]["instructions"]
+    rows = [(ratio >= M0_INSTRUCTION_RATIO,
+             f"{label}: M0+ int8 network {ratio:.1f}x fewer instructions than soft float "
+             f"(>= {M0_INSTRUCTION_RATIO:g}x) {'OK' if ratio >= M0_INSTRUCTION_RATIO else 'NOT OK'}")]
+    if label.startswith("1x14"):
+        ok = m0["int8"]["module"] <= M0_FLASH_1X14
+        rows.append((ok, f"{label}: M0+ int8 network module {m0['int8']['module']} B of flash "
+                         f"(<= {M0_FLASH_1X14}; {m0['int8']['flash']} B with the library "
+                         f"routines it calls) {'OK' if ok else 'NOT OK'}"))
+    lo = m4["float"]["cycles_low"] / m4["int8"]["cycles_low"]
+    hi = m4["float"]["cycles_high"] / m4["int8"]["cycles_high"]
+    rows.append((True, f"{label}: M4F int8 {min(lo, hi):.2f}-{max(lo, hi):.2f}x fewer estimated "
+                       f"cycles than the FPU path (issue 22 asks >= {M4_CYCLE_RATIO:g}x on "
+                       f"48-128-128-12; printed, not required)"))
+    return rows
+
+
+def table(results: dict) -> list[str]:
+    lines = ["| network | target | float instr | int8 instr | ratio | float cycles (est.) | "
+             "int8 cycles (est.) | float module B | int8 module B | float image B | int8 image B |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for label, r in results.items():
+        for t, s in r.items():
+            f, i = s["float"], s["int8"]
+            lines.append(f"| {label} | {t} | {f['instructions']:,.0f} | {i['instructions']:,.0f} | "
+                         f"{f['instructions'] / i['instructions']:.1f}x | "
+                         f"{f['cycles_low']:,.0f}-{f['cycles_high']:,.0f} | "
+                         f"{i['cycles_low']:,.0f}-{i['cycles_high']:,.0f} | {f['module']:,} | "
+                         f"{i['module']:,} | {f['flash']:,} | {i['flash']:,} |")
+    return lines
+
+
+def main(argv=None) -> int:
+    from common import targets
+    from common.atomic import atomic_write
+
+    args = build_parser().parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="int8-cost-") as tmp:
+        work = Path(tmp)
+        cases = [run_case(args.run)] if args.run else fixture_cases()
+        results = {c.label: measure_case(c, work / f"case{k}") for k, c in enumerate(cases)}
+    print(f"int8 against float, {N_CALLS} calls each (unicorn; cycles are ESTIMATES from TRM "
+          f"timings, zero wait states; module: the network's functions and tables; image: the forward "
+          f"pass's image above a bare vector table, library routines included)")
+    print("\n".join(table(results)))
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(args.json, json.dumps(results, indent=2) + "\n")
+    print(f"  written to {args.json}")
+    rows = [row for label, r in results.items() for row in checks(label, r)]
+    return targets.print_checks(rows, "targets (issue 22)", "int8 cost")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,35 @@
+"""export.int8_cost measures what it says: both forward passes on both targets, the int8 one
+checked against its reference on every input (instruction counts are deterministic, so they
+are asserted; nothing here is timed)."""
+import numpy as np
+import pytest
+
+from export import int8_cost, quantize as qz
+
+
+def test_the_int8_pass_costs_an_m0plus_a_fraction_of_the_soft_float_one(tmp_path):
+    net = int8_cost.random_network([10, 14, 1], input_stage=True)
+    rng = np.random.default_rng(0)
+    x = (net.input_stage.mean + rng.normal(size=(64, 10)) / net.input_stage.inv_std).astype(np.float32)
+    q = qz.quantize(net, qz.calibrate(net, x[:32]))
+    sides = int8_cost.compare(net, q, x[32:36], tmp_path)
+    m0, m4 = sides["cortex-m0plus"], sides["cortex-m4f"]
+    assert m0["float"].instructions > 5 * m0["int8"].instructions
+    assert m0["int8"].module < m0["int8"].flash  # the soft-float routines are not the module's
+    for side in (*m0.values(), *m4.values()):
+        assert side.cycles_low <= side.cycles_high and side.instructions > 0
+
+
+def test_a_changed_reference_is_caught(tmp_path):
+    net = int8_cost.random_network([6, 8, 2], input_stage=False)
+    x = np.random.default_rng(1).normal(size=(16, 6)).astype(np.float32)
+    q = qz.quantize(net, qz.calibrate(net, x))
+    other = qz.quantize(net, qz.calibrate(net, 3 * x))  # other ranges: other bits
+    elf = int8_cost.arm_image(tmp_path, int8_cost.int8_source(q), "cortex-m0plus",
+                              "(entry_t)t_run")
+    from export.emulate import Machine
+    from export.target import TARGETS
+    m = Machine(elf, TARGETS["cortex-m0plus"])
+    int8_cost.check_bits(m, q, x)
+    with pytest.raises(RuntimeError, match="differs from its numpy reference"):
+        int8_cost.check_bits(m, other, x)
