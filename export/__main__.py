@@ -57,6 +57,10 @@ def parse(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("--max-width", type=int, default=MAX_WIDTH,
                     help=f"refuse a network with a layer wider than this (default {MAX_WIDTH}): "
                          "generating and emulating grows with the square of the width")
+    ap.add_argument("--quantize", choices=("int8",),
+                    help="int8 network (TFLite's scheme), calibrated on rollouts of the plant")
+    ap.add_argument("--calibration-episodes", type=int, default=16,
+                    help="seeded rollouts of the plant that calibrate --quantize (default 16)")
     ap.add_argument("--no-cost", action="store_true", help="skip the ARM builds and emulation")
     ap.add_argument("--quiet", action="store_true", help="do not print the report table")
     ap.add_argument(cli.DEBUG_FLAG, action="store_true", help=cli.DEBUG_HELP)
@@ -110,7 +114,8 @@ def _main(argv: list[str]) -> int:
     out = args.out or DEFAULT_ROOT / source.name
     result = export(source, out, cgen.Options(prefix=args.prefix, math=args.math),
                     system=args.system, augmentation_group=args.augmentation_group,
-                    cost=not args.no_cost, scale_reading=args.scale_reading)
+                    cost=not args.no_cost, scale_reading=args.scale_reading,
+                    quantize=args.quantize, calibration_episodes=args.calibration_episodes)
     if not args.quiet:
         report = result.out_dir / "report.md"
         if report.is_file():

@@ -424,9 +424,11 @@ def network_by_value(net: Network) -> bool:
     return net.n_in <= UNROLL_MAX
 
 
-def network_call(p: str, net: Network, src: str, dst: str, indent: str = "    ") -> str:
-    """The statement calling the forward pass on ``src`` into ``dst`` (no trailing newline)."""
-    if network_by_value(net):
+def network_call(p: str, net: Network, src: str, dst: str, indent: str = "    ",
+                 by_value: bool | None = None) -> str:
+    """The statement calling the forward pass on ``src`` into ``dst`` (no trailing newline);
+    ``by_value`` None: as ``network_by_value`` says (an int8 network takes arrays)."""
+    if network_by_value(net) if by_value is None else by_value:
         args = [f"{src}[{k}]" for k in range(net.n_in)]
         return wrap_call(f"{p}_network", [*args, dst], indent, ";").lstrip()
     return f"{p}_network({src}, {dst});"
@@ -684,9 +686,12 @@ def vectors_header(vec: Vectors, full: FullPolicy | None, banner: Banner, opt: O
 
 
 def source(net: Network, full: FullPolicy | None, vec: Vectors, banner: Banner,
-           opt: Options) -> tuple[str, dict[str, int]]:
-    """(policy.c text, math calls per step of the augmentation)."""
+           opt: Options, int8=None) -> tuple[str, dict[str, int]]:
+    """(policy.c text, math calls per step of the augmentation); ``int8``: the network's
+    ``export.quantize.QuantizedNetwork``, whose integer forward pass (``export.cgen_int8``)
+    replaces the float one behind the same <p>_infer."""
     p, P = opt.prefix, opt.prefix.upper()
+    by_value = None if int8 is None else False
     del vec  # the vectors are in policy_vectors.h; their sizes come from sizeof
     sec = sections(full, opt.math) if full is not None else None
     full_functions = self_test_act = ""
@@ -697,12 +702,17 @@ def source(net: Network, full: FullPolicy | None, vec: Vectors, banner: Banner,
             helpers=sec.helpers, pre_title=sec.title, pre=sec.pre.rstrip(),
             finite_in=_finite_code(("state", s.n_state), ("prev_action", s.n_action)),
             finite_out=_finite_code(("action", s.n_action)),
-            act_call=network_call(p, net, "nn_in", "action"), post=sec.post)
+            act_call=network_call(p, net, "nn_in", "action", by_value=by_value), post=sec.post)
         self_test_act = f"\n    worst = {p}_self_test_act(worst);"
-    acts = activations(net)
-    libm_acts = _libm_activations(p, acts, opt.math)
-    weights = _weights_code(p, net) + stages.constants_code(p, net, c_array)
-    network = _network_code(p, net, opt.math)
+    if int8 is None:
+        libm_acts = _libm_activations(p, activations(net), opt.math)
+        weights = _weights_code(p, net) + stages.constants_code(p, net, c_array)
+        network = _network_code(p, net, opt.math)
+    else:
+        from export import cgen_int8  # which imports this module
+
+        libm_acts = ""
+        weights, network = cgen_int8.constants_code(p, int8), cgen_int8.network_code(p, int8)
     libm = _uses_libm(libm_acts + weights + network + full_functions, opt.math)
     text = template("policy.c.in").substitute(
         banner=banner.text(f"{p}.c"), p=p, P=P, name=banner.name,
@@ -710,6 +720,6 @@ def source(net: Network, full: FullPolicy | None, vec: Vectors, banner: Banner,
         libm_include="#include <math.h>\n" if libm else "",
         runtime_version=fastmath.runtime_version(),
         activations=libm_acts, weights=weights, network=network,
-        infer_call=network_call(p, net, "in", "out", "        "),
+        infer_call=network_call(p, net, "in", "out", "        ", by_value),
         full_functions=full_functions, self_test_act=self_test_act)
     return text, (sec.math_calls if sec is not None else {})

@@ -12,6 +12,8 @@ to ``QuantizedNetwork.forward``). The kernels are the shared
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from export import stages
@@ -19,6 +21,14 @@ from export.cgen import c_array
 from export.quantize import QuantizedNetwork
 
 INT8_RUNTIME_NAME = "tinypolicy_int8.h"
+INT8_RUNTIME_VERSION = 1
+"""TP_INT8_VERSION of the kernels this generator writes calls to"""
+RUNTIME = Path(__file__).with_name("runtime") / INT8_RUNTIME_NAME
+
+
+def runtime_text() -> str:
+    """The shared integer kernels, copied into every int8 export."""
+    return RUNTIME.read_text()
 
 
 def int_array(values: np.ndarray, per_line: int = 16, indent: str = "    ") -> str:
@@ -40,7 +50,10 @@ def _output_stage_code(p: str, q: QuantizedNetwork) -> str:
 
 def constants_code(p: str, q: QuantizedNetwork) -> str:
     m = q.input_map
-    out = [_output_stage_code(p, q),
+    out = [f'#include "{INT8_RUNTIME_NAME}"\n#if TP_INT8_VERSION != {INT8_RUNTIME_VERSION}\n'
+           f'#error "the int8 network was generated for {INT8_RUNTIME_NAME} version '
+           f'{INT8_RUNTIME_VERSION}"\n#endif\n',
+           _output_stage_code(p, q),
            _table("uint32_t", f"{p}_q_in_a", f"[{len(m.a)}]", m.a,
                   "input map: each input's 16-bit multiplier mantissa (input stage / scale)"),
            _table("int16_t", f"{p}_q_in_shift", f"[{len(m.a)}]", m.shift,

@@ -48,6 +48,32 @@ def self_test_vectors(system: System, group: str, net: Network, seed: int = 0
     return seq.astype(np.float32), want.astype(np.float32)
 
 
+def int8_self_test_vectors(system: System, group: str, net: Network, int8, seed: int = 0
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """The same for an int8 network: the first SELF_TEST_TICKS-tick window of the rollout
+    (around a switch first, as ``self_test_sequence`` picks) whose every network input is clear
+    of an int8 rounding tie, and the integer reference's outputs on it."""
+    from export.int8_export import Int8Reference, TIE_MARGIN
+
+    class Recording(Int8Reference):
+        def forward(self, x):
+            self.seen.append(x.detach().numpy())
+            return super().forward(x)
+
+    states = stepref.rollout(system, group, net, ROLLOUT_ROBOTS, ROLLOUT_TICKS, seed)
+    first = stepref.self_test_sequence(states, SELF_TEST_TICKS)
+    windows = [first] + [robot[t:t + SELF_TEST_TICKS] for robot in states
+                         for t in range(0, ROLLOUT_TICKS - SELF_TEST_TICKS + 1)]
+    for seq in windows:
+        ref = Recording(int8)
+        ref.seen = []
+        want = stepref.targets(system, group, net, seq[None], mlp=ref)[0]
+        if int8.input_map.tie_margin(np.concatenate(ref.seen)).min() >= TIE_MARGIN:
+            return seq.astype(np.float32), want.astype(np.float32)
+    raise ExportError(f"no {SELF_TEST_TICKS}-tick window of the rollout is clear of int8 "
+                      f"rounding ties for the step's self-test")
+
+
 def vectors_header(p: str, states: np.ndarray, want: np.ndarray) -> str:
     P, C = p.upper(), f"{p.upper()}_CTL"
     return f"""/* Test vectors of {p}_step_self_test (generated): {len(states)} consecutive measured states
@@ -70,14 +96,17 @@ static const float {p}_step_tv_out[{len(states)}][{C}_OUT_DIM] = {{
 """
 
 
-def files(system: System, group: str, net: Network, prefix: str) -> dict[str, str]:
-    """The controller's and the chaining step's files, by name."""
+def files(system: System, group: str, net: Network, prefix: str, int8=None
+          ) -> dict[str, str]:
+    """The controller's and the chaining step's files, by name (``int8``: the network's
+    QuantizedNetwork, whose integer reference the step's vectors expect)."""
     p = prefix
     c, C = f"{p}_ctl", f"{p.upper()}_CTL"
     header, source = system.controller_c(group, c)
     if f"#define {C}_OBS_DIM {net.n_in}\n" not in header:
         raise ExportError(f"the network takes {net.n_in} inputs but the {system.name} controller "
                           f"with augmentation group {group!r} assembles a different number")
-    states, want = self_test_vectors(system, group, net)
+    states, want = (self_test_vectors(system, group, net) if int8 is None
+                    else int8_self_test_vectors(system, group, net, int8))
     return {f"{c}.h": header, f"{c}.c": source, **step.files(p, system, group, controller=True),
             f"{p}_step_vectors.h": vectors_header(p, states, want)}

@@ -72,22 +72,38 @@ def edge_states(system) -> np.ndarray:
     return np.array(rows, dtype=np.float32)
 
 
-def make_vectors(network: Network, full: cgen.FullPolicy | None, seed: int = 0) -> cgen.Vectors:
-    """Seeded inputs; expected outputs from the torch reference in double precision."""
+def make_vectors(network: Network, full: cgen.FullPolicy | None, seed: int = 0,
+                 int8=None) -> cgen.Vectors:
+    """Seeded inputs; expected outputs from the torch reference in double precision, or, for
+    an int8 export (``int8``: its QuantizedNetwork), from the integer reference: bit for bit
+    for the network's vectors, and the step's taken clear of rounding ties
+    (``export.int8_export``)."""
     rng = np.random.default_rng(seed)
     x = rng.uniform(-2.0, 2.0, (N_VECTORS, network.n_in)).astype(np.float32)
-    mlp64 = network.to_torch().double()
-    with torch.no_grad():
-        y = mlp64(torch.from_numpy(x).double()).numpy().astype(np.float32)
+    if int8 is None:
+        mlp = network.to_torch().double()
+        with torch.no_grad():
+            y = mlp(torch.from_numpy(x).double()).numpy().astype(np.float32)
+    else:
+        from export.int8_export import Int8Reference
+
+        mlp, y = Int8Reference(int8), int8.forward(x)
     if full is None:
         return cgen.Vectors(x, y)
     lo, hi = input_ranges(full.system)
-    state = rng.uniform(lo / 3, hi / 3, (N_VECTORS, full.system.n_state)).astype(np.float32)
+    n = N_VECTORS if int8 is None else 16 * N_VECTORS  # candidates: those clear of ties stay
+    state = rng.uniform(lo / 3, hi / 3, (n, full.system.n_state)).astype(np.float32)
     state[0] = 0.0  # at rest, upright
-    prev = rng.uniform(-1, 1, (N_VECTORS, full.system.n_action)).astype(np.float32)
-    pol = DeployablePolicy(full.system, full.augmentation_group, network.to_torch()).double()
+    prev = rng.uniform(-1, 1, (n, full.system.n_action)).astype(np.float32)
+    pol = DeployablePolicy(full.system, full.augmentation_group, mlp).double()
+    st, pr = torch.from_numpy(state).double(), torch.from_numpy(prev).double()
+    if int8 is not None:
+        from export.int8_export import far_from_ties
+
+        keep = far_from_ties(int8, pol.observation(st.float(), pr.float()).numpy(), N_VECTORS)
+        state, prev, st, pr = state[keep], prev[keep], st[keep], pr[keep]
     with torch.no_grad():
-        _, command = pol(torch.from_numpy(state).double(), torch.from_numpy(prev).double())
+        _, command = pol(st, pr)
     return cgen.Vectors(x, y, state, prev, command.numpy().astype(np.float32))
 
 
@@ -96,24 +112,31 @@ def _banner(source: Source) -> cgen.Banner:
                        tuple(sorted(source.extra_files.items())))
 
 
-def render(source: Source, full: cgen.FullPolicy | None, options: cgen.Options
+def render(source: Source, full: cgen.FullPolicy | None, options: cgen.Options, int8=None
            ) -> tuple[dict[str, str], dict[str, int]]:
-    """All generated text files by name, and the augmentation's math calls per step."""
+    """All generated text files by name, and the augmentation's math calls per step (``int8``:
+    the network's QuantizedNetwork; its export has the integer kernels and no Eigen variant,
+    which is a float computation)."""
     net = source.network
     if full is not None and net.n_in != full.n_in:
         raise ExportError(f"{source.checkpoint}: the network takes {net.n_in} inputs but the "
                           f"{full.system.name} observation with augmentation group "
                           f"{full.augmentation_group!r} has {full.n_in}")
     banner = _banner(source)
-    vec = make_vectors(net, full)
+    vec = make_vectors(net, full, int8=int8)
     p = options.prefix
-    c_text, calls = cgen.source(net, full, vec, banner, options)
+    c_text, calls = cgen.source(net, full, vec, banner, options, int8)
     files = {f"{p}.h": cgen.header(net, full, banner, options), f"{p}.c": c_text,
              f"{p}_vectors.h": cgen.vectors_header(vec, full, banner, options),
-             f"{p}_eigen.hpp": eigen.header(net, full, vec, banner, options),
              fastmath.RUNTIME_NAME: fastmath.runtime_text(),
              "CMakeLists.txt": dropin.cmake_lists(p, cgen._uses_libm(c_text, options.math), banner),
              "README.md": dropin.readme(net, full, options, banner)}
+    if int8 is None:
+        files[f"{p}_eigen.hpp"] = eigen.header(net, full, vec, banner, options)
+    else:
+        from export import cgen_int8
+
+        files[cgen_int8.INT8_RUNTIME_NAME] = cgen_int8.runtime_text()
     return files, calls
 
 
@@ -178,8 +201,11 @@ def controlled_system(source: Source, system: str | None, group: str | None
 
 def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options(),
            system: str | None = None, augmentation_group: str | None = None,
-           cost: bool = True, scale_reading: str | None = None) -> Exported:
-    """Generate everything for ``source`` into ``out_dir`` (replaced only when complete)."""
+           cost: bool = True, scale_reading: str | None = None, quantize: str | None = None,
+           calibration_episodes: int = 16) -> Exported:
+    """Generate everything for ``source`` into ``out_dir`` (replaced only when complete);
+    ``quantize="int8"``: the network in int8, calibrated on ``calibration_episodes`` rollouts
+    of its system (``export.int8_export``)."""
     from export import report
 
     check_prefix(options.prefix)
@@ -188,11 +214,13 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     ctl = controlled_system(source, system, augmentation_group)
     full = None if ctl else full_policy(source, system, augmentation_group, scale_reading)
     size_guard(source, cost)
-    files, calls = render(source, full, options)
+    int8, quantized = quantize_network(source, ctl, full, quantize, calibration_episodes)
+    files, calls = render(source, full, options, int8)
     p = options.prefix
     if ctl:  # the system's controller around the bare network
-        files.update(controlled.files(ctl[0], ctl[1], source.network, p))
-        files[f"{p}_step_eigen.hpp"] = stepeigen.header(p, ctl[0].name, ctl[1])
+        files.update(controlled.files(ctl[0], ctl[1], source.network, p, int8))
+        if int8 is None:  # the Eigen variant is a float computation
+            files[f"{p}_step_eigen.hpp"] = stepeigen.header(p, ctl[0].name, ctl[1])
         files["README.md"] += dropin.step_section(p, ctl[0].name, ctl[1],
                                                   controlled.SELF_TEST_TICKS)
     elif full is not None:  # the trivial controller: <p>.c's own step behind the step API
@@ -227,7 +255,8 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
                     "checkpoint_sha256": source.checkpoint_sha256,
                     # which run and actor this is, so that the SIL can refuse a foreign export
                     "run": source.name if source.kind == "run" else None,
-                    "actor_sha256": source.extra_files.get("actor.pt")}
+                    "actor_sha256": source.extra_files.get("actor.pt"),
+                    "quantize": quantized}  # None: float; the int8 scheme and calibration
         (tmp / "export.json").write_text(json.dumps(manifest, indent=2) + "\n")
         result = Exported(tmp, source, full, options, calls, ctl)
         if cost:
@@ -240,6 +269,19 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return Exported(out_dir, source, full, options, calls, ctl)
+
+
+def quantize_network(source: Source, ctl, full, quantize: str | None, episodes: int):
+    """(QuantizedNetwork, its export.json record), or (None, None) for a float export."""
+    if quantize is None:
+        return None, None
+    if quantize != "int8":
+        raise ExportError(f"--quantize {quantize!r}: only int8 is supported")
+    from export.int8_export import quantize_for
+
+    system, group = ctl if ctl else ((full.system, full.augmentation_group) if full
+                                     else (None, None))
+    return quantize_for(system, group, source.network, episodes)
 
 
 def check_destination(out_dir: Path) -> None:

@@ -53,16 +53,18 @@ def rollout(system: System, group: str, net: Network, n_robots: int, n_ticks: in
     return np.stack(states, 1)
 
 
-def targets(system: System, group: str, net: Network, states: np.ndarray) -> np.ndarray:
+def targets(system: System, group: str, net: Network, states: np.ndarray,
+            mlp: torch.nn.Module | None = None) -> np.ndarray:
     """The reference outputs (n_robots, n_ticks, n_out), float64: per robot, the controller
-    reset from states[:, 0], then one observe -> network (double) -> targets per tick."""
+    reset from states[:, 0], then one observe -> network (double) -> targets per tick
+    (``mlp``: another network module in its place, e.g. the int8 reference)."""
     n, n_ticks = states.shape[:2]
     task = make_task(system, n, group, seed=0, nthread=1, noise=False)
     ctl = task.make_observer(group)
     ids = np.arange(n)
     s64 = states.astype(np.float64)
     ctl.reset(ids, s64[:, 0, joint_index(system, task)])
-    mlp = net.to_torch().double().eval()
+    mlp = (net.to_torch().double() if mlp is None else mlp).eval()
     out = []
     with torch.no_grad():
         for t in range(n_ticks):

@@ -39,6 +39,7 @@ def arm_image(tmp_path: Path, q: qz.QuantizedNetwork, target: str) -> Path:
     return work / "t.elf"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("target", ["cortex-m0plus", "cortex-m4f"])
 @pytest.mark.parametrize("sizes", [[12, 32, 32, 4], [7, 13, 5, 3]])  # groups of four, remainders
 def test_emulated_arm_equals_the_reference(tmp_path, target, sizes):

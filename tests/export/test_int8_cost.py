@@ -7,6 +7,7 @@ import pytest
 from export import int8_cost, quantize as qz
 
 
+@pytest.mark.slow
 def test_the_int8_pass_costs_an_m0plus_a_fraction_of_the_soft_float_one(tmp_path):
     net = int8_cost.random_network([10, 14, 1], input_stage=True)
     rng = np.random.default_rng(0)
@@ -20,6 +21,7 @@ def test_the_int8_pass_costs_an_m0plus_a_fraction_of_the_soft_float_one(tmp_path
         assert side.cycles_low <= side.cycles_high and side.instructions > 0
 
 
+@pytest.mark.slow
 def test_a_changed_reference_is_caught(tmp_path):
     net = int8_cost.random_network([6, 8, 2], input_stage=False)
     x = np.random.default_rng(1).normal(size=(16, 6)).astype(np.float32)

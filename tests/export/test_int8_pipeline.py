@@ -1,0 +1,135 @@
+"""`python -m export RUN --quantize int8`: the int8 network behind the same <p>_infer and step
+API, self-tests that expect the integer reference, the C equal to it bit for bit, and bad
+input refused in one line."""
+import ctypes
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from export.calibration import rollout_observations
+from export.int8_export import quantize_for
+from export.pipeline import export
+from export.sources import load_run
+from plants.systems import get_system
+from training.untrained_run import make_run
+
+REPO = Path(__file__).resolve().parents[2]
+FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-ffp-contract=off"]
+SELF_TESTS = r"""#include <stdio.h>
+#include "policy.h"
+#include "policy_step.h"
+int main(void)
+{
+    printf("%.9g %.9g\n", (double)policy_self_test(), (double)policy_step_self_test());
+    return 0;
+}
+"""
+
+
+def self_tests(out: Path, tmp: Path, cc: str) -> tuple[float, float]:
+    (tmp / "st.c").write_text(SELF_TESTS)
+    exe = tmp / f"st-{cc}"
+    srcs = sorted(str(p) for p in out.glob("*.c"))
+    res = subprocess.run([cc, *FLAGS, "-I", str(out), str(tmp / "st.c"), *srcs, "-lm", "-o",
+                          str(exe)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    net, step = subprocess.run([str(exe)], capture_output=True, text=True,
+                               check=True).stdout.split()
+    return float(net), float(step)
+
+
+@pytest.fixture(scope="module")
+def cartpole_int8(tmp_path_factory):
+    root = tmp_path_factory.mktemp("int8")
+    run = make_run(root / "run")
+    out = root / "export"
+    export(load_run(run), out, cost=False, quantize="int8", calibration_episodes=4)
+    return run, out, root
+
+
+def test_the_export_says_it_is_int8_and_carries_the_kernels(cartpole_int8):
+    _, out, _ = cartpole_int8
+    manifest = json.loads((out / "export.json").read_text())
+    assert manifest["quantize"]["calibration"]["episodes"] == 4
+    assert manifest["quantize"]["scheme"].startswith("int8")
+    assert "tinypolicy_int8.h" in manifest["files"] and (out / "tinypolicy_int8.h").is_file()
+    assert not (out / "policy_eigen.hpp").exists()  # the Eigen variant is float
+    assert '#include "tinypolicy_int8.h"' in (out / "policy.c").read_text()
+
+
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+def test_self_tests_pass_against_the_integer_reference(cartpole_int8, cc):
+    _, out, root = cartpole_int8
+    net, step = self_tests(out, root, cc)
+    assert net == 0.0  # bit for bit
+    assert step <= 1e-5
+
+
+def test_the_exported_infer_is_the_integer_reference_bit_for_bit(cartpole_int8):
+    run, out, root = cartpole_int8
+    lib = root / "libpolicy.so"
+    subprocess.run(["gcc", *FLAGS, "-fPIC", "-shared", "-I", str(out), str(out / "policy.c"),
+                    "-o", str(lib)], check=True)
+    c = ctypes.CDLL(str(lib))
+    source = load_run(run)
+    cp = get_system("cartpole")
+    q, _ = quantize_for(cp, "both", source.network, 4)  # the export's calibration, seeded
+    x = rollout_observations(cp, "both", source.network, 8, 64, seed=3)
+    out_c = np.zeros((len(x), q.source.n_out), np.float32)
+    for i, row in enumerate(np.ascontiguousarray(x, np.float32)):
+        rc = c.policy_infer(row.ctypes.data_as(ctypes.c_void_p),
+                            out_c[i].ctypes.data_as(ctypes.c_void_p))
+        assert rc == 0
+    np.testing.assert_array_equal(out_c.view(np.uint32), q.forward(x).view(np.uint32))
+
+
+@pytest.mark.slow
+def test_it_builds_for_the_m0plus_and_the_m4f(cartpole_int8):
+    _, out, root = cartpole_int8
+    for flags in (["-mcpu=cortex-m0plus", "-mthumb", "-mfloat-abi=soft"],
+                  ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]):
+        for src in ("policy.c", "policy_step.c"):
+            res = subprocess.run(["arm-none-eabi-gcc", *FLAGS, *flags, "-I", str(out), "-c",
+                                  str(out / src), "-o", str(root / "x.o")],
+                                 capture_output=True, text=True)
+            assert res.returncode == 0, res.stderr
+
+
+def test_a_network_without_its_plant_is_refused_in_one_line(tmp_path):
+    module = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.ELU(), torch.nn.Linear(8, 1))
+    torch.save(module, tmp_path / "net.pt")
+    proc = subprocess.run([sys.executable, "-m", "export", "--torch-module", str(tmp_path / "net.pt"),
+                           "--quantize", "int8", "--out", str(tmp_path / "out"), "--no-cost"],
+                          cwd=REPO, capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "give the system" in lines[0], proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_a_quadruped_run_exports_in_int8_with_its_controller(tmp_path):
+    from training.config import TrainConfig
+    from training.presets import PRESETS
+    from training.run import Trainer
+
+    cfg = TrainConfig(**{**PRESETS["quadruped-aug"], "n_envs": 16, "n_steps": 8,
+                         "n_minibatches": 2, "max_env_steps": 16 * 8 * 2, "eval_episodes": 4,
+                         "screen_episodes": 4, "episode_seconds": 0.2, "progress": False,
+                         "tensorboard": False, "sim_threads": 1},
+                      name="quad", runs_dir=tmp_path)
+    run = Trainer(cfg).run().run_dir
+    out = tmp_path / "export"
+    export(load_run(run), out, cost=False, quantize="int8", calibration_episodes=2)
+    manifest = json.loads((out / "export.json").read_text())
+    assert manifest["controller"] and manifest["quantize"]["calibration"]["episodes"] == 2
+    assert not (out / "policy_step_eigen.hpp").exists()
+    net, step = self_tests(out, tmp_path, "gcc")
+    assert net == 0.0 and step <= 1e-5  # the controller (float) around the integer reference
