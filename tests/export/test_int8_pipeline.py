@@ -19,6 +19,8 @@ from export.sources import load_run
 from plants.systems import get_system
 from training.untrained_run import make_run
 
+from tests.tiny_runs import tiny_quadruped_run
+
 REPO = Path(__file__).resolve().parents[2]
 FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-ffp-contract=off"]
 SELF_TESTS = r"""#include <stdio.h>
@@ -116,16 +118,7 @@ def test_a_network_without_its_plant_is_refused_in_one_line(tmp_path):
 
 @pytest.mark.slow
 def test_a_quadruped_run_exports_in_int8_with_its_controller(tmp_path):
-    from training.config import TrainConfig
-    from training.presets import PRESETS
-    from training.run import Trainer
-
-    cfg = TrainConfig(**{**PRESETS["quadruped-aug"], "n_envs": 16, "n_steps": 8,
-                         "n_minibatches": 2, "max_env_steps": 16 * 8 * 2, "eval_episodes": 4,
-                         "screen_episodes": 4, "episode_seconds": 0.2, "progress": False,
-                         "tensorboard": False, "sim_threads": 1},
-                      name="quad", runs_dir=tmp_path)
-    run = Trainer(cfg).run().run_dir
+    run = tiny_quadruped_run(tmp_path)
     out = tmp_path / "export"
     export(load_run(run), out, cost=False, quantize="int8", calibration_episodes=2)
     manifest = json.loads((out / "export.json").read_text())

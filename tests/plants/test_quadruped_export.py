@@ -14,9 +14,8 @@ import torch
 from common.actor_file import load_actor
 from plants.batch_env import make_task
 from plants.systems import get_system
-from training.config import TrainConfig
-from training.presets import PRESETS
-from training.run import Trainer
+
+from tests.tiny_runs import tiny_quadruped_run
 
 REPO = Path(__file__).resolve().parents[2]
 FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
@@ -43,12 +42,7 @@ int main(void)
 
 
 def test_export_of_a_quadruped_run_matches_the_controller_and_torch(tmp_path):
-    cfg = TrainConfig(**{**PRESETS["quadruped-aug"], "n_envs": 16, "n_steps": 8,
-                         "n_minibatches": 2, "max_env_steps": 16 * 8 * 2, "eval_episodes": 4,
-                         "screen_episodes": 4, "episode_seconds": 0.2, "progress": False,
-                         "tensorboard": False, "sim_threads": 1},
-                      name="quad", runs_dir=tmp_path)
-    run = Trainer(cfg).run().run_dir
+    run = tiny_quadruped_run(tmp_path)
     out = tmp_path / "export"
     proc = subprocess.run([sys.executable, "-m", "export", str(run), "--out", str(out),
                            "--no-cost", "--quiet"], cwd=REPO, capture_output=True, text=True,
