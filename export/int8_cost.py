@@ -37,6 +37,10 @@ N_CALLS = 16
 def build_parser() -> cli.ArgumentParser:
     ap = cli.ArgumentParser(prog="python -m export.int8_cost", description=__doc__.splitlines()[0])
     ap.add_argument("--run", type=run_dir_arg, help="run directory (default: fixture actors)")
+    ap.add_argument("--episodes", type=int, default=0,
+                    help="with --run: also fly the float and the int8 reference in closed loop "
+                         "on this many fresh episodes (the same ones) and compare the headline "
+                         "success (200: the cartpole's target; 256: the quadruped's)")
     ap.add_argument("--json", type=Path, default=REPO / "build/export/int8_cost.json")
     return ap
 
@@ -294,6 +298,45 @@ def table(results: dict) -> list[str]:
     return lines
 
 
+CLOSED_LOOP_POINTS = {"cartpole": 1.0, "quadruped": 2.0}
+"""issue 22: the int8 policy within this many points of the float one's headline success"""
+FRESH_SEED = 12345
+
+
+def closed_loop(run_dir: Path, episodes: int) -> dict:
+    """Headline success of the float policy and of the int8 reference (calibrated as
+    ``python -m export --quantize int8`` calibrates) on the same fresh episodes."""
+    import torch
+
+    from export.int8_export import quantize_for
+    from export.sources import load_run
+    from training.evaluate import evaluate_policy, load_run_policy, mlp_policy
+
+    torch.set_num_threads(1)
+    run = load_run_policy(run_dir)
+    q, _ = quantize_for(run.system, run.group, load_run(run_dir).network, 16)
+    bound = run.system.action_bound
+    metric = run.system.success_metrics[0]
+    out = {"system": run.system.name, "metric": metric, "episodes": episodes, "seed": FRESH_SEED}
+    for name, policy in (("float", mlp_policy(run.mlp, bound)),
+                         ("int8", lambda obs: np.clip(q.forward(obs), -bound, bound))):
+        r = evaluate_policy(policy, run.system, run.group, episodes=episodes, seed=FRESH_SEED,
+                            episode_steps=run.episode_steps, task=run.task, nthread=1)
+        out[name] = 100.0 * r.success
+    return out
+
+
+def closed_loop_checks(c: dict) -> list[tuple[bool, str]]:
+    limit = CLOSED_LOOP_POINTS.get(c["system"])
+    gap = c["float"] - c["int8"]
+    line = (f"closed loop ({c['episodes']} fresh episodes, the numpy int8 reference in the loop, "
+            f"not yet the SIL's tier): {c['metric']} float {c['float']:.1f}%, int8 "
+            f"{c['int8']:.1f}% ({gap:+.1f} points")
+    if limit is None:
+        return [(True, line + ", no target for this system)")]
+    return [(gap <= limit, line + f"; within {limit:g}) {'OK' if gap <= limit else 'NOT OK'}")]
+
+
 def main(argv=None) -> int:
     from common import targets
     from common.atomic import atomic_write
@@ -311,6 +354,11 @@ def main(argv=None) -> int:
     atomic_write(args.json, json.dumps(results, indent=2) + "\n")
     print(f"  written to {args.json}")
     rows = [row for label, r in results.items() for row in checks(label, r)]
+    if args.run and args.episodes > 0:
+        loop = closed_loop(args.run, args.episodes)
+        results["closed_loop"] = loop
+        atomic_write(args.json, json.dumps(results, indent=2) + "\n")
+        rows += closed_loop_checks(loop)
     return targets.print_checks(rows, "targets (issue 22)", "int8 cost")
 
 
