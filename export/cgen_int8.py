@@ -92,7 +92,7 @@ def network_code(p: str, q: QuantizedNetwork) -> str:
     if len(widths) > 1:
         lines.append(f"    int32_t a[{max(widths[:-1])}];")
     widest_in = max(layer.weight.shape[1] for layer in q.layers)
-    lines.append(f"    uint32_t scratch[TP_Q_FC_SCRATCH({widest_in}u)];")
+    lines.append(f"    int32_t scratch[TP_Q_FC_SCRATCH({widest_in}u)];")
     src = "in"
     for i, layer in enumerate(q.layers):
         n_out, n_in = layer.weight.shape

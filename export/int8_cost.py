@@ -87,8 +87,8 @@ def int8_source(q: qz.QuantizedNetwork, p: str = "t") -> str:
 def _compile(work: Path, target: str, sources: list[str], extra: tuple[str, ...] = ()) -> None:
     t = TARGETS[target]
     cmd = ["arm-none-eabi-gcc", *t.flags, "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror",
-           "-ffp-contract=off", "-ffunction-sections", "-fdata-sections", f"-I{RUNTIME}",
-           *extra, *sources]
+           "-Wconversion", "-Wdouble-promotion", "-ffp-contract=off", "-ffunction-sections",
+           "-fdata-sections", f"-I{RUNTIME}", *extra, *sources]
     res = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"{target}: {' '.join(cmd[:3])}... failed: {res.stderr.strip()[:400]}")

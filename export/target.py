@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from export.cgen import c_files
+from export.cgen_int8 import INT8_RUNTIME_NAME
 from export.controlled import step_files, step_units
 from export.network import ExportError
 from export.stack import external_calls, read_callgraph, worst_stack
@@ -169,6 +170,8 @@ def build(export_dir: Path, workdir: Path, target: Target, prefix: str, full: bo
     workdir.mkdir(parents=True, exist_ok=True)
     for f in c_files(prefix) + (step_files(prefix) if controlled else ()):
         shutil.copy(export_dir / f, workdir / f)
+    if (export_dir / INT8_RUNTIME_NAME).is_file():  # an int8 export's kernels
+        shutil.copy(export_dir / INT8_RUNTIME_NAME, workdir / INT8_RUNTIME_NAME)
     (workdir / "link.ld").write_text(LINKER_SCRIPT.replace("LENGTH = 512K",
                                                           f"LENGTH = {target.flash_bytes // 1024}K"))
     (workdir / "harness.c").write_text(harness_source(prefix, full, controlled))

@@ -133,11 +133,17 @@ static inline int8_t tp_q_input(float x, uint32_t a, int32_t shift, int32_t c)
 #define TP_Q_DUAL_MAC 1 /* SMLAD: two 16-bit products per instruction (Cortex-M4, M7, M33) */
 /* bytes 1 and 3 sign-extended to int16 pairs in one instruction (ACLE has no __sxtb16 with
  * its rotation before GCC 13) */
-static inline uint32_t tp_q_sxtb16_ror8(uint32_t v)
+static inline int16x2_t tp_q_sxtb16_ror8(int8x4_t v)
 {
-    uint32_t r;
+    int16x2_t r;
     __asm__("sxtb16 %0, %1, ror #8" : "=r"(r) : "r"(v));
     return r;
+}
+
+/* two int8 values as the int16 pair (lo, hi) of one word */
+static inline int16x2_t tp_q_pair(int8_t lo, int8_t hi)
+{
+    return (int16x2_t)((uint32_t)(uint16_t)(int16_t)lo | ((uint32_t)(uint16_t)(int16_t)hi << 16));
 }
 #else
 #define TP_Q_DUAL_MAC 0
@@ -154,7 +160,7 @@ static inline uint32_t tp_q_sxtb16_ror8(uint32_t v)
  * as the plain one. ``scratch`` holds TP_Q_FC_SCRATCH(n_in) words (unused without the DSP
  * extension). */
 TP_Q_KERNEL void tp_q_fc(const int8_t *x, const int8_t *w, const int32_t *bias, uint32_t n_in,
-                           uint32_t n_out, int32_t *acc, uint32_t *scratch)
+                           uint32_t n_out, int32_t *acc, int32_t *scratch)
 {
     const uint32_t groups = n_in / 4u;
     uint32_t c;
@@ -164,8 +170,8 @@ TP_Q_KERNEL void tp_q_fc(const int8_t *x, const int8_t *w, const int32_t *bias, 
 #if TP_Q_DUAL_MAC
     for (g = 0u; g < groups; ++g) {
         const int8_t *q = &x[4u * g];
-        scratch[2u * g] = (uint32_t)(uint16_t)(int16_t)q[0] | ((uint32_t)(uint16_t)(int16_t)q[2] << 16);
-        scratch[2u * g + 1u] = (uint32_t)(uint16_t)(int16_t)q[1] | ((uint32_t)(uint16_t)(int16_t)q[3] << 16);
+        scratch[2u * g] = tp_q_pair(q[0], q[2]);
+        scratch[2u * g + 1u] = tp_q_pair(q[1], q[3]);
     }
 #else
     (void)scratch;
@@ -178,10 +184,10 @@ TP_Q_KERNEL void tp_q_fc(const int8_t *x, const int8_t *w, const int32_t *bias, 
         int32_t a0 = bias[c];
         int32_t a1 = bias[c + 1u];
         for (g = 0u; g < groups; ++g) {
-            const uint32_t x02 = scratch[2u * g];
-            const uint32_t x13 = scratch[2u * g + 1u];
-            uint32_t w0;
-            uint32_t w1;
+            const int16x2_t x02 = scratch[2u * g];
+            const int16x2_t x13 = scratch[2u * g + 1u];
+            int8x4_t w0;
+            int8x4_t w1;
             memcpy(&w0, &r0[4u * g], sizeof w0);
             memcpy(&w1, &r1[4u * g], sizeof w1);
             a0 = __smlad(__sxtb16(w0), x02, a0);
@@ -202,7 +208,7 @@ TP_Q_KERNEL void tp_q_fc(const int8_t *x, const int8_t *w, const int32_t *bias, 
         int32_t a = bias[c];
 #if TP_Q_DUAL_MAC
         for (g = 0u; g < groups; ++g) {
-            uint32_t w4;
+            int8x4_t w4;
             memcpy(&w4, &row[4u * g], sizeof w4);
             a = __smlad(__sxtb16(w4), scratch[2u * g], a);
             a = __smlad(tp_q_sxtb16_ror8(w4), scratch[2u * g + 1u], a);

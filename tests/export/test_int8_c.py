@@ -36,6 +36,7 @@ def build(tmp_path: Path, q: qz.QuantizedNetwork, cc: str = "gcc") -> ctypes.CDL
     (tmp_path / "t.c").write_text(generated_source(q))
     lib = tmp_path / f"libt_{cc}.so"
     res = subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2",
+                          "-Wconversion", "-Wdouble-promotion",
                           "-ffp-contract=off", "-fPIC", "-shared", f"-I{RUNTIME}",
                           str(tmp_path / "t.c"), "-o", str(lib)], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr

@@ -22,7 +22,8 @@ from training.untrained_run import make_run
 from tests.tiny_runs import tiny_quadruped_run
 
 REPO = Path(__file__).resolve().parents[2]
-FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-ffp-contract=off"]
+FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wconversion",
+         "-Wdouble-promotion", "-ffp-contract=off"]
 SELF_TESTS = r"""#include <stdio.h>
 #include "policy.h"
 #include "policy_step.h"
