@@ -52,10 +52,10 @@ import numpy as np  # noqa: E402
 
 from export import cgen, cgen_int8, fastmath, quantize as qz  # noqa: E402
 from export.calibration import rollout_observations  # noqa: E402
-from export.emulate import SCRATCH, Machine  # noqa: E402
+from export.measure.emulate import SCRATCH, Machine  # noqa: E402
 from export.network import Network  # noqa: E402
 from export.pipeline import make_vectors  # noqa: E402
-from export.target import LINKER_SCRIPT, TARGETS, cycle_estimate_blocks  # noqa: E402
+from export.measure.target import LINKER_SCRIPT, TARGETS, cycle_estimate_blocks  # noqa: E402
 
 VECTOR_TABLE = """
 void harness_reset(void);

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from export import cgen_int8, quantize as qz
-from export.emulate import SCRATCH, Machine
-from export.target import LINKER_SCRIPT, TARGETS
+from export.measure.emulate import SCRATCH, Machine
+from export.measure.target import LINKER_SCRIPT, TARGETS
 
 from tests.export.test_int8_c import RUNTIME, generated_source
 from export.int8_cost import random_network

@@ -29,8 +29,8 @@ def test_a_changed_reference_is_caught(tmp_path):
     other = qz.quantize(net, qz.calibrate(net, 3 * x))  # other ranges: other bits
     elf = int8_cost.arm_image(tmp_path, int8_cost.int8_source(q), "cortex-m0plus",
                               "(entry_t)t_run")
-    from export.emulate import Machine
-    from export.target import TARGETS
+    from export.measure.emulate import Machine
+    from export.measure.target import TARGETS
     m = Machine(elf, TARGETS["cortex-m0plus"])
     int8_cost.check_bits(m, q, x)
     with pytest.raises(RuntimeError, match="differs from its numpy reference"):
