@@ -699,10 +699,11 @@ def source(net: Network, full: FullPolicy | None, vec: Vectors, banner: Banner,
         weights = _weights_code(p, net) + stages.constants_code(p, net, c_array)
         network = _network_code(p, net, opt.math)
     else:
-        from export import cgen_int8  # which imports this module
+        from export import cgen_int8
 
         libm_acts = ""
-        weights, network = cgen_int8.constants_code(p, int8), cgen_int8.network_code(p, int8)
+        weights = cgen_int8.constants_code(p, int8, c_array)
+        network = cgen_int8.network_code(p, int8)
     libm = _uses_libm(libm_acts + weights + network + full_functions, opt.math)
     text = template("policy.c.in").substitute(
         banner=banner.text(f"{p}.c"), p=p, P=P, name=banner.name,

@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from export import stages
-from export.cgen import c_array
 from export.quantize import QuantizedNetwork
 
 INT8_RUNTIME_NAME = "tinypolicy_int8.h"
@@ -41,19 +40,21 @@ def _table(ctype: str, name: str, dims: str, values: np.ndarray, comment: str) -
     return f"/* {comment} */\nstatic const {ctype} {name}{dims} = {{\n{int_array(values)}\n}};\n"
 
 
-def _output_stage_code(p: str, q: QuantizedNetwork) -> str:
+def _output_stage_code(p: str, q: QuantizedNetwork, arr) -> str:
     """The output stage's constants (the input stage is folded into the input map)."""
     P = p.upper()
-    return "".join(f"static const float {p}_{name}[{P}_{dim}] = {{\n{c_array(values)}\n}};\n"
+    return "".join(f"static const float {p}_{name}[{P}_{dim}] = {{\n{arr(values)}\n}};\n"
                    for name, dim, values in stages.arrays(q.source) if name.startswith("out_"))
 
 
-def constants_code(p: str, q: QuantizedNetwork) -> str:
+def constants_code(p: str, q: QuantizedNetwork, arr) -> str:
+    """Every table; ``arr`` is cgen's float32 array writer (passed in: cgen imports this
+    module)."""
     m = q.input_map
     out = [f'#include "{INT8_RUNTIME_NAME}"\n#if TP_INT8_VERSION != {INT8_RUNTIME_VERSION}\n'
            f'#error "the int8 network was generated for {INT8_RUNTIME_NAME} version '
            f'{INT8_RUNTIME_VERSION}"\n#endif\n',
-           _output_stage_code(p, q),
+           _output_stage_code(p, q, arr),
            _table("uint32_t", f"{p}_q_in_a", f"[{len(m.a)}]", m.a,
                   "input map: each input's 16-bit multiplier mantissa (input stage / scale)"),
            _table("int16_t", f"{p}_q_in_shift", f"[{len(m.a)}]", m.shift,
@@ -71,7 +72,7 @@ def constants_code(p: str, q: QuantizedNetwork) -> str:
         if layer.pre is None:
             out.append(f"/* layer {i}: float32 scale of each accumulator (s_in * s_w) */\n"
                        f"static const float {p}_q_out_scale[{n_out}] = {{\n"
-                       f"{c_array(layer.out_scale)}\n}};\n")
+                       f"{arr(layer.out_scale)}\n}};\n")
             continue
         out.append(_table("int32_t", f"{p}_q_m{i}", f"[{n_out}]", layer.multiplier,
                           f"layer {i}: Q31 requantisation multipliers"))

@@ -76,7 +76,7 @@ def int8_source(q: qz.QuantizedNetwork, p: str = "t") -> str:
         f"void {p}_q_network(const int8_t in[{P}_IN_DIM], int32_t acc[{P}_OUT_DIM]);",
         f"void {p}_run(const float *in, float *out, unsigned n);",
         f"void {p}_run_q(const int8_t *in, int32_t *acc, unsigned n);",
-        cgen_int8.constants_code(p, q), cgen_int8.network_code(p, q),
+        cgen_int8.constants_code(p, q, cgen.c_array), cgen_int8.network_code(p, q),
         f"void {p}_run(const float *in, float *out, unsigned n) {{ unsigned i;",
         f"  for (i = 0u; i < n; ++i) {{ {p}_network(&in[i * {P}_IN_DIM], &out[i * {P}_OUT_DIM]); }} }}",
         f"void {p}_run_q(const int8_t *in, int32_t *acc, unsigned n) {{ unsigned i;",

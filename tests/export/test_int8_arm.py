@@ -1,42 +1,19 @@
 """The int8 C equals the numpy reference bit for bit on the emulated Cortex-M0+ (no FPU: soft
 float for the input and output stages) and Cortex-M4F (hard float), and costs what it costs."""
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from export import cgen_int8, quantize as qz
-from export.measure.emulate import SCRATCH, Machine
-from export.measure.target import LINKER_SCRIPT, TARGETS
-
-from tests.export.test_int8_c import RUNTIME, generated_source
+from export import int8_cost, quantize as qz
 from export.int8_cost import random_network
-
-HARNESS = """
-void harness_reset(void);
-void harness_reset(void) { for (;;) { } }
-typedef void (*entry_t)(void);
-__attribute__((section(".isr_vector"), used)) const entry_t vectors[] = {
-    (entry_t)0x20020000u, harness_reset, (entry_t)t_run, (entry_t)t_run_q };
-"""
-
+from export.measure.emulate import SCRATCH, Machine
+from export.measure.target import TARGETS
 
 def arm_image(tmp_path: Path, q: qz.QuantizedNetwork, target: str) -> Path:
     """The host test's C (t_run, t_run_q) linked into a bare image for ``target``."""
-    t = TARGETS[target]
-    src = generated_source(q) + HARNESS
-    work = tmp_path / target
-    work.mkdir()
-    (work / "t.c").write_text(src)
-    (work / "link.ld").write_text(LINKER_SCRIPT)
-    res = subprocess.run(["arm-none-eabi-gcc", *t.flags, "-O2", "-std=c99", "-Wall", "-Wextra",
-                          "-Werror", "-ffp-contract=off", "-ffunction-sections", "-fdata-sections",
-                          f"-I{RUNTIME}", "-nostartfiles", "--specs=nano.specs",
-                          "--specs=nosys.specs", "-Wl,--gc-sections", "-T", "link.ld", "t.c",
-                          "-o", "t.elf"], cwd=work, capture_output=True, text=True)
-    assert res.returncode == 0, res.stderr
-    return work / "t.elf"
+    return int8_cost.arm_image(tmp_path / target, int8_cost.int8_source(q), target,
+                               "(entry_t)t_run, (entry_t)t_run_q")
 
 
 @pytest.mark.slow

@@ -7,33 +7,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from export import cgen_int8, quantize as qz
+from export import quantize as qz
 from export.network import OutputStage
 
-from export.int8_cost import random_network
+from export.int8_cost import int8_source, random_network
 
 RUNTIME = Path(__file__).resolve().parents[2] / "export" / "runtime"
 
 
-def generated_source(q: qz.QuantizedNetwork) -> str:
-    """The network's generated C with two batch entry points, t_run (float) and t_run_q (int8)."""
-    n_in, n_out = q.source.n_in, q.source.n_out
-    return "\n".join([
-        "#include <stdint.h>", '#include "tinypolicy_int8.h"',
-        f"#define T_IN_DIM {n_in}u", f"#define T_OUT_DIM {n_out}u",
-        "void t_q_network(const int8_t in[T_IN_DIM], int32_t acc[T_OUT_DIM]);",
-        "void t_run(const float *in, float *out, unsigned n);",
-        "void t_run_q(const int8_t *in, int32_t *acc, unsigned n);",
-        cgen_int8.constants_code("t", q), cgen_int8.network_code("t", q),
-        "void t_run(const float *in, float *out, unsigned n) { unsigned i;",
-        "  for (i = 0u; i < n; ++i) { t_network(&in[i * T_IN_DIM], &out[i * T_OUT_DIM]); } }",
-        "void t_run_q(const int8_t *in, int32_t *acc, unsigned n) { unsigned i;",
-        "  for (i = 0u; i < n; ++i) { t_q_network(&in[i * T_IN_DIM], &acc[i * T_OUT_DIM]); } }",
-    ]) + "\n"
-
-
 def build(tmp_path: Path, q: qz.QuantizedNetwork, cc: str = "gcc") -> ctypes.CDLL:
-    (tmp_path / "t.c").write_text(generated_source(q))
+    (tmp_path / "t.c").write_text(int8_source(q))
     lib = tmp_path / f"libt_{cc}.so"
     res = subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-O2",
                           "-Wconversion", "-Wdouble-promotion",
