@@ -60,7 +60,8 @@ def quantize_for(system: System | None, group: str | None, net: Network,
                          "Q31 requantisation, activation lookup tables",
                "calibration": {"episodes": episodes, "ticks": CALIBRATION_TICKS,
                                "samples": int(len(samples)), "seed": 0},
-               "lut_max_error": [round(e, 6) for e in q.lut_errors()]}
+               "lut_max_error": [round(e, 6) for e in q.lut_errors()],
+               "table_bytes": q.table_bytes()}
 
 
 def far_from_ties(q: QuantizedNetwork, network_inputs: np.ndarray, n: int) -> np.ndarray:

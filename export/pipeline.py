@@ -206,7 +206,7 @@ def export(source: Source, out_dir: Path, options: cgen.Options = cgen.Options()
     """Generate everything for ``source`` into ``out_dir`` (replaced only when complete);
     ``quantize="int8"``: the network in int8, calibrated on ``calibration_episodes`` rollouts
     of its system (``export.int8_export``)."""
-    from export import report
+    from export.measure import report
 
     check_prefix(options.prefix)
     out_dir = Path(out_dir)

@@ -217,6 +217,19 @@ class QuantizedNetwork:
             y = (y * st.scale + st.offset).astype(np.float32)
         return np.clip(y, st.low, st.high).astype(np.float32)
 
+    def table_bytes(self) -> int:
+        """Flash of the tables the C stores: int8 weights, int32 biases and multipliers, int8
+        shifts, 256-entry activation tables, the input map (4 + 2 + 4 bytes per input) and the
+        last layer's float32 scales."""
+        n = 10 * len(self.input_map.a)
+        for layer in self.layers:
+            n += layer.weight.size + 4 * len(layer.bias)
+            if layer.pre is None:
+                n += 4 * len(layer.out_scale)
+            else:
+                n += 5 * len(layer.multiplier) + (256 if layer.lut is not None else 0)
+        return n
+
     def lut_errors(self) -> list[float]:
         """Per hidden layer: the worst |LUT's real value - activation(real input)| over every
         int8 input, in the activation's real units (at most half an output step)."""

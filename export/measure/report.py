@@ -412,9 +412,13 @@ def build_report(result, workdir: Path) -> dict:
     aug = augmentation_counts(result.full, ctl)
     system = result.full.system.name if result.full else (ctl[0].name if ctl else None)
     group = result.full.augmentation_group if result.full else (ctl[1] if ctl else None)
+    manifest = json.loads((result.out_dir / "export.json").read_text())
+    int8 = manifest.get("quantize")  # an int8 export: tables, not float weights
+    if int8:
+        counts = {**counts, "exp_calls": 0}  # its activations are lookup tables
     report = {
         "name": src.name, "kind": src.kind, "generator": result.options.prefix and
-        json.loads((result.out_dir / "export.json").read_text())["generator"],
+        manifest["generator"], "quantize": int8 and int8["scheme"],
         "math": result.options.math,
         "system": system, "augmentation_group": group,
         "controlled_step": ctl is not None,
@@ -431,7 +435,8 @@ def build_report(result, workdir: Path) -> dict:
         "flops_detail": aug["detail"],
         "bytes": {"checkpoint": src.checkpoint_bytes, "checkpoint_file": src.checkpoint.name,
                   "actor": src.actor_bytes,
-                  "c_weights": 4 * (net.n_params + net.n_stage_params)},
+                  "c_weights": (int8["table_bytes"] if int8 else
+                                4 * (net.n_params + net.n_stage_params))},
         "checkpoint_sha256": src.checkpoint_sha256,
         "targets": (step_target_costs(result, workdir) if ctl else
                     target_costs(result, workdir)),
@@ -442,6 +447,8 @@ def build_report(result, workdir: Path) -> dict:
 
 def _exp_note(r: dict) -> str:
     """What the exp count means for this network's activations (none: no note)."""
+    if r.get("quantize"):
+        return " (the network's activations are int8 lookup tables)"
     units = r.get("units") or {}
     parts = ([f"one per ELU unit, worst case: all {units['elu']} negative"] if units.get("elu")
              else []) + ([f"one per tanh unit ({units['tanh']})"] if units.get("tanh") else [])
@@ -475,7 +482,8 @@ def markdown(r: dict) -> str:
              *[f"| {k} stage (folded into the C) | {v} |" for k, v in r["stages"].items() if v],
              f"| checkpoint file ({r['bytes']['checkpoint_file']}) | {r['bytes']['checkpoint']} B |",
              f"| actor alone (state dict) | {r['bytes']['actor']} B |",
-             f"| C weights | {r['bytes']['c_weights']} B |"]
+             f"| C weights{' (int8 tables)' if r.get('quantize') else ''} | "
+             f"{r['bytes']['c_weights']} B |"]
     if r.get("controlled_step"):
         lines[2] += (f"; the whole step `{r['targets'][next(iter(r['targets']))]['instructions_per_step']['entry']}`"
                      " (the system's controller, the network, the chaining step); FLOPs and "

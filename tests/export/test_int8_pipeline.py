@@ -127,3 +127,17 @@ def test_a_quadruped_run_exports_in_int8_with_its_controller(tmp_path):
     assert not (out / "policy_step_eigen.hpp").exists()
     net, step = self_tests(out, tmp_path, "gcc")
     assert net == 0.0 and step <= 1e-5  # the controller (float) around the integer reference
+
+
+@pytest.mark.slow
+def test_the_cost_report_of_an_int8_export_counts_its_tables(tmp_path):
+    run = make_run(tmp_path / "run")
+    out = tmp_path / "export"
+    export(load_run(run), out, quantize="int8", calibration_episodes=2)
+    report = json.loads((out / "report.json").read_text())
+    manifest = json.loads((out / "export.json").read_text())
+    assert report["quantize"] == manifest["quantize"]["scheme"]
+    assert report["bytes"]["c_weights"] == manifest["quantize"]["table_bytes"]
+    assert report["math_calls_per_step"]["exp"] == 0  # ELU is a table
+    for target in ("cortex-m4f", "cortex-m0plus"):
+        assert report["targets"][target]["self_test_on_target"] == 0.0
