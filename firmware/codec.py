@@ -202,7 +202,8 @@ class Codec:
 
     @classmethod
     def for_system(cls, system_name: str) -> "Codec":
-        """The link of ``system_name``, from the DBC that firmware.gen_link generates for it."""
+        """The policy-action link of ``system_name``, from the DBC that firmware.gen_link generates
+        for it (a link with an actuator protocol has its own: ``firmware.link_actuators``)."""
         return _for_system(system_name)
 
     # -- encoding ----------------------------------------------------------------------------
@@ -263,10 +264,16 @@ def _load(path: str) -> cantools.database.Database:
 
 @lru_cache(maxsize=8)
 def _for_system(system_name: str) -> Codec:
-    from firmware.gen_link import dbc_text
+    from firmware.link_policy import PolicyLink
+    from plants.link import link_of
 
     try:
+        system, link = link_of(system_name)
+        if link.actuator_protocol is not None:
+            raise ValueError(f"system {system_name!r}: its link speaks actuator protocol "
+                             f"{link.actuator_protocol!r}, not policy-action frames")
+        text = PolicyLink(system, link).dbc_text()
         return Codec(Path(f"<{system_name} link>"),
-                     db=cantools.database.load_string(dbc_text(system_name), database_format="dbc"))
+                     db=cantools.database.load_string(text, database_format="dbc"))
     except ValueError as exc:
         raise LinkError(str(exc)) from None

@@ -16,12 +16,12 @@ FW_WARN := -std=c99 -Wall -Wextra -Wpedantic -Werror
 # (export.cpolicy) round alike and agree bit for bit.
 FW_CFLAGS := $(FW_WARN) -O2 -ffp-contract=off
 # The link (DBC, cantools codec, tplink.h) of the export's system, generated into the build;
-# the cartpole's is also committed as firmware/gen (the fuzzer's, and a golden copy).
+# the cartpole's is also committed as firmware/link_cartpole (the fuzzer's, and a golden copy).
 FW_LINK = $(FW_OUT)/link
 FW_CORE_SRC = firmware/core/fw_core.c $(FW_LINK)/tpcan.c
 FW_INC = -Ifirmware/core -I$(FW_LINK) -I$(POLICY_DIR)
 FW_HOST_SRC := firmware/ports/host/main.c firmware/ports/host/slcan.c firmware/ports/host/one_client.c
-# A legged PD system (its link has tplegs_link.h: python -m firmware.gen_legs) builds the legged
+# A legged PD system (its link has tplegs_link.h: an actuator protocol's link) builds the legged
 # main controller instead: fw_legs over one bus per leg, the export's controlled step.
 FW_LEGS_SRC = firmware/core/fw_legs.c $(FW_LINK)/tplegs.c $(POLICY_DIR)/policy.c \
 	$(POLICY_DIR)/policy_ctl.c $(POLICY_DIR)/policy_step.c
@@ -76,8 +76,8 @@ firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405; a legged system: 
 
 fuzz: ## fuzz the frame decoder, slcan parser, state machine, MIT actuator codec and the legged controller (libFuzzer, ASan, UBSan): FUZZ_SECONDS=60 each
 	@mkdir -p $(FUZZ_OUT)/corpus
-	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/gen -Ifirmware/ports/host \
-		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c firmware/core/fw_core.c firmware/gen/tpcan.c \
+	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/link_cartpole -Ifirmware/ports/host \
+		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c firmware/core/fw_core.c firmware/link_cartpole/tpcan.c \
 		firmware/ports/host/slcan.c \
 		$(FW_STUB_POLICY)/policy.c -lm -o $(FUZZ_OUT)/fuzz_core
 	$(FUZZ_OUT)/fuzz_core -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
@@ -87,7 +87,7 @@ fuzz: ## fuzz the frame decoder, slcan parser, state machine, MIT actuator codec
 	$(FUZZ_OUT)/fuzz_mit -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/mit- $(FUZZ_OUT)/corpus-mit
 	@mkdir -p $(FUZZ_OUT)/corpus-legs $(FUZZ_OUT)/legs-link
-	$(PY) -m firmware.gen_legs --system quadruped --out $(FUZZ_OUT)/legs-link >/dev/null
+	$(PY) -m firmware.gen_link --system quadruped --out $(FUZZ_OUT)/legs-link >/dev/null
 	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/protocols -I$(FUZZ_OUT)/legs-link \
 		-I$(FW_STUB_LEGS_POLICY) firmware/fuzz/fuzz_legs.c firmware/core/fw_legs.c \
 		$(FUZZ_OUT)/legs-link/tplegs.c $(FW_STUB_LEGS_POLICY)/policy.c -lm -o $(FUZZ_OUT)/fuzz_legs
@@ -133,11 +133,11 @@ fw-policy:
 	@test -f $(call q,$(POLICY_DIR)/policy.c) || $(PY) -m export $(call q,$(RUN)) --out $(call q,$(POLICY_DIR))
 	@# RUN's own export (build/export/<run>) older than the run and actor hash or the file
 	@# digests in export.json (which the SIL checks): redo it. A POLICY_DIR given by hand is
-	@# never replaced. firmware.gen verifies the files against export.json before any build.
+	@# never replaced. firmware.gen_link verifies the files against export.json before any build.
 	@test $(call q,$(POLICY_DIR)) != $(call q,build/export/$(notdir $(RUN))) || \
 		{ grep -qs '"actor_sha256": "' $(call q,$(POLICY_DIR)/export.json) && \
 		grep -qs '"export_sha256": "' $(call q,$(POLICY_DIR)/export.json); } || \
 		$(PY) -m export $(call q,$(RUN)) --out $(call q,$(POLICY_DIR))
-	@$(PY) -m firmware.gen --policy-dir $(call q,$(POLICY_DIR)) --out $(call q,$(FW_LINK)) >/dev/null
+	@$(PY) -m firmware.gen_link --policy-dir $(call q,$(POLICY_DIR)) --out $(call q,$(FW_LINK)) >/dev/null
 
 .PHONY: firmware firmware-m4 fuzz sil pil bench-sil fw-shim fw-policy

@@ -96,6 +96,10 @@ class System:
     units: Mapping[str, str] = field(default_factory=dict)
     """unit of a state entry or an action, by name, for plots and tables; an angle with none
     given is in rad"""
+    link: object | None = None
+    """the plant's I/O boundary with the controller, a ``plants.link.Link`` (signals, frames,
+    actuator protocol, watchdog; not imported here, the link module reads systems); None:
+    derived from the state and actions (``plants.link.default_link``)"""
 
     def state_label(self, i: int) -> str:
         """``state_names[i]`` with its unit.

@@ -2,9 +2,9 @@
  * fw_core.h - the portable policy firmware: CAN frames in, policy_step, CAN frames out.
  *
  * The messages are those of the system's link (python -m firmware.gen_link: tinypolicy.dbc, its
- * cantools codec tpcan.h and the decode table tplink.h; the cartpole's are firmware/gen). The core
- * names no plant: sizes come from tplink.h and the policy export (which must agree), the state
- * signals are decoded by looping over tplink.h's table. One control step: every state frame (any
+ * cantools codec tpcan.h and the decode table tplink.h with the watchdog; the cartpole's are
+ * firmware/link_cartpole). The core names no plant: sizes come from tplink.h and the policy
+ * export (which must agree), the state signals are decoded by looping over tplink.h's table. One control step: every state frame (any
  * order) carrying SEQ8, then SIM_STEP with SEQ; the core answers each action frame, then
  * FW_STATUS, with the same SEQ.
  *
@@ -43,7 +43,7 @@ extern "C" {
 #include "tplink.h"
 
 #define FW_SAFE_ACTION 0.0f
-#define FW_DEFAULT_TIMEOUT_US 50000u  /* three control periods at 60 Hz */
+#define FW_DEFAULT_TIMEOUT_US TPLINK_WATCHDOG_US  /* the link's: its system's watchdog periods */
 #define FW_MAX_FRAMES_PER_POLL 32u    /* bound on the receive loop of fw_poll */
 
 /* Modes, as FW_STATUS.MODE. */

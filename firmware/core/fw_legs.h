@@ -5,7 +5,7 @@
  * MIT command per motor (p_des = target, v_des 0, kp TPLEGS_KP, kd TPLEGS_KD, t_ff 0).
  *
  * Generic: sizes, buses, motor ids and the node signals come from tplegs_link.h
- * (python -m firmware.gen_legs), the policy from the export's policy_step.h; nothing here names
+ * (python -m firmware.gen_link), the policy from the export's policy_step.h; nothing here names
  * a plant. One control step: the motors' replies on their buses and the node frames carrying
  * SEQ8 (any order), then SIM_STEP with SEQ on the node bus; the core answers the motor commands
  * on every bus, then FW_STATUS with the same SEQ.
@@ -47,7 +47,7 @@ extern "C" {
 #include "policy_step.h"
 #include "tplegs_link.h"
 
-#define FW_LEGS_DEFAULT_TIMEOUT_US 50000u  /* five control periods at 100 Hz */
+#define FW_LEGS_DEFAULT_TIMEOUT_US TPLEGS_WATCHDOG_US  /* the link's: its system's watchdog periods */
 #define FW_LEGS_MAX_FRAMES_PER_POLL 64u    /* bound on the receive loop of fw_legs_poll */
 
 typedef enum { FW_LEGS_DISABLED = 0, FW_LEGS_RUNNING = 1, FW_LEGS_FAULT = 2 } fw_legs_mode_t;

@@ -163,7 +163,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
     if (n < 1u) {
         return 0;
     }
-    config.timeout_us = 50000u;
+    config.timeout_us = FW_LEGS_DEFAULT_TIMEOUT_US;
     config.lockstep = (in[0] & 0x80u) != 0u;
     g_now = 0u;
     stub_legs_gain = 1.0f;

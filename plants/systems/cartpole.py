@@ -108,6 +108,23 @@ CARTPOLE = System(
             "gravity": GRAVITY, "rail_limit": RAIL_LIMIT},
     action_names=("force",),
     units={"x": "m", "x_dot": "m/s", "theta_dot": "rad/s", "force": "N"},
+    # the CAN link's signals (firmware.gen_link renders the DBC, firmware/tinypolicy.dbc); the
+    # watchdog: three control periods at 60 Hz, 50 ms
+    link=Link(
+        state=(StateSignal(-4, 4, "m", "Cart position."),
+               StateSignal(-4, 4, "rad", "Pole angle, 0 = upright, sent wrapped to [-pi, pi)."),
+               StateSignal(-20, 20, "m/s", "Cart velocity."),
+               StateSignal(-100, 100, "rad/s", "Pole angular velocity.")),
+        actions=(ActionSignal("FORCE", "N", "Force on the cart"),),
+        state_frames=(StateFrame("SIM_STATE_POS", "Measured positions."),
+                      StateFrame("SIM_STATE_VEL", "Measured velocities.")),
+        state_frame_comments=(
+            "Measured positions. Resolution 2^-16 (exactly representable in float32 and float64, "
+            "so the firmware's decoded value equals the simulator's bit for bit). The raw value "
+            "-8388608 (0x800000) means not available / non-finite.",
+            "Measured velocities. Resolution 2^-16; raw -8388608 (0x800000) means not available "
+            "/ non-finite."),
+        watchdog_periods=3),
 )
 
 
@@ -125,19 +142,3 @@ def analytic_accelerations(state: np.ndarray, force: np.ndarray) -> np.ndarray:
 SYSTEM = CARTPOLE
 """the registry's entry point (plants.systems finds every module that defines SYSTEM)"""
 
-
-LINK = Link(
-    state=(StateSignal(-4, 4, "m", "Cart position."),
-           StateSignal(-4, 4, "rad", "Pole angle, 0 = upright, sent wrapped to [-pi, pi)."),
-           StateSignal(-20, 20, "m/s", "Cart velocity."),
-           StateSignal(-100, 100, "rad/s", "Pole angular velocity.")),
-    actions=(ActionSignal("FORCE", "N", "Force on the cart"),),
-    state_frames=(StateFrame("SIM_STATE_POS", "Measured positions."),
-                  StateFrame("SIM_STATE_VEL", "Measured velocities.")),
-    state_frame_comments=(
-        "Measured positions. Resolution 2^-16 (exactly representable in float32 and float64, "
-        "so the firmware's decoded value equals the simulator's bit for bit). The raw value "
-        "-8388608 (0x800000) means not available / non-finite.",
-        "Measured velocities. Resolution 2^-16; raw -8388608 (0x800000) means not available "
-        "/ non-finite."))
-"""the CAN link's signals (firmware.gen_link renders the DBC, firmware/tinypolicy.dbc)"""

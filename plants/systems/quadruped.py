@@ -28,6 +28,7 @@ from plants.augment import (RUNTIME_SINCOS, Augmentation, numpy_function, render
                             runtime_math, select)
 from plants.batch_env import BatchedTask
 from plants.legged import jacobian, site_position, static_force_sq
+from plants.link import Link
 from plants.system import System, TaskParams
 
 MJCF = Path(__file__).with_name("quadruped.xml")
@@ -717,6 +718,11 @@ QUADRUPED = System(
     metric_help=METRIC_HELP,
     error_metrics=ERROR_METRICS,
     summary_metrics=SUMMARY_METRICS,
+    # the main controller commands the joints' MIT motor controllers, one bus per leg (joint i is
+    # motor i % 3 + 1 on bus i // 3) at the training actuators' gains; the watchdog: five control
+    # periods at 100 Hz, 50 ms
+    link=Link(state=(), actions=(), actuator_protocol="mit", buses=LEGS, joints=JOINTS, kp=KP,
+              kd=KD, watchdog_periods=5),
 )
 
 SYSTEM = QUADRUPED

@@ -1,4 +1,4 @@
-"""The link's codec: the generated C (firmware/gen) against cantools frame by frame, the Python
+"""The link's codec: the generated C (firmware/link_cartpole) against cantools frame by frame, the Python
 side's quantisation and CRC, the one-line errors, and the generated files being up to date."""
 from __future__ import annotations
 
@@ -139,7 +139,7 @@ def test_decode_errors_are_one_line(mutate, needle):
 
 
 def test_generated_codec_is_up_to_date(tmp_path):
-    """firmware/gen is exactly what cantools generates from the DBC now (regenerate with
+    """firmware/link_cartpole is exactly what cantools generates from the DBC now (regenerate with
     python -m firmware.gen_codec)."""
     for path in generate(tmp_path):
         assert path.read_text() == (GEN_DIR / path.name).read_text(), \

@@ -51,7 +51,7 @@ def test_gen_picks_the_kind_and_keeps_one(tmp_path):
                                str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=300)
 
     assert gen("cartpole").returncode == 0
-    assert (tmp_path / "tplink.h").read_bytes() == (ROOT / "firmware/gen/tplink.h").read_bytes()
+    assert (tmp_path / "tplink.h").read_bytes() == (ROOT / "firmware/link_cartpole/tplink.h").read_bytes()
     assert gen("quadruped").returncode == 0
     names = sorted(p.name for p in tmp_path.iterdir())
     assert names == ["tplegs.c", "tplegs.dbc", "tplegs.h", "tplegs_link.h"]

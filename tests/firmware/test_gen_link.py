@@ -1,4 +1,4 @@
-"""The link generator: the cartpole's committed link (firmware/tinypolicy.dbc, firmware/gen) is
+"""The link generator: the cartpole's committed link (firmware/tinypolicy.dbc, firmware/link_cartpole) is
 exactly what python -m firmware.gen_link renders from its system definition, so those files are
 golden outputs; another system gets its own frames; bad input is one line, rc 2."""
 from __future__ import annotations
@@ -17,8 +17,8 @@ from firmware.gen_link import dbc_text
 from tests.firmware.conftest import ROOT
 
 GOLDEN = {"tinypolicy.dbc": ROOT / "firmware/tinypolicy.dbc",
-          "tpcan.h": ROOT / "firmware/gen/tpcan.h", "tpcan.c": ROOT / "firmware/gen/tpcan.c",
-          "tplink.h": ROOT / "firmware/gen/tplink.h"}
+          "tpcan.h": ROOT / "firmware/link_cartpole/tpcan.h", "tpcan.c": ROOT / "firmware/link_cartpole/tpcan.c",
+          "tplink.h": ROOT / "firmware/link_cartpole/tplink.h"}
 
 
 def gen_link(*args: str) -> subprocess.CompletedProcess:
