@@ -27,6 +27,8 @@ FW_LEGS_SRC = firmware/core/fw_legs.c $(FW_LINK)/tplegs.c $(POLICY_DIR)/policy.c
 	$(POLICY_DIR)/policy_ctl.c $(POLICY_DIR)/policy_step.c
 FW_LEGS_INC = $(FW_INC) -Ifirmware/protocols
 FW_LEGGED = test -f $(FW_LINK)/tplegs_link.h
+# the fake HAL (captures what is sent, receives nothing, a settable clock): fuzzers and shims
+FW_FAKE_HAL := -Ifirmware/ports/fake firmware/ports/fake/fake_hal.c
 
 ARM_PREFIX ?= arm-none-eabi-
 M4_ARCH := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
@@ -78,7 +80,7 @@ fuzz: ## fuzz the frame decoder, slcan parser, state machine, MIT actuator codec
 	@mkdir -p $(FUZZ_OUT)/corpus
 	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/link_cartpole -Ifirmware/ports/host \
 		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c firmware/core/fw_core.c firmware/link_cartpole/tpcan.c \
-		firmware/ports/host/slcan.c \
+		firmware/ports/host/slcan.c $(FW_FAKE_HAL) \
 		$(FW_STUB_POLICY)/policy.c -lm -o $(FUZZ_OUT)/fuzz_core
 	$(FUZZ_OUT)/fuzz_core -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/ $(FUZZ_OUT)/corpus firmware/fuzz/seeds
@@ -90,7 +92,8 @@ fuzz: ## fuzz the frame decoder, slcan parser, state machine, MIT actuator codec
 	$(PY) -m firmware.gen_link --system quadruped --out $(FUZZ_OUT)/legs-link >/dev/null
 	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/protocols -I$(FUZZ_OUT)/legs-link \
 		-I$(FW_STUB_LEGS_POLICY) firmware/fuzz/fuzz_legs.c firmware/core/fw_legs.c \
-		$(FUZZ_OUT)/legs-link/tplegs.c $(FW_STUB_LEGS_POLICY)/policy.c -lm -o $(FUZZ_OUT)/fuzz_legs
+		$(FUZZ_OUT)/legs-link/tplegs.c $(FW_STUB_LEGS_POLICY)/policy.c $(FW_FAKE_HAL) -lm \
+		-o $(FUZZ_OUT)/fuzz_legs
 	$(FUZZ_OUT)/fuzz_legs -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/legs- $(FUZZ_OUT)/corpus-legs
 
@@ -122,11 +125,11 @@ bench-sil: firmware ## SIL targets over 100 episodes (parity, 1 pp success, firm
 fw-shim: fw-policy
 	@mkdir -p $(FW_OUT)/shim
 	@if $(FW_LEGGED); then set -x; \
-		$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_LEGS_INC) $(FW_LEGS_SRC) tests/firmware/c/legs_shim.c \
-		-lm -o $(FW_OUT)/shim/libfwshim.so; \
+		$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_LEGS_INC) $(FW_LEGS_SRC) firmware/ports/shim/legs_shim.c \
+		$(FW_FAKE_HAL) -lm -o $(FW_OUT)/shim/libfwshim.so; \
 	else set -x; \
-		$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_INC) $(FW_CORE_SRC) tests/firmware/c/fw_shim.c \
-		$(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/shim/libfwshim.so; fi
+		$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_INC) $(FW_CORE_SRC) firmware/ports/shim/fw_shim.c \
+		$(FW_FAKE_HAL) $(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/shim/libfwshim.so; fi
 
 fw-policy:
 	@test -n $(call q,$(POLICY_DIR)) || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }

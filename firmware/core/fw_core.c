@@ -45,7 +45,7 @@ static void send_frame(fw_t *fw, uint32_t id, const uint8_t *data, uint8_t len)
     out.id = id;
     out.len = len;
     memcpy(out.data, data, len);
-    if (fw_hal_send(&out) != 0) {
+    if (fw_hal_send(0u, &out) != 0) {
         fw->counters.tx_error++;
     }
 }
@@ -408,12 +408,13 @@ void fw_handle_frame(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
 uint32_t fw_poll(fw_t *fw)
 {
     fw_frame_t frame;
+    uint8_t bus = 0u;  /* the policy-action link is one bus: every frame is on bus 0 */
     uint32_t handled = 0u;
     uint32_t i;
 
     for (i = 0u; i < FW_MAX_FRAMES_PER_POLL; i++) {
         memset(&frame, 0, sizeof(frame));
-        if (fw_hal_recv(&frame) != 1) {
+        if (fw_hal_recv(&bus, &frame) != 1) {
             break;
         }
         fw_handle_frame(fw, &frame, fw_hal_time_us());

@@ -1,8 +1,10 @@
 /*
  * fw_hal.h - the few calls the portable firmware core needs from a board.
  *
- * Each port (ports/host, ports/m4) implements these three functions; the unit tests and the
- * fuzzer implement them as fakes. Everything else in the core is plain C99 without dynamic
+ * Each port (ports/host, ports/m4) implements these three functions; the fuzzers and the unit
+ * tests' shims link the fake (ports/fake/fake_hal.c). Frames travel on a bus index: bus i of a
+ * link with an actuator protocol is its system's Link.buses[i]; a policy-action link (the
+ * cartpole) has one bus, 0. Everything else in the core is plain C99 without dynamic
  * allocation.
  */
 #ifndef FW_HAL_H
@@ -28,12 +30,13 @@ typedef struct {
     uint8_t data[FW_FRAME_MAX_LEN];  /* payload, data[len..7] unspecified */
 } fw_frame_t;
 
-/* Queue a frame for transmission. Returns 0, or a negative value if it could not be queued. */
-int fw_hal_send(const fw_frame_t *frame);
+/* Queue a frame for transmission on `bus`. Returns 0, or a negative value if it could not be
+ * queued (a full queue, or a bus the port does not have). Must not block. */
+int fw_hal_send(uint8_t bus, const fw_frame_t *frame);
 
-/* Take one received frame if there is one. Returns 1 (frame filled in), 0 (none waiting) or a
- * negative value on a receive error. Must not block. */
-int fw_hal_recv(fw_frame_t *frame);
+/* Take one received frame if there is one, with the bus it came on. Returns 1 (frame and *bus
+ * filled in), 0 (none waiting) or a negative value on a receive error. Must not block. */
+int fw_hal_recv(uint8_t *bus, fw_frame_t *frame);
 
 /* Monotonic time in microseconds; it wraps at 2^32 and the core handles the wrap. */
 uint32_t fw_hal_time_us(void);

@@ -31,7 +31,7 @@ static void send_on(fw_legs_t *fw, uint8_t bus, uint32_t id, const uint8_t *data
     out.id = id;
     out.len = len;
     memcpy(out.data, data, len);
-    if (fw_legs_hal_send(bus, &out) != 0) {
+    if (fw_hal_send(bus, &out) != 0) {
         fw->counters.tx_error++;
     }
 }
@@ -433,7 +433,7 @@ uint32_t fw_legs_poll(fw_legs_t *fw)
 
     for (i = 0u; i < FW_LEGS_MAX_FRAMES_PER_POLL; i++) {
         memset(&frame, 0, sizeof(frame));
-        if (fw_legs_hal_recv(&bus, &frame) != 1) {
+        if (fw_hal_recv(&bus, &frame) != 1) {
             break;
         }
         fw_legs_handle_frame(fw, bus, &frame, fw_hal_time_us());

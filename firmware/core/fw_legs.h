@@ -67,10 +67,6 @@ typedef enum { FW_LEGS_DISABLED = 0, FW_LEGS_RUNNING = 1, FW_LEGS_FAULT = 2 } fw
 #define FW_LEGS_COMMAND_ENABLE 1u
 #define FW_LEGS_COMMAND_DISABLE 2u
 
-/* The HAL of a controller on several buses (ports/host/legs_main.c, ports/m4/legs_hal_m4.c). */
-int fw_legs_hal_send(uint8_t bus, const fw_frame_t *frame);     /* 0, or < 0: not queued */
-int fw_legs_hal_recv(uint8_t *bus, fw_frame_t *frame);          /* 1: a frame, 0: none */
-
 typedef struct {
     uint32_t steps;          /* SIM_STEP frames accepted */
     uint32_t rejected_seq;   /* duplicate or stale SIM_STEP */

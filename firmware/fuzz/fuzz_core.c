@@ -23,6 +23,7 @@
 #include <string.h>
 #include <math.h>
 
+#include "fake_hal.h"
 #include "fw_core.h"
 #include "policy.h"
 #include "slcan.h"
@@ -30,29 +31,7 @@
 
 #define MAX_OUT 64u
 
-static fw_frame_t g_out[MAX_OUT];
-static uint32_t g_n_out;
 static uint32_t g_now;
-
-int fw_hal_send(const fw_frame_t *frame)
-{
-    if (g_n_out >= MAX_OUT) {
-        return -1;
-    }
-    g_out[g_n_out++] = *frame;
-    return 0;
-}
-
-int fw_hal_recv(fw_frame_t *frame)
-{
-    (void)frame;
-    return 0;
-}
-
-uint32_t fw_hal_time_us(void)
-{
-    return g_now;
-}
 
 static void check(int ok)
 {
@@ -65,8 +44,8 @@ static void check_outputs(fw_mode_t mode_after)
 {
     uint32_t i;
 
-    for (i = 0u; i < g_n_out; i++) {
-        const fw_frame_t *f = &g_out[i];
+    for (i = 0u; i < fake_hal_sent_count(); i++) {
+        const fw_frame_t *f = fake_hal_sent(i, NULL);
         if (f->id == TPCAN_FW_ACTION_FRAME_ID) {
             struct tpcan_fw_action_t a;
             check(f->len == TPCAN_FW_ACTION_LENGTH);
@@ -81,7 +60,7 @@ static void check_outputs(fw_mode_t mode_after)
             check(f->data[2] <= 2u);
         }
     }
-    g_n_out = 0u;
+    fake_hal_clear_sent();
 }
 
 static void seal(fw_frame_t *f)
@@ -118,7 +97,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     config.timeout_us = FW_DEFAULT_TIMEOUT_US;
     config.lockstep = size > 0u && (data[0] & 0x80u) != 0u;  /* the first byte picks the clock */
     g_now = 1000u;
-    g_n_out = 0u;
+    fake_hal_reset(MAX_OUT, g_now);
     stub_policy_clip = 1;
     stub_policy_gain = 1.0f;
     fw_init(&fw, &config, g_now);

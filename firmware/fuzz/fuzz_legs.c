@@ -1,7 +1,7 @@
 /*
  * fuzz_legs.c - libFuzzer target over the legged main controller (fw_legs.c): the reply and
  * node-frame decoders, the step assembly and the fault state machine, on the quadruped's
- * generated buses with a stand-in policy (tests/firmware/c/stub_legs_policy).
+ * generated buses with a stand-in policy (tests/firmware/c/stub_legs_policy), on the fake HAL.
  *
  * The input is a program of operations, each one opcode byte and its operands:
  *   0 raw frame     bus(1) id(2) flags(1) len(1) data(8)   anything
@@ -28,6 +28,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "fake_hal.h"
 #include "fw_crc.h"
 #include "fw_legs.h"
 #include "mit_actuator.h"
@@ -38,33 +39,8 @@
 static const tplegs_motor_t k_motor[TPLEGS_N_MOTORS] = TPLEGS_MOTORS;
 static const uint32_t k_frame_id[TPLEGS_NODE_FRAMES] = TPLEGS_NODE_FRAME_IDS;
 
-static uint8_t g_out_bus[MAX_OUT];
-static fw_frame_t g_out[MAX_OUT];
-static uint32_t g_n_out;
 static uint32_t g_now;
 static int g_enable_sent;
-
-int fw_legs_hal_send(uint8_t bus, const fw_frame_t *frame)
-{
-    if (g_n_out >= MAX_OUT) {
-        return -1;
-    }
-    g_out_bus[g_n_out] = bus;
-    g_out[g_n_out++] = *frame;
-    return 0;
-}
-
-int fw_legs_hal_recv(uint8_t *bus, fw_frame_t *frame)
-{
-    (void)bus;
-    (void)frame;
-    return 0;
-}
-
-uint32_t fw_hal_time_us(void)
-{
-    return g_now;
-}
 
 static void check(int ok)
 {
@@ -82,11 +58,7 @@ static void deliver(fw_legs_t *fw, uint8_t bus, uint32_t id, uint8_t flags, uint
     uint32_t steps;
     uint16_t latched;
 
-    memset(&f, 0, sizeof(f));
-    f.id = id;
-    f.flags = flags;
-    f.len = (len > 8u) ? 8u : len;
-    memcpy(f.data, data, f.len);
+    fake_hal_frame(&f, id, flags, (len > 8u) ? 8u : len, data);
     if (bus == TPLEGS_NODE_BUS && id == TPLEGS_SIM_COMMAND_ID && f.len == 2u && flags == 0u &&
         f.data[0] == FW_LEGS_COMMAND_ENABLE && fw_crc8_j1850(id, f.data, 1u) == f.data[1]) {
         g_enable_sent = 1;
@@ -127,17 +99,18 @@ static void check_sent(const fw_legs_t *fw)
 {
     uint32_t i;
 
-    for (i = 0u; i < g_n_out; i++) {
-        const fw_frame_t *f = &g_out[i];
-        check(g_out_bus[i] < TPLEGS_N_BUSES);
+    for (i = 0u; i < fake_hal_sent_count(); i++) {
+        uint8_t bus = 0u;
+        const fw_frame_t *f = fake_hal_sent(i, &bus);
+        check(bus < TPLEGS_N_BUSES);
         if (f->id == TPLEGS_FW_STATUS_ID) {
-            check(g_out_bus[i] == TPLEGS_NODE_BUS && f->len == 8u);
+            check(bus == TPLEGS_NODE_BUS && f->len == 8u);
         } else {
             mit_command_t c;
             uint32_t m;
             int known = 0;
             for (m = 0u; m < TPLEGS_N_MOTORS; m++) {
-                known |= (k_motor[m].bus == g_out_bus[i] && k_motor[m].id == f->id);
+                known |= (k_motor[m].bus == bus && k_motor[m].id == f->id);
             }
             check(known && f->len == 8u);
             if (mit_frame_kind(f->data, f->len) != (int32_t)MIT_FRAME_COMMAND) {
@@ -166,6 +139,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
     config.timeout_us = FW_LEGS_DEFAULT_TIMEOUT_US;
     config.lockstep = (in[0] & 0x80u) != 0u;
     g_now = 0u;
+    fake_hal_reset(MAX_OUT, g_now);
     stub_legs_gain = 1.0f;
     fw_legs_init(&fw, &config, 0u);
     while (at < n && op_count < 4096u) {
@@ -177,7 +151,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
         uint32_t i;
 
         op_count++;
-        g_n_out = 0u;
+        fake_hal_clear_sent();
         g_enable_sent = 0;
         memset(d, 0, sizeof(d));
         if (op == 0u && at + 13u <= n) {

@@ -1,6 +1,6 @@
 """The legged main controller (firmware/core/fw_legs.c) on the quadruped's buses, driven frame by
-frame through a fake HAL (tests/firmware/c/legs_shim.c, the host build's flags): a normal step
-commands the C step's targets, and every fault of fw_legs.h gives damping mode to all 12 motors
+frame through a fake HAL (firmware/ports/shim/legs_shim.c on firmware/ports/fake/fake_hal.c, the
+host build's flags): a normal step commands the C step's targets, and every fault of fw_legs.h gives damping mode to all 12 motors
 (kp 0, kd 1.0, t_ff 0) and a latched fault in FW_STATUS, until COMMAND enable."""
 from __future__ import annotations
 

@@ -129,7 +129,7 @@ static void queue_push(frame_queue_t *q, uint8_t bus, const fw_frame_t *frame)
     q->count++;
 }
 
-int fw_legs_hal_recv(uint8_t *bus, fw_frame_t *frame)
+int fw_hal_recv(uint8_t *bus, fw_frame_t *frame)
 {
     return queue_pop(&g_rx, bus, frame);
 }
@@ -145,7 +145,7 @@ static int tx_append(bus_link_t *b, const char *bytes, size_t n)
     return 0;
 }
 
-int fw_legs_hal_send(uint8_t bus, const fw_frame_t *frame)
+int fw_hal_send(uint8_t bus, const fw_frame_t *frame)
 {
     char line[SLCAN_MAX_LINE];
 

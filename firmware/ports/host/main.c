@@ -86,11 +86,12 @@ uint32_t fw_hal_time_us(void)
     return (uint32_t)((uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u);
 }
 
-int fw_hal_recv(fw_frame_t *frame)
+int fw_hal_recv(uint8_t *bus, fw_frame_t *frame)
 {
     if (g_link.rx_count == 0u) {
         return 0;
     }
+    *bus = 0u;  /* one bus */
     *frame = g_link.rx[g_link.rx_head];
     g_link.rx_head = (g_link.rx_head + 1u) % RX_QUEUE;
     g_link.rx_count--;
@@ -109,8 +110,11 @@ static int tx_append(const char *bytes, size_t n)
     return 0;
 }
 
-int fw_hal_send(const fw_frame_t *frame)
+int fw_hal_send(uint8_t bus, const fw_frame_t *frame)
 {
+    if (bus != 0u) {
+        return -1;  /* one bus */
+    }
 #ifdef __linux__
     if (g_link.kind == LINK_SOCKETCAN) {
         struct can_frame cf;

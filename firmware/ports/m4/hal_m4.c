@@ -115,13 +115,16 @@ static void unpack_word(uint32_t w, uint8_t *b)
     b[3] = (uint8_t)(w >> 24);
 }
 
-int fw_hal_send(const fw_frame_t *frame)
+int fw_hal_send(uint8_t bus, const fw_frame_t *frame)
 {
     uint8_t data[FW_FRAME_MAX_LEN] = {0};
     uint32_t tsr = CAN_TSR;
     uint32_t box;
     uint32_t i;
 
+    if (bus != 0u) {
+        return -1;  /* one bus: CAN1 */
+    }
     if ((tsr & (7u << 26)) == 0u) {
         return -1;  /* all three mailboxes busy */
     }
@@ -140,13 +143,14 @@ int fw_hal_send(const fw_frame_t *frame)
     return 0;
 }
 
-int fw_hal_recv(fw_frame_t *frame)
+int fw_hal_recv(uint8_t *bus, fw_frame_t *frame)
 {
     uint32_t rir;
 
     if ((CAN_RF0R & 3u) == 0u) {
         return 0;
     }
+    *bus = 0u;
     rir = CAN_RI0R;
     frame->flags = (uint8_t)((((rir & (1u << 2)) != 0u) ? FW_FRAME_EXTENDED : 0u) |
                              (((rir & (1u << 1)) != 0u) ? FW_FRAME_REMOTE : 0u));

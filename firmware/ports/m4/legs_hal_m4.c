@@ -11,7 +11,7 @@
  * A tick sends more frames per controller (6 commands + FW_STATUS on CAN1) than bxCAN has
  * transmit mailboxes (3), so each controller has a software queue of TX_QUEUE frames, in order,
  * topped up into free mailboxes on every send and every receive poll (never blocking).
- * Receive order across the controllers (fw_legs_hal_recv): a step's SIM_STEP lands on CAN1 after
+ * Receive order across the controllers (fw_hal_recv): a step's SIM_STEP lands on CAN1 after
  * every reply of that step, CAN2's (HR, HL) included, but the two FIFOs fill independently, so
  * a poll can find SIM_STEP in CAN1's FIFO while CAN2's still holds replies that landed before
  * it. Taking the FIFOs in turn handed SIM_STEP to the core with those replies unread: a
@@ -234,7 +234,7 @@ static void tx_pump(uint32_t c)
     }
 }
 
-int fw_legs_hal_send(uint8_t bus, const fw_frame_t *frame)
+int fw_hal_send(uint8_t bus, const fw_frame_t *frame)
 {
     tx_queue_t *q;
     uint32_t c;
@@ -299,7 +299,7 @@ static bool rx_pending(uint32_t c)
 }
 
 /* One frame, CAN2's before CAN1's head when they landed before it (see the header). */
-int fw_legs_hal_recv(uint8_t *bus, fw_frame_t *frame)
+int fw_hal_recv(uint8_t *bus, fw_frame_t *frame)
 {
     uint32_t k;
 

@@ -1,38 +1,17 @@
 /*
- * fw_shim.c - a fake HAL around the firmware core, built as a shared library that the pytest
- * suite drives through ctypes: frames in with an explicit time, sent frames captured.
+ * fw_shim.c - the policy-action firmware core (fw_core.c) on the fake HAL, built as a shared
+ * library (make fw-shim) that the pytest suite drives through ctypes: frames in with an
+ * explicit time, sent frames captured.
  */
 #include <stdint.h>
 #include <string.h>
 
+#include "fake_hal.h"
 #include "fw_core.h"
 
 #define SHIM_MAX_SENT 64u
 
 static fw_t shim_fw_state;
-static fw_frame_t shim_out[SHIM_MAX_SENT];
-static uint32_t shim_n_out;
-static uint32_t shim_now;
-
-int fw_hal_send(const fw_frame_t *frame)
-{
-    if (shim_n_out >= SHIM_MAX_SENT) {
-        return -1;
-    }
-    shim_out[shim_n_out++] = *frame;
-    return 0;
-}
-
-int fw_hal_recv(fw_frame_t *frame)
-{
-    (void)frame;
-    return 0;
-}
-
-uint32_t fw_hal_time_us(void)
-{
-    return shim_now;
-}
 
 void shim_init(uint32_t timeout_us, uint32_t now_us, int lockstep)
 {
@@ -40,8 +19,7 @@ void shim_init(uint32_t timeout_us, uint32_t now_us, int lockstep)
 
     config.timeout_us = timeout_us;
     config.lockstep = lockstep != 0;
-    shim_now = now_us;
-    shim_n_out = 0u;
+    fake_hal_reset(SHIM_MAX_SENT, now_us);
     fw_init(&shim_fw_state, &config, now_us);
 }
 
@@ -49,40 +27,38 @@ void shim_frame(uint32_t id, uint8_t flags, uint8_t len, const uint8_t *data, ui
 {
     fw_frame_t frame;
 
-    memset(&frame, 0, sizeof(frame));
-    frame.id = id;
-    frame.flags = flags;
-    frame.len = len;
-    memcpy(frame.data, data, (len < FW_FRAME_MAX_LEN) ? len : FW_FRAME_MAX_LEN);
-    shim_now = now_us;
+    fake_hal_frame(&frame, id, flags, len, data);
+    fake_hal_set_time(now_us);
     fw_handle_frame(&shim_fw_state, &frame, now_us);
 }
 
 void shim_tick(uint32_t now_us)
 {
-    shim_now = now_us;
+    fake_hal_set_time(now_us);
     fw_tick(&shim_fw_state, now_us);
 }
 
 uint32_t shim_sent_count(void)
 {
-    return shim_n_out;
+    return fake_hal_sent_count();
 }
 
 /* Copies sent frame i; returns its length, or -1. */
 int shim_sent(uint32_t i, uint32_t *id, uint8_t *data)
 {
-    if (i >= shim_n_out) {
+    const fw_frame_t *frame = fake_hal_sent(i, NULL);
+
+    if (frame == NULL) {
         return -1;
     }
-    *id = shim_out[i].id;
-    memcpy(data, shim_out[i].data, FW_FRAME_MAX_LEN);
-    return shim_out[i].len;
+    *id = frame->id;
+    memcpy(data, frame->data, FW_FRAME_MAX_LEN);
+    return frame->len;
 }
 
 void shim_clear_sent(void)
 {
-    shim_n_out = 0u;
+    fake_hal_clear_sent();
 }
 
 int shim_mode(void)
