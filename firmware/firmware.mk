@@ -20,7 +20,8 @@ FW_CFLAGS := $(FW_WARN) -O2 -ffp-contract=off
 FW_LINK = $(FW_OUT)/link
 FW_CORE_SRC = firmware/core/fw_core.c $(FW_LINK)/tpcan.c
 FW_INC = -Ifirmware/core -I$(FW_LINK) -I$(POLICY_DIR)
-FW_HOST_SRC := firmware/ports/host/main.c firmware/ports/host/slcan.c firmware/ports/host/one_client.c
+FW_HOST_SRC := firmware/ports/host/main.c firmware/ports/host/slcan.c firmware/ports/host/one_client.c \
+	firmware/ports/host/host_args.c
 # A legged PD system (its link has tplegs_link.h: an actuator protocol's link) builds the legged
 # main controller instead: fw_legs over one bus per leg, the export's controlled step.
 FW_LEGS_SRC = firmware/core/fw_legs.c $(FW_LINK)/tplegs.c $(POLICY_DIR)/policy.c \
@@ -36,10 +37,11 @@ M4_CFLAGS := $(FW_WARN) $(M4_ARCH) -O2 -ffp-contract=off -ffunction-sections -fd
 	-fstack-usage -fcallgraph-info=su
 M4_LDFLAGS := $(M4_ARCH) -nostartfiles --specs=nano.specs -Wl,--gc-sections \
 	-T firmware/ports/m4/stm32f405.ld -Wl,-Map=$(FW_OUT)/m4/firmware.map
-M4_SRC = $(FW_CORE_SRC) firmware/ports/m4/startup.c firmware/ports/m4/hal_m4.c \
+M4_SRC = $(FW_CORE_SRC) firmware/ports/m4/startup.c firmware/ports/m4/dwt_clock.c firmware/ports/m4/hal_m4.c \
 	firmware/ports/m4/main.c $(POLICY_DIR)/policy.c
 # the legged controller: both bxCAN controllers, two leg buses each (legs_hal_m4.c)
-M4_LEGS_SRC = $(FW_LEGS_SRC) firmware/ports/m4/startup.c firmware/ports/m4/legs_hal_m4.c \
+M4_LEGS_SRC = $(FW_LEGS_SRC) firmware/ports/m4/startup.c firmware/ports/m4/dwt_clock.c \
+	firmware/ports/m4/legs_hal_m4.c \
 	firmware/ports/m4/legs_main.c
 M4_STACK_LIMIT := 4096
 
@@ -56,7 +58,8 @@ firmware: fw-policy ## build the host firmware (slcan over TCP / SocketCAN; a le
 	@mkdir -p $(FW_OUT)/host
 	@if $(FW_LEGGED); then set -x; \
 		$(CC) $(FW_CFLAGS) $(FW_LEGS_INC) -Ifirmware/ports/host $(FW_LEGS_SRC) \
-		firmware/ports/host/legs_main.c firmware/ports/host/slcan.c firmware/ports/host/one_client.c -lm -o $(FW_OUT)/host/firmware; \
+		firmware/ports/host/legs_main.c firmware/ports/host/slcan.c firmware/ports/host/one_client.c \
+		firmware/ports/host/host_args.c -lm -o $(FW_OUT)/host/firmware; \
 	else set -x; \
 		$(CC) $(FW_CFLAGS) $(FW_INC) -Ifirmware/ports/host $(FW_CORE_SRC) $(FW_HOST_SRC) \
 		$(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/host/firmware; fi

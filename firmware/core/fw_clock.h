@@ -1,7 +1,9 @@
 /*
  * fw_clock.h - the watchdog clock shared by the policy firmware core (fw_core.c) and the legged
  * main controller (fw_legs.c): in lockstep the simulator's SIM_TIME is the clock, and the
- * watchdog's deadline is computed the same way in both.
+ * watchdog's deadline is computed the same way in both. Also what both take from SIM_STEP
+ * (the same frame on every link: SEQ in bytes 0-1, SIM_TIME in 2-5, LOCKSTEP in bit 0 of 6,
+ * little-endian) and how both accept its SEQ.
  */
 #ifndef FW_CLOCK_H
 #define FW_CLOCK_H
@@ -21,6 +23,32 @@ static inline void fw_clock_advance(bool *have_sim_time, uint32_t *sim_now_us,
     } else if ((uint32_t)(sim_time - *sim_now_us) < 0x80000000u) {
         *sim_now_us = sim_time;
     }
+}
+
+/* Lockstep (`lockstep` the firmware's clock): the SIM_STEP in `data` moves the clock when its
+ * own LOCKSTEP flag is set (fw_clock_advance). */
+static inline void fw_clock_on_step(bool lockstep, const uint8_t *data, bool *have_sim_time,
+                                    uint32_t *sim_now_us, uint32_t *last_valid_us)
+{
+    uint32_t sim_time = (uint32_t)data[2] | ((uint32_t)data[3] << 8) |
+                        ((uint32_t)data[4] << 16) | ((uint32_t)data[5] << 24);
+
+    if (lockstep && (data[6] & 1u) != 0u) {
+        fw_clock_advance(have_sim_time, sim_now_us, last_valid_us, sim_time);
+    }
+}
+
+/* How far SIM_STEP's `seq` is ahead of the last accepted one (1: the next; more: steps were
+ * lost), or 0 for a duplicate or a stale one (modulo 2^16, half range) to reject. The first
+ * SEQ after start is 1 ahead. */
+static inline uint16_t fw_seq_ahead(bool have_seq, uint16_t last_seq, uint16_t seq)
+{
+    uint16_t ahead = (uint16_t)(seq - last_seq);
+
+    if (!have_seq) {
+        return 1u;
+    }
+    return (ahead >= 0x8000u) ? 0u : ahead;
 }
 
 /* Microseconds until a watchdog of timeout_us, last fed at last_valid_us, expires (one more, so

@@ -139,13 +139,8 @@ static uint32_t clock_us(const fw_t *fw, uint32_t host_now_us)
  * half range); the first one after enable sets it and restarts the watchdog there. */
 static void advance_sim_clock(fw_t *fw, const fw_frame_t *frame)
 {
-    struct tpcan_sim_step_t step;
-
-    (void)tpcan_sim_step_unpack(&step, frame->data, frame->len);
-    if (!fw->config.lockstep || step.lockstep == 0u) {
-        return;
-    }
-    fw_clock_advance(&fw->have_sim_time, &fw->sim_now_us, &fw->last_valid_us, step.sim_time);
+    fw_clock_on_step(fw->config.lockstep, frame->data, &fw->have_sim_time, &fw->sim_now_us,
+                     &fw->last_valid_us);
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -264,16 +259,13 @@ static void run_policy(fw_t *fw, const float state[POLICY_STATE_DIM], float acti
 /* True when seq should be processed; counts duplicates, stale and skipped values. */
 static bool accept_seq(fw_t *fw, uint16_t seq)
 {
-    uint16_t ahead;
+    uint16_t ahead = fw_seq_ahead(fw->have_seq, fw->last_seq, seq);
 
-    if (fw->have_seq) {
-        ahead = (uint16_t)(seq - fw->last_seq);
-        if (ahead == 0u || ahead >= 0x8000u) {
-            fw->counters.rejected_seq++;
-            return false;
-        }
-        fw->counters.lost_seq += (uint32_t)(ahead - 1u);
+    if (ahead == 0u) {
+        fw->counters.rejected_seq++;
+        return false;
     }
+    fw->counters.lost_seq += (uint32_t)(ahead - 1u);
     fw->have_seq = true;
     fw->last_seq = seq;
     fw->counters.steps++;

@@ -240,14 +240,9 @@ static uint16_t gather(fw_legs_t *fw, uint8_t seq8, float state[TPLEGS_STATE_DIM
 
 static bool accept_seq(fw_legs_t *fw, uint16_t seq)
 {
-    uint16_t ahead;
-
-    if (fw->have_seq) {
-        ahead = (uint16_t)(seq - fw->last_seq);
-        if (ahead == 0u || ahead >= 0x8000u) {
-            fw->counters.rejected_seq++;
-            return false;
-        }
+    if (fw_seq_ahead(fw->have_seq, fw->last_seq, seq) == 0u) {
+        fw->counters.rejected_seq++;
+        return false;
     }
     fw->have_seq = true;
     fw->last_seq = seq;
@@ -257,13 +252,8 @@ static bool accept_seq(fw_legs_t *fw, uint16_t seq)
 
 static void advance_sim_clock(fw_legs_t *fw, const fw_frame_t *frame)
 {
-    struct tplegs_sim_step_t step;
-
-    (void)tplegs_sim_step_unpack(&step, frame->data, frame->len);
-    if (!fw->config.lockstep || step.lockstep == 0u) {
-        return;
-    }
-    fw_clock_advance(&fw->have_sim_time, &fw->sim_now_us, &fw->last_valid_us, step.sim_time);
+    fw_clock_on_step(fw->config.lockstep, frame->data, &fw->have_sim_time, &fw->sim_now_us,
+                     &fw->last_valid_us);
 }
 
 static void on_step(fw_legs_t *fw, const fw_frame_t *frame, uint32_t now_us)

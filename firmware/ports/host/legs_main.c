@@ -47,6 +47,7 @@
 #include <unistd.h>
 
 #include "fw_legs.h"
+#include "host_args.h"
 #include "one_client.h"
 #include "slcan.h"
 
@@ -468,58 +469,34 @@ static void serve(int verbose, bool lockstep)
     }
 }
 
-static void usage(void)
-{
-    fprintf(stderr, "usage: firmware --listen HOST:PORT [--timeout-ms N] [--once] [--lockstep] "
-                    "[--reply-grace-ms N] [--verbose]\n");
-}
+static const char k_usage[] = "usage: firmware --listen HOST:PORT [--timeout-ms N] [--once] "
+                              "[--lockstep] [--reply-grace-ms N] [--verbose]\n";
 
 int main(int argc, char **argv)
 {
-    const char *spec = NULL;
+    host_args_t args = {NULL, NULL, FW_LEGS_DEFAULT_TIMEOUT_US, 0u, 0, 0, 0};
+    const char *spec;
     const char *colon;
     char host[64];
     fw_legs_config_t config;
-    int once = 0;
-    int verbose = 0;
+    int once;
+    int verbose;
     long port;
-    int i;
     uint32_t b;
 
-    config.timeout_us = FW_LEGS_DEFAULT_TIMEOUT_US;
-    config.lockstep = false;
-    for (i = 1; i < argc; i++) {
-        if (strcmp(argv[i], "--listen") == 0 && i + 1 < argc) {
-            spec = argv[++i];
-        } else if (strcmp(argv[i], "--timeout-ms") == 0 && i + 1 < argc) {
-            long ms = strtol(argv[++i], NULL, 10);
-            if (ms <= 0 || ms > 60000) {
-                fprintf(stderr, "firmware: --timeout-ms must be 1..60000\n");
-                return 2;
-            }
-            config.timeout_us = (uint32_t)ms * 1000u;
-        } else if (strcmp(argv[i], "--reply-grace-ms") == 0 && i + 1 < argc) {
-            char *end = NULL;
-            long ms = strtol(argv[++i], &end, 10);
-            if (end == argv[i] || *end != '\0' || ms < 0 || ms > 60000) {
-                fprintf(stderr, "firmware: --reply-grace-ms must be 0..60000\n");
-                return 2;
-            }
-            g_grace_us = (uint32_t)ms * 1000u;
-        } else if (strcmp(argv[i], "--once") == 0) {
-            once = 1;
-        } else if (strcmp(argv[i], "--lockstep") == 0) {
-            config.lockstep = true;
-        } else if (strcmp(argv[i], "--verbose") == 0) {
-            verbose = 1;
-        } else {
-            usage();
-            return 2;
-        }
+    args.reply_grace_us = g_grace_us;
+    if (host_args_parse(argc, argv, HOST_ARGS_REPLY_GRACE, k_usage, &args) != 0) {
+        return 2;
     }
+    spec = args.listen;
+    once = args.once;
+    verbose = args.verbose;
+    g_grace_us = args.reply_grace_us;
+    config.timeout_us = args.timeout_us;
+    config.lockstep = args.lockstep != 0;
     colon = (spec != NULL) ? strrchr(spec, ':') : NULL;
     if (colon == NULL || (size_t)(colon - spec) >= sizeof(host)) {
-        usage();
+        fprintf(stderr, "%s", k_usage);
         return 2;
     }
     memcpy(host, spec, (size_t)(colon - spec));

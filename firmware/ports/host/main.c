@@ -43,6 +43,7 @@
 #endif
 
 #include "fw_core.h"
+#include "host_args.h"
 #include "one_client.h"
 #include "slcan.h"
 
@@ -363,47 +364,28 @@ static void serve(void)
     }
 }
 
-static void usage(void)
-{
-    fprintf(stderr, "usage: firmware --listen HOST:PORT | --socketcan IFACE "
-                    "[--timeout-ms N] [--once] [--lockstep] [--verbose]\n");
-}
+static const char k_usage[] = "usage: firmware --listen HOST:PORT | --socketcan IFACE "
+                              "[--timeout-ms N] [--once] [--lockstep] [--verbose]\n";
 
 int main(int argc, char **argv)
 {
-    const char *listen_spec = NULL;
-    const char *iface = NULL;
+    host_args_t args = {NULL, NULL, FW_DEFAULT_TIMEOUT_US, 0u, 0, 0, 0};
+    const char *listen_spec;
+    const char *iface;
     fw_config_t config;
-    int once = 0;
-    int i;
+    int once;
 
-    config.timeout_us = FW_DEFAULT_TIMEOUT_US;
-    config.lockstep = false;
-    for (i = 1; i < argc; i++) {
-        if (strcmp(argv[i], "--listen") == 0 && i + 1 < argc) {
-            listen_spec = argv[++i];
-        } else if (strcmp(argv[i], "--socketcan") == 0 && i + 1 < argc) {
-            iface = argv[++i];
-        } else if (strcmp(argv[i], "--timeout-ms") == 0 && i + 1 < argc) {
-            long ms = strtol(argv[++i], NULL, 10);
-            if (ms <= 0 || ms > 60000) {
-                fprintf(stderr, "firmware: --timeout-ms must be 1..60000\n");
-                return 2;
-            }
-            config.timeout_us = (uint32_t)ms * 1000u;
-        } else if (strcmp(argv[i], "--once") == 0) {
-            once = 1;
-        } else if (strcmp(argv[i], "--lockstep") == 0) {
-            config.lockstep = true;
-        } else if (strcmp(argv[i], "--verbose") == 0) {
-            g_link.verbose = 1;
-        } else {
-            usage();
-            return 2;
-        }
+    if (host_args_parse(argc, argv, HOST_ARGS_SOCKETCAN, k_usage, &args) != 0) {
+        return 2;
     }
+    listen_spec = args.listen;
+    iface = args.socketcan;
+    once = args.once;
+    g_link.verbose = args.verbose;
+    config.timeout_us = args.timeout_us;
+    config.lockstep = args.lockstep != 0;
     if ((listen_spec == NULL) == (iface == NULL)) {
-        usage();
+        fprintf(stderr, "%s", k_usage);
         return 2;
     }
     signal(SIGPIPE, SIG_IGN);

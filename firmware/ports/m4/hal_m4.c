@@ -6,6 +6,7 @@
 #include <stdint.h>
 
 #include "fw_hal.h"
+#include "dwt_clock.h"
 #include "hal_m4.h"
 
 #define REG(addr) (*(volatile uint32_t *)(addr))
@@ -37,25 +38,17 @@
 #define CAN_F0R1 REG(CAN1_BASE + 0x240u)
 #define CAN_F0R2 REG(CAN1_BASE + 0x244u)
 
-#define DEMCR REG(0xE000EDFCu)
-#define DWT_CTRL REG(0xE0001000u)
-#define DWT_CYCCNT REG(0xE0001004u)
 
 #define CPU_HZ 16000000u
 #define CYCLES_PER_US (CPU_HZ / 1000000u)
 #define INIT_SPIN_LIMIT 1000000u  /* bounded waits for the bxCAN mode changes */
 
-static uint32_t g_last_cycles;
-static uint32_t g_cycle_rest;
-static uint32_t g_time_us;
 
 int hal_m4_init(void)
 {
     uint32_t spin;
 
-    DEMCR |= 1u << 24;  /* TRCENA */
-    DWT_CYCCNT = 0u;
-    DWT_CTRL |= 1u;     /* CYCCNTENA */
+    dwt_clock_start();
 
     RCC_AHB1ENR |= 1u << 1;   /* GPIOB */
     RCC_APB1ENR |= 1u << 25;  /* CAN1 */
@@ -93,26 +86,7 @@ int hal_m4_init(void)
 
 uint32_t fw_hal_time_us(void)
 {
-    uint32_t now = DWT_CYCCNT;
-
-    g_cycle_rest += now - g_last_cycles;  /* called far more often than every 268 s */
-    g_last_cycles = now;
-    g_time_us += g_cycle_rest / CYCLES_PER_US;
-    g_cycle_rest %= CYCLES_PER_US;
-    return g_time_us;
-}
-
-static uint32_t pack_word(const uint8_t *b)
-{
-    return (uint32_t)b[0] | ((uint32_t)b[1] << 8) | ((uint32_t)b[2] << 16) | ((uint32_t)b[3] << 24);
-}
-
-static void unpack_word(uint32_t w, uint8_t *b)
-{
-    b[0] = (uint8_t)w;
-    b[1] = (uint8_t)(w >> 8);
-    b[2] = (uint8_t)(w >> 16);
-    b[3] = (uint8_t)(w >> 24);
+    return dwt_clock_us(CYCLES_PER_US);
 }
 
 int fw_hal_send(uint8_t bus, const fw_frame_t *frame)
@@ -133,8 +107,8 @@ int fw_hal_send(uint8_t bus, const fw_frame_t *frame)
         data[i] = frame->data[i];
     }
     CAN_TDTR(box) = frame->len & 0xFu;
-    CAN_TDLR(box) = pack_word(&data[0]);
-    CAN_TDHR(box) = pack_word(&data[4]);
+    CAN_TDLR(box) = bxcan_pack_word(&data[0]);
+    CAN_TDHR(box) = bxcan_pack_word(&data[4]);
     if ((frame->flags & FW_FRAME_EXTENDED) != 0u) {
         CAN_TIR(box) = (frame->id << 3) | (1u << 2) | 1u;
     } else {
@@ -159,8 +133,8 @@ int fw_hal_recv(uint8_t *bus, fw_frame_t *frame)
     if (frame->len > FW_FRAME_MAX_LEN) {
         frame->len = FW_FRAME_MAX_LEN;
     }
-    unpack_word(CAN_RDL0R, &frame->data[0]);
-    unpack_word(CAN_RDH0R, &frame->data[4]);
+    bxcan_unpack_word(CAN_RDL0R, &frame->data[0]);
+    bxcan_unpack_word(CAN_RDH0R, &frame->data[4]);
     CAN_RF0R = 1u << 5;  /* RFOM0: release the entry (a |= would clear FULL0/FOVR0: rc_w1) */
     return 1;
 }

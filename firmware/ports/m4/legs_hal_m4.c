@@ -27,6 +27,7 @@
 #include <stdint.h>
 
 #include "fw_legs.h"
+#include "dwt_clock.h"
 #include "hal_m4.h"
 
 #define REG(addr) (*(volatile uint32_t *)(addr))
@@ -38,9 +39,6 @@
 #define RCC_PLLCFGR REG(0x40023804u)
 #define RCC_CFGR REG(0x40023808u)
 #define FLASH_ACR REG(0x40023C00u)
-#define DEMCR REG(0xE000EDFCu)
-#define DWT_CTRL REG(0xE0001000u)
-#define DWT_CYCCNT REG(0xE0001004u)
 
 #define CAN1_BASE 0x40006400u
 #define CAN2_BASE 0x40006800u
@@ -81,9 +79,6 @@ typedef char legs_fit_two_controllers[(LEGS_PER_CAN * TPLEGS_MOTORS_PER_BUS <= 1
 typedef char legs_node_bus_on_can1[(TPLEGS_NODE_BUS / LEGS_PER_CAN == NODE_CAN) ? 1 : -1];
 
 static const uint32_t k_can_base[N_CAN] = {CAN1_BASE, CAN2_BASE};
-static uint32_t g_last_cycles;
-static uint32_t g_cycle_rest;
-static uint32_t g_time_us;
 static bool g_node_head_seen;   /* CAN1's head frame was seen pending (and is not read yet) */
 static uint32_t g_legs_before;  /* CAN2 frames read since: at most RX_FIFO_DEPTH go first */
 
@@ -152,9 +147,7 @@ int hal_m4_init(void)
     if (clock_168mhz() != 0) {
         return -1;
     }
-    DEMCR |= 1u << 24;
-    DWT_CYCCNT = 0u;
-    DWT_CTRL |= 1u;
+    dwt_clock_start();
     RCC_AHB1ENR |= 1u << 1;                 /* GPIOB */
     RCC_APB1ENR |= (1u << 25) | (1u << 26); /* CAN1, CAN2 (CAN2 needs CAN1's clock too) */
     GPIOB_MODER = (GPIOB_MODER & ~((0xFu << 16) | (0xFu << 24))) | (0xAu << 16) | (0xAu << 24);
@@ -183,26 +176,7 @@ int hal_m4_init(void)
 
 uint32_t fw_hal_time_us(void)
 {
-    uint32_t now = DWT_CYCCNT;
-
-    g_cycle_rest += now - g_last_cycles;
-    g_last_cycles = now;
-    g_time_us += g_cycle_rest / CYCLES_PER_US;
-    g_cycle_rest %= CYCLES_PER_US;
-    return g_time_us;
-}
-
-static uint32_t pack_word(const uint8_t *b)
-{
-    return (uint32_t)b[0] | ((uint32_t)b[1] << 8) | ((uint32_t)b[2] << 16) | ((uint32_t)b[3] << 24);
-}
-
-static void unpack_word(uint32_t w, uint8_t *b)
-{
-    b[0] = (uint8_t)w;
-    b[1] = (uint8_t)(w >> 8);
-    b[2] = (uint8_t)(w >> 16);
-    b[3] = (uint8_t)(w >> 24);
+    return dwt_clock_us(CYCLES_PER_US);
 }
 
 /* The motor-id offset of a leg bus on its shared controller. */
@@ -226,8 +200,8 @@ static void tx_pump(uint32_t c)
         }
         box = (tsr >> 24) & 3u;
         CAN_TDTR(base, box) = q->len[q->head] & 0xFu;
-        CAN_TDLR(base, box) = pack_word(&q->data[q->head][0]);
-        CAN_TDHR(base, box) = pack_word(&q->data[q->head][4]);
+        CAN_TDLR(base, box) = bxcan_pack_word(&q->data[q->head][0]);
+        CAN_TDHR(base, box) = bxcan_pack_word(&q->data[q->head][4]);
         CAN_TIR(base, box) = (q->id[q->head] << 21) | 1u;  /* standard id, TXRQ */
         q->head = (q->head + 1u) % TX_QUEUE;
         q->count--;
@@ -280,8 +254,8 @@ static void rx_take(uint32_t c, uint8_t *bus, fw_frame_t *frame)
     if (frame->len > FW_FRAME_MAX_LEN) {
         frame->len = FW_FRAME_MAX_LEN;
     }
-    unpack_word(CAN_RDL0R(base), &frame->data[0]);
-    unpack_word(CAN_RDH0R(base), &frame->data[4]);
+    bxcan_unpack_word(CAN_RDL0R(base), &frame->data[0]);
+    bxcan_unpack_word(CAN_RDH0R(base), &frame->data[4]);
     CAN_RF0R(base) = 1u << 5;  /* RFOM0 */
     *bus = (uint8_t)(c * LEGS_PER_CAN);
     if (frame->id == 0u && frame->len > 0u && frame->data[0] >= 1u &&
