@@ -7,8 +7,9 @@
 
 FW_BUILD ?= build/firmware
 POLICY_DIR ?= $(if $(RUN),build/export/$(notdir $(RUN)),)
-FW_STUB_POLICY := tests/firmware/c/stub_policy
-FW_STUB_LEGS_POLICY := tests/firmware/c/stub_legs_policy
+# the fuzzers' stand-in policies; each export.json names the system whose link is fuzzed
+FW_STUB_POLICY := firmware/fuzz/stub_policy
+FW_STUB_LEGS_POLICY := firmware/fuzz/stub_legs_policy
 FW_OUT = $(FW_BUILD)/$(notdir $(POLICY_DIR))
 
 FW_WARN := -std=c99 -Wall -Wextra -Wpedantic -Werror
@@ -38,7 +39,7 @@ M4_CFLAGS := $(FW_WARN) $(M4_ARCH) -O2 -ffp-contract=off -ffunction-sections -fd
 M4_LDFLAGS := $(M4_ARCH) -nostartfiles --specs=nano.specs -Wl,--gc-sections \
 	-T firmware/ports/m4/stm32f405.ld -Wl,-Map=$(FW_OUT)/m4/firmware.map
 M4_SRC = $(FW_CORE_SRC) firmware/ports/m4/startup.c firmware/ports/m4/dwt_clock.c firmware/ports/m4/hal_m4.c \
-	firmware/ports/m4/main.c $(POLICY_DIR)/policy.c
+	firmware/ports/m4/main.c $(POLICY_DIR)/policy.c $(POLICY_DIR)/policy_step.c
 # the legged controller: both bxCAN controllers, two leg buses each (legs_hal_m4.c)
 M4_LEGS_SRC = $(FW_LEGS_SRC) firmware/ports/m4/startup.c firmware/ports/m4/dwt_clock.c \
 	firmware/ports/m4/legs_hal_m4.c \
@@ -62,7 +63,7 @@ firmware: fw-policy ## build the host firmware (slcan over TCP / SocketCAN; a le
 		firmware/ports/host/host_args.c -lm -o $(FW_OUT)/host/firmware; \
 	else set -x; \
 		$(CC) $(FW_CFLAGS) $(FW_INC) -Ifirmware/ports/host $(FW_CORE_SRC) $(FW_HOST_SRC) \
-		$(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/host/firmware; fi
+		$(POLICY_DIR)/policy.c $(POLICY_DIR)/policy_step.c -lm -o $(FW_OUT)/host/firmware; fi
 	@$(PY) -m firmware.stamp --policy-dir $(call q,$(POLICY_DIR)) --binary $(call q,$(FW_OUT)/host/firmware)
 	@echo "built $(FW_OUT)/host/firmware: run it with --listen 127.0.0.1:PORT"
 
@@ -80,11 +81,12 @@ firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405; a legged system: 
 		--json $(FW_OUT)/m4/report.json
 
 fuzz: ## fuzz the frame decoder, slcan parser, state machine, MIT actuator codec and the legged controller (libFuzzer, ASan, UBSan): FUZZ_SECONDS=60 each
-	@mkdir -p $(FUZZ_OUT)/corpus
-	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/link_cartpole -Ifirmware/ports/host \
-		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c firmware/core/fw_core.c firmware/link_cartpole/tpcan.c \
+	@mkdir -p $(FUZZ_OUT)/corpus $(FUZZ_OUT)/link
+	$(PY) -m firmware.gen_link --policy-dir $(FW_STUB_POLICY) --out $(FUZZ_OUT)/link >/dev/null
+	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -I$(FUZZ_OUT)/link -Ifirmware/ports/host \
+		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c firmware/core/fw_core.c $(FUZZ_OUT)/link/tpcan.c \
 		firmware/ports/host/slcan.c $(FW_FAKE_HAL) \
-		$(FW_STUB_POLICY)/policy.c -lm -o $(FUZZ_OUT)/fuzz_core
+		$(FW_STUB_POLICY)/policy.c $(FW_STUB_POLICY)/policy_step.c -lm -o $(FUZZ_OUT)/fuzz_core
 	$(FUZZ_OUT)/fuzz_core -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/ $(FUZZ_OUT)/corpus firmware/fuzz/seeds
 	@mkdir -p $(FUZZ_OUT)/corpus-mit
@@ -92,7 +94,7 @@ fuzz: ## fuzz the frame decoder, slcan parser, state machine, MIT actuator codec
 	$(FUZZ_OUT)/fuzz_mit -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/mit- $(FUZZ_OUT)/corpus-mit
 	@mkdir -p $(FUZZ_OUT)/corpus-legs $(FUZZ_OUT)/legs-link
-	$(PY) -m firmware.gen_link --system quadruped --out $(FUZZ_OUT)/legs-link >/dev/null
+	$(PY) -m firmware.gen_link --policy-dir $(FW_STUB_LEGS_POLICY) --out $(FUZZ_OUT)/legs-link >/dev/null
 	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/protocols -I$(FUZZ_OUT)/legs-link \
 		-I$(FW_STUB_LEGS_POLICY) firmware/fuzz/fuzz_legs.c firmware/core/fw_legs.c \
 		$(FUZZ_OUT)/legs-link/tplegs.c $(FW_STUB_LEGS_POLICY)/policy.c $(FW_FAKE_HAL) -lm \
@@ -132,11 +134,11 @@ fw-shim: fw-policy
 		$(FW_FAKE_HAL) -lm -o $(FW_OUT)/shim/libfwshim.so; \
 	else set -x; \
 		$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_INC) $(FW_CORE_SRC) firmware/ports/shim/fw_shim.c \
-		$(FW_FAKE_HAL) $(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/shim/libfwshim.so; fi
+		$(FW_FAKE_HAL) $(POLICY_DIR)/policy.c $(POLICY_DIR)/policy_step.c -lm -o $(FW_OUT)/shim/libfwshim.so; fi
 
 fw-policy:
 	@test -n $(call q,$(POLICY_DIR)) || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }
-	@test -f $(call q,$(POLICY_DIR)/policy.c) || $(PY) -m export $(call q,$(RUN)) --out $(call q,$(POLICY_DIR))
+	@test -f $(call q,$(POLICY_DIR)/policy_step.c) || $(PY) -m export $(call q,$(RUN)) --out $(call q,$(POLICY_DIR))
 	@# RUN's own export (build/export/<run>) older than the run and actor hash or the file
 	@# digests in export.json (which the SIL checks): redo it. A POLICY_DIR given by hand is
 	@# never replaced. firmware.gen_link verifies the files against export.json before any build.

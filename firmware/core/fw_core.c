@@ -12,8 +12,8 @@
 #include "tpcan.h"
 
 /* The export and the link must describe the same system (a mismatch does not compile). */
-typedef char fw_state_dim_matches_link[(POLICY_STATE_DIM == TPLINK_STATE_DIM) ? 1 : -1];
-typedef char fw_action_dim_matches_link[(POLICY_OUT_DIM == TPLINK_ACTION_DIM) ? 1 : -1];
+typedef char fw_state_dim_matches_link[(POLICY_STEP_STATE_DIM == TPLINK_STATE_DIM) ? 1 : -1];
+typedef char fw_action_dim_matches_link[(POLICY_STEP_OUT_DIM == TPLINK_ACTION_DIM) ? 1 : -1];
 
 static const uint32_t k_state_frame_id[TPLINK_STATE_FRAMES] = TPLINK_STATE_FRAME_IDS;
 static const tplink_state_signal_t k_state_signal[TPLINK_STATE_DIM] = TPLINK_STATE_SIGNALS;
@@ -112,14 +112,14 @@ static void forget_state(fw_t *fw)
     }
 }
 
-/* The policy's previous action is what was applied: zero after a safe action. */
+/* The policy's previous action is what was applied: zero after a safe action, which is what
+ * the step's reset leaves (a policy-action link's step is the trivial controller: its context
+ * is the previous action, and its reset reads no state). */
 static void forget_action(fw_t *fw)
 {
-    uint32_t i;
+    static const float no_state[POLICY_STEP_STATE_DIM];
 
-    for (i = 0u; i < POLICY_OUT_DIM; i++) {
-        fw->policy.prev_action[i] = 0.0f;
-    }
+    policy_step_reset(&fw->policy, no_state);
 }
 
 static void enter_fault(fw_t *fw, uint8_t latched_bit)
@@ -160,7 +160,7 @@ static void on_command(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
             fw->last_valid_us = now_us;
             fw->have_sim_time = false;
             safe_action(fw->last_action);
-            policy_init(&fw->policy);
+            forget_action(fw);
         }
     } else if (cmd.command == FW_COMMAND_DISABLE) {
         if (fw->mode == FW_MODE_RUNNING) {
@@ -193,7 +193,7 @@ static void on_state(fw_t *fw, const fw_frame_t *frame, uint32_t index)
 }
 
 /* Decode and check the stored state; returns the fault bits (0 when usable). */
-static uint8_t decode_state(const fw_t *fw, float state[POLICY_STATE_DIM])
+static uint8_t decode_state(const fw_t *fw, float state[POLICY_STEP_STATE_DIM])
 {
     uint8_t faults = 0u;
     uint32_t i;
@@ -228,7 +228,7 @@ static bool state_complete(const fw_t *fw, uint8_t seq8)
 
 /* Run the policy on a valid state into ``action`` (clamped to the link limits); sets POLICY on
  * trouble (an error or a non-finite entry gives the safe action in every entry). */
-static void run_policy(fw_t *fw, const float state[POLICY_STATE_DIM], float action[TPLINK_ACTION_DIM],
+static void run_policy(fw_t *fw, const float state[POLICY_STEP_STATE_DIM], float action[TPLINK_ACTION_DIM],
                        uint8_t *faults)
 {
     uint32_t j;
@@ -275,7 +275,7 @@ static bool accept_seq(fw_t *fw, uint16_t seq)
 static void on_step(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
 {
     struct tpcan_sim_step_t step;
-    float state[POLICY_STATE_DIM];
+    float state[POLICY_STEP_STATE_DIM];
     uint8_t faults;
     uint8_t seq8;
     float action[TPLINK_ACTION_DIM];
@@ -323,8 +323,8 @@ void fw_init(fw_t *fw, const fw_config_t *config, uint32_t now_us)
     fw->config = *config;
     fw->mode = FW_MODE_DISABLED;
     fw->last_valid_us = clock_us(fw, now_us);
-    policy_init(&fw->policy);
-    fw->self_test_error = policy_self_test();
+    forget_action(fw);
+    fw->self_test_error = policy_step_self_test();
     if (!(fw->self_test_error <= POLICY_SELF_TEST_TOL)) {  /* the export's own; NaN fails too */
         enter_fault(fw, FW_FAULT_SELFTEST);
     }

@@ -39,7 +39,7 @@ extern "C" {
 #include <stdint.h>
 
 #include "fw_hal.h"
-#include "policy.h"
+#include "policy_step.h"
 #include "tplink.h"
 
 #define FW_SAFE_ACTION 0.0f
@@ -96,8 +96,8 @@ typedef struct {
     bool have_sim_time;      /* lockstep: sim_now_us is set (cleared by enable) */
     uint32_t sim_now_us;     /* lockstep: the clock, the newest SIM_TIME seen */
     float last_action[TPLINK_ACTION_DIM];  /* the last action sent */
-    float self_test_error;   /* policy_self_test() at init */
-    policy_ctx_t policy;
+    float self_test_error;   /* policy_step_self_test() at init */
+    policy_step_ctx_t policy;
     fw_counters_t counters;
 } fw_t;
 

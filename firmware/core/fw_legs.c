@@ -12,8 +12,8 @@
 #include "tplegs.h"
 
 /* The export and the buses must describe the same system (a mismatch does not compile). */
-typedef char fw_legs_state_dim_matches[(POLICY_CTL_STATE_DIM == TPLEGS_STATE_DIM) ? 1 : -1];
-typedef char fw_legs_out_dim_matches[(POLICY_CTL_OUT_DIM == TPLEGS_N_MOTORS) ? 1 : -1];
+typedef char fw_legs_state_dim_matches[(POLICY_STEP_STATE_DIM == TPLEGS_STATE_DIM) ? 1 : -1];
+typedef char fw_legs_out_dim_matches[(POLICY_STEP_OUT_DIM == TPLEGS_N_MOTORS) ? 1 : -1];
 typedef char fw_legs_motors_fit_status[(TPLEGS_N_MOTORS <= 16u) ? 1 : -1];
 
 static const tplegs_motor_t k_motor[TPLEGS_N_MOTORS] = TPLEGS_MOTORS;
@@ -315,17 +315,13 @@ static void on_step(fw_legs_t *fw, const fw_frame_t *frame, uint32_t now_us)
 
 void fw_legs_init(fw_legs_t *fw, const fw_legs_config_t *config, uint32_t now_us)
 {
-    float net;
-    float step;
-
     memset(fw, 0, sizeof(*fw));
     fw->config = *config;
     fw->mode = FW_LEGS_DISABLED;
     fw->last_valid_us = clock_us(fw, now_us);
-    net = policy_self_test();       /* the network alone */
-    step = policy_step_self_test();  /* the whole tick: controller, network, controller */
-    fw->self_test_error = (step > net) ? step : net;
-    if (!(net <= POLICY_SELF_TEST_TOL) || !(step <= POLICY_SELF_TEST_TOL)) {  /* NaN fails too */
+    /* the whole tick (controller, network, controller) and the network's own: the worst */
+    fw->self_test_error = policy_step_self_test();
+    if (!(fw->self_test_error <= POLICY_SELF_TEST_TOL)) {  /* NaN fails too */
         enter_fault(fw, FW_LEGS_SELFTEST);
     }
 }

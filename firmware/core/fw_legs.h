@@ -12,8 +12,8 @@
  *
  * Modes: DISABLED -> (COMMAND enable: ENTER motor mode to every motor) -> RUNNING; any fault ->
  * FAULT, latched until the next COMMAND enable; COMMAND disable from RUNNING sends EXIT motor
- * mode to every motor. A failed self-test at start (policy_self_test of the network,
- * policy_step_self_test of the whole tick) is a permanent FAULT.
+ * mode to every motor. A failed self-test at start (policy_step_self_test: the whole tick and
+ * the network's own) is a permanent FAULT.
  *
  * Safe action, on every fault and every step in FAULT: damping mode to all motors (p_des 0,
  * v_des 0, kp 0, kd TPLEGS_DAMPING_KD, t_ff 0), which is what MIT-protocol actuators are
@@ -43,7 +43,6 @@ extern "C" {
 #include <stdint.h>
 
 #include "fw_hal.h"
-#include "policy.h"
 #include "policy_step.h"
 #include "tplegs_link.h"
 
@@ -103,7 +102,7 @@ typedef struct {
     uint32_t sim_now_us;
     float target[TPLEGS_N_MOTORS];    /* the last targets commanded */
     float self_test_error;
-    policy_ctl_ctx_t policy;
+    policy_step_ctx_t policy;
     fw_legs_counters_t counters;
 } fw_legs_t;
 

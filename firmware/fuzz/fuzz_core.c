@@ -1,19 +1,24 @@
 /*
  * fuzz_core.c - libFuzzer target over the frame decoder, the slcan parser and the state
- * machine of the firmware core (built with -fsanitize=fuzzer,address,undefined).
+ * machine of the policy-action firmware core (built with -fsanitize=fuzzer,address,undefined),
+ * on the link table of the stand-in policy's system (tplink.h: any policy-action link; make
+ * fuzz generates it), on the fake HAL.
  *
  * The input is a program of operations, each one opcode byte and its operands:
  *   0 raw frame      id(2) flags(1) len(1) data(8)       anything, CRC as given
- *   1 sealed frame   which(1) len(1) data(8)             a known id, CRC made right
+ *   1 sealed frame   which(1) len(1) data(8)             a known id (SIM_COMMAND, a state frame,
+ *                                                        SIM_STEP), CRC made right
  *   2 time           delta(2), in units of 256 us        then fw_tick
  *   3 slcan line     n(1) text(n <= 40)                  parsed as the host port does
  *   4 enable / 5 disable                                  sealed SIM_COMMAND
- *   6 step           seq(2) x(3) theta(3) x_dot(3) theta_dot(3)  a whole sealed step (SIM_TIME
- *                    the time of op 2, LOCKSTEP as the core's clock)
+ *   6 step           seq(2) then 3 raw bytes per state entry (the cartpole's x, theta, x_dot,
+ *                    theta_dot)                          a whole sealed step (SIM_TIME the time
+ *                                                        of op 2, LOCKSTEP as the core's clock)
  * The first byte's top bit runs the core in lockstep (its clock is then SIM_TIME).
  *   7 policy knobs   clip(1) gain(4)                     make the stand-in policy misbehave
  * After every operation the invariants below are checked; a violation aborts (a finding).
- *   - every FW_ACTION has a right CRC, a finite force within +-4 N, and 0 N unless RUNNING;
+ *   - every action frame has a right CRC, a finite action within its link limit (the
+ *     cartpole's +-4 N), and 0 unless RUNNING;
  *   - MODE is 0, 1 or 2, and FAULT is left only through an intact enable command;
  *   - the counters never decrease.
  */
@@ -27,10 +32,16 @@
 #include "fw_core.h"
 #include "policy.h"
 #include "slcan.h"
-#include "tpcan.h"
+#include "tplink.h"
 
 #define MAX_OUT 64u
+#define N_KNOWN (TPLINK_STATE_FRAMES + 2u)  /* SIM_COMMAND, the state frames, SIM_STEP */
+#define STEP_OPERANDS (2u + 3u * TPLINK_STATE_DIM)
 
+static const uint32_t k_state_frame_id[TPLINK_STATE_FRAMES] = TPLINK_STATE_FRAME_IDS;
+static const tplink_state_signal_t k_signal[TPLINK_STATE_DIM] = TPLINK_STATE_SIGNALS;
+static const uint32_t k_action_frame_id[TPLINK_ACTION_DIM] = TPLINK_ACTION_FRAME_IDS;
+static const float k_action_limit[TPLINK_ACTION_DIM] = TPLINK_ACTION_LIMITS;
 static uint32_t g_now;
 
 static void check(int ok)
@@ -40,23 +51,36 @@ static void check(int ok)
     }
 }
 
+/* The action entry an action frame's id carries, or TPLINK_ACTION_DIM. */
+static uint32_t action_index(uint32_t id)
+{
+    uint32_t j;
+
+    for (j = 0u; j < TPLINK_ACTION_DIM && k_action_frame_id[j] != id; j++) {
+    }
+    return j;
+}
+
 static void check_outputs(fw_mode_t mode_after)
 {
     uint32_t i;
 
     for (i = 0u; i < fake_hal_sent_count(); i++) {
         const fw_frame_t *f = fake_hal_sent(i, NULL);
-        if (f->id == TPCAN_FW_ACTION_FRAME_ID) {
-            struct tpcan_fw_action_t a;
-            check(f->len == TPCAN_FW_ACTION_LENGTH);
+        uint32_t j = action_index(f->id);
+        if (j < TPLINK_ACTION_DIM) {
+            uint32_t bits = (uint32_t)f->data[2] | ((uint32_t)f->data[3] << 8) |
+                            ((uint32_t)f->data[4] << 16) | ((uint32_t)f->data[5] << 24);
+            float action;
+            memcpy(&action, &bits, sizeof(action));
+            check(f->len == TPLINK_FRAME_LENGTH);
             check(fw_crc8(f->id, f->data, 7u) == f->data[7]);
-            check(tpcan_fw_action_unpack(&a, f->data, f->len) == 0);
-            check(isfinite(a.force) && a.force <= 4.0f && a.force >= -4.0f);
+            check(isfinite(action) && action <= k_action_limit[j] && action >= -k_action_limit[j]);
             if (mode_after != FW_MODE_RUNNING) {
-                check(a.force == 0.0f);
+                check(action == 0.0f);
             }
         } else {
-            check(f->id == TPCAN_FW_STATUS_FRAME_ID && f->len == TPCAN_FW_STATUS_LENGTH);
+            check(f->id == TPLINK_FW_STATUS_ID && f->len == TPLINK_FRAME_LENGTH);
             check(f->data[2] <= 2u);
         }
     }
@@ -77,6 +101,15 @@ static void put24(uint8_t *dst, const uint8_t *src)
     dst[2] = src[2];
 }
 
+/* The i-th frame a sealed-frame operation may name: SIM_COMMAND, the state frames, SIM_STEP. */
+static uint32_t known_id(uint32_t i)
+{
+    if (i == 0u) {
+        return TPLINK_SIM_COMMAND_ID;
+    }
+    return (i <= TPLINK_STATE_FRAMES) ? k_state_frame_id[i - 1u] : TPLINK_SIM_STEP_ID;
+}
+
 static int counters_grew(const fw_counters_t *a, const fw_counters_t *b)
 {
     return b->steps >= a->steps && b->rejected_seq >= a->rejected_seq &&
@@ -87,8 +120,6 @@ static int counters_grew(const fw_counters_t *a, const fw_counters_t *b)
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
-    static const uint32_t known[] = {TPCAN_SIM_COMMAND_FRAME_ID, TPCAN_SIM_STATE_POS_FRAME_ID,
-                                     TPCAN_SIM_STATE_VEL_FRAME_ID, TPCAN_SIM_STEP_FRAME_ID};
     static fw_t fw;
     fw_config_t config;
     size_t pos = 0u;
@@ -118,10 +149,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             if (f.len > FW_FRAME_MAX_LEN) {
                 f.len = FW_FRAME_MAX_LEN + 1u;
             }
-            enabled = (f.id == TPCAN_SIM_COMMAND_FRAME_ID);
+            enabled = (f.id == TPLINK_SIM_COMMAND_ID);
             fw_handle_frame(&fw, &f, g_now);
         } else if (op == 1u && pos + 10u <= size) {
-            f.id = known[data[pos] & 3u];
+            f.id = known_id(data[pos] % N_KNOWN);
             f.len = data[pos + 1u] & 0xFu;
             if (f.len > FW_FRAME_MAX_LEN) {
                 f.len = FW_FRAME_MAX_LEN;
@@ -129,7 +160,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             memcpy(f.data, data + pos + 2u, 8u);
             pos += 10u;
             seal(&f);
-            enabled = (f.id == TPCAN_SIM_COMMAND_FRAME_ID);
+            enabled = (f.id == TPLINK_SIM_COMMAND_ID);
             fw_handle_frame(&fw, &f, g_now);
         } else if (op == 2u && pos + 2u <= size) {
             g_now += ((uint32_t)data[pos] | ((uint32_t)data[pos + 1u] << 8)) * 256u;
@@ -145,33 +176,36 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
                 char line[SLCAN_MAX_LINE];
                 size_t len = slcan_format(&f, line);
                 check(len < SLCAN_MAX_LINE && line[len - 1u] == '\r');
-                enabled = (f.id == TPCAN_SIM_COMMAND_FRAME_ID);
+                enabled = (f.id == TPLINK_SIM_COMMAND_ID);
                 fw_handle_frame(&fw, &f, g_now);
             }
             pos += n;
         } else if (op == 4u || op == 5u) {
-            f.id = TPCAN_SIM_COMMAND_FRAME_ID;
-            f.len = TPCAN_SIM_COMMAND_LENGTH;
+            f.id = TPLINK_SIM_COMMAND_ID;
+            f.len = 2u;
             f.data[0] = (op == 4u) ? FW_COMMAND_ENABLE : FW_COMMAND_DISABLE;
             seal(&f);
             enabled = (op == 4u);
             fw_handle_frame(&fw, &f, g_now);
-        } else if (op == 6u && pos + 14u <= size) {
+        } else if (op == 6u && pos + STEP_OPERANDS <= size) {
             const uint8_t *p = data + pos;
-            pos += 14u;
-            f.len = 8u;
-            f.id = TPCAN_SIM_STATE_POS_FRAME_ID;
-            put24(f.data, p + 2u);
-            put24(f.data + 3u, p + 5u);
-            f.data[6] = p[0];
-            seal(&f);
-            fw_handle_frame(&fw, &f, g_now);
-            f.id = TPCAN_SIM_STATE_VEL_FRAME_ID;
-            put24(f.data, p + 8u);
-            put24(f.data + 3u, p + 11u);
-            seal(&f);
-            fw_handle_frame(&fw, &f, g_now);
-            f.id = TPCAN_SIM_STEP_FRAME_ID;
+            uint32_t k;
+            uint32_t s;
+            pos += STEP_OPERANDS;
+            f.len = TPLINK_FRAME_LENGTH;
+            for (k = 0u; k < TPLINK_STATE_FRAMES; k++) {
+                memset(f.data, 0, sizeof(f.data));
+                f.id = k_state_frame_id[k];
+                for (s = 0u; s < TPLINK_STATE_DIM; s++) {
+                    if (k_signal[s].frame == k) {
+                        put24(f.data + k_signal[s].byte, p + 2u + 3u * s);
+                    }
+                }
+                f.data[TPLINK_STATE_SEQ8_BYTE] = p[0];
+                seal(&f);
+                fw_handle_frame(&fw, &f, g_now);
+            }
+            f.id = TPLINK_SIM_STEP_ID;
             memset(f.data, 0, sizeof(f.data));
             f.data[0] = p[0];
             f.data[1] = p[1];

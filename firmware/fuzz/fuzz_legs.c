@@ -1,7 +1,7 @@
 /*
  * fuzz_legs.c - libFuzzer target over the legged main controller (fw_legs.c): the reply and
  * node-frame decoders, the step assembly and the fault state machine, on the quadruped's
- * generated buses with a stand-in policy (tests/firmware/c/stub_legs_policy), on the fake HAL.
+ * generated buses with a stand-in policy (firmware/fuzz/stub_legs_policy), on the fake HAL.
  *
  * The input is a program of operations, each one opcode byte and its operands:
  *   0 raw frame     bus(1) id(2) flags(1) len(1) data(8)   anything

@@ -14,7 +14,7 @@ import pytest
 from firmware.codec import Codec, Command, Decoded
 
 ROOT = Path(__file__).resolve().parents[2]
-STUB_POLICY = ROOT / "tests/firmware/c/stub_policy"
+STUB_POLICY = ROOT / "firmware/fuzz/stub_policy"
 
 
 def make(*targets: str, **variables: str) -> subprocess.CompletedProcess:

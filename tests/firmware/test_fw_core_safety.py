@@ -1,5 +1,5 @@
 """The firmware core's safety behaviour (fw_core.h), driven frame by frame with a fake HAL and
-an explicit clock, on the stand-in policy of tests/firmware/c/stub_policy:
+an explicit clock, on the stand-in policy of firmware/fuzz/stub_policy:
 command = clip(x + 2 theta + 0.1 x_dot + 0.2 theta_dot + 2 prev_action, +-4)."""
 from __future__ import annotations
 
