@@ -19,15 +19,21 @@ FW_CFLAGS := $(FW_WARN) -O2 -ffp-contract=off
 # The link (DBC, cantools codec, tplink.h) of the export's system, generated into the build;
 # the cartpole's is also committed as firmware/link_cartpole (the fuzzer's, and a golden copy).
 FW_LINK = $(FW_OUT)/link
-FW_CORE_SRC = firmware/core/fw_core.c $(FW_LINK)/tpcan.c
-FW_INC = -Ifirmware/core -I$(FW_LINK) -I$(POLICY_DIR)
-FW_HOST_SRC := firmware/ports/host/main.c firmware/ports/host/slcan.c firmware/ports/host/one_client.c \
+FW_INC = -Ifirmware/core -Ifirmware/protocols -I$(FW_LINK) -I$(POLICY_DIR)
+FW_HOST_SRC := firmware/ports/host/slcan.c firmware/ports/host/one_client.c \
 	firmware/ports/host/host_args.c
-# A legged PD system (its link has tplegs_link.h: an actuator protocol's link) builds the legged
-# main controller instead: fw_legs over one bus per leg, the export's controlled step.
-FW_LEGS_SRC = firmware/core/fw_legs.c $(FW_LINK)/tplegs.c $(POLICY_DIR)/policy.c \
+# What each kind of link builds, as data the recipes look up by FW_KIND (no recipe branches on
+# it): the generated link says which (an actuator protocol's link has tplegs_link.h; its main
+# controller is fw_legs over one bus per leg, with the export's controlled step).
+FW_KIND = $(shell test -f $(call q,$(FW_LINK)/tplegs_link.h) && echo actuator || echo policy)
+FW_SRC_policy = firmware/core/fw_core.c $(FW_LINK)/tpcan.c $(POLICY_DIR)/policy.c \
+	$(POLICY_DIR)/policy_step.c
+FW_SRC_actuator = firmware/core/fw_legs.c $(FW_LINK)/tplegs.c $(POLICY_DIR)/policy.c \
 	$(POLICY_DIR)/policy_ctl.c $(POLICY_DIR)/policy_step.c
-FW_LEGS_INC = $(FW_INC) -Ifirmware/protocols
+FW_HOST_MAIN_policy := firmware/ports/host/main.c
+FW_HOST_MAIN_actuator := firmware/ports/host/legs_main.c
+FW_SHIM_policy := firmware/ports/shim/fw_shim.c
+FW_SHIM_actuator := firmware/ports/shim/legs_shim.c
 FW_LEGGED = test -f $(FW_LINK)/tplegs_link.h
 # the fake HAL (captures what is sent, receives nothing, a settable clock): fuzzers and shims
 FW_FAKE_HAL := -Ifirmware/ports/fake firmware/ports/fake/fake_hal.c
@@ -38,12 +44,10 @@ M4_CFLAGS := $(FW_WARN) $(M4_ARCH) -O2 -ffp-contract=off -ffunction-sections -fd
 	-fstack-usage -fcallgraph-info=su
 M4_LDFLAGS := $(M4_ARCH) -nostartfiles --specs=nano.specs -Wl,--gc-sections \
 	-T firmware/ports/m4/stm32f405.ld -Wl,-Map=$(FW_OUT)/m4/firmware.map
-M4_SRC = $(FW_CORE_SRC) firmware/ports/m4/startup.c firmware/ports/m4/dwt_clock.c firmware/ports/m4/hal_m4.c \
-	firmware/ports/m4/main.c $(POLICY_DIR)/policy.c $(POLICY_DIR)/policy_step.c
+M4_SRC := firmware/ports/m4/startup.c firmware/ports/m4/dwt_clock.c
+M4_PORT_policy := firmware/ports/m4/hal_m4.c firmware/ports/m4/main.c
 # the legged controller: both bxCAN controllers, two leg buses each (legs_hal_m4.c)
-M4_LEGS_SRC = $(FW_LEGS_SRC) firmware/ports/m4/startup.c firmware/ports/m4/dwt_clock.c \
-	firmware/ports/m4/legs_hal_m4.c \
-	firmware/ports/m4/legs_main.c
+M4_PORT_actuator := firmware/ports/m4/legs_hal_m4.c firmware/ports/m4/legs_main.c
 M4_STACK_LIMIT := 4096
 
 FUZZ_CC ?= clang
@@ -57,20 +61,14 @@ SIL_ARGS ?=
 ##@ Firmware and SIL
 firmware: fw-policy ## build the host firmware (slcan over TCP / SocketCAN; a legged system: one slcan channel per leg bus) for RUN's exported policy
 	@mkdir -p $(FW_OUT)/host
-	@if $(FW_LEGGED); then set -x; \
-		$(CC) $(FW_CFLAGS) $(FW_LEGS_INC) -Ifirmware/ports/host $(FW_LEGS_SRC) \
-		firmware/ports/host/legs_main.c firmware/ports/host/slcan.c firmware/ports/host/one_client.c \
-		firmware/ports/host/host_args.c -lm -o $(FW_OUT)/host/firmware; \
-	else set -x; \
-		$(CC) $(FW_CFLAGS) $(FW_INC) -Ifirmware/ports/host $(FW_CORE_SRC) $(FW_HOST_SRC) \
-		$(POLICY_DIR)/policy.c $(POLICY_DIR)/policy_step.c -lm -o $(FW_OUT)/host/firmware; fi
+	$(CC) $(FW_CFLAGS) $(FW_INC) -Ifirmware/ports/host $(FW_SRC_$(FW_KIND)) \
+		$(FW_HOST_MAIN_$(FW_KIND)) $(FW_HOST_SRC) -lm -o $(FW_OUT)/host/firmware
 	@$(PY) -m firmware.stamp --policy-dir $(call q,$(POLICY_DIR)) --binary $(call q,$(FW_OUT)/host/firmware)
 	@echo "built $(FW_OUT)/host/firmware: run it with --listen 127.0.0.1:PORT"
 
 firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405; a legged system: both bxCAN controllers) and report flash, RAM and worst-case stack
 	@rm -rf $(FW_OUT)/m4 && mkdir -p $(FW_OUT)/m4
-	if $(FW_LEGGED); then srcs="$(abspath $(M4_LEGS_SRC))"; else srcs="$(abspath $(M4_SRC))"; fi; \
-	cd $(FW_OUT)/m4 && for src in $$srcs; do \
+	cd $(FW_OUT)/m4 && for src in $(abspath $(FW_SRC_$(FW_KIND)) $(M4_SRC) $(M4_PORT_$(FW_KIND))); do \
 		$(ARM_PREFIX)gcc $(M4_CFLAGS) $(addprefix -I,$(abspath firmware/core $(FW_LINK) \
 		firmware/ports/m4 firmware/protocols $(POLICY_DIR))) -c $$src -o $$(basename $$src .c).o \
 		|| exit 1; done
@@ -129,12 +127,8 @@ bench-sil: firmware ## SIL targets over 100 episodes (parity, 1 pp success, firm
 
 fw-shim: fw-policy
 	@mkdir -p $(FW_OUT)/shim
-	@if $(FW_LEGGED); then set -x; \
-		$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_LEGS_INC) $(FW_LEGS_SRC) firmware/ports/shim/legs_shim.c \
-		$(FW_FAKE_HAL) -lm -o $(FW_OUT)/shim/libfwshim.so; \
-	else set -x; \
-		$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_INC) $(FW_CORE_SRC) firmware/ports/shim/fw_shim.c \
-		$(FW_FAKE_HAL) $(POLICY_DIR)/policy.c $(POLICY_DIR)/policy_step.c -lm -o $(FW_OUT)/shim/libfwshim.so; fi
+	$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_INC) $(FW_SRC_$(FW_KIND)) $(FW_SHIM_$(FW_KIND)) \
+		$(FW_FAKE_HAL) -lm -o $(FW_OUT)/shim/libfwshim.so
 
 fw-policy:
 	@test -n $(call q,$(POLICY_DIR)) || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }

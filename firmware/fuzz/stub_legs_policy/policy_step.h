@@ -6,8 +6,5 @@
 #define POLICY_STEP_STATE_DIM POLICY_CTL_STATE_DIM
 #define POLICY_STEP_OUT_DIM POLICY_CTL_OUT_DIM
 typedef policy_ctl_ctx_t policy_step_ctx_t;
-void policy_step_reset(policy_step_ctx_t *ctx, const float state[POLICY_STEP_STATE_DIM]);
-int policy_step(policy_step_ctx_t *ctx, const float state[POLICY_STEP_STATE_DIM],
-                float out[POLICY_STEP_OUT_DIM]);
-float policy_step_self_test(void);
+#include "../stub_step_api.h"
 #endif
