@@ -1,4 +1,5 @@
-# firmware.mk - the policy firmware (host and Cortex-M4F ports), its fuzzer and the SIL harness.
+# firmware.mk - the policy firmware (host and Cortex-M4F ports), its link and its fuzzers (the
+# SIL and PIL are sim/sil/sil.mk's).
 # Included by the top-level Makefile, which defines PY, RUN and CC.
 #
 # The policy comes from build/export/<run name>/ (python -m export RUN --out DIR), or from
@@ -34,7 +35,6 @@ FW_HOST_MAIN_policy := firmware/ports/host/main.c
 FW_HOST_MAIN_actuator := firmware/ports/host/legs_main.c
 FW_SHIM_policy := firmware/ports/shim/fw_shim.c
 FW_SHIM_actuator := firmware/ports/shim/legs_shim.c
-FW_LEGGED = test -f $(FW_LINK)/tplegs_link.h
 # the fake HAL (captures what is sent, receives nothing, a settable clock): fuzzers and shims
 FW_FAKE_HAL := -Ifirmware/ports/fake firmware/ports/fake/fake_hal.c
 
@@ -55,10 +55,7 @@ FUZZ_SECONDS ?= 60
 FUZZ_FLAGS := $(FW_WARN) -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined
 FUZZ_OUT := $(FW_BUILD)/fuzz
 
-SIL_EPISODES ?= 20
-SIL_ARGS ?=
-
-##@ Firmware and SIL
+##@ Firmware
 firmware: fw-policy ## build the host firmware (slcan over TCP / SocketCAN; a legged system: one slcan channel per leg bus) for RUN's exported policy
 	@mkdir -p $(FW_OUT)/host
 	$(CC) $(FW_CFLAGS) $(FW_INC) -Ifirmware/ports/host $(FW_SRC_$(FW_KIND)) \
@@ -100,31 +97,6 @@ fuzz: ## fuzz the frame decoder, slcan parser, state machine, MIT actuator codec
 	$(FUZZ_OUT)/fuzz_legs -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/legs- $(FUZZ_OUT)/corpus-legs
 
-sil: firmware ## fly RUN's policy in MuJoCo in lockstep: torch, in-process C, firmware over CAN (a legged system: over its motor controllers, one bus per leg, and the M4F ELF as PIL; SIL_EPISODES=20, SIL_ARGS=--realtime)
-	@if $(FW_LEGGED); then \
-		$(MAKE) --no-print-directory firmware-m4 && set -x && \
-		$(PY) -m sim.sil.motor_loop $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) \
-		--firmware $(call q,$(FW_OUT)/host/firmware) --pil-elf $(call q,$(FW_OUT)/m4/firmware.elf) \
-		--episodes $(call q,$(SIL_EPISODES)) --out $(call q,build/sil/$(notdir $(RUN))) $(SIL_ARGS); \
-	else set -x; \
-		$(PY) -m sim.sil $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) --firmware $(call q,$(FW_OUT)/host/firmware) \
-		--episodes $(call q,$(SIL_EPISODES)) --out $(call q,build/sil/$(notdir $(RUN))) $(SIL_ARGS); fi
-
-pil: firmware firmware-m4 ## processor in the loop: RUN's Cortex-M4F firmware.elf under unicorn vs the C tier (a legged system: every tier of make sil plus pil in one table; SIL_EPISODES=20)
-	@if $(FW_LEGGED); then set -x; \
-		$(PY) -m sim.sil.motor_loop $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) \
-		--firmware $(call q,$(FW_OUT)/host/firmware) --pil-elf $(call q,$(FW_OUT)/m4/firmware.elf) \
-		--episodes $(call q,$(SIL_EPISODES)) --out $(call q,build/sil/$(notdir $(RUN))-pil) $(SIL_ARGS); \
-	else set -x; \
-		$(PY) -m sim.sil $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) --tiers c,pil \
-		--pil-elf $(call q,$(FW_OUT)/m4/firmware.elf) --episodes $(call q,$(SIL_EPISODES)) \
-		--out $(call q,build/sil/$(notdir $(RUN))-pil) $(SIL_ARGS); fi
-
-bench-sil: firmware ## SIL targets over 100 episodes (parity, 1 pp success, firmware vs C loop rates in one run), then a 5-minute fuzz
-	$(PY) -m sim.sil $(call q,$(RUN)) --policy-dir $(call q,$(POLICY_DIR)) --firmware $(call q,$(FW_OUT)/host/firmware) \
-		--episodes 100 --bench --out $(call q,build/sil/$(notdir $(RUN))-bench) $(SIL_ARGS)
-	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=300
-
 fw-shim: fw-policy
 	@mkdir -p $(FW_OUT)/shim
 	$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_INC) $(FW_SRC_$(FW_KIND)) $(FW_SHIM_$(FW_KIND)) \
@@ -142,4 +114,4 @@ fw-policy:
 		$(PY) -m export $(call q,$(RUN)) --out $(call q,$(POLICY_DIR))
 	@$(PY) -m firmware.gen_link --policy-dir $(call q,$(POLICY_DIR)) --out $(call q,$(FW_LINK)) >/dev/null
 
-.PHONY: firmware firmware-m4 fuzz sil pil bench-sil fw-shim fw-policy
+.PHONY: firmware firmware-m4 fuzz fw-shim fw-policy
