@@ -1,4 +1,5 @@
-# firmware.mk - the policy firmware (host and Cortex-M4F ports), its fuzzer and the SIL harness.
+# firmware.mk - the policy firmware (host and Cortex-M4F ports), its link and its fuzzers (the
+# SIL and PIL are sim/sil/sil.mk's).
 # Included by the top-level Makefile, which defines PY, RUN and CC.
 #
 # The policy comes from build/export/<run name>/ (python -m export RUN --out DIR), or from
@@ -7,8 +8,9 @@
 
 FW_BUILD ?= build/firmware
 POLICY_DIR ?= $(if $(RUN),build/export/$(notdir $(RUN)),)
-FW_STUB_POLICY := tests/firmware/c/stub_policy
-FW_STUB_LEGS_POLICY := tests/firmware/c/stub_legs_policy
+# the fuzzers' stand-in policies; each export.json names the system whose link is fuzzed
+FW_STUB_POLICY := firmware/fuzz/stub_policy
+FW_STUB_LEGS_POLICY := firmware/fuzz/stub_legs_policy
 FW_OUT = $(FW_BUILD)/$(notdir $(POLICY_DIR))
 
 FW_WARN := -std=c99 -Wall -Wextra -Wpedantic -Werror
@@ -16,17 +18,25 @@ FW_WARN := -std=c99 -Wall -Wextra -Wpedantic -Werror
 # (export.cpolicy) round alike and agree bit for bit.
 FW_CFLAGS := $(FW_WARN) -O2 -ffp-contract=off
 # The link (DBC, cantools codec, tplink.h) of the export's system, generated into the build;
-# the cartpole's is also committed as firmware/gen (the fuzzer's, and a golden copy).
+# the cartpole's is also committed as firmware/link_cartpole (the fuzzer's, and a golden copy).
 FW_LINK = $(FW_OUT)/link
-FW_CORE_SRC = firmware/core/fw_core.c $(FW_LINK)/tpcan.c
-FW_INC = -Ifirmware/core -I$(FW_LINK) -I$(POLICY_DIR)
-FW_HOST_SRC := firmware/ports/host/main.c firmware/ports/host/slcan.c firmware/ports/host/one_client.c
-# A legged PD system (its link has tplegs_link.h: python -m firmware.gen_legs) builds the legged
-# main controller instead: fw_legs over one bus per leg, the export's controlled step.
-FW_LEGS_SRC = firmware/core/fw_legs.c $(FW_LINK)/tplegs.c $(POLICY_DIR)/policy.c \
+FW_INC = -Ifirmware/core -Ifirmware/protocols -I$(FW_LINK) -I$(POLICY_DIR)
+FW_HOST_SRC := firmware/ports/host/slcan.c firmware/ports/host/one_client.c \
+	firmware/ports/host/host_args.c
+# What each kind of link builds, as data the recipes look up by FW_KIND (no recipe branches on
+# it): the generated link says which (an actuator protocol's link has tplegs_link.h; its main
+# controller is fw_legs over one bus per leg, with the export's controlled step).
+FW_KIND = $(shell test -f $(call q,$(FW_LINK)/tplegs_link.h) && echo actuator || echo policy)
+FW_SRC_policy = firmware/core/fw_core.c $(FW_LINK)/tpcan.c $(POLICY_DIR)/policy.c \
+	$(POLICY_DIR)/policy_step.c
+FW_SRC_actuator = firmware/core/fw_legs.c $(FW_LINK)/tplegs.c $(POLICY_DIR)/policy.c \
 	$(POLICY_DIR)/policy_ctl.c $(POLICY_DIR)/policy_step.c
-FW_LEGS_INC = $(FW_INC) -Ifirmware/protocols
-FW_LEGGED = test -f $(FW_LINK)/tplegs_link.h
+FW_HOST_MAIN_policy := firmware/ports/host/main.c
+FW_HOST_MAIN_actuator := firmware/ports/host/legs_main.c
+FW_SHIM_policy := firmware/ports/shim/fw_shim.c
+FW_SHIM_actuator := firmware/ports/shim/legs_shim.c
+# the fake HAL (captures what is sent, receives nothing, a settable clock): fuzzers and shims
+FW_FAKE_HAL := -Ifirmware/ports/fake firmware/ports/fake/fake_hal.c
 
 ARM_PREFIX ?= arm-none-eabi-
 M4_ARCH := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
@@ -34,11 +44,10 @@ M4_CFLAGS := $(FW_WARN) $(M4_ARCH) -O2 -ffp-contract=off -ffunction-sections -fd
 	-fstack-usage -fcallgraph-info=su
 M4_LDFLAGS := $(M4_ARCH) -nostartfiles --specs=nano.specs -Wl,--gc-sections \
 	-T firmware/ports/m4/stm32f405.ld -Wl,-Map=$(FW_OUT)/m4/firmware.map
-M4_SRC = $(FW_CORE_SRC) firmware/ports/m4/startup.c firmware/ports/m4/hal_m4.c \
-	firmware/ports/m4/main.c $(POLICY_DIR)/policy.c
+M4_SRC := firmware/ports/m4/startup.c firmware/ports/m4/dwt_clock.c
+M4_PORT_policy := firmware/ports/m4/hal_m4.c firmware/ports/m4/main.c
 # the legged controller: both bxCAN controllers, two leg buses each (legs_hal_m4.c)
-M4_LEGS_SRC = $(FW_LEGS_SRC) firmware/ports/m4/startup.c firmware/ports/m4/legs_hal_m4.c \
-	firmware/ports/m4/legs_main.c
+M4_PORT_actuator := firmware/ports/m4/legs_hal_m4.c firmware/ports/m4/legs_main.c
 M4_STACK_LIMIT := 4096
 
 FUZZ_CC ?= clang
@@ -46,25 +55,17 @@ FUZZ_SECONDS ?= 60
 FUZZ_FLAGS := $(FW_WARN) -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined
 FUZZ_OUT := $(FW_BUILD)/fuzz
 
-SIL_EPISODES ?= 20
-SIL_ARGS ?=
-
-##@ Firmware and SIL
+##@ Firmware
 firmware: fw-policy ## build the host firmware (slcan over TCP / SocketCAN; a legged system: one slcan channel per leg bus) for RUN's exported policy
 	@mkdir -p $(FW_OUT)/host
-	@if $(FW_LEGGED); then set -x; \
-		$(CC) $(FW_CFLAGS) $(FW_LEGS_INC) -Ifirmware/ports/host $(FW_LEGS_SRC) \
-		firmware/ports/host/legs_main.c firmware/ports/host/slcan.c firmware/ports/host/one_client.c -lm -o $(FW_OUT)/host/firmware; \
-	else set -x; \
-		$(CC) $(FW_CFLAGS) $(FW_INC) -Ifirmware/ports/host $(FW_CORE_SRC) $(FW_HOST_SRC) \
-		$(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/host/firmware; fi
+	$(CC) $(FW_CFLAGS) $(FW_INC) -Ifirmware/ports/host $(FW_SRC_$(FW_KIND)) \
+		$(FW_HOST_MAIN_$(FW_KIND)) $(FW_HOST_SRC) -lm -o $(FW_OUT)/host/firmware
 	@$(PY) -m firmware.stamp --policy-dir $(call q,$(POLICY_DIR)) --binary $(call q,$(FW_OUT)/host/firmware)
 	@echo "built $(FW_OUT)/host/firmware: run it with --listen 127.0.0.1:PORT"
 
 firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405; a legged system: both bxCAN controllers) and report flash, RAM and worst-case stack
 	@rm -rf $(FW_OUT)/m4 && mkdir -p $(FW_OUT)/m4
-	if $(FW_LEGGED); then srcs="$(abspath $(M4_LEGS_SRC))"; else srcs="$(abspath $(M4_SRC))"; fi; \
-	cd $(FW_OUT)/m4 && for src in $$srcs; do \
+	cd $(FW_OUT)/m4 && for src in $(abspath $(FW_SRC_$(FW_KIND)) $(M4_SRC) $(M4_PORT_$(FW_KIND))); do \
 		$(ARM_PREFIX)gcc $(M4_CFLAGS) $(addprefix -I,$(abspath firmware/core $(FW_LINK) \
 		firmware/ports/m4 firmware/protocols $(POLICY_DIR))) -c $$src -o $$(basename $$src .c).o \
 		|| exit 1; done
@@ -75,11 +76,12 @@ firmware-m4: fw-policy ## build the Cortex-M4F ELF (STM32F405; a legged system: 
 		--json $(FW_OUT)/m4/report.json
 
 fuzz: ## fuzz the frame decoder, slcan parser, state machine, MIT actuator codec and the legged controller (libFuzzer, ASan, UBSan): FUZZ_SECONDS=60 each
-	@mkdir -p $(FUZZ_OUT)/corpus
-	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/gen -Ifirmware/ports/host \
-		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c firmware/core/fw_core.c firmware/gen/tpcan.c \
-		firmware/ports/host/slcan.c \
-		$(FW_STUB_POLICY)/policy.c -lm -o $(FUZZ_OUT)/fuzz_core
+	@mkdir -p $(FUZZ_OUT)/corpus $(FUZZ_OUT)/link
+	$(PY) -m firmware.gen_link --policy-dir $(FW_STUB_POLICY) --out $(FUZZ_OUT)/link >/dev/null
+	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -I$(FUZZ_OUT)/link -Ifirmware/ports/host \
+		-I$(FW_STUB_POLICY) firmware/fuzz/fuzz_core.c firmware/core/fw_core.c $(FUZZ_OUT)/link/tpcan.c \
+		firmware/ports/host/slcan.c $(FW_FAKE_HAL) \
+		$(FW_STUB_POLICY)/policy.c $(FW_STUB_POLICY)/policy_step.c -lm -o $(FUZZ_OUT)/fuzz_core
 	$(FUZZ_OUT)/fuzz_core -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/ $(FUZZ_OUT)/corpus firmware/fuzz/seeds
 	@mkdir -p $(FUZZ_OUT)/corpus-mit
@@ -87,32 +89,29 @@ fuzz: ## fuzz the frame decoder, slcan parser, state machine, MIT actuator codec
 	$(FUZZ_OUT)/fuzz_mit -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/mit- $(FUZZ_OUT)/corpus-mit
 	@mkdir -p $(FUZZ_OUT)/corpus-legs $(FUZZ_OUT)/legs-link
-	$(PY) -m firmware.gen_legs --system quadruped --out $(FUZZ_OUT)/legs-link >/dev/null
+	$(PY) -m firmware.gen_link --policy-dir $(FW_STUB_LEGS_POLICY) --out $(FUZZ_OUT)/legs-link >/dev/null
 	$(FUZZ_CC) $(FUZZ_FLAGS) -Ifirmware/core -Ifirmware/protocols -I$(FUZZ_OUT)/legs-link \
 		-I$(FW_STUB_LEGS_POLICY) firmware/fuzz/fuzz_legs.c firmware/core/fw_legs.c \
-		$(FUZZ_OUT)/legs-link/tplegs.c $(FW_STUB_LEGS_POLICY)/policy.c -lm -o $(FUZZ_OUT)/fuzz_legs
+		$(FUZZ_OUT)/legs-link/tplegs.c $(FW_STUB_LEGS_POLICY)/policy.c $(FW_FAKE_HAL) -lm \
+		-o $(FUZZ_OUT)/fuzz_legs
 	$(FUZZ_OUT)/fuzz_legs -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 		-artifact_prefix=$(FUZZ_OUT)/legs- $(FUZZ_OUT)/corpus-legs
 
 fw-shim: fw-policy
 	@mkdir -p $(FW_OUT)/shim
-	@if $(FW_LEGGED); then set -x; \
-		$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_LEGS_INC) $(FW_LEGS_SRC) tests/firmware/c/legs_shim.c \
-		-lm -o $(FW_OUT)/shim/libfwshim.so; \
-	else set -x; \
-		$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_INC) $(FW_CORE_SRC) tests/firmware/c/fw_shim.c \
-		$(POLICY_DIR)/policy.c -lm -o $(FW_OUT)/shim/libfwshim.so; fi
+	$(CC) $(FW_CFLAGS) -fPIC -shared $(FW_INC) $(FW_SRC_$(FW_KIND)) $(FW_SHIM_$(FW_KIND)) \
+		$(FW_FAKE_HAL) -lm -o $(FW_OUT)/shim/libfwshim.so
 
 fw-policy:
 	@test -n $(call q,$(POLICY_DIR)) || { echo "no policy: give RUN=runs/<name> or POLICY_DIR=..."; exit 2; }
-	@test -f $(call q,$(POLICY_DIR)/policy.c) || $(PY) -m export $(call q,$(RUN)) --out $(call q,$(POLICY_DIR))
+	@test -f $(call q,$(POLICY_DIR)/policy_step.c) || $(PY) -m export $(call q,$(RUN)) --out $(call q,$(POLICY_DIR))
 	@# RUN's own export (build/export/<run>) older than the run and actor hash or the file
 	@# digests in export.json (which the SIL checks): redo it. A POLICY_DIR given by hand is
-	@# never replaced. firmware.gen verifies the files against export.json before any build.
+	@# never replaced. firmware.gen_link verifies the files against export.json before any build.
 	@test $(call q,$(POLICY_DIR)) != $(call q,build/export/$(notdir $(RUN))) || \
 		{ grep -qs '"actor_sha256": "' $(call q,$(POLICY_DIR)/export.json) && \
 		grep -qs '"export_sha256": "' $(call q,$(POLICY_DIR)/export.json); } || \
 		$(PY) -m export $(call q,$(RUN)) --out $(call q,$(POLICY_DIR))
-	@$(PY) -m firmware.gen --policy-dir $(call q,$(POLICY_DIR)) --out $(call q,$(FW_LINK)) >/dev/null
+	@$(PY) -m firmware.gen_link --policy-dir $(call q,$(POLICY_DIR)) --out $(call q,$(FW_LINK)) >/dev/null
 
-.PHONY: firmware firmware-m4 fuzz sil pil bench-sil fw-shim fw-policy
+.PHONY: firmware firmware-m4 fuzz fw-shim fw-policy

@@ -12,8 +12,8 @@
 #include "tpcan.h"
 
 /* The export and the link must describe the same system (a mismatch does not compile). */
-typedef char fw_state_dim_matches_link[(POLICY_STATE_DIM == TPLINK_STATE_DIM) ? 1 : -1];
-typedef char fw_action_dim_matches_link[(POLICY_OUT_DIM == TPLINK_ACTION_DIM) ? 1 : -1];
+typedef char fw_state_dim_matches_link[(POLICY_STEP_STATE_DIM == TPLINK_STATE_DIM) ? 1 : -1];
+typedef char fw_action_dim_matches_link[(POLICY_STEP_OUT_DIM == TPLINK_ACTION_DIM) ? 1 : -1];
 
 static const uint32_t k_state_frame_id[TPLINK_STATE_FRAMES] = TPLINK_STATE_FRAME_IDS;
 static const tplink_state_signal_t k_state_signal[TPLINK_STATE_DIM] = TPLINK_STATE_SIGNALS;
@@ -45,7 +45,7 @@ static void send_frame(fw_t *fw, uint32_t id, const uint8_t *data, uint8_t len)
     out.id = id;
     out.len = len;
     memcpy(out.data, data, len);
-    if (fw_hal_send(&out) != 0) {
+    if (fw_hal_send(0u, &out) != 0) {
         fw->counters.tx_error++;
     }
 }
@@ -112,14 +112,14 @@ static void forget_state(fw_t *fw)
     }
 }
 
-/* The policy's previous action is what was applied: zero after a safe action. */
+/* The policy's previous action is what was applied: zero after a safe action, which is what
+ * the step's reset leaves (a policy-action link's step is the trivial controller: its context
+ * is the previous action, and its reset reads no state). */
 static void forget_action(fw_t *fw)
 {
-    uint32_t i;
+    static const float no_state[POLICY_STEP_STATE_DIM];
 
-    for (i = 0u; i < POLICY_OUT_DIM; i++) {
-        fw->policy.prev_action[i] = 0.0f;
-    }
+    policy_step_reset(&fw->policy, no_state);
 }
 
 static void enter_fault(fw_t *fw, uint8_t latched_bit)
@@ -139,13 +139,8 @@ static uint32_t clock_us(const fw_t *fw, uint32_t host_now_us)
  * half range); the first one after enable sets it and restarts the watchdog there. */
 static void advance_sim_clock(fw_t *fw, const fw_frame_t *frame)
 {
-    struct tpcan_sim_step_t step;
-
-    (void)tpcan_sim_step_unpack(&step, frame->data, frame->len);
-    if (!fw->config.lockstep || step.lockstep == 0u) {
-        return;
-    }
-    fw_clock_advance(&fw->have_sim_time, &fw->sim_now_us, &fw->last_valid_us, step.sim_time);
+    fw_clock_on_step(fw->config.lockstep, frame->data, &fw->have_sim_time, &fw->sim_now_us,
+                     &fw->last_valid_us);
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -165,7 +160,7 @@ static void on_command(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
             fw->last_valid_us = now_us;
             fw->have_sim_time = false;
             safe_action(fw->last_action);
-            policy_init(&fw->policy);
+            forget_action(fw);
         }
     } else if (cmd.command == FW_COMMAND_DISABLE) {
         if (fw->mode == FW_MODE_RUNNING) {
@@ -198,7 +193,7 @@ static void on_state(fw_t *fw, const fw_frame_t *frame, uint32_t index)
 }
 
 /* Decode and check the stored state; returns the fault bits (0 when usable). */
-static uint8_t decode_state(const fw_t *fw, float state[POLICY_STATE_DIM])
+static uint8_t decode_state(const fw_t *fw, float state[POLICY_STEP_STATE_DIM])
 {
     uint8_t faults = 0u;
     uint32_t i;
@@ -233,7 +228,7 @@ static bool state_complete(const fw_t *fw, uint8_t seq8)
 
 /* Run the policy on a valid state into ``action`` (clamped to the link limits); sets POLICY on
  * trouble (an error or a non-finite entry gives the safe action in every entry). */
-static void run_policy(fw_t *fw, const float state[POLICY_STATE_DIM], float action[TPLINK_ACTION_DIM],
+static void run_policy(fw_t *fw, const float state[POLICY_STEP_STATE_DIM], float action[TPLINK_ACTION_DIM],
                        uint8_t *faults)
 {
     uint32_t j;
@@ -264,16 +259,13 @@ static void run_policy(fw_t *fw, const float state[POLICY_STATE_DIM], float acti
 /* True when seq should be processed; counts duplicates, stale and skipped values. */
 static bool accept_seq(fw_t *fw, uint16_t seq)
 {
-    uint16_t ahead;
+    uint16_t ahead = fw_seq_ahead(fw->have_seq, fw->last_seq, seq);
 
-    if (fw->have_seq) {
-        ahead = (uint16_t)(seq - fw->last_seq);
-        if (ahead == 0u || ahead >= 0x8000u) {
-            fw->counters.rejected_seq++;
-            return false;
-        }
-        fw->counters.lost_seq += (uint32_t)(ahead - 1u);
+    if (ahead == 0u) {
+        fw->counters.rejected_seq++;
+        return false;
     }
+    fw->counters.lost_seq += (uint32_t)(ahead - 1u);
     fw->have_seq = true;
     fw->last_seq = seq;
     fw->counters.steps++;
@@ -283,7 +275,7 @@ static bool accept_seq(fw_t *fw, uint16_t seq)
 static void on_step(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
 {
     struct tpcan_sim_step_t step;
-    float state[POLICY_STATE_DIM];
+    float state[POLICY_STEP_STATE_DIM];
     uint8_t faults;
     uint8_t seq8;
     float action[TPLINK_ACTION_DIM];
@@ -331,8 +323,8 @@ void fw_init(fw_t *fw, const fw_config_t *config, uint32_t now_us)
     fw->config = *config;
     fw->mode = FW_MODE_DISABLED;
     fw->last_valid_us = clock_us(fw, now_us);
-    policy_init(&fw->policy);
-    fw->self_test_error = policy_self_test();
+    forget_action(fw);
+    fw->self_test_error = policy_step_self_test();
     if (!(fw->self_test_error <= POLICY_SELF_TEST_TOL)) {  /* the export's own; NaN fails too */
         enter_fault(fw, FW_FAULT_SELFTEST);
     }
@@ -408,12 +400,13 @@ void fw_handle_frame(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
 uint32_t fw_poll(fw_t *fw)
 {
     fw_frame_t frame;
+    uint8_t bus = 0u;  /* the policy-action link is one bus: every frame is on bus 0 */
     uint32_t handled = 0u;
     uint32_t i;
 
     for (i = 0u; i < FW_MAX_FRAMES_PER_POLL; i++) {
         memset(&frame, 0, sizeof(frame));
-        if (fw_hal_recv(&frame) != 1) {
+        if (fw_hal_recv(&bus, &frame) != 1) {
             break;
         }
         fw_handle_frame(fw, &frame, fw_hal_time_us());

@@ -2,9 +2,9 @@
  * fw_core.h - the portable policy firmware: CAN frames in, policy_step, CAN frames out.
  *
  * The messages are those of the system's link (python -m firmware.gen_link: tinypolicy.dbc, its
- * cantools codec tpcan.h and the decode table tplink.h; the cartpole's are firmware/gen). The core
- * names no plant: sizes come from tplink.h and the policy export (which must agree), the state
- * signals are decoded by looping over tplink.h's table. One control step: every state frame (any
+ * cantools codec tpcan.h and the decode table tplink.h with the watchdog; the cartpole's are
+ * firmware/link_cartpole). The core names no plant: sizes come from tplink.h and the policy
+ * export (which must agree), the state signals are decoded by looping over tplink.h's table. One control step: every state frame (any
  * order) carrying SEQ8, then SIM_STEP with SEQ; the core answers each action frame, then
  * FW_STATUS, with the same SEQ.
  *
@@ -39,11 +39,11 @@ extern "C" {
 #include <stdint.h>
 
 #include "fw_hal.h"
-#include "policy.h"
+#include "policy_step.h"
 #include "tplink.h"
 
 #define FW_SAFE_ACTION 0.0f
-#define FW_DEFAULT_TIMEOUT_US 50000u  /* three control periods at 60 Hz */
+#define FW_DEFAULT_TIMEOUT_US TPLINK_WATCHDOG_US  /* the link's: its system's watchdog periods */
 #define FW_MAX_FRAMES_PER_POLL 32u    /* bound on the receive loop of fw_poll */
 
 /* Modes, as FW_STATUS.MODE. */
@@ -96,8 +96,8 @@ typedef struct {
     bool have_sim_time;      /* lockstep: sim_now_us is set (cleared by enable) */
     uint32_t sim_now_us;     /* lockstep: the clock, the newest SIM_TIME seen */
     float last_action[TPLINK_ACTION_DIM];  /* the last action sent */
-    float self_test_error;   /* policy_self_test() at init */
-    policy_ctx_t policy;
+    float self_test_error;   /* policy_step_self_test() at init */
+    policy_step_ctx_t policy;
     fw_counters_t counters;
 } fw_t;
 

@@ -12,8 +12,8 @@
 #include "tplegs.h"
 
 /* The export and the buses must describe the same system (a mismatch does not compile). */
-typedef char fw_legs_state_dim_matches[(POLICY_CTL_STATE_DIM == TPLEGS_STATE_DIM) ? 1 : -1];
-typedef char fw_legs_out_dim_matches[(POLICY_CTL_OUT_DIM == TPLEGS_N_MOTORS) ? 1 : -1];
+typedef char fw_legs_state_dim_matches[(POLICY_STEP_STATE_DIM == TPLEGS_STATE_DIM) ? 1 : -1];
+typedef char fw_legs_out_dim_matches[(POLICY_STEP_OUT_DIM == TPLEGS_N_MOTORS) ? 1 : -1];
 typedef char fw_legs_motors_fit_status[(TPLEGS_N_MOTORS <= 16u) ? 1 : -1];
 
 static const tplegs_motor_t k_motor[TPLEGS_N_MOTORS] = TPLEGS_MOTORS;
@@ -31,7 +31,7 @@ static void send_on(fw_legs_t *fw, uint8_t bus, uint32_t id, const uint8_t *data
     out.id = id;
     out.len = len;
     memcpy(out.data, data, len);
-    if (fw_legs_hal_send(bus, &out) != 0) {
+    if (fw_hal_send(bus, &out) != 0) {
         fw->counters.tx_error++;
     }
 }
@@ -240,14 +240,9 @@ static uint16_t gather(fw_legs_t *fw, uint8_t seq8, float state[TPLEGS_STATE_DIM
 
 static bool accept_seq(fw_legs_t *fw, uint16_t seq)
 {
-    uint16_t ahead;
-
-    if (fw->have_seq) {
-        ahead = (uint16_t)(seq - fw->last_seq);
-        if (ahead == 0u || ahead >= 0x8000u) {
-            fw->counters.rejected_seq++;
-            return false;
-        }
+    if (fw_seq_ahead(fw->have_seq, fw->last_seq, seq) == 0u) {
+        fw->counters.rejected_seq++;
+        return false;
     }
     fw->have_seq = true;
     fw->last_seq = seq;
@@ -257,13 +252,8 @@ static bool accept_seq(fw_legs_t *fw, uint16_t seq)
 
 static void advance_sim_clock(fw_legs_t *fw, const fw_frame_t *frame)
 {
-    struct tplegs_sim_step_t step;
-
-    (void)tplegs_sim_step_unpack(&step, frame->data, frame->len);
-    if (!fw->config.lockstep || step.lockstep == 0u) {
-        return;
-    }
-    fw_clock_advance(&fw->have_sim_time, &fw->sim_now_us, &fw->last_valid_us, step.sim_time);
+    fw_clock_on_step(fw->config.lockstep, frame->data, &fw->have_sim_time, &fw->sim_now_us,
+                     &fw->last_valid_us);
 }
 
 static void on_step(fw_legs_t *fw, const fw_frame_t *frame, uint32_t now_us)
@@ -325,17 +315,13 @@ static void on_step(fw_legs_t *fw, const fw_frame_t *frame, uint32_t now_us)
 
 void fw_legs_init(fw_legs_t *fw, const fw_legs_config_t *config, uint32_t now_us)
 {
-    float net;
-    float step;
-
     memset(fw, 0, sizeof(*fw));
     fw->config = *config;
     fw->mode = FW_LEGS_DISABLED;
     fw->last_valid_us = clock_us(fw, now_us);
-    net = policy_self_test();       /* the network alone */
-    step = policy_step_self_test();  /* the whole tick: controller, network, controller */
-    fw->self_test_error = (step > net) ? step : net;
-    if (!(net <= POLICY_SELF_TEST_TOL) || !(step <= POLICY_SELF_TEST_TOL)) {  /* NaN fails too */
+    /* the whole tick (controller, network, controller) and the network's own: the worst */
+    fw->self_test_error = policy_step_self_test();
+    if (!(fw->self_test_error <= POLICY_SELF_TEST_TOL)) {  /* NaN fails too */
         enter_fault(fw, FW_LEGS_SELFTEST);
     }
 }
@@ -433,7 +419,7 @@ uint32_t fw_legs_poll(fw_legs_t *fw)
 
     for (i = 0u; i < FW_LEGS_MAX_FRAMES_PER_POLL; i++) {
         memset(&frame, 0, sizeof(frame));
-        if (fw_legs_hal_recv(&bus, &frame) != 1) {
+        if (fw_hal_recv(&bus, &frame) != 1) {
             break;
         }
         fw_legs_handle_frame(fw, bus, &frame, fw_hal_time_us());

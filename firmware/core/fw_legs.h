@@ -5,15 +5,15 @@
  * MIT command per motor (p_des = target, v_des 0, kp TPLEGS_KP, kd TPLEGS_KD, t_ff 0).
  *
  * Generic: sizes, buses, motor ids and the node signals come from tplegs_link.h
- * (python -m firmware.gen_legs), the policy from the export's policy_step.h; nothing here names
+ * (python -m firmware.gen_link), the policy from the export's policy_step.h; nothing here names
  * a plant. One control step: the motors' replies on their buses and the node frames carrying
  * SEQ8 (any order), then SIM_STEP with SEQ on the node bus; the core answers the motor commands
  * on every bus, then FW_STATUS with the same SEQ.
  *
  * Modes: DISABLED -> (COMMAND enable: ENTER motor mode to every motor) -> RUNNING; any fault ->
  * FAULT, latched until the next COMMAND enable; COMMAND disable from RUNNING sends EXIT motor
- * mode to every motor. A failed self-test at start (policy_self_test of the network,
- * policy_step_self_test of the whole tick) is a permanent FAULT.
+ * mode to every motor. A failed self-test at start (policy_step_self_test: the whole tick and
+ * the network's own) is a permanent FAULT.
  *
  * Safe action, on every fault and every step in FAULT: damping mode to all motors (p_des 0,
  * v_des 0, kp 0, kd TPLEGS_DAMPING_KD, t_ff 0), which is what MIT-protocol actuators are
@@ -43,11 +43,10 @@ extern "C" {
 #include <stdint.h>
 
 #include "fw_hal.h"
-#include "policy.h"
 #include "policy_step.h"
 #include "tplegs_link.h"
 
-#define FW_LEGS_DEFAULT_TIMEOUT_US 50000u  /* five control periods at 100 Hz */
+#define FW_LEGS_DEFAULT_TIMEOUT_US TPLEGS_WATCHDOG_US  /* the link's: its system's watchdog periods */
 #define FW_LEGS_MAX_FRAMES_PER_POLL 64u    /* bound on the receive loop of fw_legs_poll */
 
 typedef enum { FW_LEGS_DISABLED = 0, FW_LEGS_RUNNING = 1, FW_LEGS_FAULT = 2 } fw_legs_mode_t;
@@ -66,10 +65,6 @@ typedef enum { FW_LEGS_DISABLED = 0, FW_LEGS_RUNNING = 1, FW_LEGS_FAULT = 2 } fw
 
 #define FW_LEGS_COMMAND_ENABLE 1u
 #define FW_LEGS_COMMAND_DISABLE 2u
-
-/* The HAL of a controller on several buses (ports/host/legs_main.c, ports/m4/legs_hal_m4.c). */
-int fw_legs_hal_send(uint8_t bus, const fw_frame_t *frame);     /* 0, or < 0: not queued */
-int fw_legs_hal_recv(uint8_t *bus, fw_frame_t *frame);          /* 1: a frame, 0: none */
 
 typedef struct {
     uint32_t steps;          /* SIM_STEP frames accepted */
@@ -107,7 +102,7 @@ typedef struct {
     uint32_t sim_now_us;
     float target[TPLEGS_N_MOTORS];    /* the last targets commanded */
     float self_test_error;
-    policy_ctl_ctx_t policy;
+    policy_step_ctx_t policy;
     fw_legs_counters_t counters;
 } fw_legs_t;
 
