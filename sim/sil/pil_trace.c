@@ -3,7 +3,7 @@
  * firmware runs without a Python call per translated block.
  *
  * For every executed block it adds the block's instruction count and cycle estimate from
- * per-halfword prefix-sum tables that pil.py derives from export.target.cycle_estimate, plus the
+ * per-halfword prefix-sum tables that pil.py derives from export.measure.target.cycle_estimate, plus the
  * extra cycles of a taken branch when the previous block did not fall through into this one.
  * It stops the emulation when the slice exceeds its block limit (a firmware that never returns
  * to its poll loop) or when a block lies outside the tables (code run from outside the image).
