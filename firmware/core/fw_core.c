@@ -7,7 +7,6 @@
 #include <stddef.h>
 #include <string.h>
 
-#include "fw_clock.h"
 #include "fw_crc.h"
 #include "tpcan.h"
 
@@ -28,28 +27,6 @@ uint8_t fw_crc8(uint32_t id, const uint8_t *data, uint8_t len)
     return fw_crc8_j1850(id, data, len);
 }
 
-/* True when the frame has the DBC length and its last byte is the right CRC. */
-static bool frame_intact(const fw_frame_t *frame, uint8_t length)
-{
-    if (frame->len != length || length == 0u) {
-        return false;
-    }
-    return fw_crc8(frame->id, frame->data, (uint8_t)(length - 1u)) == frame->data[length - 1u];
-}
-
-static void send_frame(fw_t *fw, uint32_t id, const uint8_t *data, uint8_t len)
-{
-    fw_frame_t out;
-
-    memset(&out, 0, sizeof(out));
-    out.id = id;
-    out.len = len;
-    memcpy(out.data, data, len);
-    if (fw_hal_send(0u, &out) != 0) {
-        fw->counters.tx_error++;
-    }
-}
-
 static uint8_t low8(uint32_t counter)
 {
     return (uint8_t)(counter & 0xFFu);
@@ -62,14 +39,14 @@ static void send_status(fw_t *fw, uint16_t seq, uint8_t faults)
 
     (void)tpcan_fw_status_init(&status);
     status.seq = seq;
-    status.mode = (uint8_t)fw->mode;
+    status.mode = (uint8_t)fw->run.mode;
     status.faults = faults;
-    status.rejected_seq = low8(fw->counters.rejected_seq);
-    status.unknown_id = low8(fw->counters.unknown_id);
-    status.bad_frame = low8(fw->counters.bad_frame);
-    status.missing_state = low8(fw->counters.missing_state);
+    status.rejected_seq = low8(fw->run.counters.rejected_seq);
+    status.unknown_id = low8(fw->run.counters.unknown_id);
+    status.bad_frame = low8(fw->run.counters.bad_frame);
+    status.missing_state = low8(fw->run.counters.missing_state);
     (void)tpcan_fw_status_pack(data, &status, sizeof(data));
-    send_frame(fw, TPCAN_FW_STATUS_FRAME_ID, data, TPCAN_FW_STATUS_LENGTH);
+    fw_run_send(&fw->run, 0u, TPCAN_FW_STATUS_FRAME_ID, data, TPCAN_FW_STATUS_LENGTH);
 }
 
 /* One action frame per action entry (tplink.h's layout: SEQ, float32 bits, FAULTS, CRC). */
@@ -89,7 +66,7 @@ static void send_action(fw_t *fw, uint16_t seq, const float action[TPLINK_ACTION
         data[5] = (uint8_t)(bits >> 24u);
         data[6] = faults;
         data[7] = fw_crc8(k_action_frame_id[j], data, (uint8_t)(TPLINK_FRAME_LENGTH - 1u));
-        send_frame(fw, k_action_frame_id[j], data, TPLINK_FRAME_LENGTH);
+        fw_run_send(&fw->run, 0u, k_action_frame_id[j], data, TPLINK_FRAME_LENGTH);
         fw->last_action[j] = action[j];
     }
 }
@@ -124,23 +101,9 @@ static void forget_action(fw_t *fw)
 
 static void enter_fault(fw_t *fw, uint8_t latched_bit)
 {
-    fw->mode = FW_MODE_FAULT;
-    fw->latched |= latched_bit;
+    fw->run.mode = FW_MODE_FAULT;
+    fw->run.latched = (uint16_t)(fw->run.latched | latched_bit);
     forget_action(fw);
-}
-
-/* The core's clock (fw_core.h): the host's time, or in lockstep the newest SIM_TIME. */
-static uint32_t clock_us(const fw_t *fw, uint32_t host_now_us)
-{
-    return fw->config.lockstep ? fw->sim_now_us : host_now_us;
-}
-
-/* Lockstep: an intact SIM_STEP moves the clock to its SIM_TIME, forward only (modulo 2^32,
- * half range); the first one after enable sets it and restarts the watchdog there. */
-static void advance_sim_clock(fw_t *fw, const fw_frame_t *frame)
-{
-    fw_clock_on_step(fw->config.lockstep, frame->data, &fw->have_sim_time, &fw->sim_now_us,
-                     &fw->last_valid_us);
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -152,40 +115,28 @@ static void on_command(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
 
     (void)tpcan_sim_command_unpack(&cmd, frame->data, frame->len);
     if (cmd.command == FW_COMMAND_ENABLE) {
-        if ((fw->latched & FW_FAULT_SELFTEST) == 0u) {
-            fw->mode = FW_MODE_RUNNING;
-            fw->latched = 0u;
-            fw->have_seq = false;
+        if (fw_run_enable(&fw->run, now_us)) {
             forget_state(fw);
-            fw->last_valid_us = now_us;
-            fw->have_sim_time = false;
             safe_action(fw->last_action);
             forget_action(fw);
         }
     } else if (cmd.command == FW_COMMAND_DISABLE) {
-        if (fw->mode == FW_MODE_RUNNING) {
-            fw->mode = FW_MODE_DISABLED;
-        }
+        (void)fw_run_disable(&fw->run);
     } else {
-        fw->counters.bad_frame++;
+        fw->run.counters.bad_frame++;
         return;
     }
-    send_status(fw, fw->last_seq, fw->latched);
+    send_status(fw, fw->run.last_seq, (uint8_t)fw->run.latched);
 }
 
 /* A state frame: keep the raw value of each signal it carries, and its SEQ8. */
 static void on_state(fw_t *fw, const fw_frame_t *frame, uint32_t index)
 {
     uint32_t i;
-    uint32_t word;
-    const uint8_t *b;
 
     for (i = 0u; i < TPLINK_STATE_DIM; i++) {
         if (k_state_signal[i].frame == index) {
-            b = &frame->data[k_state_signal[i].byte];
-            word = (uint32_t)b[0] | ((uint32_t)b[1] << 8u) | ((uint32_t)b[2] << 16u);
-            /* the 24-bit two's complement value, without implementation-defined conversions */
-            fw->raw[i] = (int32_t)word - (((word & 0x800000u) != 0u) ? 0x1000000 : 0);
+            fw->raw[i] = fw_frame_raw24(&frame->data[k_state_signal[i].byte]);
         }
     }
     fw->frame_seq8[index] = frame->data[TPLINK_STATE_SEQ8_BYTE];
@@ -256,22 +207,6 @@ static void run_policy(fw_t *fw, const float state[POLICY_STEP_STATE_DIM], float
     }
 }
 
-/* True when seq should be processed; counts duplicates, stale and skipped values. */
-static bool accept_seq(fw_t *fw, uint16_t seq)
-{
-    uint16_t ahead = fw_seq_ahead(fw->have_seq, fw->last_seq, seq);
-
-    if (ahead == 0u) {
-        fw->counters.rejected_seq++;
-        return false;
-    }
-    fw->counters.lost_seq += (uint32_t)(ahead - 1u);
-    fw->have_seq = true;
-    fw->last_seq = seq;
-    fw->counters.steps++;
-    return true;
-}
-
 static void on_step(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
 {
     struct tpcan_sim_step_t step;
@@ -281,35 +216,35 @@ static void on_step(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
     float action[TPLINK_ACTION_DIM];
 
     (void)tpcan_sim_step_unpack(&step, frame->data, frame->len);
-    if (!accept_seq(fw, step.seq)) {
+    if (!fw_run_accept_seq(&fw->run, step.seq)) {
         return;
     }
-    faults = fw->pending;
-    fw->pending = 0u;
+    faults = (uint8_t)fw->run.pending;
+    fw->run.pending = 0u;
     seq8 = (uint8_t)(step.seq & 0xFFu);
     safe_action(action);
-    if (fw->mode == FW_MODE_RUNNING) {
-        if ((step.lockstep != 0u) != fw->config.lockstep) {
+    if (fw->run.mode == FW_MODE_RUNNING) {
+        if ((step.lockstep != 0u) != fw->run.config.lockstep) {
             faults |= FW_FAULT_CLOCK;
             forget_action(fw);
         } else if (!state_complete(fw, seq8)) {
             faults |= FW_FAULT_MISSING;
-            fw->counters.missing_state++;
+            fw->run.counters.missing_state++;
             forget_action(fw);
         } else {
             uint8_t bad = decode_state(fw, state);
             if (bad != 0u) {
                 faults |= bad;
-                fw->counters.invalid_state++;
+                fw->run.counters.invalid_state++;
                 forget_action(fw);
             } else {
-                fw->last_valid_us = now_us;
+                fw->run.last_valid_us = now_us;
                 run_policy(fw, state, action, &faults);
             }
         }
     }
     forget_state(fw);
-    faults |= fw->latched;
+    faults = (uint8_t)(faults | fw->run.latched);
     send_action(fw, step.seq, action, faults);
     send_status(fw, step.seq, faults);
 }
@@ -320,62 +255,50 @@ static void on_step(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
 void fw_init(fw_t *fw, const fw_config_t *config, uint32_t now_us)
 {
     memset(fw, 0, sizeof(*fw));
-    fw->config = *config;
-    fw->mode = FW_MODE_DISABLED;
-    fw->last_valid_us = clock_us(fw, now_us);
     forget_action(fw);
-    fw->self_test_error = policy_step_self_test();
-    if (!(fw->self_test_error <= POLICY_SELF_TEST_TOL)) {  /* the export's own; NaN fails too */
+    /* the export's own tolerance */
+    if (!fw_run_init(&fw->run, config, now_us, policy_step_self_test(), POLICY_SELF_TEST_TOL)) {
         enter_fault(fw, FW_FAULT_SELFTEST);
     }
 }
 
 void fw_tick(fw_t *fw, uint32_t now_us)
 {
-    now_us = clock_us(fw, now_us);
-    if (fw->mode != FW_MODE_RUNNING) {
-        return;
-    }
-    if ((uint32_t)(now_us - fw->last_valid_us) > fw->config.timeout_us) {
-        fw->counters.timeouts++;
-        enter_fault(fw, FW_FAULT_TIMEOUT);
-        float action[TPLINK_ACTION_DIM];
+    float action[TPLINK_ACTION_DIM];
 
+    if (fw_run_watchdog_expired(&fw->run, now_us)) {
+        enter_fault(fw, FW_FAULT_TIMEOUT);
         safe_action(action);
-        send_action(fw, fw->last_seq, action, fw->latched);
-        send_status(fw, fw->last_seq, fw->latched);
+        send_action(fw, fw->run.last_seq, action, (uint8_t)fw->run.latched);
+        send_status(fw, fw->run.last_seq, (uint8_t)fw->run.latched);
     }
 }
 
 uint32_t fw_next_deadline_us(const fw_t *fw, uint32_t now_us, uint32_t cap_us)
 {
-    if (fw->mode != FW_MODE_RUNNING || fw->config.lockstep) {
-        return cap_us;
-    }
-    return fw_clock_deadline_us(now_us, fw->last_valid_us, fw->config.timeout_us, cap_us);
+    return fw_run_next_deadline_us(&fw->run, now_us, cap_us);
 }
 
 void fw_handle_frame(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
 {
     uint32_t f;
 
-    if ((frame->flags & (FW_FRAME_EXTENDED | FW_FRAME_REMOTE)) != 0u) {
+    if (fw_frame_foreign(frame)) {
         fw_tick(fw, now_us);
-        fw->counters.unknown_id++;
+        fw->run.counters.unknown_id++;
         return;
     }
-    if (frame->id == TPCAN_SIM_STEP_FRAME_ID && frame_intact(frame, TPCAN_SIM_STEP_LENGTH)) {
-        advance_sim_clock(fw, frame);
+    if (frame->id == TPCAN_SIM_STEP_FRAME_ID && fw_frame_intact(frame, TPCAN_SIM_STEP_LENGTH)) {
+        fw_run_step_clock(&fw->run, frame->data);
     }
     fw_tick(fw, now_us);  /* a late frame cannot hide an expired watchdog */
     if (frame->id == TPCAN_SIM_COMMAND_FRAME_ID || frame->id == TPCAN_SIM_STEP_FRAME_ID) {
-        if (!frame_intact(frame, (frame->id == TPCAN_SIM_STEP_FRAME_ID) ? TPCAN_SIM_STEP_LENGTH
-                                                                         : TPCAN_SIM_COMMAND_LENGTH)) {
-            fw->counters.bad_frame++;
-            fw->pending |= FW_FAULT_BAD_FRAME;
+        if (!fw_frame_intact(frame, (frame->id == TPCAN_SIM_STEP_FRAME_ID) ? TPCAN_SIM_STEP_LENGTH
+                                                                            : TPCAN_SIM_COMMAND_LENGTH)) {
+            fw_run_bad_frame(&fw->run);
             return;
         }
-        now_us = clock_us(fw, now_us);
+        now_us = fw_run_clock_us(&fw->run, now_us);
         if (frame->id == TPCAN_SIM_COMMAND_FRAME_ID) {
             on_command(fw, frame, now_us);
         } else {
@@ -385,16 +308,15 @@ void fw_handle_frame(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
     }
     for (f = 0u; f < TPLINK_STATE_FRAMES; f++) {
         if (frame->id == k_state_frame_id[f]) {
-            if (!frame_intact(frame, TPLINK_FRAME_LENGTH)) {
-                fw->counters.bad_frame++;
-                fw->pending |= FW_FAULT_BAD_FRAME;
+            if (!fw_frame_intact(frame, TPLINK_FRAME_LENGTH)) {
+                fw_run_bad_frame(&fw->run);
             } else {
                 on_state(fw, frame, f);
             }
             return;
         }
     }
-    fw->counters.unknown_id++;
+    fw->run.counters.unknown_id++;
 }
 
 uint32_t fw_poll(fw_t *fw)
@@ -402,13 +324,8 @@ uint32_t fw_poll(fw_t *fw)
     fw_frame_t frame;
     uint8_t bus = 0u;  /* the policy-action link is one bus: every frame is on bus 0 */
     uint32_t handled = 0u;
-    uint32_t i;
 
-    for (i = 0u; i < FW_MAX_FRAMES_PER_POLL; i++) {
-        memset(&frame, 0, sizeof(frame));
-        if (fw_hal_recv(&bus, &frame) != 1) {
-            break;
-        }
+    while (handled < FW_MAX_FRAMES_PER_POLL && fw_run_recv(&bus, &frame)) {
         fw_handle_frame(fw, &frame, fw_hal_time_us());
         handled++;
     }

@@ -39,6 +39,7 @@ extern "C" {
 #include <stdint.h>
 
 #include "fw_hal.h"
+#include "fw_run.h"
 #include "policy_step.h"
 #include "tplink.h"
 
@@ -46,59 +47,18 @@ extern "C" {
 #define FW_DEFAULT_TIMEOUT_US TPLINK_WATCHDOG_US  /* the link's: its system's watchdog periods */
 #define FW_MAX_FRAMES_PER_POLL 32u    /* bound on the receive loop of fw_poll */
 
-/* Modes, as FW_STATUS.MODE. */
-typedef enum { FW_MODE_DISABLED = 0, FW_MODE_RUNNING = 1, FW_MODE_FAULT = 2 } fw_mode_t;
-
-/* Fault bits, as FW_STATUS.FAULTS and FW_ACTION.FAULTS. */
-#define FW_FAULT_TIMEOUT 0x01u    /* latched */
-#define FW_FAULT_NONFINITE 0x02u  /* this step */
-#define FW_FAULT_RANGE 0x04u      /* this step */
-#define FW_FAULT_MISSING 0x08u    /* this step */
-#define FW_FAULT_POLICY 0x10u     /* this step */
-#define FW_FAULT_SELFTEST 0x20u   /* permanent */
-#define FW_FAULT_BAD_FRAME 0x40u  /* since the previous step */
-#define FW_FAULT_CLOCK 0x80u      /* this step: its LOCKSTEP flag does not match config.lockstep */
+/* Modes, commands, fault bits, counters and the config are fw_run.h's; of the fault bits only
+ * these latch here (every other one is this step's, or BAD_FRAME's since the previous step). */
 #define FW_FAULT_LATCHED (FW_FAULT_TIMEOUT | FW_FAULT_SELFTEST)
-
-/* Commands, as SIM_COMMAND.COMMAND. */
-#define FW_COMMAND_ENABLE 1u
-#define FW_COMMAND_DISABLE 2u
-
-typedef struct {
-    uint32_t steps;          /* SIM_STEP frames accepted */
-    uint32_t rejected_seq;   /* duplicate or stale SIM_STEP */
-    uint32_t unknown_id;     /* ids not consumed, extended or remote frames */
-    uint32_t bad_frame;      /* wrong length or CRC */
-    uint32_t missing_state;  /* steps without a valid state of their SEQ */
-    uint32_t invalid_state;  /* steps with a non-finite or out-of-range state value */
-    uint32_t lost_seq;       /* SEQ values skipped between accepted steps */
-    uint32_t tx_error;       /* fw_hal_send failures */
-    uint32_t timeouts;       /* watchdog expiries */
-} fw_counters_t;
-
-typedef struct {
-    uint32_t timeout_us;  /* longest time without a valid state while RUNNING */
-    bool lockstep;        /* timers count SIM_STEP's SIM_TIME instead of fw_hal_time_us */
-} fw_config_t;
 
 /* Everything the firmware keeps; the caller owns the storage (static on a board). */
 typedef struct {
-    fw_config_t config;
-    fw_mode_t mode;
-    uint8_t latched;         /* FW_FAULT_LATCHED bits in force */
-    uint8_t pending;         /* FW_FAULT_BAD_FRAME seen since the last step */
-    bool have_seq;           /* last_seq is valid (cleared by enable) */
-    uint16_t last_seq;
+    fw_run_t run;            /* mode, faults, SEQ, clock, counters (fw_run.h) */
     bool have_frame[TPLINK_STATE_FRAMES];  /* state frames received since the last step */
     uint8_t frame_seq8[TPLINK_STATE_FRAMES];
     int32_t raw[TPLINK_STATE_DIM];  /* raw signal values, in state order */
-    uint32_t last_valid_us;  /* time of the last valid state (or of enable) */
-    bool have_sim_time;      /* lockstep: sim_now_us is set (cleared by enable) */
-    uint32_t sim_now_us;     /* lockstep: the clock, the newest SIM_TIME seen */
     float last_action[TPLINK_ACTION_DIM];  /* the last action sent */
-    float self_test_error;   /* policy_step_self_test() at init */
     policy_step_ctx_t policy;
-    fw_counters_t counters;
 } fw_t;
 
 /* Start DISABLED after running the policy self-test (a failure is a permanent FAULT). In every

@@ -6,8 +6,6 @@
 #include <math.h>
 #include <string.h>
 
-#include "fw_clock.h"
-#include "fw_crc.h"
 #include "mit_actuator.h"
 #include "tplegs.h"
 
@@ -23,19 +21,6 @@ static const tplegs_signal_t k_signal[TPLEGS_NODE_SIGNALS] = TPLEGS_SIGNALS;
 /* ---------------------------------------------------------------------------------------- */
 /* Frames out                                                                                */
 
-static void send_on(fw_legs_t *fw, uint8_t bus, uint32_t id, const uint8_t *data, uint8_t len)
-{
-    fw_frame_t out;
-
-    memset(&out, 0, sizeof(out));
-    out.id = id;
-    out.len = len;
-    memcpy(out.data, data, len);
-    if (fw_hal_send(bus, &out) != 0) {
-        fw->counters.tx_error++;
-    }
-}
-
 static void send_status(fw_legs_t *fw, uint16_t seq)
 {
     struct tplegs_fw_status_t status;
@@ -43,12 +28,12 @@ static void send_status(fw_legs_t *fw, uint16_t seq)
 
     (void)tplegs_fw_status_init(&status);
     status.seq = seq;
-    status.mode = (uint8_t)fw->mode;
-    status.faults = fw->latched;
+    status.mode = (uint8_t)fw->run.mode;
+    status.faults = fw->run.latched;
     status.missing_motors = fw->missing_motors;
-    status.bad_frame = (uint8_t)(fw->counters.bad_frame & 0xFFu);
+    status.bad_frame = (uint8_t)(fw->run.counters.bad_frame & 0xFFu);
     (void)tplegs_fw_status_pack(data, &status, sizeof(data));
-    send_on(fw, TPLEGS_NODE_BUS, TPLEGS_FW_STATUS_ID, data, TPLEGS_FW_STATUS_LENGTH);
+    fw_run_send(&fw->run, TPLEGS_NODE_BUS, TPLEGS_FW_STATUS_ID, data, TPLEGS_FW_STATUS_LENGTH);
 }
 
 /* One command frame per motor: the targets while RUNNING, damping otherwise. */
@@ -65,7 +50,7 @@ static void send_commands(fw_legs_t *fw, bool damping)
         cmd.kd = damping ? TPLEGS_DAMPING_KD : TPLEGS_KD;
         cmd.t_ff = 0.0f;
         mit_pack_command(&cmd, data);
-        send_on(fw, k_motor[m].bus, k_motor[m].id, data, MIT_COMMAND_DLC);
+        fw_run_send(&fw->run, k_motor[m].bus, k_motor[m].id, data, MIT_COMMAND_DLC);
     }
 }
 
@@ -78,7 +63,7 @@ static void send_special(fw_legs_t *fw, uint8_t kind)
     memset(data, 0xFF, sizeof(data));
     data[MIT_COMMAND_DLC - 1u] = kind;
     for (m = 0u; m < TPLEGS_N_MOTORS; m++) {
-        send_on(fw, k_motor[m].bus, k_motor[m].id, data, MIT_COMMAND_DLC);
+        fw_run_send(&fw->run, k_motor[m].bus, k_motor[m].id, data, MIT_COMMAND_DLC);
     }
 }
 
@@ -99,29 +84,10 @@ static void forget_step(fw_legs_t *fw)
 
 static void enter_fault(fw_legs_t *fw, uint16_t bits)
 {
-    if (fw->mode != FW_LEGS_DISABLED || (bits & FW_LEGS_SELFTEST) != 0u) {
-        fw->mode = FW_LEGS_FAULT;
+    if (fw->run.mode != FW_LEGS_DISABLED || (bits & FW_LEGS_SELFTEST) != 0u) {
+        fw->run.mode = FW_LEGS_FAULT;
     }
-    fw->latched = (uint16_t)(fw->latched | bits);
-}
-
-static uint32_t clock_us(const fw_legs_t *fw, uint32_t host_now_us)
-{
-    return fw->config.lockstep ? fw->sim_now_us : host_now_us;
-}
-
-static bool frame_intact(const fw_frame_t *frame, uint8_t length)
-{
-    if (frame->len != length || length == 0u) {
-        return false;
-    }
-    return fw_crc8_j1850(frame->id, frame->data, (uint8_t)(length - 1u)) == frame->data[length - 1u];
-}
-
-static void bad_frame(fw_legs_t *fw)
-{
-    fw->counters.bad_frame++;
-    fw->pending = (uint16_t)(fw->pending | FW_LEGS_BAD_FRAME);
+    fw->run.latched = (uint16_t)(fw->run.latched | bits);
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -133,7 +99,7 @@ static void on_reply(fw_legs_t *fw, uint8_t bus, const fw_frame_t *frame)
     uint32_t m;
 
     if (mit_unpack_reply(frame->data, frame->len, &rep) != 0) {
-        bad_frame(fw);
+        fw_run_bad_frame(&fw->run);
         return;
     }
     for (m = 0u; m < TPLEGS_N_MOTORS; m++) {
@@ -145,20 +111,16 @@ static void on_reply(fw_legs_t *fw, uint8_t bus, const fw_frame_t *frame)
             return;
         }
     }
-    bad_frame(fw);  /* a motor id this bus does not have */
+    fw_run_bad_frame(&fw->run);  /* a motor id this bus does not have */
 }
 
 static void on_node(fw_legs_t *fw, const fw_frame_t *frame, uint32_t index)
 {
     uint32_t i;
-    uint32_t word;
-    const uint8_t *b;
 
     for (i = 0u; i < TPLEGS_NODE_SIGNALS; i++) {
         if (k_signal[i].frame == index) {
-            b = &frame->data[k_signal[i].byte];
-            word = (uint32_t)b[0] | ((uint32_t)b[1] << 8u) | ((uint32_t)b[2] << 16u);
-            fw->raw[i] = (int32_t)word - (((word & 0x800000u) != 0u) ? 0x1000000 : 0);
+            fw->raw[i] = fw_frame_raw24(&frame->data[k_signal[i].byte]);
         }
     }
     fw->frame_seq8[index] = frame->data[TPLEGS_SEQ8_BYTE];
@@ -171,27 +133,21 @@ static void on_command(fw_legs_t *fw, const fw_frame_t *frame, uint32_t now_us)
 
     (void)tplegs_sim_command_unpack(&cmd, frame->data, frame->len);
     if (cmd.command == FW_LEGS_COMMAND_ENABLE) {
-        if ((fw->latched & FW_LEGS_SELFTEST) == 0u) {
-            fw->mode = FW_LEGS_RUNNING;
-            fw->latched = 0u;
+        if (fw_run_enable(&fw->run, now_us)) {
             fw->missing_motors = 0u;
-            fw->have_seq = false;
             fw->started = false;
-            fw->have_sim_time = false;
-            fw->last_valid_us = now_us;
             forget_step(fw);
             send_special(fw, (uint8_t)MIT_FRAME_ENTER);
         }
     } else if (cmd.command == FW_LEGS_COMMAND_DISABLE) {
-        if (fw->mode == FW_LEGS_RUNNING) {
-            fw->mode = FW_LEGS_DISABLED;
+        if (fw_run_disable(&fw->run)) {
             send_special(fw, (uint8_t)MIT_FRAME_EXIT);
         }
     } else {
-        bad_frame(fw);
+        fw_run_bad_frame(&fw->run);
         return;
     }
-    send_status(fw, fw->last_seq);
+    send_status(fw, fw->run.last_seq);
 }
 
 /* The measured state from the step's replies and node frames; returns the fault bits. */
@@ -218,10 +174,10 @@ static uint16_t gather(fw_legs_t *fw, uint8_t seq8, float state[TPLEGS_STATE_DIM
     if (missing != 0u) {
         faults |= FW_LEGS_MOTOR;
         fw->missing_motors = missing;
-        fw->counters.missing_reply++;
+        fw->missing_reply++;
     }
     if ((faults & FW_LEGS_MISSING) != 0u) {
-        fw->counters.missing_state++;
+        fw->run.counters.missing_state++;
         return faults;
     }
     for (i = 0u; i < TPLEGS_NODE_SIGNALS; i++) {
@@ -233,27 +189,9 @@ static uint16_t gather(fw_legs_t *fw, uint8_t seq8, float state[TPLEGS_STATE_DIM
         state[k_signal[i].state] = (float)fw->raw[i] * TPLEGS_SCALE;
     }
     if ((faults & (FW_LEGS_NONFINITE | FW_LEGS_RANGE)) != 0u) {
-        fw->counters.invalid_state++;
+        fw->run.counters.invalid_state++;
     }
     return faults;
-}
-
-static bool accept_seq(fw_legs_t *fw, uint16_t seq)
-{
-    if (fw_seq_ahead(fw->have_seq, fw->last_seq, seq) == 0u) {
-        fw->counters.rejected_seq++;
-        return false;
-    }
-    fw->have_seq = true;
-    fw->last_seq = seq;
-    fw->counters.steps++;
-    return true;
-}
-
-static void advance_sim_clock(fw_legs_t *fw, const fw_frame_t *frame)
-{
-    fw_clock_on_step(fw->config.lockstep, frame->data, &fw->have_sim_time, &fw->sim_now_us,
-                     &fw->last_valid_us);
 }
 
 static void on_step(fw_legs_t *fw, const fw_frame_t *frame, uint32_t now_us)
@@ -264,21 +202,21 @@ static void on_step(fw_legs_t *fw, const fw_frame_t *frame, uint32_t now_us)
     uint32_t m;
 
     (void)tplegs_sim_step_unpack(&step, frame->data, frame->len);
-    if (!accept_seq(fw, step.seq)) {
-        if (fw->mode == FW_LEGS_RUNNING) {
+    if (!fw_run_accept_seq(&fw->run, step.seq)) {
+        if (fw->run.mode == FW_LEGS_RUNNING) {
             enter_fault(fw, FW_LEGS_SEQ);
         }
-        if (fw->mode == FW_LEGS_FAULT) {
+        if (fw->run.mode == FW_LEGS_FAULT) {
             send_commands(fw, true);
         }
-        send_status(fw, fw->last_seq);
+        send_status(fw, fw->run.last_seq);
         return;
     }
-    faults = fw->pending;
-    fw->pending = 0u;
-    if (fw->mode == FW_LEGS_RUNNING) {
+    faults = fw->run.pending;
+    fw->run.pending = 0u;
+    if (fw->run.mode == FW_LEGS_RUNNING) {
         memset(state, 0, sizeof(state));
-        if ((step.lockstep != 0u) != fw->config.lockstep) {
+        if ((step.lockstep != 0u) != fw->run.config.lockstep) {
             faults |= FW_LEGS_CLOCK;
         } else {
             faults |= gather(fw, (uint8_t)(step.seq & 0xFFu), state);
@@ -300,12 +238,12 @@ static void on_step(fw_legs_t *fw, const fw_frame_t *frame, uint32_t now_us)
         if (faults != 0u) {
             enter_fault(fw, faults);
         } else {
-            fw->last_valid_us = now_us;
+            fw->run.last_valid_us = now_us;
         }
     }
     forget_step(fw);
-    if (fw->mode != FW_LEGS_DISABLED) {
-        send_commands(fw, fw->mode == FW_LEGS_FAULT);
+    if (fw->run.mode != FW_LEGS_DISABLED) {
+        send_commands(fw, fw->run.mode == FW_LEGS_FAULT);
     }
     send_status(fw, step.seq);
 }
@@ -316,41 +254,31 @@ static void on_step(fw_legs_t *fw, const fw_frame_t *frame, uint32_t now_us)
 void fw_legs_init(fw_legs_t *fw, const fw_legs_config_t *config, uint32_t now_us)
 {
     memset(fw, 0, sizeof(*fw));
-    fw->config = *config;
-    fw->mode = FW_LEGS_DISABLED;
-    fw->last_valid_us = clock_us(fw, now_us);
     /* the whole tick (controller, network, controller) and the network's own: the worst */
-    fw->self_test_error = policy_step_self_test();
-    if (!(fw->self_test_error <= POLICY_SELF_TEST_TOL)) {  /* NaN fails too */
+    if (!fw_run_init(&fw->run, config, now_us, policy_step_self_test(), POLICY_SELF_TEST_TOL)) {
         enter_fault(fw, FW_LEGS_SELFTEST);
     }
 }
 
 void fw_legs_tick(fw_legs_t *fw, uint32_t now_us)
 {
-    now_us = clock_us(fw, now_us);
-    if (fw->mode == FW_LEGS_RUNNING &&
-        (uint32_t)(now_us - fw->last_valid_us) > fw->config.timeout_us) {
-        fw->counters.timeouts++;
+    if (fw_run_watchdog_expired(&fw->run, now_us)) {
         enter_fault(fw, FW_LEGS_TIMEOUT);
         send_commands(fw, true);
-        send_status(fw, fw->last_seq);
+        send_status(fw, fw->run.last_seq);
     }
 }
 
 uint32_t fw_legs_next_deadline_us(const fw_legs_t *fw, uint32_t now_us, uint32_t cap_us)
 {
-    if (fw->mode != FW_LEGS_RUNNING || fw->config.lockstep) {
-        return cap_us;
-    }
-    return fw_clock_deadline_us(now_us, fw->last_valid_us, fw->config.timeout_us, cap_us);
+    return fw_run_next_deadline_us(&fw->run, now_us, cap_us);
 }
 
 bool fw_legs_replies_complete(const fw_legs_t *fw)
 {
     uint32_t m;
 
-    if (fw->mode != FW_LEGS_RUNNING) {
+    if (fw->run.mode != FW_LEGS_RUNNING) {
         return true;  /* only RUNNING judges the replies (gather) */
     }
     for (m = 0u; m < TPLEGS_N_MOTORS; m++) {
@@ -365,14 +293,14 @@ void fw_legs_handle_frame(fw_legs_t *fw, uint8_t bus, const fw_frame_t *frame, u
 {
     uint32_t f;
 
-    if ((frame->flags & (FW_FRAME_EXTENDED | FW_FRAME_REMOTE)) != 0u || bus >= TPLEGS_N_BUSES) {
+    if (fw_frame_foreign(frame) || bus >= TPLEGS_N_BUSES) {
         fw_legs_tick(fw, now_us);
-        fw->counters.unknown_id++;
+        fw->run.counters.unknown_id++;
         return;
     }
     if (bus == TPLEGS_NODE_BUS && frame->id == TPLEGS_SIM_STEP_ID &&
-        frame_intact(frame, TPLEGS_SIM_STEP_LENGTH)) {
-        advance_sim_clock(fw, frame);
+        fw_frame_intact(frame, TPLEGS_SIM_STEP_LENGTH)) {
+        fw_run_step_clock(&fw->run, frame->data);
     }
     fw_legs_tick(fw, now_us);  /* a late frame cannot hide an expired watchdog */
     if (frame->id == MIT_REPLY_ID) {
@@ -380,16 +308,16 @@ void fw_legs_handle_frame(fw_legs_t *fw, uint8_t bus, const fw_frame_t *frame, u
         return;
     }
     if (bus != TPLEGS_NODE_BUS) {
-        fw->counters.unknown_id++;
+        fw->run.counters.unknown_id++;
         return;
     }
     if (frame->id == TPLEGS_SIM_COMMAND_ID || frame->id == TPLEGS_SIM_STEP_ID) {
         bool step = frame->id == TPLEGS_SIM_STEP_ID;
-        if (!frame_intact(frame, step ? TPLEGS_SIM_STEP_LENGTH : TPLEGS_SIM_COMMAND_LENGTH)) {
-            bad_frame(fw);
+        if (!fw_frame_intact(frame, step ? TPLEGS_SIM_STEP_LENGTH : TPLEGS_SIM_COMMAND_LENGTH)) {
+            fw_run_bad_frame(&fw->run);
             return;
         }
-        now_us = clock_us(fw, now_us);
+        now_us = fw_run_clock_us(&fw->run, now_us);
         if (step) {
             on_step(fw, frame, now_us);
         } else {
@@ -399,15 +327,15 @@ void fw_legs_handle_frame(fw_legs_t *fw, uint8_t bus, const fw_frame_t *frame, u
     }
     for (f = 0u; f < TPLEGS_NODE_FRAMES; f++) {
         if (frame->id == k_frame_id[f]) {
-            if (!frame_intact(frame, TPLEGS_FRAME_LENGTH)) {
-                bad_frame(fw);
+            if (!fw_frame_intact(frame, TPLEGS_FRAME_LENGTH)) {
+                fw_run_bad_frame(&fw->run);
             } else {
                 on_node(fw, frame, f);
             }
             return;
         }
     }
-    fw->counters.unknown_id++;
+    fw->run.counters.unknown_id++;
 }
 
 uint32_t fw_legs_poll(fw_legs_t *fw)
@@ -415,13 +343,8 @@ uint32_t fw_legs_poll(fw_legs_t *fw)
     fw_frame_t frame;
     uint8_t bus = 0u;
     uint32_t handled = 0u;
-    uint32_t i;
 
-    for (i = 0u; i < FW_LEGS_MAX_FRAMES_PER_POLL; i++) {
-        memset(&frame, 0, sizeof(frame));
-        if (fw_hal_recv(&bus, &frame) != 1) {
-            break;
-        }
+    while (handled < FW_LEGS_MAX_FRAMES_PER_POLL && fw_run_recv(&bus, &frame)) {
         fw_legs_handle_frame(fw, bus, &frame, fw_hal_time_us());
         handled++;
     }

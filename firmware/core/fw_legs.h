@@ -43,67 +43,47 @@ extern "C" {
 #include <stdint.h>
 
 #include "fw_hal.h"
+#include "fw_run.h"
 #include "policy_step.h"
 #include "tplegs_link.h"
 
 #define FW_LEGS_DEFAULT_TIMEOUT_US TPLEGS_WATCHDOG_US  /* the link's: its system's watchdog periods */
 #define FW_LEGS_MAX_FRAMES_PER_POLL 64u    /* bound on the receive loop of fw_legs_poll */
 
-typedef enum { FW_LEGS_DISABLED = 0, FW_LEGS_RUNNING = 1, FW_LEGS_FAULT = 2 } fw_legs_mode_t;
+/* The modes, commands, counters and config are fw_run.h's, under this core's names. */
+typedef fw_mode_t fw_legs_mode_t;
+#define FW_LEGS_DISABLED FW_MODE_DISABLED
+#define FW_LEGS_RUNNING FW_MODE_RUNNING
+#define FW_LEGS_FAULT FW_MODE_FAULT
+#define FW_LEGS_COMMAND_ENABLE FW_COMMAND_ENABLE
+#define FW_LEGS_COMMAND_DISABLE FW_COMMAND_DISABLE
+typedef fw_config_t fw_legs_config_t;
+typedef fw_counters_t fw_legs_counters_t;
 
-/* FW_STATUS.FAULTS bits; every one latches FAULT. */
-#define FW_LEGS_TIMEOUT 0x001u
-#define FW_LEGS_NONFINITE 0x002u
-#define FW_LEGS_RANGE 0x004u
-#define FW_LEGS_MISSING 0x008u
-#define FW_LEGS_POLICY 0x010u
-#define FW_LEGS_SELFTEST 0x020u
-#define FW_LEGS_BAD_FRAME 0x040u
-#define FW_LEGS_CLOCK 0x080u
+/* FW_STATUS.FAULTS bits (fw_run.h's and two of this link's); every one latches FAULT. */
+#define FW_LEGS_TIMEOUT FW_FAULT_TIMEOUT
+#define FW_LEGS_NONFINITE FW_FAULT_NONFINITE
+#define FW_LEGS_RANGE FW_FAULT_RANGE
+#define FW_LEGS_MISSING FW_FAULT_MISSING
+#define FW_LEGS_POLICY FW_FAULT_POLICY
+#define FW_LEGS_SELFTEST FW_FAULT_SELFTEST
+#define FW_LEGS_BAD_FRAME FW_FAULT_BAD_FRAME
+#define FW_LEGS_CLOCK FW_FAULT_CLOCK
 #define FW_LEGS_SEQ 0x100u
 #define FW_LEGS_MOTOR 0x200u
 
-#define FW_LEGS_COMMAND_ENABLE 1u
-#define FW_LEGS_COMMAND_DISABLE 2u
-
 typedef struct {
-    uint32_t steps;          /* SIM_STEP frames accepted */
-    uint32_t rejected_seq;   /* duplicate or stale SIM_STEP */
-    uint32_t unknown_id;
-    uint32_t bad_frame;      /* wrong length, CRC or motor id */
-    uint32_t missing_state;  /* steps with a node frame missing */
-    uint32_t missing_reply;  /* steps with a motor reply missing */
-    uint32_t invalid_state;  /* steps with a node value not available or out of range */
-    uint32_t tx_error;
-    uint32_t timeouts;
-} fw_legs_counters_t;
-
-typedef struct {
-    uint32_t timeout_us;
-    bool lockstep;
-} fw_legs_config_t;
-
-typedef struct {
-    fw_legs_config_t config;
-    fw_legs_mode_t mode;
-    uint16_t latched;          /* fault bits since enable (FAULT when nonzero) */
-    uint16_t pending;          /* BAD_FRAME seen since the last step */
+    fw_run_t run;              /* mode, faults, SEQ, clock, counters (fw_run.h) */
     uint16_t missing_motors;   /* bit i: motor i had no reply at the step that faulted */
-    bool have_seq;
-    uint16_t last_seq;
+    uint32_t missing_reply;    /* steps with a motor reply missing */
     bool started;              /* policy_step_reset done since enable */
     bool have_frame[TPLEGS_NODE_FRAMES];
     uint8_t frame_seq8[TPLEGS_NODE_FRAMES];
     int32_t raw[TPLEGS_NODE_SIGNALS];
     bool have_reply[TPLEGS_N_MOTORS];
     float reply[TPLEGS_N_MOTORS][3];  /* position, velocity, torque as decoded */
-    uint32_t last_valid_us;
-    bool have_sim_time;
-    uint32_t sim_now_us;
     float target[TPLEGS_N_MOTORS];    /* the last targets commanded */
-    float self_test_error;
     policy_step_ctx_t policy;
-    fw_legs_counters_t counters;
 } fw_legs_t;
 
 void fw_legs_init(fw_legs_t *fw, const fw_legs_config_t *config, uint32_t now_us);

@@ -134,8 +134,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     fw_init(&fw, &config, g_now);
     for (ops = 0u; ops < 4096u && pos < size; ops++) {
         uint8_t op = data[pos++] & 7u;
-        fw_mode_t before = fw.mode;
-        fw_counters_t counters = fw.counters;
+        fw_mode_t before = fw.run.mode;
+        fw_counters_t counters = fw.run.counters;
         int enabled = 0;
         fw_frame_t f;
 
@@ -225,12 +225,12 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         } else {
             break;
         }
-        check(fw.mode <= FW_MODE_FAULT);
+        check(fw.run.mode <= FW_MODE_FAULT);
         if (before == FW_MODE_FAULT && !enabled) {
-            check(fw.mode == FW_MODE_FAULT);
+            check(fw.run.mode == FW_MODE_FAULT);
         }
-        check(counters_grew(&counters, &fw.counters));
-        check_outputs(fw.mode);
+        check(counters_grew(&counters, &fw.run.counters));
+        check_outputs(fw.run.mode);
     }
     return 0;
 }

@@ -64,16 +64,16 @@ static void deliver(fw_legs_t *fw, uint8_t bus, uint32_t id, uint8_t flags, uint
         g_enable_sent = 1;
     }
     complete = fw_legs_replies_complete(fw);
-    running = fw->mode == FW_LEGS_RUNNING;
-    steps = fw->counters.steps;
-    latched = fw->latched;
+    running = fw->run.mode == FW_LEGS_RUNNING;
+    steps = fw->run.counters.steps;
+    latched = fw->run.latched;
     fw_legs_handle_frame(fw, bus, &f, g_now);
-    if ((fw->latched & (uint16_t)~latched & FW_LEGS_MOTOR) != 0u) {
+    if ((fw->run.latched & (uint16_t)~latched & FW_LEGS_MOTOR) != 0u) {
         check(!complete);
     }
-    if (running && !complete && fw->counters.steps != steps &&
-        (fw->latched & (uint16_t)~latched & (FW_LEGS_CLOCK | FW_LEGS_TIMEOUT)) == 0u) {
-        check((fw->latched & FW_LEGS_MOTOR) != 0u);
+    if (running && !complete && fw->run.counters.steps != steps &&
+        (fw->run.latched & (uint16_t)~latched & (FW_LEGS_CLOCK | FW_LEGS_TIMEOUT)) == 0u) {
+        check((fw->run.latched & FW_LEGS_MOTOR) != 0u);
     }
 }
 
@@ -120,7 +120,7 @@ static void check_sent(const fw_legs_t *fw)
             if (c.kp == 0.0f) {  /* damping */
                 check(c.p_des < 0.001f && c.p_des > -0.001f && c.kd > 0.99f && c.kd < 1.01f);
             } else {
-                check(is_running_command(&c) && fw->mode == FW_LEGS_RUNNING);
+                check(is_running_command(&c) && fw->run.mode == FW_LEGS_RUNNING);
             }
         }
     }
@@ -143,9 +143,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
     stub_legs_gain = 1.0f;
     fw_legs_init(&fw, &config, 0u);
     while (at < n && op_count < 4096u) {
-        fw_legs_mode_t mode = fw.mode;
-        uint16_t latched = fw.latched;
-        fw_legs_counters_t before = fw.counters;
+        fw_legs_mode_t mode = fw.run.mode;
+        uint16_t latched = fw.run.latched;
+        fw_legs_counters_t before = fw.run.counters;
         uint8_t op = (uint8_t)(in[at++] % 8u);
         uint8_t d[8];
         uint32_t i;
@@ -208,14 +208,14 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
             break;
         }
         check_sent(&fw);
-        check(fw.mode <= FW_LEGS_FAULT);
+        check(fw.run.mode <= FW_LEGS_FAULT);
         if (mode == FW_LEGS_FAULT && !g_enable_sent) {
-            check(fw.mode == FW_LEGS_FAULT && (fw.latched & latched) == latched);
+            check(fw.run.mode == FW_LEGS_FAULT && (fw.run.latched & latched) == latched);
         }
-        check(fw.counters.steps >= before.steps && fw.counters.bad_frame >= before.bad_frame &&
-              fw.counters.unknown_id >= before.unknown_id &&
-              fw.counters.rejected_seq >= before.rejected_seq &&
-              fw.counters.timeouts >= before.timeouts);
+        check(fw.run.counters.steps >= before.steps && fw.run.counters.bad_frame >= before.bad_frame &&
+              fw.run.counters.unknown_id >= before.unknown_id &&
+              fw.run.counters.rejected_seq >= before.rejected_seq &&
+              fw.run.counters.timeouts >= before.timeouts);
     }
     return 0;
 }

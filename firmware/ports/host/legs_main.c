@@ -508,9 +508,9 @@ int main(int argc, char **argv)
     }
     signal(SIGPIPE, SIG_IGN);
     fw_legs_init(&g_fw, &config, fw_hal_time_us());
-    if (g_fw.mode == FW_LEGS_FAULT) {
+    if (g_fw.run.mode == FW_LEGS_FAULT) {
         fprintf(stderr, "firmware: policy self-test FAILED (error %g): staying in FAULT\n",
-                (double)g_fw.self_test_error);
+                (double)g_fw.run.self_test_error);
     }
     printf("firmware: listening on");
     for (b = 0u; b < TPLEGS_N_BUSES; b++) {
@@ -528,9 +528,9 @@ int main(int argc, char **argv)
     }
     if (config.lockstep) {
         printf("), lockstep (simulated time, reply grace %lu ms), self-test error %g\n",
-               (unsigned long)(g_grace_us / 1000u), (double)g_fw.self_test_error);
+               (unsigned long)(g_grace_us / 1000u), (double)g_fw.run.self_test_error);
     } else {
-        printf("), real time, self-test error %g\n", (double)g_fw.self_test_error);
+        printf("), real time, self-test error %g\n", (double)g_fw.run.self_test_error);
     }
     fflush(stdout);
     for (;;) {
@@ -543,13 +543,13 @@ int main(int argc, char **argv)
             close(g_bus[b].fd);
         }
         if (verbose) {
-            const fw_legs_counters_t *c = &g_fw.counters;
+            const fw_legs_counters_t *c = &g_fw.run.counters;
             fprintf(stderr, "firmware: clients left; steps %lu, rejected seq %lu, bad frames %lu, "
                     "missing node %lu, missing replies %lu, invalid %lu, timeouts %lu, rx overflow "
                     "%lu, tx dropped %lu, refused %lu, reply waits %lu (longest %lu us), replies "
                     "given up %lu\n", (unsigned long)c->steps,
                     (unsigned long)c->rejected_seq, (unsigned long)c->bad_frame,
-                    (unsigned long)c->missing_state, (unsigned long)c->missing_reply,
+                    (unsigned long)c->missing_state, (unsigned long)g_fw.missing_reply,
                     (unsigned long)c->invalid_state, (unsigned long)c->timeouts,
                     (unsigned long)(g_rx.overflow + g_node.overflow + g_stage.overflow),
                     (unsigned long)g_tx_dropped, (unsigned long)g_refused,

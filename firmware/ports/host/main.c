@@ -73,7 +73,7 @@ static fw_t g_fw;
 
 static const char *clock_name(void)
 {
-    return g_fw.config.lockstep ? "lockstep (simulated time)" : "real time";
+    return g_fw.run.config.lockstep ? "lockstep (simulated time)" : "real time";
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -252,7 +252,7 @@ static int listen_tcp(const char *spec)
         return -1;
     }
     printf("firmware: listening on %s:%u (slcan over TCP), %s, self-test error %g\n", host,
-           (unsigned)ntohs(addr.sin_port), clock_name(), (double)g_fw.self_test_error);
+           (unsigned)ntohs(addr.sin_port), clock_name(), (double)g_fw.run.self_test_error);
     fflush(stdout);
     return fd;
 }
@@ -300,7 +300,7 @@ static int open_socketcan(const char *iface)
         return -1;
     }
     printf("firmware: on SocketCAN %s, %s, self-test error %g\n", iface, clock_name(),
-           (double)g_fw.self_test_error);
+           (double)g_fw.run.self_test_error);
     fflush(stdout);
     return fd;
 }
@@ -309,13 +309,13 @@ static int open_socketcan(const char *iface)
 /* --verbose: one line per watchdog expiry, with the core's clock (simulated in lockstep). */
 static void report_timeouts(uint32_t *seen)
 {
-    if (g_fw.counters.timeouts != *seen) {
-        *seen = g_fw.counters.timeouts;
+    if (g_fw.run.counters.timeouts != *seen) {
+        *seen = g_fw.run.counters.timeouts;
         if (g_link.verbose) {
-            uint32_t now = g_fw.config.lockstep ? g_fw.sim_now_us : fw_hal_time_us();
+            uint32_t now = g_fw.run.config.lockstep ? g_fw.run.sim_now_us : fw_hal_time_us();
             fprintf(stderr, "firmware: watchdog expired at %lu us (%s), %lu us after the last "
                     "valid state; %lu frames dropped so far\n", (unsigned long)now, clock_name(),
-                    (unsigned long)(uint32_t)(now - g_fw.last_valid_us),
+                    (unsigned long)(uint32_t)(now - g_fw.run.last_valid_us),
                     (unsigned long)g_link.tx_dropped);
         }
     }
@@ -326,7 +326,7 @@ static void serve(void)
 {
     struct pollfd pfd[2];
     nfds_t n_fds = (g_link.listen_fd >= 0) ? 2u : 1u;
-    uint32_t timeouts = g_fw.counters.timeouts;
+    uint32_t timeouts = g_fw.run.counters.timeouts;
 
     pfd[0].fd = g_link.fd;
     pfd[1].fd = g_link.listen_fd;
@@ -390,9 +390,9 @@ int main(int argc, char **argv)
     }
     signal(SIGPIPE, SIG_IGN);
     fw_init(&g_fw, &config, fw_hal_time_us());
-    if (g_fw.mode == FW_MODE_FAULT) {
+    if (g_fw.run.mode == FW_MODE_FAULT) {
         fprintf(stderr, "firmware: policy self-test FAILED (error %g): staying in FAULT\n",
-                (double)g_fw.self_test_error);
+                (double)g_fw.run.self_test_error);
     }
     if (iface != NULL) {
 #ifdef __linux__
@@ -430,7 +430,7 @@ int main(int argc, char **argv)
             serve();
             close(g_link.fd);
             if (g_link.verbose) {
-                const fw_counters_t *c = &g_fw.counters;
+                const fw_counters_t *c = &g_fw.run.counters;
                 fprintf(stderr, "firmware: client left; steps %lu, timeouts %lu, rx overflow %lu, "
                         "tx dropped %lu, tx errors %lu, refused %lu\n", (unsigned long)c->steps,
                         (unsigned long)c->timeouts, (unsigned long)g_link.rx_overflow,

@@ -63,12 +63,12 @@ void shim_clear_sent(void)
 
 int shim_mode(void)
 {
-    return (int)shim_fw_state.mode;
+    return (int)shim_fw_state.run.mode;
 }
 
 void shim_counters(fw_counters_t *out)
 {
-    *out = shim_fw_state.counters;
+    *out = shim_fw_state.run.counters;
 }
 
 float shim_prev_action(void)

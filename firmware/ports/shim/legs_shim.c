@@ -63,10 +63,10 @@ void shim_clear(void)
 
 int shim_mode(void)
 {
-    return (int)g_fw.mode;
+    return (int)g_fw.run.mode;
 }
 
 unsigned int shim_latched(void)
 {
-    return g_fw.latched;
+    return g_fw.run.latched;
 }
