@@ -101,8 +101,7 @@ static void forget_action(fw_t *fw)
 
 static void enter_fault(fw_t *fw, uint8_t latched_bit)
 {
-    fw->run.mode = FW_MODE_FAULT;
-    fw->run.latched = (uint16_t)(fw->run.latched | latched_bit);
+    fw_run_latch(&fw->run, latched_bit, FW_FAULT_LATCHED);
     forget_action(fw);
 }
 
@@ -219,8 +218,7 @@ static void on_step(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
     if (!fw_run_accept_seq(&fw->run, step.seq)) {
         return;
     }
-    faults = (uint8_t)fw->run.pending;
-    fw->run.pending = 0u;
+    faults = (uint8_t)fw_run_take_pending(&fw->run);
     seq8 = (uint8_t)(step.seq & 0xFFu);
     safe_action(action);
     if (fw->run.mode == FW_MODE_RUNNING) {

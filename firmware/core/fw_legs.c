@@ -84,10 +84,7 @@ static void forget_step(fw_legs_t *fw)
 
 static void enter_fault(fw_legs_t *fw, uint16_t bits)
 {
-    if (fw->run.mode != FW_LEGS_DISABLED || (bits & FW_LEGS_SELFTEST) != 0u) {
-        fw->run.mode = FW_LEGS_FAULT;
-    }
-    fw->run.latched = (uint16_t)(fw->run.latched | bits);
+    fw_run_latch(&fw->run, bits, FW_LEGS_LATCHED);
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -212,8 +209,7 @@ static void on_step(fw_legs_t *fw, const fw_frame_t *frame, uint32_t now_us)
         send_status(fw, fw->run.last_seq);
         return;
     }
-    faults = fw->run.pending;
-    fw->run.pending = 0u;
+    faults = fw_run_take_pending(&fw->run);
     if (fw->run.mode == FW_LEGS_RUNNING) {
         memset(state, 0, sizeof(state));
         if ((step.lockstep != 0u) != fw->run.config.lockstep) {

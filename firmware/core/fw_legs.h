@@ -71,6 +71,7 @@ typedef fw_counters_t fw_legs_counters_t;
 #define FW_LEGS_CLOCK FW_FAULT_CLOCK
 #define FW_LEGS_SEQ 0x100u
 #define FW_LEGS_MOTOR 0x200u
+#define FW_LEGS_LATCHED 0xFFFFu  /* every fault latches here (fw_run_latch) */
 
 typedef struct {
     fw_run_t run;              /* mode, faults, SEQ, clock, counters (fw_run.h) */

@@ -114,6 +114,30 @@ static inline bool fw_run_disable(fw_run_t *run)
     return true;
 }
 
+/* Latch those of the fault bits that this core latches (latching: its link's choice, the
+ * policy-action core's TIMEOUT and SELFTEST, the actuator-protocol core's every one): FAULT until
+ * the next enable, and from DISABLED only a failed self-test faults. */
+static inline void fw_run_latch(fw_run_t *run, uint16_t bits, uint16_t latching)
+{
+    bits = (uint16_t)(bits & latching);
+    if (bits == 0u) {
+        return;
+    }
+    if (run->mode != FW_MODE_DISABLED || (bits & FW_FAULT_SELFTEST) != 0u) {
+        run->mode = FW_MODE_FAULT;
+    }
+    run->latched = (uint16_t)(run->latched | bits);
+}
+
+/* The faults pending since the previous step (BAD_FRAME): this step's, and no longer pending. */
+static inline uint16_t fw_run_take_pending(fw_run_t *run)
+{
+    uint16_t pending = run->pending;
+
+    run->pending = 0u;
+    return pending;
+}
+
 /* True when SIM_STEP's seq should be processed; counts duplicates, stale and skipped values. */
 static inline bool fw_run_accept_seq(fw_run_t *run, uint16_t seq)
 {
