@@ -163,19 +163,6 @@ static uint8_t decode_state(const fw_t *fw, float state[POLICY_STEP_STATE_DIM])
     return faults;
 }
 
-/* True when every state frame of this step arrived with its SEQ8. */
-static bool state_complete(const fw_t *fw, uint8_t seq8)
-{
-    uint32_t f;
-
-    for (f = 0u; f < TPLINK_STATE_FRAMES; f++) {
-        if (!fw->have_frame[f] || fw->frame_seq8[f] != seq8) {
-            return false;
-        }
-    }
-    return true;
-}
-
 /* Run the policy on a valid state into ``action`` (clamped to the link limits); sets POLICY on
  * trouble (an error or a non-finite entry gives the safe action in every entry). */
 static void run_policy(fw_t *fw, const float state[POLICY_STEP_STATE_DIM], float action[TPLINK_ACTION_DIM],
@@ -225,7 +212,7 @@ static void on_step(fw_t *fw, const fw_frame_t *frame, uint32_t now_us)
         if ((step.lockstep != 0u) != fw->run.config.lockstep) {
             faults |= FW_FAULT_CLOCK;
             forget_action(fw);
-        } else if (!state_complete(fw, seq8)) {
+        } else if (!fw_frames_of_step(fw->have_frame, fw->frame_seq8, TPLINK_STATE_FRAMES, seq8)) {
             faults |= FW_FAULT_MISSING;
             fw->run.counters.missing_state++;
             forget_action(fw);

@@ -154,10 +154,8 @@ static uint16_t gather(fw_legs_t *fw, uint8_t seq8, float state[TPLEGS_STATE_DIM
     uint16_t missing = 0u;
     uint32_t i;
 
-    for (i = 0u; i < TPLEGS_NODE_FRAMES; i++) {
-        if (!fw->have_frame[i] || fw->frame_seq8[i] != seq8) {
-            faults |= FW_LEGS_MISSING;
-        }
+    if (!fw_frames_of_step(fw->have_frame, fw->frame_seq8, TPLEGS_NODE_FRAMES, seq8)) {
+        faults |= FW_LEGS_MISSING;
     }
     for (i = 0u; i < TPLEGS_N_MOTORS; i++) {
         if (!fw->have_reply[i]) {

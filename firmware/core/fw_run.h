@@ -215,6 +215,20 @@ static inline bool fw_run_recv(uint8_t *bus, fw_frame_t *frame)
     return fw_hal_recv(bus, frame) == 1;
 }
 
+/* True when each of the n state frames of a step arrived (have[f]) carrying the step's SEQ8. */
+static inline bool fw_frames_of_step(const bool *have, const uint8_t *frame_seq8, uint32_t n,
+                                     uint8_t seq8)
+{
+    uint32_t f;
+
+    for (f = 0u; f < n; f++) {
+        if (!have[f] || frame_seq8[f] != seq8) {
+            return false;
+        }
+    }
+    return true;
+}
+
 /* Extended and remote frames are no link's: the cores count them as unknown. */
 static inline bool fw_frame_foreign(const fw_frame_t *frame)
 {
