@@ -311,7 +311,7 @@ class TorchJointTier:
 
 
 class CJointTier(CTier):
-    """The export's ``<p>_step`` in process (``export.cstep.CStep``): its context starts from the
+    """The export's ``<p>_step`` in process (``export.measure.cpolicy.CStep``): its context starts from the
     measured state at switch-on, its outputs are the joint targets."""
 
     def reset(self, sensor: np.ndarray | None = None) -> None:

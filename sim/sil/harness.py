@@ -281,7 +281,7 @@ def run_actuated(cfg: SilConfig, system) -> tuple[list[loop.TierRun], list[str],
     tiers each with a C shadow on their own measured states; writes summary.txt and
     trajectories.png into cfg.out (staged as run_sil's)."""
     from common.actor_file import load_actor
-    from export.cstep import CStep
+    from export.measure.cpolicy import CStep
     from sim.sil import actuated as act
 
     if not cfg.lockstep:
@@ -320,7 +320,7 @@ def load_actuated(run: Path, policy_dir: Path):
     """(system, group, mlp, cstep) of a run behind the actuator stage and its export, checked as
     ``run_actuated`` checks them (this run's export of this actor, its files unchanged)."""
     from common.actor_file import load_actor
-    from export.cstep import CStep
+    from export.measure.cpolicy import CStep
 
     system = run_system(run)
     check_policy_dir(run, policy_dir)

@@ -692,7 +692,7 @@ def fma_reference(policy_dir: Path):
     """The in-process C built to compute as the Cortex-M4F does: every multiply-add fused
     (VFMA there, fmaf here), the runtime's TP_FUSED_MADD switch
     (export/runtime/tinypolicy_runtime.h)."""
-    from export.cpolicy import CPolicy
+    from export.measure.cpolicy import CPolicy
     from export.fastmath import RUNTIME_NAME
 
     policy_dir = Path(policy_dir)

@@ -40,9 +40,9 @@ class TorchTier:
 
 
 class CTier:
-    """The generated C, in process through ctypes (export.cpolicy.CPolicy; a controlled step's
-    export.cstep.CStep in sim.sil.actuated.CJointTier), fed the measured value; ``errors``
-    counts the steps it answered with an error code."""
+    """The generated C, in process through ctypes (export.measure.cpolicy.CPolicy; a
+    controlled step's CStep in sim.sil.actuated.CJointTier), fed the measured value;
+    ``errors`` counts the steps it answered with an error code."""
 
     name = "c"
 
@@ -165,7 +165,7 @@ def load_torch_policy(run_dir: Path):
 
 def load_c_policy(policy_dir: Path):
     """The generated C of a run, compiled and loaded in process."""
-    from export.cpolicy import CPolicy
+    from export.measure.cpolicy import CPolicy
 
     return CPolicy.build(Path(policy_dir))
 

@@ -41,7 +41,7 @@ def deployable(run_dir):
 
 @pytest.fixture(scope="session")
 def cpolicy(exported):
-    from export.cpolicy import CPolicy
+    from export.measure.cpolicy import CPolicy
 
     return CPolicy.build(exported.out_dir)
 
@@ -50,7 +50,7 @@ def cpolicy(exported):
 @pytest.fixture
 def build_c(tmp_path):
     """source -> CPolicy of its bare export (no cost report), the checks of test_formats*."""
-    from export.cpolicy import CPolicy
+    from export.measure.cpolicy import CPolicy
     from export.pipeline import export
 
     def build(source, name="policy"):

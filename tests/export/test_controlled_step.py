@@ -15,7 +15,7 @@ import pytest
 
 from export import controlled, stepref
 from export.measure import stepeigen
-from export.cstep import CStep
+from export.measure.cpolicy import CStep
 from export.pipeline import export
 from export.sources import load_run
 from plants.systems import get_system

@@ -69,7 +69,7 @@ def test_bad_input_one_line_no_partial_output(tmp_path, run_dir, capsys):
 def test_foreign_actor_exports(tmp_path, run_dir, kind):
     """A plain Sequential, the SB3 zip and an rsl_rl checkpoint export to policy_infer (bare,
     with the self-test); with --system/--augmentation-group the SB3 zip gives policy_step."""
-    from export.cpolicy import CPolicy
+    from export.measure.cpolicy import CPolicy
 
     mlp = nn.Sequential(nn.Linear(10, 14), nn.ELU(), nn.Linear(14, 1))
     if kind == "torch-module":

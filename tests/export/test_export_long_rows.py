@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from common.targets import PARITY_ATOL
-from export.cpolicy import CPolicy
+from export.measure.cpolicy import CPolicy
 from export.measure.emulate import SCRATCH, Machine
 from export.network import make_network
 from export.pipeline import export

@@ -115,7 +115,7 @@ def test_fused_madd_host_build_equals_m4f_elf(exported, inputs, tmp_path):
     pil tier's bit reference rests on this)."""
     import shutil
 
-    from export.cpolicy import CPolicy
+    from export.measure.cpolicy import CPolicy
     from export.measure.emulate import SCRATCH, Machine
     from export.measure.target import TARGETS, build
 

@@ -120,7 +120,7 @@ def test_full_policy_with_vecnormalize(tmp_path, run_dir):
     normalised observation of the deployable policy, within 1e-5."""
     from stable_baselines3.common.running_mean_std import RunningMeanStd
 
-    from export.cpolicy import CPolicy
+    from export.measure.cpolicy import CPolicy
     from export.deployable import DeployablePolicy
     from export.pipeline import export
     from plants.systems import get_system

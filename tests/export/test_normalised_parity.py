@@ -12,7 +12,7 @@ import torch
 
 from common.targets import PARITY_ATOL
 from export.bench import parity_inputs
-from export.cpolicy import CPolicy
+from export.measure.cpolicy import CPolicy
 from export.network import ExportError
 from export.pipeline import export
 from export.sources import load_run

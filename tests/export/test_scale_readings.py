@@ -56,7 +56,7 @@ def _probe_run(run_dir, reading):
 @pytest.mark.parametrize("reading", WANT)
 def test_exported_c_uses_the_runs_reading(tmp_path, reading):
     """theta_dot = 1 and 2 rad/s: action = s2 + s3 and 4 s2 + 8 s3, solved for the scales."""
-    from export.cpolicy import CPolicy
+    from export.measure.cpolicy import CPolicy
     from export.pipeline import export
     from export.sources import load_run
 

@@ -16,8 +16,8 @@ import torch
 from torch import nn
 
 from export import cgen, stepref
-from export.cpolicy import CPolicy
-from export.cstep import CStep
+from export.measure.cpolicy import CPolicy
+from export.measure.cpolicy import CStep
 from export.deployable import DeployablePolicy
 from export.pipeline import edge_states, export
 from export.sources import load_run, load_torch_module

@@ -124,7 +124,7 @@ def _running(core):
 
 
 def test_a_step_commands_the_c_steps_targets_on_the_assembled_state(legs):
-    from export.cstep import CStep
+    from export.measure.cpolicy import CStep
 
     core, export = legs
     ref = CStep.build(export)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from common.actor_file import load_actor
-from export.cpolicy import CPolicy
+from export.measure.cpolicy import CPolicy
 from export.deployable import DeployablePolicy
 from plants.batch_env import make_task
 from plants.systems import get_system

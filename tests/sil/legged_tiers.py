@@ -20,7 +20,7 @@ def build_legged(quadruped_export, tmp_path_factory, target: str, artefact: str)
 
 def fly_legged(built, tier_class, steps: int, episodes: int = 1, faults=None):
     """fly_tier's result for ``tier_class(artefact, link, C shadow, faults=...)``, seed 5."""
-    from export.cstep import CStep
+    from export.measure.cpolicy import CStep
 
     system, group, _cstep, export, artefact = built
     link = LegLink(system)

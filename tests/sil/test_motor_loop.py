@@ -98,7 +98,7 @@ def run_and_export(quadruped_export):
 
 def test_torch_and_c_tiers_over_the_motor_controllers(run_and_export):
     from common.actor_file import load_actor
-    from export.cstep import CStep
+    from export.measure.cpolicy import CStep
 
     run, out = run_and_export
     mlp, meta = load_actor(run / "actor.pt")
