@@ -24,7 +24,6 @@ from common import cli
 from common.run_name import run_dir_arg
 
 REPO = Path(__file__).resolve().parents[1]
-RUNTIME = REPO / "export" / "runtime"
 M0_INSTRUCTION_RATIO = 10.0
 """issue 22: the int8 network in >= 10x fewer instructions than the soft-float one on an M0+"""
 M0_FLASH_1X14 = 1024
@@ -88,7 +87,7 @@ def _compile(work: Path, target: str, sources: list[str], extra: tuple[str, ...]
     t = TARGETS[target]
     cmd = ["arm-none-eabi-gcc", *t.flags, "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror",
            "-Wconversion", "-Wdouble-promotion", "-ffp-contract=off", "-ffunction-sections",
-           "-fdata-sections", f"-I{RUNTIME}", *extra, *sources]
+           "-fdata-sections", f"-I{cgen_int8.RUNTIME.parent}", *extra, *sources]
     res = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"{target}: {' '.join(cmd[:3])}... failed: {res.stderr.strip()[:400]}")

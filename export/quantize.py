@@ -345,7 +345,6 @@ class Calibration:
 
     inputs: tuple[tuple[float, float], ...]
     pre: tuple[tuple[float, float], ...]
-    n_samples: int
 
 
 def calibrate(net: Network, samples: np.ndarray) -> Calibration:
@@ -367,7 +366,7 @@ def calibrate(net: Network, samples: np.ndarray) -> Calibration:
         pre = x @ layer.weight.astype(np.float64).T + layer.bias
         pres.append((float(pre.min()), float(pre.max())))
         x = ACTIVATION_FN[layer.activation](pre)
-    return Calibration(tuple(ins), tuple(pres), len(samples))
+    return Calibration(tuple(ins), tuple(pres))
 
 
 def activation_quant(activation: str, pre: TensorQuant) -> tuple[TensorQuant, np.ndarray]:

@@ -7,12 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from export import quantize as qz
+from export import cgen_int8, quantize as qz
 from export.network import OutputStage
 
 from export.int8_cost import int8_source, random_network
 
-RUNTIME = Path(__file__).resolve().parents[2] / "export" / "runtime"
+RUNTIME = cgen_int8.RUNTIME.parent
 
 
 def build(tmp_path: Path, q: qz.QuantizedNetwork, cc: str = "gcc") -> ctypes.CDLL:
