@@ -162,15 +162,18 @@ def trial_states(budget: Budget, rows: list[PlanRow], sweep_dir: Path,
     """Each planned trial's state; with ``carried`` (reports.carry.Carried), a trial with no
     folder whose committed row matches it is 'carried' (not run: the tables take that row)."""
     states = {}
+    task = budget_task_digest(budget)
     for t in unique_trials(rows):
         cfg = trial_config(t, budget, sweep_dir)
-        tj = json.dumps({"trial": t.name, "budget": budget.name, "config": identity(cfg)},
-                        indent=2, sort_keys=True)
+        tj = json.dumps({"trial": t.name, "budget": budget.name, "config": identity(cfg),
+                         "task": task}, indent=2, sort_keys=True)
         st = TrialState(t, cfg.run_dir, cfg.to_json(), tj)
         saved, marker = cfg.run_dir / TRIAL, cfg.run_dir / RESULT
         result = read_result(marker) if marker.is_file() else None
         old = read_trial(saved) if saved.is_file() else None
-        if old is not None and old["config"] != identity(cfg):
+        if old is not None and old.get("task", task) != task:
+            st.status = "changed"  # another task: no budget extends it
+        elif old is not None and with_defaults(old["config"]) != identity(cfg):
             st.status = budget_change(with_defaults(old["config"]), identity(cfg), result)
             # the budget it first ran to, kept across later extensions
             first = old.get("extended_from", old["config"]["max_env_steps"])
@@ -185,6 +188,15 @@ def trial_states(budget: Budget, rows: list[PlanRow], sweep_dir: Path,
             st.result = result
         states[t.name] = st
     return states
+
+
+def budget_task_digest(budget: Budget) -> str:
+    """The digest of the task the budget's trials train on (plants.task_digest). A trial.json
+    from before it was kept has none and is taken as trained on today's task."""
+    from plants.systems import get_system
+    from plants.task_digest import task_digest
+
+    return task_digest(get_system(budget.system))
 
 
 def with_defaults(old: dict) -> dict:
@@ -215,9 +227,11 @@ def budget_change(old: dict, new: dict, result: dict | None) -> str:
 
 
 def _changed_fields(st: TrialState) -> list[str]:
-    old = with_defaults(read_trial(st.run_dir / TRIAL)["config"])
-    new = json.loads(st.trial_json)["config"]
-    return sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    saved, planned = read_trial(st.run_dir / TRIAL), json.loads(st.trial_json)
+    old, new = with_defaults(saved["config"]), planned["config"]
+    task = ([f"the task (digest {saved['task']}, now {planned['task']}: the system's constants "
+             "or MJCF)"] if saved.get("task", planned["task"]) != planned["task"] else [])
+    return task + sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
 
 
 def write_plan(sweep_dir: Path, budget: Budget, rows: list[PlanRow]) -> None:
@@ -419,6 +433,12 @@ def adopt_runs(budget: Budget, rows: list[PlanRow], sweep_dir: Path, runs) -> di
     bad = [f"--adopt {run}: {why}" for run, (t, why) in matched.items() if t is None]
     bad += [f"--adopt {run}: no checkpoint to resume from" for run, (t, _) in matched.items()
             if t is not None and checkpoint_state(run) is None]
+    task = budget_task_digest(budget)
+    bad += [f"--adopt {run}: trained on another {budget.system} task (task digest "
+            f"{state['task_digest']}, the sweep's {task}: the system's constants or MJCF changed)"
+            for run, (t, _) in matched.items() if t is not None
+            for state in [checkpoint_state(run)]
+            if state is not None and state.get("task_digest") not in (None, task)]
     if bad:
         raise SweepError("\n".join(bad))
     done = {}

@@ -32,12 +32,13 @@ METRIC_FIELDS = metric_fields(get_system(TrainConfig.system).success_metrics)
 """the columns for the default system"""
 CHECKPOINT_ATTR = "tinypolicy_checkpoint"
 """model attribute SB3 saves in model.zip's ``data``: {wall_s, steps_to_target, wall_to_target,
-obs_normalizer (when the run normalises observations)}"""
+task_digest, obs_normalizer (when the run normalises observations)}"""
 
 
 def checkpoint_state(run_dir: Path) -> dict | None:
     """{env_steps, wall_s, steps_to_target, wall_to_target, obs_normalizer (the running
-    observation statistics as ``ObsNormalizer.as_json``, or None)} of the run's checkpoint, or None
+    observation statistics as ``ObsNormalizer.as_json``, or None), task_digest
+    (plants.task_digest; None in a checkpoint from before it was kept)} of the run's checkpoint, or None
     when it has none (or only one it cannot read: ``Trainer`` says what is wrong with it)."""
     run_dir = Path(run_dir)
     try:
@@ -54,7 +55,7 @@ def checkpoint_state(run_dir: Path) -> dict | None:
     return {"env_steps": steps, "wall_s": float(state.get("wall_s") or 0.0),
             "steps_to_target": state.get("steps_to_target"),
             "wall_to_target": state.get("wall_to_target"),
-            "obs_normalizer": state.get("obs_normalizer")}
+            "obs_normalizer": state.get("obs_normalizer"), "task_digest": state.get("task_digest")}
 
 
 def _read_json(path: Path) -> dict:

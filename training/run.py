@@ -27,7 +27,8 @@ from common.cli import UserError
 from common.outputs import remove_named
 from plants.batch_env import BatchedTask, make_task
 from plants.system import TaskParams
-from plants.systems import get_system
+from plants.systems import get_system, system_module
+from plants.task_digest import task_digest
 from plants.vec_env import BatchedVecEnv
 from training.actor import actor_from_sb3
 from training.checkpoint import (CHECKPOINT_ATTR, METRIC_FIELDS, checkpoint_state,
@@ -70,6 +71,7 @@ class Trainer:
         self.cfg = cfg.validate()
         self.run_dir = cfg.run_dir
         self.system = get_system(cfg.system, cfg.scale_reading)
+        self.task_digest = task_digest(self.system)
         self.task_params = TaskParams(cfg.coupled_reward, cfg.sigma_switch)
         self.episode_steps = cfg.episode_steps(self.system)
         self.wall_before = 0.0  # wall-clock of earlier sessions of a resumed run
@@ -204,10 +206,23 @@ class Trainer:
                 if getattr(saved, fld) != getattr(cfg, fld):
                     raise RunError(f"--resume: {fld} is {getattr(cfg, fld)} but the run was "
                                    f"trained with {getattr(saved, fld)}")
+            self._check_task()
         elif has_checkpoint:
             raise RunError(f"{self.run_dir} already exists: pass --resume to continue it, "
                            f"or choose another --name")
         return has_checkpoint
+
+    def _check_task(self) -> None:
+        """Refuse to resume a checkpoint of another task: the system's constants or MJCF have
+        changed since (plants.task_digest). A checkpoint from before the digest was kept
+        carries none and is taken as it is."""
+        state = checkpoint_state(self.run_dir)
+        saved = None if state is None else state.get("task_digest")
+        if saved is not None and saved != self.task_digest:
+            raise RunError(f"--resume: {self.run_dir} was trained on another {self.cfg.system} task "
+                           f"(task digest {saved}, now {self.task_digest}: a constant of "
+                           f"{system_module(self.cfg.system)} or its MJCF changed since); train "
+                           f"it under another --name")
 
     def _start_afresh(self) -> None:
         """Remove what a run without a checkpoint left (metrics of unsaved iterations)."""
@@ -220,7 +235,7 @@ class Trainer:
         """model.zip first (it is the checkpoint, with the bookkeeping inside), then the actor
         and checkpoint.json; each file atomically, so a kill at any moment leaves a usable run."""
         state = {"wall_s": wall_s, "steps_to_target": self.steps_to_target,
-                 "wall_to_target": self.wall_to_target}
+                 "wall_to_target": self.wall_to_target, "task_digest": self.task_digest}
         norm = self.obs_normalizer()
         if norm is not None:
             state["obs_normalizer"] = norm.as_json()
@@ -231,7 +246,8 @@ class Trainer:
                    augmentation_group=self.cfg.augmentation_group,
                    scale_reading=self.cfg.scale_reading, activation=self.cfg.activation,
                    log_std=model.policy.log_std,
-                   extra={"env_steps": int(model.num_timesteps), "episode_steps": self.episode_steps},
+                   extra={"env_steps": int(model.num_timesteps), "episode_steps": self.episode_steps,
+                          "task_digest": self.task_digest},
                    obs_normalizer=norm)
         readable = {k: v for k, v in state.items() if k != "obs_normalizer"}
         atomic_write(self.run_dir / "checkpoint.json",

@@ -55,6 +55,40 @@ def test_changed_config_is_refused_then_rerun_moves_it_aside(tmp_path, monkeypat
 
 
 
+def test_a_finished_trial_from_before_a_config_field_existed_stays_done(tmp_path):
+    """Its trial.json lacks a field TrainConfig gained since (at its default today): done, not
+    'changed' (which would refuse the sweep with no field to name)."""
+    finish_all(tmp_path)
+    for st in trial_states(QUICK, plan(QUICK, ("speed",)), tmp_path).values():
+        tj = json.loads(st.trial_json)
+        del tj["config"]["desired_kl_final"], tj["config"]["kl_anneal_start"]
+        (st.run_dir / "trial.json").write_text(json.dumps(tj))
+    states = trial_states(QUICK, plan(QUICK, ("speed",)), tmp_path)
+    assert {s.status for s in states.values()} == {"done"}
+
+
+def test_a_trial_of_another_task_is_refused(tmp_path, monkeypatch):
+    """A constant of the plant changed since the trials ran (their configs are the same): the
+    sweep refuses them, naming the task; a trial.json from before the digest was kept (no
+    "task") counts as today's task."""
+    import plants.systems.cartpole as cartpole
+
+    finish_all(tmp_path)
+    monkeypatch.setattr(sweep, "connect", lambda *a, **k: pytest.fail("Ray started for nothing"))
+    states = trial_states(QUICK, plan(QUICK, ("speed",)), tmp_path)
+    assert {s.status for s in states.values()} == {"done"}
+    first = next(iter(states.values()))
+    assert json.loads(first.trial_json)["task"] == sweep.budget_task_digest(QUICK)
+    legacy = json.loads(first.trial_json)
+    del legacy["task"]
+    (first.run_dir / "trial.json").write_text(json.dumps(legacy))
+    assert trial_states(QUICK, plan(QUICK, ("speed",)), tmp_path)[first.trial.name].status == "done"
+
+    monkeypatch.setattr(cartpole, "FORCE_LIMIT", cartpole.FORCE_LIMIT * 2)
+    with pytest.raises(SweepError, match="the task \\(digest"):
+        run_sweep(QUICK, ("speed",), tmp_path, progress=False)
+
+
 def test_a_new_budget_keeps_extends_or_refuses():
     old = {"lr": 1.0, "max_env_steps": 1000}
     reached = {"reached_target": True, "env_steps": 800}

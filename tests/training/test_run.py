@@ -95,6 +95,29 @@ def test_resume_refuses_a_different_architecture(tmp_path):
         Trainer(tiny(tmp_path, max_env_steps=256, resume=True, actor_hidden=(32,))).run()
 
 
+def test_resume_refuses_a_checkpoint_of_another_task(tmp_path, monkeypatch):
+    """A constant of the system changed since the checkpoint (the config cannot see it): the
+    resume is refused and names the task digest; the checkpoint and actor carry the digest."""
+    import plants.systems.cartpole as cartpole
+    from plants.systems import get_system
+    from plants.task_digest import task_digest
+    from training.checkpoint import checkpoint_state
+
+    Trainer(tiny(tmp_path, max_env_steps=128)).run()
+    run = tmp_path / "tiny"
+    digest = task_digest(get_system("cartpole"))
+    assert checkpoint_state(run)["task_digest"] == digest
+    assert json.loads((run / "checkpoint.json").read_text())["task_digest"] == digest
+    assert load_actor(run / "actor.pt")[1]["extra"]["task_digest"] == digest
+    before = (run / "model.zip").read_bytes()
+    monkeypatch.setattr(cartpole, "FORCE_LIMIT", cartpole.FORCE_LIMIT * 2)
+    with pytest.raises(RunError, match=f"task digest {digest}, now"):
+        Trainer(tiny(tmp_path, max_env_steps=256, resume=True)).run()
+    assert (run / "model.zip").read_bytes() == before
+    monkeypatch.undo()
+    assert Trainer(tiny(tmp_path, max_env_steps=256, resume=True)).run().env_steps == 256
+
+
 def test_same_seed_reproduces_the_run(tmp_path):
     """Two runs with one seed give the same actor weights and the same metrics."""
     import torch
