@@ -5,8 +5,10 @@
 Without RUN it reads the runs of ``make train-quadruped`` (runs/quadruped-aug-s*,
 runs/quadruped-naive-s*) and the trials of the quadruped sweep (runs/sweeps/quadruped-local/
 trials/both-*, none-*). Per arm and seed one run counts: a finished one before an unfinished
-one, the sweep's before a hand-trained one. Every run's saved actor.pt is evaluated here on
-fresh episodes (reports/quadruped_eval.py; metrics.csv is not read for any target).
+one, the sweep's before a hand-trained one; a run of another recipe than the arm's preset today (a
+config field or the task digest differs: ``recipe_difference``) is listed and not read. Every
+run's saved actor.pt is evaluated here on fresh episodes (reports/quadruped_eval.py;
+metrics.csv is not read for any target).
 
 Targets (common/targets.py, ``QUADRUPED``): one run, augmented, seed 0: accurate jump,
 median apex error, apex-vs-command slope, env steps and training wall-clock; 5 seeds of the
@@ -26,6 +28,11 @@ from pathlib import Path
 from common import cli
 from common.targets import QUADRUPED
 
+PRESET_OF = {"both": "quadruped-aug", "none": "quadruped-naive"}
+NOT_RECIPE = ("name", "seed", "max_env_steps", "eval_every", "eval_episodes", "screen_episodes",
+              "checkpoint_every", "eval_seed")
+"""config fields a run may differ in from its arm's preset and still be the recipe's: its seed
+and name, the env-step budget (a target line judges it) and what only evaluates or saves"""
 DEFAULT_GLOBS = ("runs/quadruped-aug-s*", "runs/quadruped-naive-s*",
                  "runs/sweeps/quadruped-local/trials/both-*",
                  "runs/sweeps/quadruped-local/trials/none-*")
@@ -47,6 +54,30 @@ def find_runs(root: Path = Path(".")) -> list[Path]:
     return out
 
 
+def recipe_difference(run: Path, group: str) -> list[str]:
+    """What makes ``run`` another recipe than its arm's preset today: the config fields that
+    differ (those of ``NOT_RECIPE`` aside; fields added since it ran at their defaults), and the
+    task, when its checkpoint was trained on another one (plants.task_digest). [] when none."""
+    from plants.systems import get_system
+    from plants.task_digest import task_digest
+    from reports.sweep import identity, with_defaults
+    from training.checkpoint import checkpoint_state
+    from training.config import TrainConfig
+    from training.presets import PRESETS
+
+    saved = with_defaults(json.loads((Path(run) / "config.json").read_text()))
+    preset = identity(TrainConfig(**PRESETS[PRESET_OF[group]]))
+    out = [f"{k} {saved.get(k)!r}, the preset's {preset.get(k)!r}"
+           for k in sorted(set(saved) | set(preset))
+           if k not in NOT_RECIPE and saved.get(k) != preset.get(k)]
+    state = checkpoint_state(run)
+    digest = None if state is None else state.get("task_digest")
+    today = task_digest(get_system("quadruped"))
+    if digest is not None and digest != today:
+        out.append(f"task digest {digest}, today's {today}")
+    return out
+
+
 def pick(runs: list[Path]) -> tuple[dict[tuple[str, int], dict], list[str]]:
     """{(group, seed): info} of the quadruped augmented / naive runs, one per arm and seed;
     and the notes on runs not used."""
@@ -62,6 +93,10 @@ def pick(runs: list[Path]) -> tuple[dict[tuple[str, int], dict], list[str]]:
             continue
         if info["system"] != "quadruped" or info["group"] not in ARMS:
             notes.append(f"{r}: not an augmented or naive quadruped run, not read")
+            continue
+        other = recipe_difference(r, info["group"])
+        if other:
+            notes.append(f"{r}: another recipe than today's preset ({'; '.join(other)}), not read")
             continue
         info["run"] = r
         info["sweep"] = "sweeps" in r.parts

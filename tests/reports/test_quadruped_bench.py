@@ -97,10 +97,19 @@ def untrained_runs(tmp_path_factory):
     return root, runs
 
 
+def short_episode_presets(monkeypatch):
+    """The presets as the fixture's runs were made (1 s episodes), so they are the recipe's."""
+    from training.presets import PRESETS
+
+    for name in ("quadruped-aug", "quadruped-naive"):
+        monkeypatch.setitem(PRESETS, name, {**PRESETS[name], "episode_seconds": 1.0})
+
+
 def test_the_bench_evaluates_the_saved_policy_and_fails_on_a_miss(untrained_runs, capsys,
                                                                   monkeypatch):
     root, runs = untrained_runs
     monkeypatch.chdir(root)
+    short_episode_presets(monkeypatch)
     assert QB.main(["--episodes", "256"]) == 1
     out = capsys.readouterr()
     assert "runs/quadruped-aug-s0 (finished, 10,002,432 env steps" in out.out
@@ -108,6 +117,26 @@ def test_the_bench_evaluates_the_saved_policy_and_fails_on_a_miss(untrained_runs
     assert "MISSED accurate jump" in out.out and "open   median augmented" in out.out
     assert "verdict: Final accurate jump, augmented (both) vs naive" in out.out
     assert "target(s) missed" in out.err
+
+
+def test_a_run_of_another_recipe_is_named_and_not_read(untrained_runs, monkeypatch):
+    """A config field off the arm's preset, or a checkpoint of another task: not the recipe's
+    seed 0 (a run from before a recipe change must not stand for it)."""
+    from training.presets import PRESETS
+
+    root, runs = untrained_runs
+    short_episode_presets(monkeypatch)
+    assert QB.pick(runs)[0].keys() == {("both", 0), ("none", 0)}
+    monkeypatch.setitem(PRESETS, "quadruped-aug", {**PRESETS["quadruped-aug"], "ent_coef": 0.005})
+    chosen, notes = QB.pick(runs)
+    assert chosen.keys() == {("none", 0)}
+    assert any("another recipe" in n and "ent_coef 0.01, the preset's 0.005" in n for n in notes)
+    monkeypatch.undo()
+    short_episode_presets(monkeypatch)
+    monkeypatch.setattr("training.checkpoint.checkpoint_state",
+                        lambda run: {"task_digest": "0123456789abcdef"})
+    chosen, notes = QB.pick(runs)
+    assert chosen == {} and all("task digest 0123456789abcdef, today's" in n for n in notes)
 
 
 def test_no_runs_is_exit_2(tmp_path, monkeypatch, capsys):
