@@ -237,7 +237,8 @@ def _main(argv: list[str] | None) -> int:
               f"jump {ev.accurate_jump * 100:.1f}%, median apex error "
               f"{ev.apex_error_median * 100:.1f} cm, slope {ev.slope:.2f}, terminated "
               f"{ev.terminated * 100:.1f}%; typical jump: median error "
-              f"{ev.jump_error_median * 100:.1f} cm, slope {ev.jump_slope:.2f}")
+              f"{ev.jump_error_median * 100:.1f} cm, slope {ev.jump_slope:.2f}, hop-to-hop "
+              f"scatter {ev.jump_scatter_median * 100:.1f} cm")
     for n in notes:
         print(f"  ({n})")
     lines = judge(chosen, evals)

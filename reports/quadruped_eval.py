@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 EPISODE_COLUMNS = ("z_cmd", "apex_z", "apex_error", "jumps", "jump_z", "jump_error",
-                   "accurate_jump", "terminated")
+                   "jump_std", "accurate_jump", "terminated")
 """the per-episode table; a cached table with other columns is evaluated again"""
 FRESH_SEED = 12345
 """the trainer draws its evaluation seeds from ``eval_seed`` and the iteration, never 12345
@@ -33,8 +33,8 @@ itself (training/evaluate.py), so these episodes are fresh for any run"""
 @dataclass
 class FreshEval:
     episodes: "object"
-    """pandas DataFrame: z_cmd, apex_z, apex_error, jumps, jump_z, jump_error, accurate_jump,
-    terminated (one row each)"""
+    """pandas DataFrame: z_cmd, apex_z, apex_error, jumps, jump_z, jump_error, jump_std,
+    accurate_jump, terminated (one row each)"""
     seed: int
 
     @property
@@ -62,11 +62,19 @@ class FreshEval:
         return self._over_episodes("jump_error", "median")
 
     @property
+    def jump_scatter_median(self) -> float:
+        """median over episodes of the hop-to-hop std of their jumps (m)"""
+        return self._over_episodes("jump_std", "median")
+
+    @property
     def jump_slope(self) -> float:
         return self._slope("jump_z")
 
     def _over_episodes(self, column: str, how: str) -> float:
-        """median or mean of ``column`` over the episodes that have it (NaN: none has)."""
+        """median or mean of ``column`` over the episodes that have it (NaN: none has, or a
+        table from before the column was kept)."""
+        if column not in self.episodes:
+            return math.nan
         e = self.episodes[column].dropna()
         return float(getattr(e, how)()) if len(e) else math.nan
 
@@ -85,6 +93,7 @@ class FreshEval:
                 "accurate_jump": self.accurate_jump, "apex_error_median": self.apex_error_median,
                 "apex_error_mean": self.apex_error_mean, "apex_slope": self.slope,
                 "jump_error_median": self.jump_error_median, "jump_slope": self.jump_slope,
+                "jump_scatter_median": self.jump_scatter_median,
                 "terminated": self.terminated}
 
 

@@ -568,7 +568,8 @@ class JumpTask(BatchedTask):
         self._ended = np.zeros(n, dtype=bool)  # terminated (an evaluation steps on without reset)
         self._landed = np.zeros(n, dtype=bool)  # a foot has touched the ground
         self._apex_due = np.zeros(n, dtype=bool)  # touched down since the last apex reward
-        self._jumps = np.zeros((n, 3))  # per jump (a flight's first apex): count, sum z, sum |z - z_cmd|
+        # per jump (a flight's first apex): count, sum z, sum |z - z_cmd|, sum z^2
+        self._jumps = np.zeros((n, 4))
         self.last_terms: dict[str, np.ndarray] = {}
 
     def make_observer(self, augmentation_group: str) -> JumpController:
@@ -664,7 +665,8 @@ class JumpTask(BatchedTask):
         self._ended |= terminated
         jump = first_apex & ~self._ended
         self._jumps[jump] += np.stack([np.ones(jump.sum()), qpos[jump, 2],
-                                       np.abs(qpos[jump, 2] - self.z_cmd[jump])], 1)
+                                       np.abs(qpos[jump, 2] - self.z_cmd[jump]),
+                                       qpos[jump, 2] ** 2], 1)
         self._apex_z = np.where(apex & self._landed & ~self._ended, np.maximum(self._apex_z, qpos[:, 2]),
                                 self._apex_z)
         self._window[np.arange(self.n_envs), :, self.t % WINDOW] = np.stack([
@@ -696,13 +698,17 @@ class JumpTask(BatchedTask):
 
     def final_episodes(self, ids: np.ndarray) -> dict[str, np.ndarray]:
         """Per episode: the commanded height, the highest apex (NaN: none), the number of jumps
-        and, over its jumps, the mean apex and the mean |apex - z_cmd| (NaN: none) (m)."""
+        and, over its jumps, the mean apex, the mean |apex - z_cmd| (NaN: none) and the
+        hop-to-hop scatter, their std (NaN: fewer than 2) (m). The scatter is what sets how far
+        the highest apex sits above the typical jump."""
         z = self._apex_z[ids]
-        n, sum_z, sum_err = self._jumps[ids].T
+        n, sum_z, sum_err, sum_z2 = self._jumps[ids].T
         with np.errstate(invalid="ignore", divide="ignore"):
             jump_z, jump_err = np.where(n > 0, sum_z / n, np.nan), np.where(n > 0, sum_err / n, np.nan)
+            var = np.maximum(sum_z2 / n - jump_z ** 2, 0.0)
+            jump_std = np.where(n > 1, np.sqrt(var), np.nan)
         return {"z_cmd": self.z_cmd[ids].copy(), "apex_z": np.where(np.isfinite(z), z, np.nan),
-                "jumps": n.copy(), "jump_z": jump_z, "jump_error": jump_err}
+                "jumps": n.copy(), "jump_z": jump_z, "jump_error": jump_err, "jump_std": jump_std}
 
     def final_errors(self, ids: np.ndarray) -> dict[str, np.ndarray]:
         z = self._apex_z[ids]

@@ -130,3 +130,16 @@ def test_each_jump_is_counted_once_at_its_first_apex_and_averaged_per_episode():
     assert some.any() and (per["jumps"][some] >= 1).all()
     assert (per["jump_z"][some] <= per["apex_z"][some] + 1e-12).all()
     assert (per["jump_error"][some] >= np.abs(per["jump_z"][some] - per["z_cmd"][some]) - 1e-12).all()
+
+
+def test_the_hop_to_hop_scatter_is_the_std_of_an_episodes_jumps():
+    """final_episodes' jump_std: the population std of each flight's first apex (NaN below 2)."""
+    t = make_task(QUADRUPED, 3, "none", seed=0, nthread=1)
+    t.reset()
+    t._jumps[:] = 0.0
+    for i, zs in enumerate(([0.70, 0.74, 0.78], [0.6], [])):
+        for z in zs:
+            t._jumps[i] += [1.0, z, abs(z - t.z_cmd[i]), z * z]
+    ep = t.final_episodes(np.arange(3))
+    assert ep["jump_std"][0] == pytest.approx(np.std([0.70, 0.74, 0.78]), abs=1e-9)
+    assert np.isnan(ep["jump_std"][1]) and np.isnan(ep["jump_std"][2])
