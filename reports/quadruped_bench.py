@@ -58,10 +58,8 @@ def recipe_difference(run: Path, group: str) -> list[str]:
     """What makes ``run`` another recipe than its arm's preset today: the config fields that
     differ (those of ``NOT_RECIPE`` aside; fields added since it ran at their defaults), and the
     task, when its checkpoint was trained on another one (plants.task_digest). [] when none."""
-    from plants.systems import get_system
-    from plants.task_digest import task_digest
     from reports.sweep import identity, with_defaults
-    from training.checkpoint import checkpoint_state
+    from training.checkpoint import other_task
     from training.config import TrainConfig
     from training.presets import PRESETS
 
@@ -70,11 +68,9 @@ def recipe_difference(run: Path, group: str) -> list[str]:
     out = [f"{k} {saved.get(k)!r}, the preset's {preset.get(k)!r}"
            for k in sorted(set(saved) | set(preset))
            if k not in NOT_RECIPE and saved.get(k) != preset.get(k)]
-    state = checkpoint_state(run)
-    digest = None if state is None else state.get("task_digest")
-    today = task_digest(get_system("quadruped"))
-    if digest is not None and digest != today:
-        out.append(f"task digest {digest}, today's {today}")
+    other = other_task(run, "quadruped")
+    if other is not None:
+        out.append(f"task digest {other[0]}, today's {other[1]}")
     return out
 
 

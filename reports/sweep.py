@@ -427,18 +427,18 @@ def adopt_runs(budget: Budget, rows: list[PlanRow], sweep_dir: Path, runs) -> di
     Returns {trial: what was done}; a run that is no planned trial is a SweepError."""
     import shutil
 
-    from training.checkpoint import checkpoint_state
+    from training.checkpoint import checkpoint_state, other_task
 
     matched = match_runs(budget, rows, sweep_dir, runs)
     bad = [f"--adopt {run}: {why}" for run, (t, why) in matched.items() if t is None]
     bad += [f"--adopt {run}: no checkpoint to resume from" for run, (t, _) in matched.items()
             if t is not None and checkpoint_state(run) is None]
-    task = budget_task_digest(budget)
-    bad += [f"--adopt {run}: trained on another {budget.system} task (task digest "
-            f"{state['task_digest']}, the sweep's {task}: the system's constants or MJCF changed)"
-            for run, (t, _) in matched.items() if t is not None
-            for state in [checkpoint_state(run)]
-            if state is not None and state.get("task_digest") not in (None, task)]
+    for run, (t, _) in matched.items():
+        other = None if t is None else other_task(run, budget.system)
+        if other is not None:
+            bad.append(f"--adopt {run}: trained on another {budget.system} task (task digest "
+                       f"{other[0]}, the sweep's {other[1]}: the system's constants or MJCF "
+                       f"changed)")
     if bad:
         raise SweepError("\n".join(bad))
     done = {}

@@ -58,6 +58,18 @@ def checkpoint_state(run_dir: Path) -> dict | None:
             "obs_normalizer": state.get("obs_normalizer"), "task_digest": state.get("task_digest")}
 
 
+def other_task(run_dir: Path, system: str) -> tuple[str, str] | None:
+    """(the checkpoint's task digest, today's) when the run's checkpoint was trained on another
+    task than ``system``'s today (plants.task_digest); None when it is the same, or the run has
+    no checkpoint or one from before the digest was kept."""
+    from plants.task_digest import task_digest
+
+    state = checkpoint_state(run_dir)
+    saved = None if state is None else state.get("task_digest")
+    today = task_digest(get_system(system))
+    return None if saved in (None, today) else (saved, today)
+
+
 def _read_json(path: Path) -> dict:
     try:
         d = json.loads(path.read_text())

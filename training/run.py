@@ -31,7 +31,7 @@ from plants.systems import get_system, system_module
 from plants.task_digest import task_digest
 from plants.vec_env import BatchedVecEnv
 from training.actor import actor_from_sb3
-from training.checkpoint import (CHECKPOINT_ATTR, METRIC_FIELDS, checkpoint_state,
+from training.checkpoint import (CHECKPOINT_ATTR, METRIC_FIELDS, checkpoint_state, other_task,
                                  metric_fields, truncate_metrics)
 from training.config import TrainConfig
 from training import run_folder
@@ -216,11 +216,10 @@ class Trainer:
         """Refuse to resume a checkpoint of another task: the system's constants or MJCF have
         changed since (plants.task_digest). A checkpoint from before the digest was kept
         carries none and is taken as it is."""
-        state = checkpoint_state(self.run_dir)
-        saved = None if state is None else state.get("task_digest")
-        if saved is not None and saved != self.task_digest:
+        other = other_task(self.run_dir, self.cfg.system)
+        if other is not None:
             raise RunError(f"--resume: {self.run_dir} was trained on another {self.cfg.system} task "
-                           f"(task digest {saved}, now {self.task_digest}: a constant of "
+                           f"(task digest {other[0]}, now {other[1]}: a constant of "
                            f"{system_module(self.cfg.system)} or its MJCF changed since); train "
                            f"it under another --name")
 

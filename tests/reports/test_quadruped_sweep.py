@@ -108,6 +108,17 @@ def test_a_run_with_another_recipe_is_refused_by_name(tmp_path):
     assert not (tmp_path / "sweep" / "trials").exists()
 
 
+def test_a_run_of_another_task_is_refused(tmp_path, monkeypatch):
+    """Same config, but a plant constant changed since it trained: not the planned trial."""
+    import plants.systems.quadruped as quadruped
+
+    run = _hand_run(tmp_path)
+    monkeypatch.setattr(quadruped, "W_APEX", quadruped.W_APEX * 2)
+    with pytest.raises(sweep.SweepError, match=r"trained on another quadruped task \(task digest"):
+        sweep.adopt_runs(QUICK, E.plan(QUICK), tmp_path / "sweep", [run])
+    assert not (tmp_path / "sweep" / "trials").exists()
+
+
 @pytest.fixture(scope="module")
 def quick_sweep(tmp_path_factory):
     """The quick budget's 4 toy trials, in process (3 iterations each), and the report."""
