@@ -4,11 +4,11 @@ experiments need not re-run the trials an earlier sweep already finished.
 A committed report folder (``reports/cartpole``) holds ``results.csv`` and ``curves.csv.gz`` but
 not the trial folders. ``python -m reports sweep --carry-over reports/cartpole`` skips every
 planned trial that has no folder in the sweep and whose row in those tables matches it: same
-name, finished, and the same observation group, scale reading, actor, reward and target, with an
-env-step budget it needs no more steps of (it reached its target within the planned budget, or
-ran exactly that budget). The preset is frozen (``thesis-cartpole``), so these columns are what
-can differ between trials of one name. The tables then take those trials' rows and curves from
-the committed ones; the report lists them.
+name, finished, the same recipe digest (reports/recipe.py: the whole config and the task, so a
+retuned preset or plant is not carried), and the same observation group, scale reading, actor,
+reward and target, with an env-step budget it needs no more steps of (it reached its target
+within the planned budget, or ran exactly that budget). The tables then take those trials' rows
+and curves from the committed ones; the report lists them.
 """
 from __future__ import annotations
 
@@ -33,6 +33,8 @@ class Carried:
     source: Path
     results: pd.DataFrame
     curves: pd.DataFrame
+    budget: object
+    """the planned trials' Budget (reports.experiments), whose recipe a row must have"""
     served: set[str] = field(default_factory=set)
     """the trials whose committed rows the tables took (reports.tables.carried_row)"""
 
@@ -42,7 +44,7 @@ class Carried:
         if hit.empty:
             return None
         rec = hit.iloc[0].to_dict()
-        return rec if matches(rec, trial) else None
+        return rec if matches(rec, trial, self.budget) else None
 
     def curve(self, name: str) -> pd.DataFrame | None:
         c = self.curves[self.curves["trial"] == name] if "trial" in self.curves else None
@@ -51,7 +53,8 @@ class Carried:
         return c.drop_duplicates("iteration", keep="last").reset_index(drop=True)
 
 
-def load(folder: Path) -> Carried:
+def load(folder: Path, budget) -> Carried:
+    """The committed tables of ``folder``, to stand for trials of ``budget``."""
     folder = Path(folder)
     paths = {n: folder / n for n in ("results.csv", "curves.csv.gz")}
     for p in paths.values():
@@ -64,22 +67,29 @@ def load(folder: Path) -> Carried:
             EOFError) as exc:
         raise CarryError(f"--carry-over {folder}: unreadable tables ({type(exc).__name__})") from None
     need = {"trial", "status", "augmentation_group", "actor", "coupled_reward", "sigma_switch",
-            "target_success", "budget_env_steps", "env_steps", "steps_to_95", "steps_to_99"}
+            "target_success", "budget_env_steps", "env_steps", "steps_to_95", "steps_to_99",
+            "recipe"}
     missing = sorted(need - set(results.columns))
     if missing:
-        raise CarryError(f"--carry-over {folder}: results.csv has no column {missing[0]!r}")
+        why = (" (its rows were written before recipe digests: what they ran cannot be checked "
+               "against today's preset and task, so none is carried; run the sweep)"
+               if missing == ["recipe"] else "")
+        raise CarryError(f"--carry-over {folder}: results.csv has no column {missing[0]!r}{why}")
     results = results.drop_duplicates("trial", keep="first").reset_index(drop=True)
-    return Carried(folder, results, curves)
+    return Carried(folder, results, curves, budget)
 
 
 def _num(v) -> float | None:
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
 
-def matches(rec: dict, trial: Trial) -> bool:
-    """Whether a committed row is the planned trial, and needs no more steps for its budget."""
+def matches(rec: dict, trial: Trial, budget) -> bool:
+    """Whether a committed row is the planned trial (of ``budget``), and needs no more steps
+    for its budget."""
+    from reports.recipe import planned_recipe
+
     v = trial.config.values
-    if rec.get("status") != "done":
+    if rec.get("status") != "done" or rec.get("recipe") != planned_recipe(trial, budget):
         return False
     reading = rec.get("scale_reading")
     reading = "spec" if reading is None or (isinstance(reading, float) and math.isnan(reading)) \

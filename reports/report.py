@@ -257,7 +257,7 @@ def write_report(sweep_dir: Path, out_dir: Path, budget: E.Budget, keys=E.EXPERI
         cost_note = sweep.get("cost_note", "cost columns from capacity.csv")
     else:
         rows = E.plan(budget, tuple(keys))
-        carried = load(carry_over) if carry_over is not None else None
+        carried = load(carry_over, budget) if carry_over is not None else None
         results, curves = build_tables(sweep_dir, rows, budget, write=False, carried=carried)
         carried_names = sorted(carried.served) if carried is not None else []
         ext = _extended(sweep_dir, results.drop_duplicates("trial")["trial"])  # reads trial.json

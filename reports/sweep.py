@@ -296,7 +296,7 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] | None = None, sweep_dir: Pa
 
     from reports.carry import load
 
-    carried = load(carry_over) if carry_over is not None else None
+    carried = load(carry_over, budget) if carry_over is not None else None
     sweep_dir = Path(sweep_dir or default_sweep_dir(budget))
     rows = plan(budget, keys)
     write_plan(sweep_dir, budget, rows)

@@ -26,7 +26,7 @@ RESULT_COLUMNS = [
     "steps_to_99", "wall_to_99", "env_steps", "wall_s", "iterations",
     "final_pole_stable", "final_pole_vertical", "final_pole_slow", "final_cart_centered",
     "final_terminated", "final_episodes", "best_eval_pole_stable", "train_terminated_last",
-    "spinning_plateau", "plateau_from_steps", "plateau_to_steps", "run_dir"]
+    "spinning_plateau", "plateau_from_steps", "plateau_to_steps", "recipe", "run_dir"]
 KEYS = ["experiment", "config", "seed"]
 
 # The "spinning pole" plateau (thesis 4.3.2): the policy keeps the cart centred and turns the pole
@@ -189,6 +189,12 @@ def trial_row(row: PlanRow, run_dir: Path, budget: Budget) -> tuple[dict, pd.Dat
         return rec, None
     res = read_result(marker)
     rec["status"] = "done"
+    saved = Path(run_dir) / "trial.json"
+    if saved.is_file():  # what it ran, for a row carried over once the folder is gone
+        from reports.recipe import trial_recipe
+        from reports.sweep import budget_task_digest
+
+        rec["recipe"] = trial_recipe(read_trial(saved), budget_task_digest(budget))
     rec.update(env_steps=res["env_steps"], wall_s=res["wall_s"])
     if df is not None:
         rec["iterations"] = int(df["iteration"].max())

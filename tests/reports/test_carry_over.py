@@ -22,8 +22,10 @@ COMMITTED = Path(__file__).resolve().parents[2] / "reports" / "cartpole"
 
 def _committed_report(folder: Path, rows, sweep_dir: Path) -> None:
     """A report folder's committed tables, as `make report` leaves them, for ``rows``' trials."""
+    states = trial_states(QUICK, rows, sweep_dir)
     for t in unique_trials(rows):
         write_trial(sweep_dir / "trials" / t.name, [0.5, 0.97, 0.99])
+        (sweep_dir / "trials" / t.name / "trial.json").write_text(states[t.name].trial_json)
     results, curves = build_tables(sweep_dir, rows, QUICK, write=False)
     folder.mkdir(parents=True)
     results.to_csv(folder / "results.csv", index=False)
@@ -34,7 +36,7 @@ def test_the_committed_tables_stand_for_every_trial_of_the_local_plan_they_hold(
     """Each committed trial keeps its name in today's plan and is carried (its row matches);
     the plan's other trials are left to run, and the sweep's trial folders need not exist."""
     local = BUDGETS["local"]
-    states = trial_states(local, plan(local), Path("/nonexistent-sweep"), carry.load(COMMITTED))
+    states = trial_states(local, plan(local), Path("/nonexistent-sweep"), carry.load(COMMITTED, local))
     carried = {n for n, s in states.items() if s.status == "carried"}
     committed = set(pd.read_csv(COMMITTED / "results.csv")["trial"])
     assert committed <= set(states) and carried == committed
@@ -45,7 +47,7 @@ def test_the_committed_tables_stand_for_every_trial_of_the_local_plan_they_hold(
 def test_a_row_that_is_not_the_planned_trial_is_not_carried(tmp_path):
     rows = plan(QUICK, ("speed",))
     _committed_report(tmp_path / "report", rows, tmp_path / "old")
-    c = carry.load(tmp_path / "report")
+    c = carry.load(tmp_path / "report", QUICK)
     trial = unique_trials(rows)[0]
     assert c.row(trial) is not None
     other = dataclasses.replace(trial.config, overrides=tuple(
@@ -59,10 +61,34 @@ def test_a_row_that_is_not_the_planned_trial_is_not_carried(tmp_path):
     assert c.row(trial) is None
 
 
+def test_a_row_of_another_recipe_or_task_is_not_carried(tmp_path, monkeypatch):
+    """The row's columns are the same, but the preset was retuned (envs per iteration), or the
+    plant's constants changed (its task digest): the committed row is not that trial."""
+    rows = plan(QUICK, ("speed",))
+    _committed_report(tmp_path / "report", rows, tmp_path / "old")
+    trial = unique_trials(rows)[0]
+    retuned = dataclasses.replace(QUICK, trainer={**QUICK.trainer, "n_envs": 64})
+    assert carry.load(tmp_path / "report", QUICK).row(trial) is not None
+    assert carry.load(tmp_path / "report", retuned).row(trial) is None
+    from plants.systems import cartpole
+
+    monkeypatch.setattr(cartpole, "FORCE_LIMIT", cartpole.FORCE_LIMIT * 2)
+    assert carry.load(tmp_path / "report", QUICK).row(trial) is None
+
+
+def test_committed_tables_without_recipe_digests_are_refused(tmp_path):
+    rows = plan(QUICK, ("speed",))
+    _committed_report(tmp_path / "report", rows, tmp_path / "old")
+    res = pd.read_csv(tmp_path / "report" / "results.csv").drop(columns="recipe")
+    res.to_csv(tmp_path / "report" / "results.csv", index=False)
+    with pytest.raises(carry.CarryError, match="before recipe digests"):
+        carry.load(tmp_path / "report", QUICK)
+
+
 def test_tables_take_the_committed_rows_for_carried_trials_only(tmp_path):
     rows = plan(QUICK, ("speed",))
     _committed_report(tmp_path / "report", rows, tmp_path / "old")
-    c = carry.load(tmp_path / "report")
+    c = carry.load(tmp_path / "report", QUICK)
     bigger = plan(QUICK, ("speed", "scale"))  # adds the swapped reading's trial
     states = trial_states(QUICK, bigger, tmp_path / "new", c)
     todo = [n for n, s in states.items() if s.status == "todo"]
@@ -89,7 +115,7 @@ def test_unusable_committed_tables_are_one_clear_error(damage, tmp_path):
                                        else "\x00\x01 not a table \"\n,,\"")
         pd.DataFrame({"trial": ["x"]}).to_csv(d / "curves.csv.gz", index=False, compression="gzip")
     with pytest.raises(carry.CarryError, match="--carry-over"):
-        carry.load(d)
+        carry.load(d, QUICK)
 
 
 def _arm_rows(experiment, arms):
