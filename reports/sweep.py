@@ -190,6 +190,13 @@ def trial_states(budget: Budget, rows: list[PlanRow], sweep_dir: Path,
     return states
 
 
+def run_order(states: dict[str, TrialState]) -> list[TrialState]:
+    """The trials to run, seed by seed (plan order within a seed): a sweep stopped part way
+    leaves every arm with the same seeds, so the verdicts it can give already compare like
+    with like."""
+    return sorted((s for s in states.values() if s.status == "todo"), key=lambda s: s.trial.seed)
+
+
 def budget_task_digest(budget: Budget) -> str:
     """The digest of the task the budget's trials train on (plants.task_digest). A trial.json
     from before it was kept has none and is taken as trained on today's task."""
@@ -324,7 +331,7 @@ def run_sweep(budget: Budget, keys: tuple[str, ...] | None = None, sweep_dir: Pa
             s.status = "todo"
     summary = SweepSummary(sweep_dir, rows, states,
                            skipped=[n for n, s in states.items() if s.status in ("done", "carried")])
-    todo = deque(s for s in states.values() if s.status == "todo")
+    todo = deque(run_order(states))
     view = ProgressView(states, enabled=progress)
     if todo:
         started, cluster = connect(address, max_concurrent, num_cpus)

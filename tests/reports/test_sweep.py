@@ -122,6 +122,22 @@ def test_knockouts_reuse_every_learning_speed_seed():
     assert len(plan(b, ("knockouts",))) == 4 * 2
 
 
+def test_trials_run_seed_by_seed(tmp_path):
+    """A sweep stopped part way has every arm at the same seeds: seed 0 of every config runs
+    before any seed 1, and a finished trial is not run again."""
+    from reports.experiments import QUADRUPED_BUDGETS
+
+    b = QUADRUPED_BUDGETS["local"]
+    rows = plan(b, ("knockouts",))
+    states = sweep.trial_states(b, rows, tmp_path)
+    states["both-2x64-tbudget-s0"].status = "done"
+    order = [(s.trial.seed, s.trial.config.label) for s in sweep.run_order(states)]
+    assert [seed for seed, _ in order] == sorted(seed for seed, _ in order)
+    assert order[:4] == [(0, "kinematics-2x64-tbudget"), (0, "contact-2x64-tbudget"),
+                         (0, "none-2x64-tbudget"), (1, "both-2x64-tbudget")]
+    assert len(order) == 4 * 5 - 1
+
+
 def test_local_budget_has_five_seeds_for_every_two_arm_claim():
     """Issue 15: >= 5 seeds per arm for the A/B, knockouts, scale readings, architecture control
     and coupled rewards; the scale experiment's spec rows are the knockout trials themselves."""
