@@ -76,7 +76,7 @@ seed-table: $(VENV_STAMP) ## train-min on seeds 0-9 one after another, table of 
 	$(PY) -m training.seed_table --seeds $(call q,$(SEEDS)) --out runs/seed-table
 
 QUADRUPED_SEEDS ?= 0
-train-quadruped: $(VENV_STAMP) ## the Mini Cheetah jump: augmented then naive actor, 10M env steps each (~45 min per run here; run again to resume; QUADRUPED_SEEDS="0 1")
+train-quadruped: $(VENV_STAMP) ## the Mini Cheetah jump: augmented then naive actor, 10M env steps each (~25 min per run here, measured two at a time; run again to resume; QUADRUPED_SEEDS="0 1")
 	@for s in $(QUADRUPED_SEEDS); do for p in quadruped-aug quadruped-naive; do \
 	  r=; [ -f runs/$$p-s$$s/config.json ] && r=--resume; \
 	  $(PY) -m training --preset $$p --seed $$s --name $$p-s$$s $$r || exit $$?; done; done

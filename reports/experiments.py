@@ -343,9 +343,8 @@ def _quadruped_budgets() -> dict[str, Budget]:
         "local": Budget(
             "quadruped-local", f"this 2-core machine, 2 trials at a time: the presets' "
             f"{QUADRUPED_LOCAL_STEPS / 1e6:.0f}M env steps per trial (issue 23's budget; about "
-            "45-60 min each here), 5 seeds for augmented vs naive and per knockout (the verdict "
-            "rules judge 5 vs 5; 20 trials, about 17 h of trial wall-clock, so about 9 h from "
-            "scratch; resumable)",
+            "25 min each here, two at a time), 5 seeds for augmented vs naive and per knockout "
+            "(the verdict rules judge 5 vs 5; 20 trials, about 4.5 h from scratch; resumable)",
             seeds={"jump": 5, "knockouts": 5}, max_env_steps=QUADRUPED_LOCAL_STEPS, **common),
         "full": Budget(
             "quadruped-full", f"thesis-like, for a cluster: {QUADRUPED_CLUSTER_STEPS / 1e9:.1f}G "

@@ -14,8 +14,11 @@ _QUADRUPED: dict[str, object] = dict(
     critic_hidden=(128, 128),
     learning_rate=1e-3,  # Table 2.2, Mini Cheetah
     n_steps=24,  # Table 2.2, Mini Cheetah
-    # 512 simulations, not 16,384: what two cores step at a useful rate (docs/quadruped.md)
-    n_envs=512,
+    # 1,024 simulations, not 16,384 (two cores). Not 512 either (issue 23): at the same 10M env
+    # steps, 1,024 per iteration met every one-run target on 4 of 4 seeds (seed 0: 2.0 cm apex
+    # error, slope 0.96) against 2 of those 4 at 512, with lower hop-to-hop scatter under pushes
+    # (docs/quadruped.md, "Probe: 1,024 simulations per iteration")
+    n_envs=1024,
     episode_seconds=10.0,  # the lab's ORCAgym (episode_length_s = 10); the plant's default
     # rewards are ~80 per step (Table 2.10's weights), so 1e-3 keeps the values O(10)
     reward_scale=1e-3,
