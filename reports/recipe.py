@@ -9,8 +9,9 @@ carrying the committed rows over would report the old recipe's figures as the ne
 The digest covers the trial's whole config as the sweep compares it (``reports.sweep.identity``,
 fields added since at their defaults) and the task digest (plants.task_digest), less what is
 per trial and judged on its own: the name and seed (the row's trial name holds them) and the
-env-step budget (reports.carry's budget rule). ``episode_seconds`` is resolved to the system's
-default first, so "the default" and its value are one recipe.
+env-step budget (reports.carry's budget rule). ``episode_seconds`` is spelled out as the
+system's default when it is None (reports.sweep.identity), so "the default" and its value are
+one recipe.
 """
 from __future__ import annotations
 
@@ -26,12 +27,9 @@ DIGEST_CHARS = 16
 def recipe_digest(config: dict, task: str) -> str:
     """16 hex digits of sha256 over ``config`` (a trial's identity config; PER_TRIAL fields
     dropped) and its task digest."""
-    from plants.systems import get_system
     from reports.sweep import with_defaults
 
     values = {k: v for k, v in with_defaults(config).items() if k not in PER_TRIAL}
-    if values.get("episode_seconds") is None:
-        values["episode_seconds"] = float(get_system(values["system"]).default_episode_seconds)
     blob = json.dumps({"config": values, "task": task}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:DIGEST_CHARS]
 

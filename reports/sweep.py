@@ -81,6 +81,17 @@ def identity(cfg) -> dict:
     d = json.loads(cfg.to_json())
     for k in NOT_IDENTITY:
         d.pop(k, None)
+    return _resolved(d)
+
+
+def _resolved(d: dict) -> dict:
+    """``d`` with ``episode_seconds`` None (the system's default) spelled out: TrainConfig's
+    default was 10.0 before the quadruped made it per system, so a cartpole trial saved then
+    and one planned today are the same trial."""
+    if d.get("episode_seconds") is None and d.get("system") is not None:
+        from plants.systems import get_system
+
+        d["episode_seconds"] = float(get_system(d["system"]).default_episode_seconds)
     return d
 
 
@@ -212,7 +223,7 @@ def with_defaults(old: dict) -> dict:
     from training.config import TrainConfig
 
     merged = {**identity(TrainConfig()), **old}
-    return {k: v for k, v in merged.items() if k not in NOT_IDENTITY}
+    return _resolved({k: v for k, v in merged.items() if k not in NOT_IDENTITY})
 
 
 def budget_change(old: dict, new: dict, result: dict | None) -> str:

@@ -67,6 +67,24 @@ def test_a_finished_trial_from_before_a_config_field_existed_stays_done(tmp_path
     assert {s.status for s in states.values()} == {"done"}
 
 
+def test_a_finished_trial_saved_with_the_episode_length_spelled_out_stays_done(tmp_path):
+    """Before the quadruped, TrainConfig's episode_seconds was 10.0; now None means the system's
+    default (the cartpole's 10 s). A trial saved then is the trial planned today; another
+    length is not."""
+    b = dataclasses.replace(QUICK, trainer={k: v for k, v in QUICK.trainer.items()
+                                            if k != "episode_seconds"})
+    rows = plan(b, ("speed",))
+    states = trial_states(b, rows, tmp_path)
+    assert {json.loads(st.trial_json)["config"]["episode_seconds"] for st in states.values()} == {10.0}
+    for length, expect in ((10.0, "done"), (None, "done"), (5.0, "changed")):
+        for st in states.values():
+            write_trial(st.run_dir, [0.2, 0.97])
+            tj = json.loads(st.trial_json)
+            tj["config"]["episode_seconds"] = length
+            (st.run_dir / "trial.json").write_text(json.dumps(tj))
+        assert {s.status for s in trial_states(b, rows, tmp_path).values()} == {expect}, length
+
+
 def test_a_trial_of_another_task_is_refused(tmp_path, monkeypatch):
     """A constant of the plant changed since the trials ran (their configs are the same): the
     sweep refuses them, naming the task; a trial.json from before the digest was kept (no
