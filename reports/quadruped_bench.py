@@ -211,7 +211,7 @@ def _main(argv: list[str] | None) -> int:
                                                           "reports.quadruped_eval.FRESH_SEED)")
     p.add_argument("--threads", type=int, default=0, help="MuJoCo threads (0: its default)")
     args = p.parse_args(argv)
-    from reports.quadruped_eval import FRESH_SEED, evaluate_run
+    from reports.quadruped_eval import FRESH_SEED, cached_evaluation, evaluate_run
 
     runs = args.runs or find_runs()
     if not runs:
@@ -226,7 +226,13 @@ def _main(argv: list[str] | None) -> int:
           f"(seed {seed}); runs read:")
     for key in sorted(chosen):
         info = chosen[key]
-        evals[key] = ev = evaluate_run(info["run"], args.episodes, seed, nthread=args.threads)
+        run = Path(info["run"])
+        # a sweep trial's evaluation is the report's, kept under its actor's digest in
+        # <sweep>/evals/ (reports.quadruped_eval.cached_evaluation): the same episodes, not run twice
+        evals[key] = ev = (cached_evaluation(run, run.parent.parent / "evals", run.name,
+                                             args.episodes, seed, nthread=args.threads)
+                           if info["sweep"] else
+                           evaluate_run(run, args.episodes, seed, nthread=args.threads))
         state = "finished" if info["finished"] else "still training"
         print(f"  {ARMS[key[0]]} seed {key[1]}: {info['run']} ({state}, "
               f"{info['env_steps'] or 0:,} env steps, {info['wall_s'] or 0:.0f} s): accurate "

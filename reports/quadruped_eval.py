@@ -122,7 +122,7 @@ def evaluate_run(run_dir: Path, episodes: int = 256, seed: int = FRESH_SEED,
 
 
 def cached_evaluation(run_dir: Path, cache_dir: Path, name: str, episodes: int,
-                      seed: int = FRESH_SEED) -> FreshEval:
+                      seed: int = FRESH_SEED, nthread: int = 1) -> FreshEval:
     """``evaluate_run``, kept in ``cache_dir/<name>.csv.gz`` with the actor's digest beside it
     (a report rebuilt without new training evaluates nothing again; a new actor.pt is)."""
     import pandas as pd
@@ -137,7 +137,7 @@ def cached_evaluation(run_dir: Path, cache_dir: Path, name: str, episodes: int,
                 return FreshEval(pd.read_csv(csv), seed)
         except (ValueError, OSError):
             pass
-    ev = evaluate_run(run_dir, episodes, seed)
+    ev = evaluate_run(run_dir, episodes, seed, nthread=nthread)
     cache_dir.mkdir(parents=True, exist_ok=True)
     from common.atomic import atomic_path, atomic_write
 
