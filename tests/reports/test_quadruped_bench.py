@@ -139,6 +139,31 @@ def test_a_run_of_another_recipe_is_named_and_not_read(untrained_runs, monkeypat
     assert chosen == {} and all("task digest 0123456789abcdef, today's" in n for n in notes)
 
 
+def test_a_sweep_trial_is_read_from_the_reports_evaluation(untrained_runs, tmp_path, capsys,
+                                                           monkeypatch):
+    """The report evaluated the trial's actor.pt on the same fresh episodes (its cache in
+    <sweep>/evals/): the bench prints those figures and does not run them again; a new actor.pt
+    is evaluated afresh."""
+    import shutil
+
+    from reports import quadruped_eval as QE
+
+    _, runs = untrained_runs
+    trial = tmp_path / "runs" / "sweeps" / "quadruped-local" / "trials" / "both-2x64-tbudget-s0"
+    shutil.copytree(runs[0], trial)
+    short_episode_presets(monkeypatch)
+    ev = QE.cached_evaluation(trial, trial.parent.parent / "evals", trial.name, 256)
+
+    calls = []
+    monkeypatch.setattr(QE, "evaluate_run", lambda *a, **k: calls.append(a) or ev)
+    QB.main([str(trial)])
+    assert f"accurate jump {ev.accurate_jump * 100:.1f}%" in capsys.readouterr().out
+    assert calls == []
+    (trial / "actor.pt").write_bytes((trial / "actor.pt").read_bytes() + b"\0")
+    QB.main([str(trial)])
+    assert len(calls) == 1
+
+
 def test_no_runs_is_exit_2(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert QB.main([]) == 2
