@@ -58,7 +58,7 @@ def recipe_difference(run: Path, group: str) -> list[str]:
     """What makes ``run`` another recipe than its arm's preset today: the config fields that
     differ (those of ``NOT_RECIPE`` aside; fields added since it ran at their defaults), and the
     task, when its checkpoint was trained on another one (plants.task_digest). [] when none."""
-    from reports.sweep import identity, with_defaults
+    from reports.recipe import identity, with_defaults
     from training.checkpoint import other_task
     from training.config import TrainConfig
     from training.presets import PRESETS

@@ -40,6 +40,8 @@ from pathlib import Path
 from common.atomic import atomic_write
 from common.cli import UserError
 from common.outputs import remove_named
+# what a trial is lives in reports/recipe.py; these names are also reports.sweep's, as before
+from reports.recipe import budget_task_digest, identity, trial_config, with_defaults  # noqa: F401
 from reports.tables import read_result, read_trial
 from training.run_folder import WRITTEN
 from reports.experiments import (EXPERIMENT_KEYS, PRESET, Budget, PlanRow, Trial, plan,
@@ -51,11 +53,6 @@ RESULT = "result.json"
 TRIAL = "trial.json"
 ERROR = "error.txt"
 SHIPPED = ("config.json", "metrics.csv", "checkpoint.json", "actor.pt", "model.zip", TRIAL, RESULT)
-# fields of TrainConfig that do not change what a trial computes
-NOT_IDENTITY = ("runs_dir", "resume", "progress", "tensorboard", "sim_threads", "torch_threads",
-                "preset")
-"""config keys that do not change what a trial computes (the preset is a name for values that
-are compared one by one)"""
 
 
 class SweepError(UserError, RuntimeError):
@@ -64,35 +61,6 @@ class SweepError(UserError, RuntimeError):
 
 def default_sweep_dir(budget: Budget) -> Path:
     return SWEEP_ROOT / budget.name
-
-
-def trial_config(trial: Trial, budget: Budget, sweep_dir: Path):
-    """The TrainConfig of a trial: preset, then experiment and budget values, then sweep fixtures."""
-    from training.config import TrainConfig
-    from training.presets import PRESETS
-
-    values = {**PRESETS[budget.preset], "preset": budget.preset, **trial.train_values(budget),
-              "runs_dir": Path(sweep_dir).absolute() / "trials", "name": trial.name,
-              "torch_threads": 1, "sim_threads": 1, "progress": False, "tensorboard": False}
-    return TrainConfig(**values).validate()
-
-
-def identity(cfg) -> dict:
-    d = json.loads(cfg.to_json())
-    for k in NOT_IDENTITY:
-        d.pop(k, None)
-    return _resolved(d)
-
-
-def _resolved(d: dict) -> dict:
-    """``d`` with ``episode_seconds`` None (the system's default) spelled out: TrainConfig's
-    default was 10.0 before the quadruped made it per system, so a cartpole trial saved then
-    and one planned today are the same trial."""
-    if d.get("episode_seconds") is None and d.get("system") is not None:
-        from plants.systems import get_system
-
-        d["episode_seconds"] = float(get_system(d["system"]).default_episode_seconds)
-    return d
 
 
 # -- one trial, in a Ray worker (or in-process) ----------------------------------------------
@@ -206,24 +174,6 @@ def run_order(states: dict[str, TrialState]) -> list[TrialState]:
     leaves every arm with the same seeds, so the verdicts it can give already compare like
     with like."""
     return sorted((s for s in states.values() if s.status == "todo"), key=lambda s: s.trial.seed)
-
-
-def budget_task_digest(budget: Budget) -> str:
-    """The digest of the task the budget's trials train on (plants.task_digest). A trial.json
-    from before it was kept has none and is taken as trained on today's task."""
-    from plants.systems import get_system
-    from plants.task_digest import task_digest
-
-    return task_digest(get_system(budget.system))
-
-
-def with_defaults(old: dict) -> dict:
-    """A trial's saved config with the fields added to TrainConfig since it ran, at their
-    defaults (a new field's default keeps the behaviour it had before the field existed)."""
-    from training.config import TrainConfig
-
-    merged = {**identity(TrainConfig()), **old}
-    return _resolved({k: v for k, v in merged.items() if k not in NOT_IDENTITY})
 
 
 def budget_change(old: dict, new: dict, result: dict | None) -> str:

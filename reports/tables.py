@@ -191,8 +191,7 @@ def trial_row(row: PlanRow, run_dir: Path, budget: Budget) -> tuple[dict, pd.Dat
     rec["status"] = "done"
     saved = Path(run_dir) / "trial.json"
     if saved.is_file():  # what it ran, for a row carried over once the folder is gone
-        from reports.recipe import trial_recipe
-        from reports.sweep import budget_task_digest
+        from reports.recipe import budget_task_digest, trial_recipe
 
         rec["recipe"] = trial_recipe(read_trial(saved), budget_task_digest(budget))
     rec.update(env_steps=res["env_steps"], wall_s=res["wall_s"])
